@@ -1,0 +1,37 @@
+# Two entry points (see README): `make grade` and `make test`. Both set everything up first.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# On the development/CI machines a CPU build of torch 2.13.0 lies on disk; pin to it there only.
+CONSTRAINTS := $(if $(wildcard /opt/wheels/torch-2.13.0+cpu-*),-c constraints/this-machine.txt)
+export SDL_VIDEODRIVER ?= dummy
+export MPLBACKEND ?= Agg
+
+.PHONY: setup grade test lint format clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml constraints/this-machine.txt
+	python3 -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet $(CONSTRAINTS) -e '.[test]'
+	touch $@
+
+grade: setup
+	$(PY) -m grader grade solutions/lab3_solution.ipynb --json videos/solution-report.json
+
+test: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m grader build --check
+	$(PY) -m pytest -n 2
+
+lint: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+
+format: setup
+	$(PY) -m ruff format .
+	$(PY) -m ruff check --fix .
+
+clean:
+	rm -rf $(VENV) videos/*/ .pytest_cache

@@ -1,0 +1,149 @@
+"""The result of grading one submission, as plain values (the contract's report, section 3).
+
+Failure is a value here, never an exception: a notebook that cannot be read still yields a
+`GradingResults` with every question present and `execution.status` saying what happened.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SCHEMA_VERSION = 1
+
+TestStatus = Literal["passed", "failed", "error", "timeout"]
+ExecutionStatus = Literal["ok", "cell_errors", "timeout", "kernel_died", "invalid_notebook"]
+
+
+@dataclass(frozen=True)
+class TestResult:
+    """One check of one question: points earned out of `max_score`, and what the student should read."""
+
+    name: str
+    score: float
+    max_score: float
+    status: TestStatus
+    feedback: str = ""
+    hidden: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "score": self.score,
+            "max_score": self.max_score,
+            "status": self.status,
+            "feedback": self.feedback,
+            "hidden": self.hidden,
+        }
+
+
+@dataclass(frozen=True)
+class QuestionResult:
+    id: str
+    tests: tuple[TestResult, ...]
+
+    @property
+    def score(self) -> float:
+        return round(sum(t.score for t in self.tests), 6)
+
+    @property
+    def max_score(self) -> float:
+        return round(sum(t.max_score for t in self.tests), 6)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "score": self.score,
+            "max_score": self.max_score,
+            "tests": [t.to_dict() for t in self.tests],
+        }
+
+
+@dataclass(frozen=True)
+class ExecutionError:
+    """An error raised by one cell of the submission (`cell` is the 0-based index among all cells)."""
+
+    cell: int
+    kind: str
+    message: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cell": self.cell, "kind": self.kind, "message": self.message}
+
+
+@dataclass(frozen=True)
+class ExecutionResult:
+    status: ExecutionStatus
+    seconds: float
+    errors: tuple[ExecutionError, ...] = ()
+    message: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "status": self.status,
+            "seconds": round(self.seconds, 3),
+            "errors": [e.to_dict() for e in self.errors],
+        }
+        if self.message:
+            out["message"] = self.message
+        return out
+
+
+@dataclass(frozen=True)
+class GradingResults:
+    submission: str
+    questions: tuple[QuestionResult, ...]
+    execution: ExecutionResult
+    grader_version: str = field(default="")
+
+    @property
+    def score(self) -> float:
+        return round(sum(q.score for q in self.questions), 6)
+
+    @property
+    def max_score(self) -> float:
+        return round(sum(q.max_score for q in self.questions), 6)
+
+    def question(self, qid: str) -> QuestionResult:
+        for q in self.questions:
+            if q.id == qid:
+                return q
+        raise KeyError(qid)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The contract's JSON report (schema 1)."""
+        out: dict[str, Any] = {
+            "schema": SCHEMA_VERSION,
+            "submission": self.submission,
+            "score": self.score,
+            "max_score": self.max_score,
+            "questions": [q.to_dict() for q in self.questions],
+            "execution": self.execution.to_dict(),
+        }
+        if self.grader_version:
+            out["grader_version"] = self.grader_version
+        return out
+
+    def to_gradescope_dict(self) -> dict[str, Any]:
+        """Gradescope's results.json: hidden tests become visible only after grades are published."""
+        tests = []
+        for q in self.questions:
+            for t in q.tests:
+                tests.append(
+                    {
+                        "name": f"{q.id}: {t.name}",
+                        "score": t.score,
+                        "max_score": t.max_score,
+                        "status": "passed" if t.status == "passed" else "failed",
+                        "output": t.feedback,
+                        "visibility": "after_published" if t.hidden else "visible",
+                    }
+                )
+        return {
+            "score": self.score,
+            "execution_time": round(self.execution.seconds, 3),
+            "output": self.execution.message or f"Notebook execution: {self.execution.status}",
+            "visibility": "visible",
+            "stdout_visibility": "hidden",
+            "tests": tests,
+        }
