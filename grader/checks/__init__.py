@@ -1,0 +1,16 @@
+"""One module per question. Each is pure: `make_inputs(rng, reference)` chooses what the kernel is
+asked, and `check(inputs, probe_run, reference)` turns what it answered into scored test results."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from grader.rubric import QUESTIONS
+
+
+def module_of(question: str) -> ModuleType:
+    return importlib.import_module(f"grader.checks.{question.lower()}")
+
+
+__all__ = ["QUESTIONS", "module_of"]

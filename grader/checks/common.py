@@ -1,0 +1,91 @@
+"""What every check shares: verdicts, and turning a function that could not run into zero points."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from grader.execution.kernel import ProbeRun
+from grader.reports.results import TestResult, TestStatus
+from grader.rubric import items_of
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """How one test went: `fraction` of its points (0..1) and feedback in the student's terms."""
+
+    name: str
+    fraction: float
+    feedback: str = ""
+    status: TestStatus | None = None  # derived from fraction unless given
+
+    @classmethod
+    def passed(cls, name: str, feedback: str = "") -> Verdict:
+        return cls(name, 1.0, feedback)
+
+    @classmethod
+    def failed(cls, name: str, feedback: str) -> Verdict:
+        return cls(name, 0.0, feedback)
+
+
+def unavailable(run: ProbeRun, function: str) -> Verdict | None:
+    """Why `function` could not be judged at all (None when its probe produced results)."""
+    if run.status == "timeout":
+        return Verdict("", 0.0, f"{function} did not finish in time ({run.message})", "timeout")
+    if run.status != "ok":
+        return Verdict("", 0.0, f"{function} could not be checked: {run.message}", "error")
+    error = run.outputs.get("errors", {}).get(function)
+    if error is None:
+        return None
+    kind = error.get("kind", "error")
+    if kind == "missing":
+        text = f"{error['message']}: keep the function's name and define it at the top level"
+    elif kind == "NotImplementedError":
+        text = f"{function} is not implemented yet (it raises NotImplementedError)"
+    else:
+        text = f"{function} raised {kind}: {error.get('message', '')}"
+        if error.get("excerpt"):
+            text += f"\n{error['excerpt']}"
+    return Verdict("", 0.0, text, "error")
+
+
+def to_results(question: str, verdicts: list[Verdict]) -> tuple[TestResult, ...]:
+    """Score the verdicts with the rubric; a test without a verdict scores 0 (never silently)."""
+    by_name = {v.name: v for v in verdicts}
+    results = []
+    for item in items_of(question):
+        verdict = by_name.get(item.name) or Verdict(
+            item.name, 0.0, "this test did not run", "error"
+        )
+        fraction = min(1.0, max(0.0, float(verdict.fraction)))
+        status = verdict.status or ("passed" if fraction == 1.0 else "failed")
+        results.append(
+            TestResult(
+                item.name,
+                round(item.points * fraction, 4),
+                item.points,
+                status,
+                verdict.feedback,
+                item.hidden,
+            )
+        )
+    return tuple(results)
+
+
+def judge(question: str, run: ProbeRun, checks: dict[str, Any]) -> tuple[TestResult, ...]:
+    """Run each function's checks unless the function could not run; then score with the rubric.
+
+    `checks` maps a graded function name to a callable `(outputs) -> list[Verdict]`.
+    """
+    pending = dict(checks)
+    verdicts: list[Verdict] = []
+    for item in items_of(question):
+        if any(v.name == item.name for v in verdicts):
+            continue
+        reason = unavailable(run, item.function)
+        if reason is not None:
+            verdicts.append(Verdict(item.name, 0.0, reason.feedback, reason.status))
+            continue
+        if item.function in pending:
+            verdicts.extend(pending.pop(item.function)(run.outputs))
+    return to_results(question, verdicts)

@@ -1,0 +1,59 @@
+"""`python -m grader grade NOTEBOOK`: grade one submission, print a score table, write reports."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
+from grader.reports.render import feedback_markdown, score_table
+from grader.reports.results import GradingResults
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m grader grade", description=__doc__)
+    p.add_argument("notebook", type=Path, help="the submission (.ipynb)")
+    p.add_argument("--json", type=Path, help="write the JSON report here")
+    p.add_argument("--gradescope", type=Path, help="write Gradescope's results.json here")
+    p.add_argument("--feedback", type=Path, help="write the student's Markdown feedback here")
+    p.add_argument("--full", action="store_true", help="run as a student would (videos, training)")
+    p.add_argument("--fail-under", type=float, metavar="SCORE", help="exit 1 below this score")
+    p.add_argument("--cell-timeout", type=float, default=120.0, help="seconds per cell [120]")
+    p.add_argument("--budget", type=float, default=600.0, help="seconds for everything [600]")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the grader's inputs")
+    return p
+
+
+def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
+    writes = {
+        args.json: lambda: json.dumps(results.to_dict(), indent=2),
+        args.gradescope: lambda: json.dumps(results.to_gradescope_dict(), indent=2),
+        args.feedback: lambda: feedback_markdown(results),
+    }
+    for path, render in writes.items():
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(render() + ("" if path == args.feedback else "\n"), encoding="utf-8")
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if not args.notebook.exists():
+        print(f"grade: no such file: {args.notebook}", file=sys.stderr)
+        return 2
+    config = GradingConfig(
+        full=args.full, cell_timeout=args.cell_timeout, budget=args.budget, seed=args.seed
+    )
+    results = grade_notebook(args.notebook, config)
+    try:
+        write_reports(results, args)
+    except OSError as error:
+        print(f"grade: cannot write the report: {error}", file=sys.stderr)
+        return 2
+    print(score_table(results))
+    if args.fail_under is not None and results.score < args.fail_under:
+        print(f"score {results.score:g} is below --fail-under {args.fail_under:g}", file=sys.stderr)
+        return 1
+    return 0

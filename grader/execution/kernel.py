@@ -1,0 +1,203 @@
+"""Run a submission in a fresh kernel with nbclient, then the grader's probes in the same kernel.
+
+Every code cell runs, whatever the earlier ones did; errors are recorded, never raised. A cell that
+runs past its timeout is interrupted; a kernel that dies ends the run. The submission runs in a
+scratch copy of its folder, so its own files are never touched.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import nbformat
+from nbclient import NotebookClient
+from nbclient.exceptions import CellTimeoutError, DeadKernelError
+
+from grader.execution import artefact_io
+from grader.reports.results import ExecutionError, ExecutionResult
+
+ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
+MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    grading_mode: bool = True  # sets LAB_GRADING=1 in the kernel: no videos, short training
+    cell_timeout: float = 120.0  # seconds for one cell of the submission
+    probe_timeout: float = 60.0  # seconds for the probes of one question
+    budget: float = 600.0  # seconds for everything: the notebook and all probes
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ProbeRequest:
+    """Ask the kernel to run `grader.execution.probes.<question>.probe` on these inputs."""
+
+    question: str
+    inputs: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class ProbeRun:
+    question: str
+    status: ProbeStatus
+    outputs: dict[str, Any]
+    message: str = ""
+
+
+def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
+    for output in cell.get("outputs", []):
+        if output.get("output_type") == "error":
+            message = str(output.get("evalue", ""))
+            return ExecutionError(index, str(output.get("ename", "Error")), message[:300])
+    return None
+
+
+def _scratch_copy(folder: Path, notebook_name: str, into: Path) -> None:
+    # The submission may read files beside it; copy them, skipping very large folders' contents.
+    size = sum(p.stat().st_size for p in folder.rglob("*") if p.is_file() and not p.is_symlink())
+    if size <= MAX_SCRATCH_COPY_BYTES:
+        shutil.copytree(folder, into, symlinks=True, dirs_exist_ok=True)
+    for stale in into.glob("*.ipynb"):
+        if stale.name != notebook_name:
+            stale.unlink(missing_ok=True)
+
+
+def kernel_environment(config: ExecutionConfig) -> dict[str, str]:
+    env = dict(os.environ)
+    env.pop("LAB_GRADING", None)
+    if config.grading_mode:
+        env["LAB_GRADING"] = "1"
+    env.setdefault("SDL_VIDEODRIVER", "dummy")
+    env["MPLBACKEND"] = "module://matplotlib_inline.backend_inline"
+    env["PYDEVD_DISABLE_FILE_VALIDATION"] = "1"
+    env.update(config.extra_env)
+    return env
+
+
+def run_submission(
+    nb: nbformat.NotebookNode,
+    folder: Path,
+    probes: Sequence[ProbeRequest],
+    config: ExecutionConfig,
+    notebook_name: str = "submission.ipynb",
+) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
+    """Execute every cell of `nb`, then each probe; return what happened as plain values."""
+    started = time.monotonic()
+    deadline = started + config.budget
+    errors: list[ExecutionError] = []
+    timed_out = died = False
+    runs: dict[str, ProbeRun] = {}
+    with tempfile.TemporaryDirectory(prefix="lab3-grading-") as tmp:
+        workdir, probedir = Path(tmp) / "work", Path(tmp) / "probes"
+        workdir.mkdir()
+        probedir.mkdir()
+        _scratch_copy(folder, notebook_name, workdir)
+        client = NotebookClient(
+            nb,
+            kernel_name="python3",
+            allow_errors=True,
+            interrupt_on_timeout=False,
+            timeout=int(config.cell_timeout),
+            startup_timeout=60,
+            resources={"metadata": {"path": str(workdir)}},
+        )
+        with client.setup_kernel(env=kernel_environment(config)):
+            for index, cell in enumerate(nb.cells):
+                if cell.cell_type != "code" or died:
+                    continue
+                remaining = deadline - time.monotonic()
+                if remaining <= 1:
+                    timed_out = True
+                    break
+                client.timeout = max(1, int(min(config.cell_timeout, remaining)))
+                try:
+                    client.execute_cell(cell, index)
+                except CellTimeoutError:
+                    timed_out = True
+                    errors.append(ExecutionError(index, "Timeout", f"ran over {client.timeout} s"))
+                    died = not _interrupt(client)
+                    continue
+                except DeadKernelError:
+                    died = True
+                    errors.append(ExecutionError(index, "KernelDied", "the kernel stopped"))
+                    break
+                error = _error_of(cell, index)
+                if error is not None:
+                    errors.append(error)
+            for request in probes:
+                runs[request.question] = _run_probe(
+                    client, request, probedir, deadline, config, died
+                )
+                died = died or runs[request.question].status == "kernel_died"
+    status = (
+        "kernel_died" if died else "timeout" if timed_out else "cell_errors" if errors else "ok"
+    )
+    messages = {
+        "ok": "The notebook ran without errors.",
+        "cell_errors": f"The notebook ran; {len(errors)} cell(s) raised an error.",
+        "timeout": "The notebook ran over its time limit; the cells that ran were graded.",
+        "kernel_died": "The notebook's kernel died (crash, exit or memory); what ran was graded.",
+    }
+    seconds = time.monotonic() - started
+    return ExecutionResult(status, seconds, tuple(errors), messages[status]), runs
+
+
+def _interrupt(client: NotebookClient) -> bool:
+    """Interrupt a cell that ran over; True when the kernel answers again within a few seconds."""
+    try:
+        client.km.interrupt_kernel()
+        client.timeout = 10
+        probe = nbformat.v4.new_code_cell("pass")
+        client.execute_cell(probe, -1, store_history=False)
+        return True
+    except Exception:  # a kernel that cannot be interrupted is treated as dead
+        return False
+
+
+def _run_probe(
+    client: NotebookClient,
+    request: ProbeRequest,
+    probedir: Path,
+    deadline: float,
+    config: ExecutionConfig,
+    died: bool,
+) -> ProbeRun:
+    if died:
+        return ProbeRun(
+            request.question, "kernel_died", {}, "the kernel had died before this check"
+        )
+    remaining = deadline - time.monotonic()
+    if remaining <= 1:
+        return ProbeRun(request.question, "timeout", {}, "no time was left for this check")
+    stem = probedir / request.question.lower()
+    artefact_io.save(stem.with_name(stem.name + "-in"), request.inputs)
+    out = stem.with_name(stem.name + "-out")
+    call = (
+        '__import__("grader.execution.kernel_side", fromlist=["run"])'
+        f".run(globals(), {request.question!r}, {str(stem)!r})"
+    )
+    cell = nbformat.v4.new_code_cell(call)
+    client.timeout = max(1, int(min(config.probe_timeout, remaining)))
+    try:
+        client.execute_cell(cell, -1, store_history=False)
+    except CellTimeoutError:
+        alive = _interrupt(client)
+        status: ProbeStatus = "timeout" if alive else "kernel_died"
+        return ProbeRun(request.question, status, {}, f"stopped after {client.timeout} s")
+    except DeadKernelError:
+        return ProbeRun(request.question, "kernel_died", {}, "the kernel died during this check")
+    try:
+        outputs = artefact_io.load(out)
+    except ValueError as error:
+        kernel_error = _error_of(cell, -1)
+        why = f"{kernel_error.kind}: {kernel_error.message}" if kernel_error else str(error)
+        return ProbeRun(request.question, "error", {}, why)
+    return ProbeRun(request.question, "ok", outputs)

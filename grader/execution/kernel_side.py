@@ -1,0 +1,20 @@
+"""The one entry point the grader calls inside the student's kernel.
+
+It reads the grader's inputs, lets the question's probe call the student's functions, and writes
+the raw results back as plain data. It keeps no state in the kernel and judges nothing.
+"""
+
+from __future__ import annotations
+
+import importlib
+from pathlib import Path
+from typing import Any
+
+from grader.execution import artefact_io
+
+
+def run(namespace: dict[str, Any], question: str, stem: str) -> None:
+    probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe
+    inputs = artefact_io.load(Path(stem + "-in"))
+    outputs = probe(namespace, inputs)
+    artefact_io.save(Path(stem + "-out"), outputs)

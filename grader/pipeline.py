@@ -1,0 +1,85 @@
+"""Grade one notebook: notebook -> execution -> artefacts -> checks -> report.
+
+`grade_notebook` never raises for anything a submission does: failure is a value in the result.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from grader import __version__
+from grader.checks import QUESTIONS, module_of
+from grader.checks.common import Verdict, to_results
+from grader.execution import (
+    ExecutionConfig,
+    InvalidNotebook,
+    ProbeRun,
+    read_submission,
+    run_submission,
+)
+from grader.execution.kernel import ProbeRequest
+from grader.reference import Reference, load_reference
+from grader.reports.results import ExecutionResult, GradingResults, QuestionResult
+from grader.rubric import items_of
+
+DEFAULT_SEED = 20261212
+
+
+@dataclass(frozen=True)
+class GradingConfig:
+    full: bool = False  # run the notebook as a student would (videos, long training)
+    cell_timeout: float = 120.0
+    probe_timeout: float = 60.0
+    budget: float = 600.0
+    seed: int = DEFAULT_SEED
+    extra_env: dict[str, str] = field(default_factory=dict)
+
+    def execution(self) -> ExecutionConfig:
+        return ExecutionConfig(
+            grading_mode=not self.full,
+            cell_timeout=self.cell_timeout,
+            probe_timeout=self.probe_timeout,
+            budget=self.budget,
+            extra_env=self.extra_env,
+        )
+
+
+def _all_failed(question: str, feedback: str) -> QuestionResult:
+    verdicts = [Verdict(item.name, 0.0, feedback, "error") for item in items_of(question)]
+    return QuestionResult(question, to_results(question, verdicts))
+
+
+def _judge(question: str, inputs: dict, run: ProbeRun, reference: Reference) -> QuestionResult:
+    try:
+        return QuestionResult(question, module_of(question).check(inputs, run, reference))
+    except Exception as error:  # a bug in a check must not cost the batch: report it instead
+        return _all_failed(question, f"internal grader error in this check ({error!r}); tell a TA")
+
+
+def grade_notebook(path: Path, config: GradingConfig | None = None) -> GradingResults:
+    config = config or GradingConfig()
+    started = time.monotonic()
+    try:
+        nb = read_submission(path)
+    except InvalidNotebook as error:
+        execution = ExecutionResult("invalid_notebook", time.monotonic() - started, (), str(error))
+        questions = tuple(_all_failed(q, f"not graded: {error}") for q in QUESTIONS)
+        return GradingResults(path.name, questions, execution, __version__)
+    reference = load_reference()
+    rng = np.random.default_rng(config.seed)
+    inputs = {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
+    requests = [ProbeRequest(q, inputs[q]) for q in QUESTIONS]
+    try:
+        execution, runs = run_submission(
+            nb, path.parent, requests, config.execution(), notebook_name=path.name
+        )
+    except Exception as error:  # the kernel could not even start, or the client broke
+        message = f"the notebook could not be run: {type(error).__name__}: {error}"[:300]
+        execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message)
+        runs = {q: ProbeRun(q, "kernel_died", {}, message) for q in QUESTIONS}
+    questions = tuple(_judge(q, inputs[q], runs[q], reference) for q in QUESTIONS)
+    return GradingResults(path.name, questions, execution, __version__)

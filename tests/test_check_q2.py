@@ -1,0 +1,103 @@
+"""Q2 simple_policy: the solution passes, differently written answers pass, each mistake loses
+exactly its own test's points with feedback that names it."""
+
+from __future__ import annotations
+
+import pytest
+from corpus import grade, lost, make_submission
+
+Q2 = "Q2: "
+
+WRONG = {
+    "wrong-sign.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 0 if state[2] > 0 else 1
+        """,
+        {"sensible action when p_random = 0": "check the sign of the angle"},
+    ),
+    "reads-angular-velocity.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 1 if state[3] > 0 else 0
+        """,
+        {"sensible action when p_random = 0": "state[3]"},
+    ),
+    "never-random.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            return 1 if state[2] > 0 else 0
+        """,
+        {
+            "uniformly random when p_random = 1": "with p_random=1",
+            "random with probability p_random": "hidden",
+        },
+    ),
+    "random-means-wrong.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            sensible = 1 if state[2] > 0 else 0
+            if random.random() < p_random:
+                return 1 - sensible
+            return sensible
+        """,
+        {
+            "uniformly random when p_random = 1": "disagreed with the sensible action in 4000",
+            "random with probability p_random": "hidden",
+        },
+    ),
+    "returns-float.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            if random.random() < p_random:
+                return float(random.randint(0, 1))
+            return 1.0 if state[2] > 0 else 0.0
+        """,
+        {"returns an action, 0 or 1": "returned float"},
+    ),
+}
+
+
+@pytest.mark.parametrize("filename", sorted(WRONG))
+def test_each_mistake_loses_its_own_points(tmp_path, filename):
+    source, expected = WRONG[filename]
+    results = grade(make_submission(tmp_path, filename, {"simple_policy": source}))
+    q2_lost = {k[len(Q2) :]: v for k, v in lost(results).items() if k.startswith(Q2)}
+    assert set(q2_lost) == set(expected)
+    for name, words in expected.items():
+        if words != "hidden":
+            assert words in q2_lost[name]
+    # the other questions are graded as usual: nothing else lost
+    assert not {k for k in lost(results) if not k.startswith(Q2)}
+
+
+RIGHT = {
+    "numpy-random.ipynb": """
+        def simple_policy(state, p_random):
+            if np.random.rand() < p_random:
+                return np.random.randint(2)
+            return int(state[2] > 0)
+        """,
+    "action-space-sample.ipynb": """
+        def simple_policy(state, p_random):
+            if np.random.random() < p_random:
+                return env.action_space.sample()
+            x, x_dot, theta, theta_dot = state
+            return 1 if theta > 0 else 0
+        """,
+    "numpy-integer.ipynb": """
+        def simple_policy(state, p_random):
+            sensible = np.int64(state[2] > 0)
+            return np.random.choice([0, 1]) if random.random() < p_random else sensible
+        """,
+}
+
+
+@pytest.mark.parametrize("filename", sorted(RIGHT))
+def test_differently_written_answers_get_full_marks(tmp_path, filename):
+    results = grade(make_submission(tmp_path, filename, {"simple_policy": RIGHT[filename]}))
+    assert results.question("Q2").score == results.question("Q2").max_score, lost(results)
