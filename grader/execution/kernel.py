@@ -56,7 +56,7 @@ def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
     for output in cell.get("outputs", []):
         if output.get("output_type") == "error":
             message = str(output.get("evalue", ""))
-            return ExecutionError(index, str(output.get("ename", "Error")), message[:300])
+            return ExecutionError(index + 1, str(output.get("ename", "Error")), message[:300])
     return None
 
 
@@ -122,12 +122,14 @@ def run_submission(
                     client.execute_cell(cell, index)
                 except CellTimeoutError:
                     timed_out = True
-                    errors.append(ExecutionError(index, "Timeout", f"ran over {client.timeout} s"))
+                    errors.append(
+                        ExecutionError(index + 1, "Timeout", f"ran over {client.timeout} s")
+                    )
                     died = not _interrupt(client)
                     continue
                 except DeadKernelError:
                     died = True
-                    errors.append(ExecutionError(index, "KernelDied", "the kernel stopped"))
+                    errors.append(ExecutionError(index + 1, "KernelDied", "the kernel stopped"))
                     break
                 error = _error_of(cell, index)
                 if error is not None:

@@ -61,7 +61,7 @@ class QuestionResult:
 
 @dataclass(frozen=True)
 class ExecutionError:
-    """An error raised by one cell of the submission (`cell` is the 0-based index among all cells)."""
+    """An error raised by one cell of the submission (`cell` counts all cells from 1, as authoring errors do)."""
 
     cell: int
     kind: str

@@ -1,0 +1,23 @@
+"""Authoring: make the student notebook from the solution notebook (`python -m grader build`)."""
+
+from grader.authoring.build import (
+    DEFAULT_SOLUTION,
+    DEFAULT_STUDENT,
+    MarkerError,
+    build_student_notebook,
+    is_up_to_date,
+    read_notebook,
+    student_notebook_text,
+    write_student_notebook,
+)
+
+__all__ = [
+    "DEFAULT_SOLUTION",
+    "DEFAULT_STUDENT",
+    "MarkerError",
+    "build_student_notebook",
+    "is_up_to_date",
+    "read_notebook",
+    "student_notebook_text",
+    "write_student_notebook",
+]

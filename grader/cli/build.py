@@ -1,0 +1,59 @@
+"""`python -m grader build [--check]`: generate the student notebook from the solution notebook."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from grader.authoring.build import (
+    DEFAULT_SOLUTION,
+    DEFAULT_STUDENT,
+    MarkerError,
+    is_up_to_date,
+    write_student_notebook,
+)
+
+PROG = "python -m grader build"
+
+
+def _shown(path: Path) -> str:
+    # Paths inside the current folder are shown relative to it, as a user would type them.
+    try:
+        return path.resolve().relative_to(Path.cwd().resolve()).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
+    parser.add_argument(
+        "--check",
+        action="store_true",
+        help="write nothing; exit 1 if the student notebook is missing or out of date",
+    )
+    parser.add_argument("--solution", type=Path, default=DEFAULT_SOLUTION, metavar="PATH")
+    parser.add_argument("--student", type=Path, default=DEFAULT_STUDENT, metavar="PATH")
+    args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    student = _shown(args.student)
+
+    # 1. Build (and, without --check, write); bad markers or an unreadable file end here.
+    try:
+        if args.check:
+            fresh = is_up_to_date(args.solution, args.student)
+        else:
+            changed = write_student_notebook(args.solution, args.student)
+    except MarkerError as error:
+        print(f"{PROG}: {_shown(args.solution)}: {error}", file=sys.stderr)
+        return 2
+    except (OSError, ValueError) as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 2
+
+    # 2. Report.
+    if args.check and not fresh:
+        state = "is out of date" if args.student.is_file() else "is missing"
+        print(f"{student} {state}: run `{PROG}` to regenerate it", file=sys.stderr)
+        return 1
+    print(f"wrote {student}" if not args.check and changed else f"{student} is up to date")
+    return 0
