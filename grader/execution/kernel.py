@@ -152,13 +152,20 @@ def run_submission(
     return ExecutionResult(status, seconds, tuple(errors), messages[status]), runs
 
 
+def _execute_extra(client: NotebookClient, source: str) -> nbformat.NotebookNode:
+    """Run grader code in the kernel as a cell appended to the (in-memory) notebook."""
+    cell = nbformat.v4.new_code_cell(source)
+    client.nb.cells.append(cell)  # nbclient writes each executed cell back by its index
+    client.execute_cell(cell, len(client.nb.cells) - 1, store_history=False)
+    return cell
+
+
 def _interrupt(client: NotebookClient) -> bool:
     """Interrupt a cell that ran over; True when the kernel answers again within a few seconds."""
     try:
         client.km.interrupt_kernel()
         client.timeout = 10
-        probe = nbformat.v4.new_code_cell("pass")
-        client.execute_cell(probe, -1, store_history=False)
+        _execute_extra(client, "pass")
         return True
     except Exception:  # a kernel that cannot be interrupted is treated as dead
         return False
@@ -186,10 +193,9 @@ def _run_probe(
         '__import__("grader.execution.kernel_side", fromlist=["run"])'
         f".run(globals(), {request.question!r}, {str(stem)!r})"
     )
-    cell = nbformat.v4.new_code_cell(call)
     client.timeout = max(1, int(min(config.probe_timeout, remaining)))
     try:
-        client.execute_cell(cell, -1, store_history=False)
+        cell = _execute_extra(client, call)
     except CellTimeoutError:
         alive = _interrupt(client)
         status: ProbeStatus = "timeout" if alive else "kernel_died"

@@ -1,0 +1,60 @@
+"""The solution notebook runs headlessly in both modes, and in full mode its videos show the model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+from notebook_runner import errors_of, execute
+
+from grader.reference.solution import DEFAULT_SOLUTION
+
+VIDEOS = ("random_episode", "true_dynamics", "predictions", "untrained", "past_termination")
+FRAME_SHAPE = (400, 600, 3)  # CartPole renders 600x400 RGB frames
+
+
+def frames_of(folder: Path) -> np.ndarray:
+    (video,) = folder.glob("*.mp4")  # exactly one video per folder: the notebook clears old ones
+    assert video.stat().st_size > 0
+    return iio.imread(video)
+
+
+def test_grading_mode_runs_and_writes_no_video(tmp_path):
+    nb, quality = execute(DEFAULT_SOLUTION, tmp_path, grading=True, expression="MODEL_QUALITY")
+    assert errors_of(nb) == []
+    assert not (tmp_path / "videos").exists() or not list((tmp_path / "videos").rglob("*.mp4"))
+    # even the short training beats "predict no change"
+    assert quality["held_out_mse"] < quality["baseline_mse"]
+
+
+@pytest.mark.slow
+def test_full_mode_writes_videos_that_show_the_model(tmp_path):
+    nb, quality = execute(DEFAULT_SOLUTION, tmp_path, grading=False, expression="MODEL_QUALITY")
+    assert errors_of(nb) == []
+    frames = {name: frames_of(tmp_path / "videos" / name) for name in VIDEOS}
+    for name, video in frames.items():
+        assert video.ndim == 4 and video.shape[1:] == FRAME_SHAPE, name
+        assert len(video) > 5, name
+    # The prediction video replays the true episode's actions through the model: same start,
+    # same length, but its frames are rendered from the predicted states, not the true ones.
+    true, predicted = frames["true_dynamics"], frames["predictions"]
+    assert np.array_equal(true[0], predicted[0])
+    n = min(len(true), len(predicted))
+    assert any(not np.array_equal(true[i], predicted[i]) for i in range(1, n))
+    # An untrained model's prediction is visibly different from the truth.
+    untrained = frames["untrained"]
+    m = min(len(true), len(untrained))
+    assert np.abs(true[m - 1].astype(int) - untrained[m - 1].astype(int)).mean() > 1.0
+    # The trained model is far better than "predict no change" (figures: benchmarks/).
+    assert quality["held_out_mse"] < quality["baseline_mse"] / 1000
+    assert quality["tracked"] >= 0.8
+    # Each video is embedded inline, so it plays in Colab too.
+    html = "".join(
+        o.get("data", {}).get("text/html", "")
+        for cell in nb.cells
+        for o in cell.get("outputs", [])
+        if o.get("output_type") == "display_data"
+    )
+    assert html.count("data:video/mp4;base64,") == len(VIDEOS)
