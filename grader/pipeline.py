@@ -32,18 +32,22 @@ DEFAULT_SEED = 20261212
 @dataclass(frozen=True)
 class GradingConfig:
     full: bool = False  # run the notebook as a student would (videos, long training)
-    cell_timeout: float = 120.0
-    probe_timeout: float = 60.0
-    budget: float = 600.0
+    cell_timeout: float | None = None  # seconds per cell; None: 60 (grading mode) or 300 (full)
+    probe_timeout: float = 60.0  # seconds for the probes of one question
+    budget: float | None = None  # seconds for everything; None: 300 (grading mode) or 1200 (full)
+    memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel
+    run_as: str | None = None  # run the student's kernel as this user (grader as root)
     seed: int = DEFAULT_SEED
     extra_env: dict[str, str] = field(default_factory=dict)
 
     def execution(self) -> ExecutionConfig:
         return ExecutionConfig(
             grading_mode=not self.full,
-            cell_timeout=self.cell_timeout,
+            cell_timeout=self.cell_timeout or (300.0 if self.full else 60.0),
             probe_timeout=self.probe_timeout,
-            budget=self.budget,
+            budget=self.budget or (1200.0 if self.full else 300.0),
+            memory_limit=self.memory_limit,
+            run_as=self.run_as,
             extra_env=self.extra_env,
         )
 

@@ -20,8 +20,14 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--feedback", type=Path, help="write the student's Markdown feedback here")
     p.add_argument("--full", action="store_true", help="run as a student would (videos, training)")
     p.add_argument("--fail-under", type=float, metavar="SCORE", help="exit 1 below this score")
-    p.add_argument("--cell-timeout", type=float, default=120.0, help="seconds per cell [120]")
-    p.add_argument("--budget", type=float, default=600.0, help="seconds for everything [600]")
+    p.add_argument("--cell-timeout", type=float, help="seconds per cell [60; 300 with --full]")
+    p.add_argument(
+        "--budget", type=float, help="seconds for the whole grading [300; 1200 with --full]"
+    )
+    p.add_argument(
+        "--memory-limit", type=float, default=4.0, metavar="GIB", help="kernel memory [4 GiB]"
+    )
+    p.add_argument("--run-as", metavar="USER", help="run the student's kernel as USER (root only)")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the grader's inputs")
     return p
 
@@ -44,7 +50,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"grade: no such file: {args.notebook}", file=sys.stderr)
         return 2
     config = GradingConfig(
-        full=args.full, cell_timeout=args.cell_timeout, budget=args.budget, seed=args.seed
+        full=args.full,
+        cell_timeout=args.cell_timeout,
+        budget=args.budget,
+        memory_limit=int(args.memory_limit * 2**30) if args.memory_limit > 0 else None,
+        run_as=args.run_as,
+        seed=args.seed,
     )
     results = grade_notebook(args.notebook, config)
     try:

@@ -17,10 +17,21 @@ from pathlib import Path
 from typing import Any, Literal
 
 import nbformat
+from jupyter_core.utils import run_sync
 from nbclient import NotebookClient
 from nbclient.exceptions import CellTimeoutError, DeadKernelError
+from traitlets.config import Config
 
 from grader.execution import artefact_io
+from grader.execution.sandbox import (
+    MARKER_VARIABLE,
+    SandboxedKernelManager,
+    hand_over,
+    kill_leftovers,
+    memory_limiter,
+    new_marker,
+    user_ids,
+)
 from grader.reports.results import ExecutionError, ExecutionResult
 
 ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
@@ -30,9 +41,11 @@ MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied wit
 @dataclass(frozen=True)
 class ExecutionConfig:
     grading_mode: bool = True  # sets LAB_GRADING=1 in the kernel: no videos, short training
-    cell_timeout: float = 120.0  # seconds for one cell of the submission
+    cell_timeout: float = 60.0  # seconds for one cell of the submission
     probe_timeout: float = 60.0  # seconds for the probes of one question
-    budget: float = 600.0  # seconds for everything: the notebook and all probes
+    budget: float = 300.0  # seconds for everything: the notebook and all probes
+    memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel (None: no limit)
+    run_as: str | None = None  # run the kernel as this user (the grader must be root)
     extra_env: dict[str, str] = field(default_factory=dict)
 
 
@@ -82,6 +95,41 @@ def kernel_environment(config: ExecutionConfig) -> dict[str, str]:
     return env
 
 
+def _client(nb: nbformat.NotebookNode, tmp: Path, workdir: Path, config: ExecutionConfig):
+    """An nbclient client for a sandboxed kernel, and the Popen arguments that launch it."""
+    env = kernel_environment(config)
+    env[MARKER_VARIABLE] = new_marker()
+    env["TMPDIR"] = str(tmp / "tmp")  # the student's temporary files go with the scratch folder
+    (tmp / "tmp").mkdir()
+    launch: dict[str, Any] = {"env": env}
+    limiter = memory_limiter(config.memory_limit)
+    if limiter is not None:
+        launch["preexec_fn"] = limiter
+    manager = Config()
+    manager.SandboxedKernelManager.connection_file = str(tmp / "kernel.json")
+    if config.run_as:
+        uid, gid = user_ids(config.run_as)
+        env["HOME"] = str(tmp / "home")  # the user's caches go there, never into the grader's
+        (tmp / "home").mkdir()
+        hand_over(tmp, uid, gid)
+        launch.update(user=uid, group=gid, extra_groups=[])
+        manager.SandboxedKernelManager.kernel_uid = uid
+        manager.SandboxedKernelManager.kernel_gid = gid
+    client = NotebookClient(
+        nb,
+        kernel_name="python3",
+        kernel_manager_class=SandboxedKernelManager,
+        config=manager,
+        allow_errors=True,
+        interrupt_on_timeout=False,
+        timeout=int(config.cell_timeout),
+        startup_timeout=60,
+        shutdown_kernel="immediate",
+        resources={"metadata": {"path": str(workdir)}},
+    )
+    return client, launch
+
+
 def run_submission(
     nb: nbformat.NotebookNode,
     folder: Path,
@@ -95,61 +143,69 @@ def run_submission(
     errors: list[ExecutionError] = []
     timed_out = died = False
     runs: dict[str, ProbeRun] = {}
-    with tempfile.TemporaryDirectory(prefix="lab3-grading-") as tmp:
-        workdir, probedir = Path(tmp) / "work", Path(tmp) / "probes"
+    with tempfile.TemporaryDirectory(prefix="lab3-grading-") as name:
+        tmp = Path(name)
+        workdir, probedir = tmp / "work", tmp / "probes"
         workdir.mkdir()
         probedir.mkdir()
         _scratch_copy(folder, notebook_name, workdir)
-        client = NotebookClient(
-            nb,
-            kernel_name="python3",
-            allow_errors=True,
-            interrupt_on_timeout=False,
-            timeout=int(config.cell_timeout),
-            startup_timeout=60,
-            resources={"metadata": {"path": str(workdir)}},
-        )
-        with client.setup_kernel(env=kernel_environment(config)):
-            for index, cell in enumerate(nb.cells):
-                if cell.cell_type != "code" or died:
-                    continue
-                remaining = deadline - time.monotonic()
-                if remaining <= 1:
-                    timed_out = True
-                    break
-                client.timeout = max(1, int(min(config.cell_timeout, remaining)))
-                try:
-                    client.execute_cell(cell, index)
-                except CellTimeoutError:
-                    timed_out = True
-                    errors.append(
-                        ExecutionError(index + 1, "Timeout", f"ran over {client.timeout} s")
-                    )
-                    died = not _interrupt(client)
-                    continue
-                except DeadKernelError:
-                    died = True
-                    errors.append(ExecutionError(index + 1, "KernelDied", "the kernel stopped"))
-                    break
-                error = _error_of(cell, index)
-                if error is not None:
-                    errors.append(error)
-            for request in probes:
-                runs[request.question] = _run_probe(
-                    client, request, probedir, deadline, config, died
-                )
-                died = died or runs[request.question].status == "kernel_died"
+        client, launch = _client(nb, tmp, workdir, config)
+        try:
+            with client.setup_kernel(**launch):
+                for index, cell in enumerate(list(nb.cells)):
+                    if cell.cell_type != "code":
+                        continue
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 1:
+                        timed_out = True
+                        break
+                    client.timeout = max(1, int(min(config.cell_timeout, remaining)))
+                    try:
+                        client.execute_cell(cell, index)
+                    except CellTimeoutError:
+                        timed_out = True
+                        message = f"ran over {client.timeout} s"
+                        errors.append(ExecutionError(index + 1, "Timeout", message))
+                        died = not _interrupt(client)
+                        if died:
+                            break
+                        continue
+                    except DeadKernelError:
+                        died = True
+                        errors.append(ExecutionError(index + 1, "KernelDied", "the kernel stopped"))
+                        break
+                    error = _error_of(cell, index)
+                    if error is not None:
+                        errors.append(error)
+                    cell.outputs = []  # judged already; a flood of output is not kept
+                for request in probes:
+                    run = _run_probe(client, request, probedir, deadline, config, died)
+                    runs[request.question] = run
+                    died = died or run.status == "kernel_died"
+        finally:
+            kill_leftovers(launch["env"][MARKER_VARIABLE])
     status = (
         "kernel_died" if died else "timeout" if timed_out else "cell_errors" if errors else "ok"
     )
-    messages = {
+    seconds = time.monotonic() - started
+    return ExecutionResult(status, seconds, tuple(errors), _message(status, errors, config)), runs
+
+
+def _message(status: str, errors: list[ExecutionError], config: ExecutionConfig) -> str:
+    """One line for a human: what happened to the notebook."""
+    limit = f"{config.memory_limit / 2**30:g} GiB" if config.memory_limit else "no limit"
+    if any(e.kind == "MemoryError" for e in errors):
+        first = next(e for e in errors if e.kind == "MemoryError")
+        return f"Cell {first.cell} exceeded the memory limit ({limit}); what ran was graded."
+    return {
         "ok": "The notebook ran without errors.",
         "cell_errors": f"The notebook ran; {len(errors)} cell(s) raised an error.",
-        "timeout": "The notebook ran over its time limit; the cells that ran were graded.",
-        "kernel_died": "The notebook's kernel died (crash, exit or memory); what ran was graded.",
-    }
-    seconds = time.monotonic() - started
-    return ExecutionResult(status, seconds, tuple(errors), messages[status]), runs
+        "timeout": "The notebook ran over its time limit; what ran was graded.",
+        "kernel_died": (
+            f"The notebook's kernel died (a crash, an exit, or the memory limit of {limit}); "
+            "what ran was graded."
+        ),
+    }[status]
 
 
 def _execute_extra(client: NotebookClient, source: str) -> nbformat.NotebookNode:
@@ -163,8 +219,8 @@ def _execute_extra(client: NotebookClient, source: str) -> nbformat.NotebookNode
 def _interrupt(client: NotebookClient) -> bool:
     """Interrupt a cell that ran over; True when the kernel answers again within a few seconds."""
     try:
-        client.km.interrupt_kernel()
-        client.timeout = 10
+        run_sync(client.km.interrupt_kernel)()
+        client.timeout = 5
         _execute_extra(client, "pass")
         return True
     except Exception:  # a kernel that cannot be interrupted is treated as dead
