@@ -46,7 +46,7 @@ WRONG = {
             return sensible
         """,
         {
-            "uniformly random when p_random = 1": "disagreed with the sensible action in 4000",
+            "uniformly random when p_random = 1": "differed from its own p_random=0 choice in 4000",
             "random with probability p_random": "hidden",
         },
     ),

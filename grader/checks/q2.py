@@ -28,11 +28,15 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+    sensible_states = random_states(rng, NUM_SENSIBLE_STATES)
+    repeats = NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES
     return {
         "seed": int(rng.integers(2**31)),
-        "p0_states": random_states(rng, NUM_SENSIBLE_STATES),
-        "p1_states": random_states(rng, NUM_RANDOM_CALLS),
-        "p_half_states": random_states(rng, NUM_RANDOM_CALLS),
+        "p0_states": sensible_states,
+        # The random checks revisit the same states, so each call can be compared with what the
+        # policy itself does there at p_random = 0: a wrong rule then costs only the rule's test.
+        "p1_states": np.tile(sensible_states, (repeats, 1)),
+        "p_half_states": np.tile(sensible_states, (repeats, 1)),
     }
 
 
@@ -70,7 +74,7 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     actions = {key: outputs[f"{key}_actions"] for key in ("p0", "p1", "p_half")}
     verdicts = []
     name = "returns an action, 0 or 1"
-    if any((a < 0).any() for a in actions.values()):
+    if outputs["bad_return"]:
         verdicts.append(
             Verdict.failed(name, f"simple_policy returned {outputs['bad_return']}: return 0 or 1")
         )
@@ -84,10 +88,12 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     else:
         verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions["p0"])))
 
+    # The policy's own choice at p_random = 0 for every state of the random checks.
+    own = np.tile(actions["p0"], NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
     n = NUM_RANDOM_CALLS
     low, high = binomial_bounds(n, 0.5)
     ones = int(np.sum(actions["p1"] == 1))
-    off = int(np.sum(actions["p1"] != sensible(inputs["p1_states"])))
+    off = int(np.sum(actions["p1"] != own))
     name = "uniformly random when p_random = 1"
     if low <= ones <= high and low <= off <= high:
         verdicts.append(Verdict.passed(name))
@@ -95,13 +101,14 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
         verdicts.append(
             Verdict.failed(
                 name,
-                f"with p_random=1 your policy returned 1 in {ones} of {n} calls and disagreed with "
-                f"the sensible action in {off}; a uniform random action gives about {n // 2} of each",
+                f"with p_random=1 your policy returned 1 in {ones} of {n} calls and differed from "
+                f"its own p_random=0 choice in {off}; a uniform random action gives about "
+                f"{n // 2} of each",
             )
         )
 
     low, high = binomial_bounds(n, 0.25)
-    off = int(np.sum(actions["p_half"] != sensible(inputs["p_half_states"])))
+    off = int(np.sum(actions["p_half"] != own))
     name = "random with probability p_random"
     if low <= off <= high:
         verdicts.append(Verdict.passed(name))
@@ -109,8 +116,9 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
         verdicts.append(
             Verdict.failed(
                 name,
-                f"with p_random=0.5 your policy chose the non-sensible action in {off} of {n} calls; "
-                f"expected about {n // 4} (a random action half the time, which is wrong half of that)",
+                f"with p_random=0.5 your policy differed from its own p_random=0 choice in {off} "
+                f"of {n} calls; expected about {n // 4} (a random action half the time, which "
+                "differs half of that time)",
             )
         )
     return verdicts

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import subprocess
 import tempfile
 import time
 from collections.abc import Sequence
@@ -101,7 +102,13 @@ def _client(nb: nbformat.NotebookNode, tmp: Path, workdir: Path, config: Executi
     env[MARKER_VARIABLE] = new_marker()
     env["TMPDIR"] = str(tmp / "tmp")  # the student's temporary files go with the scratch folder
     (tmp / "tmp").mkdir()
-    launch: dict[str, Any] = {"env": env}
+    # The kernel process's own stdout/stderr carry only ipykernel's start-up chatter (the student's
+    # output travels over the kernel protocol), so they stay out of the TA's terminal.
+    launch: dict[str, Any] = {
+        "env": env,
+        "stdout": subprocess.DEVNULL,
+        "stderr": subprocess.DEVNULL,
+    }
     limiter = memory_limiter(config.memory_limit)
     if limiter is not None:
         launch["preexec_fn"] = limiter

@@ -12,15 +12,15 @@ from grader.execution.probes.calls import call
 INVALID = -1  # recorded when the policy returns something that is not 0 or 1
 
 
-def _as_action(value: Any) -> int:
-    # Only genuine integers count (a Python int, a numpy integer, a 0-dim integer array or tensor).
+def _read(value: Any) -> tuple[int, bool]:
+    """The action a return value stands for (INVALID if none), and whether it is an integer type."""
     try:
-        action = int(value.item()) if hasattr(value, "item") else value
-    except Exception:  # noqa: BLE001 - anything that cannot be read is not an action
-        return INVALID
-    if isinstance(action, bool) or not isinstance(action, int | np.integer):
-        return INVALID
-    return int(action) if int(action) in (0, 1) else INVALID
+        number = value.item() if hasattr(value, "item") else value
+        action = int(number) if float(number) in (0.0, 1.0) else INVALID
+    except Exception:  # noqa: BLE001 - anything that cannot be read as a number is no action
+        return INVALID, False
+    integer = isinstance(number, int | np.integer) and not isinstance(number, bool)
+    return action, integer
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
@@ -35,8 +35,8 @@ def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
             if not result.ok:
                 outputs["errors"]["simple_policy"] = result.error
                 return outputs
-            actions[i] = _as_action(result.value)
-            if actions[i] == INVALID and not outputs["bad_return"]:
+            actions[i], integer = _read(result.value)
+            if not (integer and actions[i] != INVALID) and not outputs["bad_return"]:
                 outputs["bad_return"] = f"{type(result.value).__name__} {str(result.value)[:60]}"
         outputs[f"{key}_actions"] = actions
     return outputs

@@ -1,0 +1,404 @@
+"""Q5 train_step and train_model.
+
+train_step is run twice from the grader's weights with plain SGD (no momentum), so that stale
+gradients change the second step; the reference train_step, run here from the same weights, says
+what each call should give. train_model trains the grader's model on CartPole transitions with the
+reference train_step swapped in; its batches are recorded row by row in the kernel.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.envs.classic_control.cartpole import CartPoleEnv
+
+from grader.checks.common import Verdict, judge
+from grader.execution.kernel import ProbeRun
+from grader.execution.probes import models
+from grader.execution.probes.q5 import UNKNOWN_ROW
+from grader.reference import Reference
+from grader.reports.results import TestResult
+
+QUESTION = "Q5"
+STATE_RANGE = np.array([2.4, 2.0, 0.21, 2.0])  # |x|, |x_dot|, |theta|, |theta_dot| of the states
+NUM_TRAIN, NUM_TEST = 1000, 500
+STEP_BATCH = 32
+STEP_LR = 0.1  # plain SGD: a missing zero_grad visibly changes the second step
+MODEL_LR = 1e-2  # Adam
+NUM_EPOCHS, BATCH_SIZE = 3, 64  # 1000 rows: 15 batches of 64 and a last one of 40
+GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "predict no change"
+PARAM_TOL = {"rtol": 1e-4, "atol": 1e-6}
+LOSS_TOL = {"rtol": 1e-4, "atol": 1e-8}
+
+FIRST_STEP = "train_step: first step matches the reference"
+SECOND_STEP = "train_step: second step matches (gradients reset)"
+RETURNS_LOSS = "train_step: returns the batch loss"
+EPOCH_LOSSES = "train_model: returns one mean loss per epoch"
+VISITS_ROWS = "train_model: each epoch visits every row once, shuffled"
+PREDICTS_WELL = "train_model: the trained model predicts well"
+
+Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact prefix
+
+
+def cartpole_transitions(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """n transitions through CartPole's own physics from random states and actions, as the model's
+    float32 inputs concat(state, action) (n, 5) and targets next_state (n, 4); no two targets alike."""
+    env = CartPoleEnv()
+    env.reset(seed=int(rng.integers(2**31)))
+    states = rng.uniform(-STATE_RANGE, STATE_RANGE, size=(n, 4))
+    actions = rng.integers(0, 2, size=n)
+    next_states = np.empty((n, 4), np.float32)
+    for i in range(n):
+        env.state = states[i].copy()
+        env.steps_beyond_terminated = None  # states past the limits are fine here
+        next_states[i] = env.step(int(actions[i]))[0]
+    inputs = np.concatenate([states, actions[:, None]], axis=1).astype(np.float32)
+    # Rows are told apart by their target values, so keep each target once (in the drawn order).
+    _, first = np.unique(next_states, axis=0, return_index=True)
+    keep = np.sort(first)
+    return inputs[keep], next_states[keep]
+
+
+def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+    x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST + 2 * STEP_BATCH)
+    test, steps = slice(NUM_TRAIN, NUM_TRAIN + NUM_TEST), NUM_TRAIN + NUM_TEST
+    return {
+        "seed": int(rng.integers(2**31)),
+        **models.initial_weights(int(rng.integers(2**31)), "step_init"),
+        "step_lr": STEP_LR,
+        "step_x1": x[steps : steps + STEP_BATCH],
+        "step_y1": y[steps : steps + STEP_BATCH],
+        "step_x2": x[steps + STEP_BATCH :],
+        "step_y2": y[steps + STEP_BATCH :],
+        **models.initial_weights(int(rng.integers(2**31)), "model_init"),
+        "model_lr": MODEL_LR,
+        "train_x": x[:NUM_TRAIN],
+        "train_y": y[:NUM_TRAIN],
+        "test_x": x[test],
+        "test_y": y[test],
+        "num_epochs": NUM_EPOCHS,
+        "batch_size": BATCH_SIZE,
+        "train_step_source": reference.source_of("train_step"),
+    }
+
+
+# ---- train_step ------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Step:
+    """One call of the reference train_step: the weights after it, its gradients, the loss before."""
+
+    weights: Weights
+    grads: Weights
+    loss: float
+
+
+def unprefixed(arrays: dict[str, Any], prefix: str) -> Weights:
+    return {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
+
+
+def reference_step(
+    train_step: Callable, weights: Weights, x: np.ndarray, y: np.ndarray, lr: float
+) -> Step:
+    """What one call of the reference train_step does from `weights` with the grader's SGD."""
+    model = models.model_from({f"w/{k}": v for k, v in weights.items()}, "w")
+    optimiser = torch.optim.SGD(model.parameters(), lr=lr)
+    loss = train_step(model, optimiser, torch.nn.functional.mse_loss, *map(torch.as_tensor, (x, y)))
+    after = unprefixed(models.weights_of(model, "w"), "w")
+    grads = unprefixed(models.gradients_of(model, "w"), "w")
+    return Step(after, {k: grads[k] for k in after if k in grads}, float(loss))
+
+
+def batch_loss(weights: Weights, x: np.ndarray, y: np.ndarray) -> float:
+    return models.mse(models.model_from({f"w/{k}": v for k, v in weights.items()}, "w"), x, y)
+
+
+def close(a: Weights, b: Weights) -> bool:
+    return all(np.allclose(a[k], b[k], **PARAM_TOL) for k in b)
+
+
+def largest_difference(a: Weights, b: Weights) -> float:
+    return max(float(np.max(np.abs(a[k] - b[k]))) for k in b)
+
+
+def cleared(grads: Weights) -> bool:
+    return all(not np.any(g) for g in grads.values())
+
+
+def plus(a: Weights, b: Weights) -> Weights:
+    return {k: a[k] + b[k] for k in b}
+
+
+def first_step_verdict(start: Weights, after: Weights, grads: Weights, expected: Step) -> Verdict:
+    if close(after, expected.weights):
+        return Verdict.passed(FIRST_STEP)
+    if close(after, start):
+        if cleared(grads):
+            return Verdict.failed(
+                FIRST_STEP,
+                "train_step did not change the model's parameters and left no gradients: "
+                "optimiser.zero_grad() seems to run between loss.backward() and optimiser.step(), "
+                "which erases the gradients before the step can use them; call it first",
+            )
+        return Verdict.failed(
+            FIRST_STEP,
+            "train_step did not change the model's parameters: call optimiser.step() after "
+            "loss.backward()",
+        )
+    return Verdict.failed(
+        FIRST_STEP,
+        "after one call of train_step the parameters differ from one optimiser step on the batch "
+        f"(largest difference {largest_difference(after, expected.weights):.1e}); follow the five "
+        "steps: zero_grad, predict, loss, backward, step",
+    )
+
+
+def second_step_verdict(
+    start: Weights, after: Weights, old_grads: Weights, grads: Weights, expected: Step
+) -> Verdict:
+    """From the student's own first-step weights: did the second call use only its own batch?"""
+    fresh = cleared(grads) or close(grads, expected.grads)
+    moved = not close(after, start)
+    if fresh and (not moved or close(after, expected.weights)):
+        return Verdict.passed(SECOND_STEP)
+    if close(grads, plus(old_grads, expected.grads)):
+        return Verdict.failed(
+            SECOND_STEP,
+            "in the second call of train_step the first batch's gradients were still there "
+            "(PyTorch adds new gradients to the old ones): call optimiser.zero_grad() at the start "
+            "of train_step",
+        )
+    return Verdict.failed(
+        SECOND_STEP,
+        "the second call of train_step does not match one optimiser step on its batch from the "
+        f"parameters the first call left (largest difference "
+        f"{largest_difference(after, expected.weights):.1e})",
+    )
+
+
+def returned_loss_feedback(returned: dict[str, Any], before: float, after: float) -> str:
+    """'' when train_step returned the batch loss before the step as a float, else why not."""
+    value = returned["value"]
+    if returned["is_tensor"]:
+        shown = "" if value is None else f" ({value:.6g})"
+        return (
+            f"train_step returned a tensor{shown}: return loss.item(), a plain Python float "
+            "(a tensor keeps the whole computation graph alive)"
+        )
+    if value is None:
+        return (
+            f"train_step returned {returned['type']} {returned.get('repr', '')}: return the "
+            "batch loss as a float (loss.item())"
+        )
+    if np.isclose(value, before, **LOSS_TOL):
+        return ""
+    if np.isclose(value, after, **LOSS_TOL):
+        return (
+            f"train_step returned {value:.6g}, the loss after the step; return the loss of the "
+            f"batch before the step ({before:.6g}), the one you back-propagated"
+        )
+    return f"train_step returned {value:.6g}; the batch loss before the step was {before:.6g}"
+
+
+def check_train_step(
+    inputs: dict[str, Any], outputs: dict[str, Any], reference: Reference
+) -> list[Verdict]:
+    train_step = reference.namespace("train_step")["train_step"]
+    start = unprefixed(inputs, "step_init")
+    after1, after2 = unprefixed(outputs, "step1"), unprefixed(outputs, "step2")
+    grads1, grads2 = unprefixed(outputs, "grad1"), unprefixed(outputs, "grad2")
+    batch1 = inputs["step_x1"], inputs["step_y1"]
+    batch2 = inputs["step_x2"], inputs["step_y2"]
+    # The first call from the grader's weights; the second from wherever the first call left them.
+    lr = float(inputs["step_lr"])
+    expected1 = reference_step(train_step, start, *batch1, lr)
+    expected2 = reference_step(train_step, after1, *batch2, lr)
+    verdicts = [
+        first_step_verdict(start, after1, grads1, expected1),
+        second_step_verdict(after1, after2, grads1, grads2, expected2),
+    ]
+    problems = [
+        returned_loss_feedback(outputs["returned1"], expected1.loss, batch_loss(after1, *batch1)),
+        returned_loss_feedback(outputs["returned2"], expected2.loss, batch_loss(after2, *batch2)),
+    ]
+    problem = next((p for p in problems if p), "")
+    verdicts.append(
+        Verdict.failed(RETURNS_LOSS, problem) if problem else Verdict.passed(RETURNS_LOSS)
+    )
+    return verdicts
+
+
+# ---- train_model -----------------------------------------------------------------------------
+
+
+def epoch_spans(sizes: np.ndarray, num_rows: int, num_epochs: int) -> list[slice] | None:
+    """The batches of each epoch (slices of the batch list): cut where a multiple of num_rows rows
+    has been seen, else into num_epochs equal numbers of batches; None when neither fits."""
+    seen = np.concatenate([[0], np.cumsum(sizes)])
+    cuts = [int(np.searchsorted(seen, e * num_rows)) for e in range(num_epochs + 1)]
+    if seen[-1] == num_epochs * num_rows and all(
+        seen[c] == e * num_rows for e, c in enumerate(cuts)
+    ):
+        return [slice(cuts[e], cuts[e + 1]) for e in range(num_epochs)]
+    if len(sizes) and len(sizes) % num_epochs == 0:
+        per_epoch = len(sizes) // num_epochs
+        return [slice(e * per_epoch, (e + 1) * per_epoch) for e in range(num_epochs)]
+    return None
+
+
+def count(n: int, one: str, many: str) -> str:
+    return f"{n} {one if n == 1 else many}"
+
+
+def epoch_loss_problem(returned: float, losses: np.ndarray, sizes: np.ndarray) -> str:
+    """'' when `returned` is the mean (plain or row-weighted) of the epoch's batch losses."""
+    means = (losses.mean(), float(np.sum(losses * sizes) / np.sum(sizes)))
+    if any(np.isclose(returned, m, **LOSS_TOL) for m in means):
+        return ""
+    text = (
+        f"you returned {returned:.6g}; the mean of its {len(losses)} batch losses is {means[0]:.6g}"
+    )
+    if np.isclose(returned, losses[-1], **LOSS_TOL):
+        return text + " (yours is the loss of its last batch)"
+    if np.isclose(returned, losses.sum(), **LOSS_TOL):
+        return text + " (yours is their sum: divide by the number of batches)"
+    return text
+
+
+def epoch_losses_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+    num_epochs, sizes = int(inputs["num_epochs"]), outputs["batch_sizes"]
+    if not outputs["losses_readable"]:
+        return Verdict.failed(
+            EPOCH_LOSSES,
+            f"train_model returned {outputs['returned_type']}: return a list with the mean loss of "
+            "each epoch",
+        )
+    losses = outputs["losses"]
+    if len(losses) != num_epochs:
+        text = (
+            f"your losses list has {count(len(losses), 'entry', 'entries')} for {num_epochs} epochs"
+        )
+        if len(losses) == len(sizes):
+            text += " (one per batch)"
+        return Verdict.failed(EPOCH_LOSSES, text + ": return one mean loss per epoch")
+    spans = epoch_spans(sizes, len(inputs["train_y"]), num_epochs)
+    if spans is None:
+        return Verdict.passed(EPOCH_LOSSES)  # the batches are judged by the next test
+    for epoch, span in enumerate(spans, start=1):
+        problem = epoch_loss_problem(losses[epoch - 1], outputs["batch_losses"][span], sizes[span])
+        if problem:
+            return Verdict.failed(EPOCH_LOSSES, f"epoch {epoch}: {problem}")
+    return Verdict.passed(EPOCH_LOSSES)
+
+
+def coverage_problem(epoch: int, batches: list[np.ndarray], num_rows: int, batch_size: int) -> str:
+    """'' when the epoch's batches hold every row once, all of batch_size rows but a smaller last."""
+    rows = np.concatenate(batches)
+    unique = len(np.unique(rows))
+    if len(rows) != num_rows or unique != num_rows:
+        text = f"epoch {epoch} visited {unique} of {num_rows} rows"
+        if len(rows) > unique:
+            text += f" ({len(rows)} in all: some twice)"
+        remainder = num_rows % batch_size
+        if unique == len(rows) == num_rows - remainder and all(
+            len(b) == batch_size for b in batches
+        ):
+            text += f": the last, smaller batch of {remainder} rows is missing; keep it"
+        return text
+    sizes = [len(b) for b in batches]
+    if any(s != batch_size for s in sizes[:-1]) or sizes[-1] > batch_size:
+        shown = ", ".join(map(str, sizes[:4])) + (", ..." if len(sizes) > 4 else "")
+        return (
+            f"epoch {epoch}'s batches had {shown} rows: with batch_size={batch_size} all but the "
+            f"last should have {batch_size} rows"
+        )
+    return ""
+
+
+def shuffling_problem(orders: list[np.ndarray]) -> str:
+    """'' when each epoch's row order is shuffled and differs from the other epochs'."""
+    if all(np.all(np.diff(order) > 0) for order in orders):
+        return (
+            "batches were not shuffled: every epoch visited the rows in their original order; "
+            "shuffle them (torch.randperm) at the start of each epoch"
+        )
+    if len(orders) > 1 and all(np.array_equal(orders[0], o) for o in orders[1:]):
+        return (
+            "every epoch visited the rows in the same order: draw a fresh permutation in each "
+            "epoch, not once before the loop"
+        )
+    return ""
+
+
+def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+    sizes, rows = outputs["batch_sizes"], outputs["batch_rows"]
+    num_rows, num_epochs = len(inputs["train_y"]), int(inputs["num_epochs"])
+    batch_size = int(inputs["batch_size"])
+    if len(sizes) == 0:
+        return Verdict.failed(
+            VISITS_ROWS,
+            "train_model trained on no batch: call train_step(model, optimiser, loss_fn, "
+            "batch_inputs, batch_targets) for each minibatch",
+        )
+    if np.any(rows == UNKNOWN_ROW):
+        return Verdict.failed(
+            VISITS_ROWS,
+            "some batches held targets that are not rows of `targets`: pass rows of the given "
+            "inputs and targets to train_step, unchanged",
+        )
+    spans = epoch_spans(sizes, num_rows, num_epochs)
+    if spans is None:
+        return Verdict.failed(
+            VISITS_ROWS,
+            f"train_model trained on {int(sizes.sum())} rows in {count(len(sizes), 'batch', 'batches')}; "
+            f"{num_epochs} epochs of {num_rows} rows make {num_epochs * num_rows} rows",
+        )
+    batches = np.split(rows, np.cumsum(sizes)[:-1])
+    epochs = [batches[span] for span in spans]
+    coverage = next(
+        (p for e, b in enumerate(epochs, 1) if (p := coverage_problem(e, b, num_rows, batch_size))),
+        "",
+    )
+    shuffling = shuffling_problem([np.concatenate(b) for b in epochs])
+    problems = [p for p in (coverage, shuffling) if p]
+    return Verdict(VISITS_ROWS, 1.0 - 0.5 * len(problems), "; ".join(problems))
+
+
+def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+    test = inputs["test_x"], inputs["test_y"]
+    trained = models.mse(models.model_from(outputs, "trained"), *test)
+    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
+    baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
+    if trained <= GOOD_MODEL * baseline:
+        return Verdict.passed(PREDICTS_WELL)
+    text = (
+        f"after train_model the held-out MSE is {trained:.2e} (untrained {untrained:.2e}; "
+        f"predicting no change {baseline:.2e}); a trained model gets below {GOOD_MODEL * baseline:.2e}"
+    )
+    if close(unprefixed(outputs, "trained"), unprefixed(inputs, "model_init")):
+        text += ": the model's weights did not change (train the model you are given, in place)"
+    return Verdict.failed(PREDICTS_WELL, text)
+
+
+def check_train_model(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+    return [
+        epoch_losses_verdict(inputs, outputs),
+        visits_verdict(inputs, outputs),
+        predicts_well_verdict(inputs, outputs),
+    ]
+
+
+def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
+    return judge(
+        QUESTION,
+        run,
+        {
+            "train_step": lambda outputs: check_train_step(inputs, outputs, reference),
+            "train_model": lambda outputs: check_train_model(inputs, outputs),
+        },
+    )

@@ -1,0 +1,266 @@
+"""Q6 mse_loss and custom_loss.
+
+mse_loss is compared with the mean squared error in value and gradient on tensors of several
+shapes; whether it uses PyTorch's own MSE is read from its source and from a count of the calls of
+F.mse_loss during the probe. custom_loss is checked for the properties of a loss on growing errors,
+and a short training run with it (through the reference train_model) must lower the held-out MSE.
+"""
+
+from __future__ import annotations
+
+import ast
+import textwrap
+from typing import Any
+
+import numpy as np
+
+from grader.checks.common import Verdict, judge
+from grader.checks.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
+from grader.execution.kernel import ProbeRun
+from grader.execution.probes import models
+from grader.reference import Reference
+from grader.reports.results import TestResult
+
+QUESTION = "Q6"
+MSE_SHAPES = ((8, 4), (1, 4), (3, 5, 2), (7,))
+CUSTOM_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # the error is multiplied by each in turn
+NUM_TRAIN, NUM_TEST = 1000, 500
+ROUNDING = 1e-7  # float32 rounding allowed below zero, and at zero error
+LIBRARY_MSE = {"mse_loss", "MSELoss"}  # names whose call means PyTorch computes the MSE
+LOWERS_ERROR = 0.5  # training must at least halve the error of the untrained model and baseline
+VALUE_TOL = {"rtol": 1e-4, "atol": 1e-7}
+
+MSE_VALUE = "mse_loss: equals the mean squared error"
+MSE_GRADIENT = "mse_loss: its gradient is right"
+MSE_TENSOR_OPS = "mse_loss: written with tensor operations"
+CUSTOM_VALID = "custom_loss: a valid loss"
+CUSTOM_TRAINS = "custom_loss: training with it lowers the error"
+
+
+def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(target, error) pairs: mixed-sign errors, errors all negative, and large errors."""
+    shape = (16, 4)
+    target = [rng.normal(size=shape) for _ in range(3)]
+    error = [
+        rng.normal(scale=0.2, size=shape),
+        -np.abs(rng.normal(scale=0.2, size=shape)),
+        rng.normal(scale=1.0, size=shape),
+    ]
+    return [
+        (t.astype(np.float32), e.astype(np.float32)) for t, e in zip(target, error, strict=True)
+    ]
+
+
+def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+    inputs: dict[str, Any] = {"seed": int(rng.integers(2**31)), "num_mse_cases": len(MSE_SHAPES)}
+    for i, shape in enumerate(MSE_SHAPES):
+        inputs[f"mse_pred{i}"] = rng.normal(size=shape).astype(np.float32)
+        inputs[f"mse_target{i}"] = rng.normal(size=shape).astype(np.float32)
+    cases = custom_cases(rng)
+    inputs["num_custom_cases"], inputs["custom_scales"] = len(cases), list(CUSTOM_SCALES)
+    for j, (target, error) in enumerate(cases):
+        inputs[f"custom_target{j}"], inputs[f"custom_error{j}"] = target, error
+    x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST)
+    inputs.update(
+        models.initial_weights(int(rng.integers(2**31)), "model_init"),
+        model_lr=MODEL_LR,
+        num_epochs=NUM_EPOCHS,
+        batch_size=BATCH_SIZE,
+        train_x=x[:NUM_TRAIN],
+        train_y=y[:NUM_TRAIN],
+        test_x=x[NUM_TRAIN:],
+        test_y=y[NUM_TRAIN:],
+        train_model_source=reference.source_of("train_step", "train_model"),
+    )
+    return inputs
+
+
+# ---- mse_loss --------------------------------------------------------------------------------
+
+
+def shape_text(shape: tuple[int, ...]) -> str:
+    return str(tuple(shape))
+
+
+def mse_value_problem(returned: dict[str, Any], pred: np.ndarray, target: np.ndarray) -> str:
+    expected = float(np.mean((pred.astype(np.float64) - target) ** 2))
+    where = f"for pred and target of shape {shape_text(pred.shape)}"
+    if returned["is_tensor"] and returned["shape"] != []:
+        return (
+            f"mse_loss returned a tensor of shape {shape_text(returned['shape'])} {where}: "
+            "return a 0-dim tensor (one number, shape ())"
+        )
+    value = returned["value"]
+    if value is None:
+        return f"mse_loss returned {returned['type']} {where}: return a 0-dim tensor"
+    if np.isclose(value, expected, **VALUE_TOL):
+        return ""
+    text = f"mse_loss gave {value:.6g} {where}; the mean squared error is {expected:.6g}"
+    if pred.size > 1 and np.isclose(value, expected * pred.size, **VALUE_TOL):
+        text += ": yours is the sum, divide by the number of elements (or use .mean())"
+    return text
+
+
+def mse_gradient_problem(
+    returned: dict[str, Any], grad: np.ndarray, pred: np.ndarray, target: np.ndarray
+) -> str:
+    """'' when the result is a tensor whose gradient with respect to pred is the MSE's (up to a
+    positive factor)."""
+    if not returned["is_tensor"]:
+        return (
+            f"mse_loss returned a {returned['type']}, not a tensor: no gradient can flow back "
+            "through it; keep the result a tensor (no .item() or float())"
+        )
+    if returned["grad_problem"]:
+        return (
+            f"mse_loss's result has no gradient with respect to pred ({returned['grad_problem']}): "
+            "build it from pred with tensor operations; torch.tensor(...), .detach() or .item() "
+            "cut it off from pred"
+        )
+    expected = 2 * (pred.astype(np.float64) - target) / pred.size
+    # A wrong value (a sum, a square root) is the value test's business: here the gradient only has
+    # to point the way the MSE's does, some positive multiple c of it.
+    c = float(np.sum(grad * expected) / np.sum(expected**2))
+    if c > 0 and np.allclose(grad, c * expected, rtol=1e-4, atol=1e-6 * c):
+        return ""
+    return (
+        f"for pred of shape {shape_text(pred.shape)} the gradient of mse_loss with respect to "
+        "pred is not that of the mean squared error, 2 * (pred - target) / pred.numel()"
+    )
+
+
+def library_calls_in(source: str) -> list[str]:
+    """Names of PyTorch's MSE called in a function's source (F.mse_loss, nn.MSELoss, ...)."""
+    try:
+        tree = ast.parse(textwrap.dedent(source))
+    except SyntaxError:
+        return []
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call):
+            func = node.func
+            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
+            if name in LIBRARY_MSE:
+                found.append(ast.unparse(func))
+    return found
+
+
+def mse_verdicts(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+    cases = [
+        (
+            outputs[f"mse_returned{i}"],
+            outputs[f"mse_grad{i}"],
+            inputs[f"mse_pred{i}"],
+            inputs[f"mse_target{i}"],
+        )
+        for i in range(int(inputs["num_mse_cases"]))
+    ]
+    value = next((p for r, _, x, y in cases if (p := mse_value_problem(r, x, y))), "")
+    gradient = next((p for r, g, x, y in cases if (p := mse_gradient_problem(r, g, x, y))), "")
+    names = library_calls_in(outputs["mse_source"])
+    if names:
+        library = f"mse_loss calls {names[0]}: write it yourself with tensor operations"
+    elif outputs["mse_library_calls"]:
+        library = (
+            "mse_loss calls torch.nn.functional.mse_loss: write it yourself with tensor operations"
+        )
+    else:
+        library = ""
+    return [
+        Verdict(name, 0.0, problem) if problem else Verdict.passed(name)
+        for name, problem in (
+            (MSE_VALUE, value),
+            (MSE_GRADIENT, gradient),
+            (MSE_TENSOR_OPS, library),
+        )
+    ]
+
+
+# ---- custom_loss -----------------------------------------------------------------------------
+
+
+def differentiable_problem(returned: dict[str, Any]) -> str:
+    if not returned["is_tensor"]:
+        return (
+            f"custom_loss returned a {returned['type']}: return a tensor, so that it can be "
+            "differentiated (no .item() or float())"
+        )
+    if returned["shape"] != []:
+        return (
+            f"custom_loss returned a tensor of shape {shape_text(returned['shape'])}: reduce it to "
+            "one number, a 0-dim tensor (for instance with .mean())"
+        )
+    if returned["grad_problem"]:
+        return f"custom_loss cannot be differentiated with respect to pred ({returned['grad_problem']})"
+    return ""
+
+
+def custom_problems(outputs: dict[str, Any]) -> tuple[int, list[str]]:
+    """How many of the four properties of a loss custom_loss lacks, and what is wrong with it:
+    a differentiable 0-dim tensor, never negative, 0 at zero error, growing with the error."""
+    values = outputs["custom_values"]
+    problems = [p for p in [differentiable_problem(outputs["custom_returned"])] if p]
+    if np.isnan(values).any():
+        text = "custom_loss did not return a single number, so its values could not be checked"
+        return 4, [*problems, text]
+    if values.min() < -ROUNDING:
+        problems.append(
+            f"custom_loss can be negative ({values.min():.3g}): a loss is never below 0 "
+            "(square the error or take its absolute value before averaging)"
+        )
+    at_zero = values[:, 0]
+    if np.abs(at_zero).max() > ROUNDING:
+        problems.append(
+            f"custom_loss is {at_zero[np.argmax(np.abs(at_zero))]:.3g}, not 0, when pred == target"
+        )
+    growing = np.all(np.diff(values, axis=1) > 0, axis=1)
+    if not growing.all():
+        j = int(np.argmin(growing))
+        shown = ", ".join(f"{v:.3g}" for v in values[j])
+        scales = ", ".join(f"{k:g}" for k in CUSTOM_SCALES)
+        problems.append(
+            f"custom_loss does not grow with the error: with the error multiplied by {scales} "
+            f"it gave {shown}"
+        )
+    return len(problems), problems
+
+
+def custom_valid_verdict(outputs: dict[str, Any]) -> Verdict:
+    """A quarter of the points for each property of a loss that custom_loss has."""
+    failed, problems = custom_problems(outputs)
+    return Verdict(CUSTOM_VALID, 1.0 - failed / 4, "; ".join(problems))
+
+
+def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+    if "training_error" in outputs:
+        error = outputs["training_error"]
+        return Verdict.failed(
+            CUSTOM_TRAINS,
+            f"training with custom_loss failed: {error['kind']}: {error['message']}",
+        )
+    test = inputs["test_x"], inputs["test_y"]
+    trained = models.mse(models.model_from(outputs, "trained"), *test)
+    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
+    baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
+    target = LOWERS_ERROR * min(untrained, baseline)
+    if trained <= target:
+        return Verdict.passed(CUSTOM_TRAINS)
+    return Verdict.failed(
+        CUSTOM_TRAINS,
+        f"after a short training with custom_loss the held-out MSE is {trained:.2e} (untrained "
+        f"{untrained:.2e}; predicting no change {baseline:.2e}); it should get below {target:.2e}",
+    )
+
+
+def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
+    return judge(
+        QUESTION,
+        run,
+        {
+            "mse_loss": lambda outputs: mse_verdicts(inputs, outputs),
+            "custom_loss": lambda outputs: [
+                custom_valid_verdict(outputs),
+                custom_trains_verdict(inputs, outputs),
+            ],
+        },
+    )

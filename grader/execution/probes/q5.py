@@ -1,0 +1,131 @@
+"""Q5 in the kernel: two calls of train_step on the grader's model, then train_model with the
+reference train_step swapped in, recording which rows every training batch held."""
+
+from __future__ import annotations
+
+import random
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from grader.execution.probes import models
+from grader.execution.probes.calls import call, load_reference, swapped
+
+UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
+
+
+def _seed(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def describe_value(value: Any) -> dict[str, Any]:
+    """What a function returned, as plain data: its type, and its value if float() accepts it."""
+    described: dict[str, Any] = {
+        "type": type(value).__name__,
+        "is_tensor": isinstance(value, torch.Tensor),
+        "value": None,
+    }
+    try:
+        described["value"] = float(value.detach() if isinstance(value, torch.Tensor) else value)
+    except Exception:  # noqa: BLE001 - anything float() refuses is reported as such
+        described["repr"] = repr(value)[:80]
+    return described
+
+
+def probe_train_step(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    """Two calls on one model and one SGD optimiser: the parameters, gradients and returned values."""
+    model = models.model_from(inputs, "step_init")
+    optimiser = torch.optim.SGD(model.parameters(), lr=float(inputs["step_lr"]))
+    outputs: dict[str, Any] = {}
+    for step in (1, 2):
+        batch = (torch.as_tensor(inputs[f"step_x{step}"]), torch.as_tensor(inputs[f"step_y{step}"]))
+        result = call(namespace, "train_step", model, optimiser, F.mse_loss, *batch)
+        if not result.ok:
+            return {"error": result.error}
+        outputs[f"returned{step}"] = describe_value(result.value)
+        outputs.update(models.weights_of(model, f"step{step}"))
+        outputs.update(models.gradients_of(model, f"grad{step}"))
+    return outputs
+
+
+class BatchRecorder:
+    """A loss function (the MSE) that records, for every training call, which rows it was given."""
+
+    def __init__(self, targets: np.ndarray) -> None:
+        self.row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(targets, np.float32))}
+        self.rows: list[np.ndarray] = []
+        self.losses: list[float] = []
+
+    def __call__(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        loss = F.mse_loss(pred, target)
+        if torch.is_grad_enabled() and loss.requires_grad:  # a training call, not an evaluation
+            values = target.detach().cpu().numpy().astype(np.float32).reshape(-1, 4)
+            self.rows.append(
+                np.array([self.row_of.get(r.tobytes(), UNKNOWN_ROW) for r in values], np.int64)
+            )
+            self.losses.append(loss.item())
+        return loss
+
+
+def _as_floats(value: Any) -> np.ndarray | None:
+    """The returned losses as a float array, or None when they are not a sequence of numbers."""
+    if isinstance(value, torch.Tensor):
+        value = value.detach().cpu().numpy()
+    if isinstance(value, str | bytes | dict) or not hasattr(value, "__len__"):
+        return None
+    try:
+        return np.array([float(v) for v in value], dtype=np.float64)
+    except Exception:  # noqa: BLE001 - an entry float() refuses
+        return None
+
+
+def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    """Train the grader's model with Adam; the reference train_step stands in for the student's."""
+    reference = load_reference(inputs["train_step_source"])
+    model = models.model_from(inputs, "model_init")
+    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
+    recorder = BatchRecorder(inputs["train_y"])
+    x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
+    with swapped(namespace, "train_step", reference["train_step"]):
+        result = call(
+            namespace,
+            "train_model",
+            model,
+            optimiser,
+            recorder,
+            x,
+            y,
+            int(inputs["num_epochs"]),
+            int(inputs["batch_size"]),
+        )
+    if not result.ok:
+        return {"error": result.error}
+    losses = _as_floats(result.value)
+    sizes = [len(rows) for rows in recorder.rows]
+    outputs: dict[str, Any] = {
+        "returned_type": type(result.value).__name__,
+        "losses": np.zeros(0) if losses is None else losses,
+        "losses_readable": losses is not None,
+        "batch_sizes": np.array(sizes, np.int64),
+        "batch_rows": np.concatenate(recorder.rows) if sizes else np.zeros(0, np.int64),
+        "batch_losses": np.array(recorder.losses, np.float64),
+    }
+    outputs.update(models.weights_of(model, "trained"))
+    return outputs
+
+
+def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    outputs: dict[str, Any] = {"errors": {}}
+    probes = {"train_step": probe_train_step, "train_model": probe_train_model}
+    for name, run in probes.items():
+        _seed(int(inputs["seed"]))
+        results = run(namespace, inputs)
+        if "error" in results:
+            outputs["errors"][name] = results["error"]
+        else:
+            outputs.update(results)
+    return outputs

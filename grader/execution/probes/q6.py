@@ -1,0 +1,140 @@
+"""Q6 in the kernel: mse_loss's values and gradients (and whether it calls PyTorch's MSE), then
+custom_loss on growing errors, and a short training run with it through the reference train_model."""
+
+from __future__ import annotations
+
+import contextlib
+import inspect
+import random
+from collections.abc import Iterator
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from grader.execution.probes import models
+from grader.execution.probes.calls import call, describe, load_reference
+from grader.execution.probes.q5 import describe_value
+
+
+def _seed(seed: int) -> None:
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+@contextlib.contextmanager
+def counting_library_mse() -> Iterator[list[int]]:
+    """Count the calls of torch.nn.functional.mse_loss (nn.MSELoss goes through it too)."""
+    original, count = F.mse_loss, [0]
+
+    def counted(*args: Any, **kwargs: Any) -> torch.Tensor:
+        count[0] += 1
+        return original(*args, **kwargs)
+
+    F.mse_loss = counted
+    try:
+        yield count
+    finally:
+        F.mse_loss = original
+
+
+def describe_loss(value: Any, pred: torch.Tensor) -> dict[str, Any]:
+    """A returned loss as plain data, with the gradient it sends back to `pred` (if any)."""
+    described = describe_value(value)
+    described["shape"] = list(value.shape) if isinstance(value, torch.Tensor) else None
+    described["grad_problem"] = ""
+    if not isinstance(value, torch.Tensor):
+        described["grad_problem"] = "not a tensor"
+        return described
+    try:
+        value.sum().backward()
+    except Exception as error:  # noqa: BLE001 - e.g. a result cut off from the graph
+        described["grad_problem"] = f"{type(error).__name__}: {str(error).strip()[:200]}"
+        return described
+    if pred.grad is None:
+        described["grad_problem"] = "no gradient reached pred"
+    elif not torch.isfinite(pred.grad).all():
+        described["grad_problem"] = "the gradient is not finite"
+    return described
+
+
+def source_of(function: Any) -> str:
+    try:
+        return inspect.getsource(function)
+    except (OSError, TypeError):  # defined where no source is kept
+        return ""
+
+
+def probe_mse(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    outputs: dict[str, Any] = {"mse_source": source_of(namespace.get("mse_loss"))}
+    with counting_library_mse() as library_calls:
+        for i in range(int(inputs["num_mse_cases"])):
+            pred = torch.tensor(inputs[f"mse_pred{i}"], requires_grad=True)
+            result = call(namespace, "mse_loss", pred, torch.as_tensor(inputs[f"mse_target{i}"]))
+            if not result.ok:
+                return {"error": result.error}
+            outputs[f"mse_returned{i}"] = describe_loss(result.value, pred)
+            grad = pred.grad if pred.grad is not None else torch.zeros_like(pred)
+            outputs[f"mse_grad{i}"] = grad.detach().numpy().copy()
+    outputs["mse_library_calls"] = library_calls[0]
+    return outputs
+
+
+def _loss_value(value: Any) -> float:
+    """The loss as a number; NaN when it is not a single number."""
+    number = describe_value(value)["value"]
+    return float("nan") if number is None else number
+
+
+def probe_custom(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    scales = [float(k) for k in inputs["custom_scales"]]
+    values = np.full((int(inputs["num_custom_cases"]), len(scales)), np.nan)
+    for j in range(len(values)):
+        target = torch.as_tensor(inputs[f"custom_target{j}"])
+        error = torch.as_tensor(inputs[f"custom_error{j}"])
+        for k, scale in enumerate(scales):
+            result = call(namespace, "custom_loss", target + scale * error, target)
+            if not result.ok:
+                return {"error": result.error}
+            values[j, k] = _loss_value(result.value)
+    # Differentiable? One call with a prediction that requires its gradient.
+    pred = torch.as_tensor(inputs["custom_target0"]) + torch.as_tensor(inputs["custom_error0"])
+    pred.requires_grad_(True)
+    result = call(namespace, "custom_loss", pred, torch.as_tensor(inputs["custom_target0"]))
+    if not result.ok:
+        return {"error": result.error}
+    outputs = {"custom_values": values, "custom_returned": describe_loss(result.value, pred)}
+    outputs.update(train_with(namespace["custom_loss"], inputs))
+    return outputs
+
+
+def train_with(loss_fn: Any, inputs: dict[str, Any]) -> dict[str, Any]:
+    """Train the grader's model with the reference train_model and `loss_fn`; its weights after."""
+    reference = load_reference(inputs["train_model_source"])
+    model = models.model_from(inputs, "model_init")
+    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
+    x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
+    _seed(int(inputs["seed"]))
+    try:
+        reference["train_model"](
+            model, optimiser, loss_fn, x, y, int(inputs["num_epochs"]), int(inputs["batch_size"])
+        )
+    except KeyboardInterrupt:
+        raise  # the grader's timeout
+    except BaseException as error:  # noqa: BLE001 - a loss that cannot be trained with
+        return {"training_error": describe(error)}
+    return models.weights_of(model, "trained")
+
+
+def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    outputs: dict[str, Any] = {"errors": {}}
+    for name, run in (("mse_loss", probe_mse), ("custom_loss", probe_custom)):
+        _seed(int(inputs["seed"]))
+        results = run(namespace, inputs)
+        if "error" in results:
+            outputs["errors"][name] = results["error"]
+        else:
+            outputs.update(results)
+    return outputs

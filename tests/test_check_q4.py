@@ -1,0 +1,306 @@
+"""Q4 collect_data: differently written answers get full marks, and each mistake loses exactly its own
+test's points with feedback that names it.
+
+Where each mistake lands (one test each):
+- states stored after updating the state (off by one)  -> physics: the order of the rows, the
+  episodes and the actions are also read off next_states, so only the physics test sees it;
+- ignores truncated, one episode too few, resets only once, makes its own env -> episodes;
+- ignores its p_random (always passes 0)                -> policy.
+The unit tests at the top call `check` on hand-made probe outputs, without a kernel.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from corpus import grade, lost, make_submission
+
+from grader.checks import q4
+from grader.execution.kernel import ProbeRun
+from grader.execution.probes import q4 as probe_q4
+from grader.reference import load_reference
+from grader.rubric import items_of
+
+Q4 = "Q4: "
+SHAPES, PHYSICS, CHAIN, EPISODES, POLICY = q4.SHAPES, q4.PHYSICS, q4.CHAIN, q4.EPISODES, q4.POLICY
+
+
+# ------------------------------------------------------------------ check() on hand-made outputs
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return load_reference()
+
+
+@pytest.fixture(scope="module")
+def inputs(reference):
+    return q4.make_inputs(np.random.default_rng(4), reference)
+
+
+def _outputs_of(reference, inputs, source: str | None = None) -> dict:
+    """What the probe returns for the solution's collect_data (or for `source`), run in-process."""
+    namespace = reference.namespace("simple_policy", "collect_data")
+    if source is not None:
+        exec(source, namespace)
+    return probe_q4.probe(namespace, inputs)
+
+
+@pytest.fixture(scope="module")
+def solution_outputs(reference, inputs):
+    return _outputs_of(reference, inputs)
+
+
+def _lost(inputs, outputs, reference, status="ok") -> dict[str, str]:
+    results = q4.check(inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s"), reference)
+    return {r.name: r.feedback for r in results if r.score < r.max_score}
+
+
+def _copy(outputs: dict) -> dict:
+    return {k: v.copy() if isinstance(v, np.ndarray) else v for k, v in outputs.items()}
+
+
+def test_the_checks_name_the_rubric_tests():
+    assert [item.name for item in items_of("Q4")] == [SHAPES, PHYSICS, CHAIN, EPISODES, POLICY]
+
+
+def test_the_solution_passes(inputs, solution_outputs, reference):
+    assert _lost(inputs, solution_outputs, reference) == {}
+
+
+def test_an_extra_axis_costs_the_shapes_test_only(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs)
+    outputs["p0_actions"] = outputs["p0_actions"][:, None]
+    assert list(_lost(inputs, outputs, reference)) == [SHAPES]
+    assert "actions has shape" in _lost(inputs, outputs, reference)[SHAPES]
+
+
+def test_an_unreadable_return_value_fails_every_test(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs)
+    outputs["p0_return_problem"] = "a tuple of length 2"
+    feedback = _lost(inputs, outputs, reference)
+    assert set(feedback) == {SHAPES, PHYSICS, CHAIN, EPISODES, POLICY}
+    assert "returned a tuple of length 2" in feedback[SHAPES]
+
+
+def test_states_after_the_step_cost_the_physics_test_only(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs)
+    outputs["p0_states"] = outputs["p0_next_states"].copy()
+    feedback = _lost(inputs, outputs, reference)
+    assert list(feedback) == [PHYSICS]
+    assert "you stored the state after updating it" in feedback[PHYSICS]
+
+
+def test_rows_out_of_order_cost_the_chain_test_only(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs)
+    for name in ("states", "actions", "next_states"):
+        outputs[f"p0_{name}"][[5, 6]] = outputs[f"p0_{name}"][[6, 5]]  # mid-episode
+    feedback = _lost(inputs, outputs, reference)
+    assert list(feedback) == [CHAIN]
+    assert "does not follow row" in feedback[CHAIN]
+
+
+def test_a_missing_episode_costs_the_episodes_test_only(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs)
+    states, next_states = outputs["p_half_states"], outputs["p_half_next_states"]
+    last_start = np.flatnonzero(np.any(next_states[:-1] != states[1:], axis=1))[-1] + 1
+    for name in ("states", "actions", "next_states"):
+        outputs[f"p_half_{name}"] = outputs[f"p_half_{name}"][:last_start]
+    feedback = _lost(inputs, outputs, reference)
+    assert list(feedback) == [EPISODES]
+    assert f"not num_episodes = {inputs['runs'][1]['num_episodes']}" in feedback[EPISODES]
+
+
+def test_an_unused_env_costs_the_episodes_test_only(inputs, solution_outputs, reference):
+    outputs = _copy(solution_outputs) | {"p0_env_used": False}
+    feedback = _lost(inputs, outputs, reference)
+    assert list(feedback) == [EPISODES]
+    assert "did not use the env it was given" in feedback[EPISODES]
+
+
+def test_no_random_actions_cost_the_policy_test_only(inputs, solution_outputs, reference):
+    never_random = _outputs_of(
+        reference,
+        {**inputs, "runs": [{**run, "p_random": 0.0} for run in inputs["runs"]]},
+    )
+    outputs = _copy(solution_outputs)
+    for name in ("states", "actions", "next_states"):
+        outputs[f"p_half_{name}"] = never_random[f"p_half_{name}"]
+    feedback = _lost(inputs, outputs, reference)
+    assert list(feedback) == [POLICY]
+    assert "none of 600 actions was random" in feedback[POLICY]
+
+
+def test_a_function_that_cannot_run_gets_zero_everywhere(inputs, reference):
+    error = {"kind": "NotImplementedError", "message": "", "excerpt": ""}
+    feedback = _lost(inputs, {"errors": {"collect_data": error}}, reference)
+    assert set(feedback) == {SHAPES, PHYSICS, CHAIN, EPISODES, POLICY}
+    assert all("not implemented" in text for text in feedback.values())
+    timed_out = _lost(inputs, {}, reference, status="timeout")
+    assert all("did not finish in time" in text for text in timed_out.values())
+
+
+def test_the_probe_is_quick(reference, inputs):
+    started = time.perf_counter()
+    _outputs_of(reference, inputs)
+    assert time.perf_counter() - started < 0.5
+
+
+def test_the_runs_are_decisive(inputs):
+    # Enough p_random = 0.5 steps for the rate test (and every run asks for several episodes).
+    low, high = q4.binomial_bounds(q4.MAX_POLICY_ROWS, 0.25)
+    assert 0 < low and high < q4.MAX_POLICY_ROWS / 2
+    assert all(run["num_episodes"] >= 5 for run in inputs["runs"])
+
+
+# ---------------------------------------------------------------- whole notebooks, graded for real
+
+LOOP = """
+def collect_data(env, num_episodes, p_random):
+    states, actions, next_states = [], [], []
+    {setup}
+    for _ in range({episodes}):
+        {reset}
+        done = False
+        while not done:
+            action = simple_policy(state, {p_random})
+            next_state, reward, terminated, truncated, info = env.step(action)
+            {record}
+            done = {done}
+    return np.array(states), np.array(actions), np.array(next_states)
+"""
+RECORD = "states.append(state); actions.append(action); next_states.append(next_state); state = next_state"
+
+
+def loop(**changes: str) -> str:
+    """The solution's loop with some of its pieces changed."""
+    pieces = {
+        "setup": "",
+        "episodes": "num_episodes",
+        "reset": "state, info = env.reset()",
+        "p_random": "p_random",
+        "record": RECORD,
+        "done": "terminated or truncated",
+    }
+    return LOOP.format(**(pieces | changes))
+
+
+WRONG = {
+    "off-by-one-states.ipynb": (
+        loop(
+            record="state = next_state; states.append(state); actions.append(action); "
+            "next_states.append(next_state)"
+        ),
+        {PHYSICS: "you stored the state after updating it"},
+    ),
+    "ignores-truncated.ipynb": (
+        loop(done="terminated"),
+        {EPISODES: "your episodes ran past the time limit: stop when truncated is True too"},
+    ),
+    "one-episode-too-few.ipynb": (
+        loop(episodes="num_episodes - 1"),
+        {EPISODES: "episodes, not num_episodes = "},
+    ),
+    "resets-only-once.ipynb": (
+        loop(setup="state, info = env.reset()", reset="pass"),
+        {EPISODES: "Call env.reset() at the start of every episode, not only once"},
+    ),
+    "ignores-p-random.ipynb": (
+        loop(p_random="0"),
+        {POLICY: "must pass its p_random on to simple_policy"},
+    ),
+    "makes-its-own-env.ipynb": (
+        loop(setup="env = gym.make(ENV_ID)"),
+        {EPISODES: "did not use the env it was given"},
+    ),
+}
+
+
+@pytest.mark.parametrize("filename", sorted(WRONG))
+def test_each_mistake_loses_its_own_points(tmp_path, filename):
+    source, expected = WRONG[filename]
+    results = grade(make_submission(tmp_path, filename, {"collect_data": source}))
+    q4_lost = {k[len(Q4) :]: v for k, v in lost(results).items() if k.startswith(Q4)}
+    assert set(q4_lost) == set(expected), q4_lost
+    for name, words in expected.items():
+        assert words in q4_lost[name]
+
+
+RIGHT = {
+    "returns-lists.ipynb": """
+        def collect_data(env, num_episodes, p_random):
+            states, actions, next_states = [], [], []
+            for _ in range(num_episodes):
+                state, _ = env.reset()
+                done = False
+                while not done:
+                    action = simple_policy(state, p_random)
+                    next_state, _, terminated, truncated, _ = env.step(action)
+                    states.append(state.tolist())
+                    actions.append(int(action))
+                    next_states.append(list(next_state))
+                    state = next_state
+                    done = terminated or truncated
+            return states, actions, next_states
+        """,
+    "returns-tensors.ipynb": """
+        def collect_data(env, num_episodes, p_random):
+            states, actions, next_states = [], [], []
+            for _ in range(num_episodes):
+                state, _ = env.reset()
+                done = False
+                while not done:
+                    action = simple_policy(state, p_random)
+                    next_state, _, terminated, truncated, _ = env.step(action)
+                    states.append(torch.as_tensor(state))
+                    actions.append(action)
+                    next_states.append(torch.as_tensor(next_state))
+                    state = next_state
+                    done = terminated or truncated
+            return torch.stack(states), torch.tensor(actions), torch.stack(next_states)
+        """,
+    "preallocated-arrays.ipynb": """
+        def collect_data(env, num_episodes, p_random):
+            capacity = num_episodes * 500  # CartPole-v1 never runs longer
+            states = np.zeros((capacity, 4), dtype=np.float32)
+            next_states = np.zeros((capacity, 4), dtype=np.float32)
+            actions = np.zeros(capacity, dtype=np.int64)
+            n = 0
+            for _ in range(num_episodes):
+                state, _ = env.reset()
+                done = False
+                while not done:
+                    actions[n] = simple_policy(state, p_random)
+                    states[n] = state
+                    state, _, terminated, truncated, _ = env.step(actions[n])
+                    next_states[n] = state
+                    n += 1
+                    done = terminated or truncated
+            return states[:n], actions[:n], next_states[:n]
+        """,
+    "vstack-while-true.ipynb": """
+        def collect_data(env, num_episodes, p_random):
+            states, next_states = np.empty((0, 4)), np.empty((0, 4))
+            actions = np.empty(0, dtype=int)
+            for episode in range(num_episodes):
+                obs, _ = env.reset()
+                while True:
+                    action = simple_policy(obs, p_random)
+                    new_obs, _, terminated, truncated, _ = env.step(action)
+                    states = np.vstack([states, obs])
+                    next_states = np.vstack([next_states, new_obs])
+                    actions = np.append(actions, action)
+                    obs = new_obs
+                    if terminated or truncated:
+                        break
+            return states, actions, next_states
+        """,
+}
+
+
+@pytest.mark.parametrize("filename", sorted(RIGHT))
+def test_differently_written_answers_get_full_marks(tmp_path, filename):
+    results = grade(make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}))
+    assert results.question("Q4").score == results.question("Q4").max_score, lost(results)

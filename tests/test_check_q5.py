@@ -1,0 +1,413 @@
+"""Q5 train_step and train_model.
+
+Unit tests run the kernel-side probe in this process on a namespace of functions (the reference
+with one function swapped), pass its outputs through the artefact files as the kernel would, and
+check the verdicts: each mistake quickly, without a kernel. The corpus tests then grade whole
+notebooks: each mistake loses exactly its own test's points, differently written answers get full
+marks."""
+
+from __future__ import annotations
+
+import linecache
+import tempfile
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from corpus import grade, lost, make_submission
+
+from grader.checks import q5
+from grader.execution import artefact_io
+from grader.execution.kernel import ProbeRun
+from grader.execution.probes import q5 as probe_q5
+from grader.reference import load_reference
+
+Q5 = "Q5: "
+# Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
+pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
+REFERENCE = load_reference()
+INPUTS = q5.make_inputs(np.random.default_rng(5), REFERENCE)
+
+# ---- the submissions: each mistake, and answers written differently -----------------------------
+
+NO_ZERO_GRAD = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        predictions = model(inputs)
+        loss = loss_fn(predictions, targets)
+        loss.backward()
+        optimiser.step()
+        return loss.item()
+    """
+NO_STEP = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        optimiser.zero_grad()
+        loss = loss_fn(model(inputs), targets)
+        loss.backward()
+        return loss.item()
+    """
+ZERO_GRAD_BEFORE_STEP = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        loss = loss_fn(model(inputs), targets)
+        loss.backward()
+        optimiser.zero_grad()
+        optimiser.step()
+        return loss.item()
+    """
+RETURNS_TENSOR = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        optimiser.zero_grad()
+        loss = loss_fn(model(inputs), targets)
+        loss.backward()
+        optimiser.step()
+        return loss
+    """
+RETURNS_LOSS_AFTER_STEP = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        optimiser.zero_grad()
+        loss = loss_fn(model(inputs), targets)
+        loss.backward()
+        optimiser.step()
+        with torch.no_grad():
+            return loss_fn(model(inputs), targets).item()
+    """
+NO_SHUFFLE = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        epoch_losses = []
+        for _ in range(num_epochs):
+            batch_losses = []
+            for start in range(0, len(inputs), batch_size):
+                batch = slice(start, start + batch_size)
+                batch_losses.append(train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]))
+            epoch_losses.append(float(np.mean(batch_losses)))
+        return epoch_losses
+    """
+DROPS_LAST_BATCH = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        epoch_losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            batch_losses = []
+            for start in range(0, len(inputs) - batch_size + 1, batch_size):
+                batch = order[start : start + batch_size]
+                batch_losses.append(train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]))
+            epoch_losses.append(float(np.mean(batch_losses)))
+        return epoch_losses
+    """
+LAST_BATCH_LOSS = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        epoch_losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+                loss = train_step(model, optimiser, loss_fn, inputs[batch], targets[batch])
+            epoch_losses.append(loss)
+        return epoch_losses
+    """
+LOSS_PER_BATCH = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+                losses.append(train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]))
+        return losses
+    """
+SHUFFLED_ONCE = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        order = torch.randperm(len(inputs))
+        epoch_losses = []
+        for _ in range(num_epochs):
+            batch_losses = []
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+                batch_losses.append(train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]))
+            epoch_losses.append(float(np.mean(batch_losses)))
+        return epoch_losses
+    """
+SUMS_LOSSES = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        epoch_losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            total = 0.0
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+                total += train_step(model, optimiser, loss_fn, inputs[batch], targets[batch])
+            epoch_losses.append(total)
+        return epoch_losses
+    """
+TRAINS_A_COPY = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        model = copy.deepcopy(model)
+        optimiser = torch.optim.Adam(model.parameters(), lr=1e-2)
+        epoch_losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            batch_losses = []
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+                batch_losses.append(train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]))
+            epoch_losses.append(float(np.mean(batch_losses)))
+        return epoch_losses
+    """
+
+ZERO_GRAD_LAST = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        loss = loss_fn(model(inputs), targets)
+        loss.backward()
+        optimiser.step()
+        optimiser.zero_grad()
+        return float(loss)
+    """
+SET_TO_NONE = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        optimiser.zero_grad(set_to_none=True)
+        predictions = model.forward(inputs)
+        loss = loss_fn(predictions, targets)
+        loss.backward()
+        optimiser.step()
+        return loss.detach().cpu().numpy()[()]
+    """
+DATALOADER = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        from torch.utils.data import DataLoader, TensorDataset
+
+        loader = DataLoader(TensorDataset(inputs, targets), batch_size=batch_size, shuffle=True)
+        epoch_losses = []
+        for epoch in range(num_epochs):
+            losses = [train_step(model, optimiser, loss_fn, x, y) for x, y in loader]
+            epoch_losses.append(sum(losses) / len(losses))
+        return epoch_losses
+    """
+WEIGHTED_MEAN = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        history = []
+        for _ in range(num_epochs):
+            permutation = np.random.permutation(len(inputs))
+            total, count = 0.0, 0
+            for batch in np.array_split(permutation, range(batch_size, len(inputs), batch_size)):
+                total += train_step(model, optimiser, loss_fn, inputs[batch], targets[batch]) * len(batch)
+                count += len(batch)
+            history.append(total / count)
+        return np.array(history)
+    """
+
+# ---- unit tests: the probe in this process, the checks on its outputs ---------------------------
+
+
+def namespace(sources: dict[str, str]) -> dict[str, Any]:
+    """The reference functions (and the notebook's imports), then the given sources over them."""
+    names = REFERENCE.namespace()
+    exec("import copy\nimport random\n\nimport numpy as np\nimport torch", names)
+    for name, source in sources.items():
+        # Kept in linecache, as IPython keeps a cell's source, so that inspect.getsource works.
+        filename = f"<submission {name}>"
+        lines = textwrap.dedent(source).splitlines(keepends=True)
+        linecache.cache[filename] = (sum(map(len, lines)), None, lines, filename)
+        exec(compile("".join(lines), filename, "exec"), names)
+    return names
+
+
+def through_files(outputs: dict[str, Any]) -> dict[str, Any]:
+    """The outputs as the grader reads them back from the kernel's artefact files."""
+    with tempfile.TemporaryDirectory() as tmp:
+        artefact_io.save(Path(tmp) / "out", outputs)
+        return artefact_io.load(Path(tmp) / "out")
+
+
+def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
+    return through_files(probe_q5.probe(namespace(sources), INPUTS))
+
+
+def results_of(outputs: dict[str, Any], status: str = "ok") -> dict[str, Any]:
+    run = ProbeRun("Q5", status, outputs, "stopped after 60 s" if status == "timeout" else "")
+    return {t.name: t for t in q5.check(INPUTS, run, REFERENCE)}
+
+
+def failing(results: dict[str, Any]) -> dict[str, str]:
+    return {name: t.feedback for name, t in results.items() if t.score < t.max_score}
+
+
+@pytest.fixture(scope="module")
+def solution_outputs() -> dict[str, Any]:
+    return outputs_of({})
+
+
+def test_the_solution_gets_full_marks(solution_outputs):
+    assert failing(results_of(solution_outputs)) == {}
+
+
+UNIT_CASES = {
+    "no zero_grad": ({"train_step": NO_ZERO_GRAD}, {q5.SECOND_STEP: "call optimiser.zero_grad()"}),
+    "no step": ({"train_step": NO_STEP}, {q5.FIRST_STEP: "call optimiser.step() after"}),
+    "zero_grad before step": (
+        {"train_step": ZERO_GRAD_BEFORE_STEP},
+        {q5.FIRST_STEP: "between loss.backward() and optimiser.step()"},
+    ),
+    "returns a tensor": ({"train_step": RETURNS_TENSOR}, {q5.RETURNS_LOSS: "return loss.item()"}),
+    "returns the loss after the step": (
+        {"train_step": RETURNS_LOSS_AFTER_STEP},
+        {q5.RETURNS_LOSS: "the loss after the step"},
+    ),
+    "no shuffle": ({"train_model": NO_SHUFFLE}, {q5.VISITS_ROWS: "batches were not shuffled"}),
+    "shuffled once": ({"train_model": SHUFFLED_ONCE}, {q5.VISITS_ROWS: "in the same order"}),
+    "drops the last batch": (
+        {"train_model": DROPS_LAST_BATCH},
+        {q5.VISITS_ROWS: "epoch 1 visited 960 of 1000 rows: the last, smaller batch of 40 rows"},
+    ),
+    "last batch loss": (
+        {"train_model": LAST_BATCH_LOSS},
+        {q5.EPOCH_LOSSES: "(yours is the loss of its last batch)"},
+    ),
+    "one loss per batch": (
+        {"train_model": LOSS_PER_BATCH},
+        {q5.EPOCH_LOSSES: "your losses list has 48 entries for 3 epochs (one per batch)"},
+    ),
+    "sum of the batch losses": ({"train_model": SUMS_LOSSES}, {q5.EPOCH_LOSSES: "their sum"}),
+    "trains a copy": (
+        {"train_model": TRAINS_A_COPY},
+        {q5.PREDICTS_WELL: "the model's weights did not change"},
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(UNIT_CASES))
+def test_each_mistake_fails_its_own_test(case):
+    sources, expected = UNIT_CASES[case]
+    problems = failing(results_of(outputs_of(sources)))
+    assert set(problems) == set(expected), problems
+    for name, words in expected.items():
+        assert words in problems[name]
+
+
+@pytest.mark.parametrize(
+    "sources",
+    [
+        {"train_step": ZERO_GRAD_LAST, "train_model": DATALOADER},
+        {"train_step": SET_TO_NONE, "train_model": WEIGHTED_MEAN},
+    ],
+    ids=["zero-grad-last+dataloader", "set-to-none+weighted-mean"],
+)
+def test_differently_written_answers_pass(sources):
+    assert failing(results_of(outputs_of(sources))) == {}
+
+
+def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):
+    # Hand-built: every epoch takes the rows in their original order and stops 40 rows short.
+    outputs = dict(solution_outputs, batch_rows=np.tile(np.arange(960), 3))
+    outputs.update(
+        batch_sizes=np.full(45, 64), batch_losses=np.full(45, 0.5), losses=np.full(3, 0.5)
+    )
+    result = results_of(outputs)[q5.VISITS_ROWS]
+    assert result.score == 0.0
+    assert "960 of 1000" in result.feedback and "not shuffled" in result.feedback
+    assert q5.EPOCH_LOSSES not in failing(results_of(outputs))
+
+
+def test_unknown_rows_and_no_batches(solution_outputs):
+    outputs = dict(solution_outputs)
+    outputs["batch_rows"] = np.where(
+        np.arange(len(outputs["batch_rows"])) == 3, probe_q5.UNKNOWN_ROW, outputs["batch_rows"]
+    )
+    assert "not rows of `targets`" in failing(results_of(outputs))[q5.VISITS_ROWS]
+    outputs.update(batch_sizes=np.zeros(0, np.int64), batch_rows=np.zeros(0, np.int64))
+    outputs["batch_losses"] = np.zeros(0)
+    problems = failing(results_of(outputs))
+    assert set(problems) == {q5.VISITS_ROWS}  # the losses cannot be split into epochs: not judged
+    assert "trained on no batch" in problems[q5.VISITS_ROWS]
+
+
+def test_wrong_number_of_rows_and_unreadable_losses(solution_outputs):
+    outputs = dict(solution_outputs)
+    outputs.update(
+        batch_sizes=outputs["batch_sizes"][:-1], batch_losses=outputs["batch_losses"][:-1]
+    )
+    outputs["batch_rows"] = outputs["batch_rows"][: int(outputs["batch_sizes"].sum())]
+    assert "make 3000 rows" in failing(results_of(outputs))[q5.VISITS_ROWS]
+    outputs = dict(solution_outputs, losses_readable=False, returned_type="NoneType")
+    assert "returned NoneType" in failing(results_of(outputs))[q5.EPOCH_LOSSES]
+
+
+def test_a_function_that_cannot_run_scores_zero_for_its_own_tests_only(solution_outputs):
+    error = {"kind": "NotImplementedError", "message": "", "excerpt": ""}
+    outputs = {k: v for k, v in solution_outputs.items() if not k.startswith("step")}
+    outputs["errors"] = {"train_step": error}
+    problems = failing(results_of(outputs))
+    assert set(problems) == {q5.FIRST_STEP, q5.SECOND_STEP, q5.RETURNS_LOSS}
+    assert all("not implemented yet" in text for text in problems.values())
+    timed_out = results_of({}, status="timeout")
+    assert all(t.score == 0 and t.status == "timeout" for t in timed_out.values())
+
+
+def test_the_probe_is_reproducible_and_fast(solution_outputs):
+    import time
+
+    started = time.perf_counter()
+    again = outputs_of({})
+    assert time.perf_counter() - started < 1.0
+    assert np.array_equal(again["batch_rows"], solution_outputs["batch_rows"])
+
+
+# ---- corpus tests: whole notebooks through the grader -------------------------------------------
+
+WRONG = {
+    "train-step-no-zero-grad.ipynb": ({"train_step": NO_ZERO_GRAD}, {q5.SECOND_STEP: "zero_grad"}),
+    "train-step-no-step.ipynb": ({"train_step": NO_STEP}, {q5.FIRST_STEP: "optimiser.step()"}),
+    "train-step-zero-grad-before-step.ipynb": (
+        {"train_step": ZERO_GRAD_BEFORE_STEP},
+        {q5.FIRST_STEP: "zero_grad() seems to run between loss.backward() and optimiser.step()"},
+    ),
+    "train-step-returns-tensor.ipynb": (
+        {"train_step": RETURNS_TENSOR},
+        {q5.RETURNS_LOSS: ".item()"},
+    ),
+    "train-step-returns-loss-after-step.ipynb": (
+        {"train_step": RETURNS_LOSS_AFTER_STEP},
+        {q5.RETURNS_LOSS: "the loss after the step"},
+    ),
+    "train-model-no-shuffle.ipynb": ({"train_model": NO_SHUFFLE}, {q5.VISITS_ROWS: "not shuffled"}),
+    "train-model-drops-last-batch.ipynb": (
+        {"train_model": DROPS_LAST_BATCH},
+        {q5.VISITS_ROWS: "visited 960 of 1000 rows"},
+    ),
+    "train-model-last-batch-loss.ipynb": (
+        {"train_model": LAST_BATCH_LOSS},
+        {q5.EPOCH_LOSSES: "the loss of its last batch"},
+    ),
+}
+
+
+def q5_lost(results) -> dict[str, str]:
+    return {k[len(Q5) :]: v for k, v in lost(results).items() if k.startswith(Q5)}
+
+
+@pytest.mark.parametrize("filename", sorted(WRONG))
+def test_each_mistake_loses_its_own_points(tmp_path, filename):
+    sources, expected = WRONG[filename]
+    results = grade(make_submission(tmp_path, filename, sources))
+    problems = q5_lost(results)
+    assert set(problems) == set(expected), problems
+    for name, words in expected.items():
+        assert words in problems[name]
+
+
+RIGHT = {
+    "zero-grad-last-and-dataloader.ipynb": {
+        "train_step": ZERO_GRAD_LAST,
+        "train_model": DATALOADER,
+    },
+    "set-to-none-and-weighted-mean.ipynb": {
+        "train_step": SET_TO_NONE,
+        "train_model": WEIGHTED_MEAN,
+    },
+}
+
+
+@pytest.mark.parametrize("filename", sorted(RIGHT))
+def test_differently_written_answers_get_full_marks(tmp_path, filename):
+    results = grade(make_submission(tmp_path, filename, RIGHT[filename]))
+    assert results.question("Q5").score == results.question("Q5").max_score, q5_lost(results)

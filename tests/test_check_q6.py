@@ -1,0 +1,286 @@
+"""Q6 mse_loss and custom_loss.
+
+Unit tests run the kernel-side probe in this process on a namespace of functions (the reference
+with one function swapped) and check the verdicts on its outputs, read back through the artefact
+files. The corpus tests grade whole notebooks: each mistake loses its own points, differently
+written answers get full marks."""
+
+from __future__ import annotations
+
+import linecache
+import tempfile
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import torch.nn.functional as F
+from corpus import grade, lost, make_submission
+
+from grader.checks import q6
+from grader.execution import artefact_io
+from grader.execution.kernel import ProbeRun
+from grader.execution.probes import q6 as probe_q6
+from grader.reference import load_reference
+
+Q6 = "Q6: "
+# Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
+pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
+REFERENCE = load_reference()
+INPUTS = q6.make_inputs(np.random.default_rng(6), REFERENCE)
+
+# ---- the submissions: each mistake, and answers written differently -----------------------------
+
+MSE_LIBRARY = """
+    def mse_loss(pred, target):
+        return F.mse_loss(pred, target)
+    """
+MSE_MODULE = """
+    def mse_loss(pred, target):
+        return nn.MSELoss()(pred, target)
+    """
+MSE_SUM = """
+    def mse_loss(pred, target):
+        return ((pred - target) ** 2).sum()
+    """
+MSE_ITEM = """
+    def mse_loss(pred, target):
+        return ((pred - target) ** 2).mean().item()
+    """
+MSE_NEW_TENSOR = """
+    def mse_loss(pred, target):
+        return torch.tensor(((pred - target) ** 2).mean().item())
+    """
+MSE_KEEPDIM = """
+    def mse_loss(pred, target):
+        return ((pred - target) ** 2).reshape(1, -1).mean(dim=1)
+    """
+MSE_ROOT = """
+    def mse_loss(pred, target):
+        return ((pred - target) ** 2).mean().sqrt()
+    """
+MSE_ABSOLUTE = """
+    def mse_loss(pred, target):
+        return (pred - target).abs().mean()
+    """
+MSE_TORCH_MEAN = """
+    def mse_loss(pred, target):
+        return torch.mean((pred - target) ** 2)
+    """
+MSE_SUM_OVER_NUMEL = """
+    def mse_loss(pred, target):
+        squared = (pred - target) ** 2
+        return squared.sum() / pred.numel()
+    """
+CUSTOM_MEAN_ERROR = """
+    def custom_loss(pred, target):
+        return (pred - target).mean()
+    """
+CUSTOM_PLUS_ONE = """
+    def custom_loss(pred, target):
+        return ((pred - target) ** 2).mean() + 1
+    """
+CUSTOM_FLOAT = """
+    def custom_loss(pred, target):
+        return float(((pred - target) ** 2).mean())
+    """
+CUSTOM_PER_ELEMENT = """
+    def custom_loss(pred, target):
+        return (pred - target).abs()
+    """
+CUSTOM_HUBER = """
+    def custom_loss(pred, target):
+        # Huber: quadratic near 0, linear for large errors.
+        return F.huber_loss(pred, target, delta=0.5)
+    """
+CUSTOM_SMOOTH_L1 = """
+    def custom_loss(pred, target):
+        return F.smooth_l1_loss(pred, target)
+    """
+CUSTOM_LOG_COSH = """
+    def custom_loss(pred, target):
+        return torch.log(torch.cosh(pred - target)).mean()
+    """
+
+# ---- unit tests: the probe in this process, the checks on its outputs ---------------------------
+
+
+def namespace(sources: dict[str, str]) -> dict[str, Any]:
+    """The reference functions (and the notebook's imports), then the given sources over them."""
+    names = REFERENCE.namespace()
+    exec("import torch\nimport torch.nn.functional as F\nfrom torch import nn", names)
+    for name, source in sources.items():
+        # Kept in linecache, as IPython keeps a cell's source, so that inspect.getsource works.
+        filename = f"<submission {name}>"
+        lines = textwrap.dedent(source).splitlines(keepends=True)
+        linecache.cache[filename] = (sum(map(len, lines)), None, lines, filename)
+        exec(compile("".join(lines), filename, "exec"), names)
+    return names
+
+
+def through_files(outputs: dict[str, Any]) -> dict[str, Any]:
+    """The outputs as the grader reads them back from the kernel's artefact files."""
+    with tempfile.TemporaryDirectory() as tmp:
+        artefact_io.save(Path(tmp) / "out", outputs)
+        return artefact_io.load(Path(tmp) / "out")
+
+
+def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
+    return through_files(probe_q6.probe(namespace(sources), INPUTS))
+
+
+def results_of(outputs: dict[str, Any]) -> dict[str, Any]:
+    return {t.name: t for t in q6.check(INPUTS, ProbeRun("Q6", "ok", outputs), REFERENCE)}
+
+
+def failing(results: dict[str, Any]) -> dict[str, str]:
+    return {name: t.feedback for name, t in results.items() if t.score < t.max_score}
+
+
+def test_the_solution_gets_full_marks():
+    assert failing(results_of(outputs_of({}))) == {}
+
+
+UNIT_CASES = {
+    "mse with F.mse_loss": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "calls F.mse_loss"}),
+    "mse with nn.MSELoss": ({"mse_loss": MSE_MODULE}, {q6.MSE_TENSOR_OPS: "calls nn.MSELoss"}),
+    "mse sums": ({"mse_loss": MSE_SUM}, {q6.MSE_VALUE: "yours is the sum"}),
+    "mse .item()": ({"mse_loss": MSE_ITEM}, {q6.MSE_GRADIENT: "returned a float, not a tensor"}),
+    "mse torch.tensor": (
+        {"mse_loss": MSE_NEW_TENSOR},
+        {q6.MSE_GRADIENT: "has no gradient with respect to pred"},
+    ),
+    "mse with a square root": ({"mse_loss": MSE_ROOT}, {q6.MSE_VALUE: "the mean squared error is"}),
+    "mse of absolute errors": (
+        {"mse_loss": MSE_ABSOLUTE},
+        {q6.MSE_VALUE: "the mean squared error is", q6.MSE_GRADIENT: "2 * (pred - target)"},
+    ),
+    "mse of shape (1,)": ({"mse_loss": MSE_KEEPDIM}, {q6.MSE_VALUE: "shape (1,)"}),
+    "custom mean error": (
+        {"custom_loss": CUSTOM_MEAN_ERROR},
+        {q6.CUSTOM_VALID: "can be negative", q6.CUSTOM_TRAINS: "held-out MSE"},
+    ),
+    "custom plus one": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "is 1, not 0"}),
+    "custom float": (
+        {"custom_loss": CUSTOM_FLOAT},
+        {q6.CUSTOM_VALID: "returned a float", q6.CUSTOM_TRAINS: "training with custom_loss failed"},
+    ),
+    "custom per element": (
+        {"custom_loss": CUSTOM_PER_ELEMENT},
+        {q6.CUSTOM_VALID: "shape (16, 4)", q6.CUSTOM_TRAINS: "failed: RuntimeError"},
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(UNIT_CASES))
+def test_each_mistake_fails_its_own_test(case):
+    sources, expected = UNIT_CASES[case]
+    problems = failing(results_of(outputs_of(sources)))
+    assert set(problems) == set(expected), problems
+    for name, words in expected.items():
+        assert words in problems[name]
+
+
+def test_custom_loss_partial_credit():
+    results = {
+        case: results_of(outputs_of(UNIT_CASES[case][0]))[q6.CUSTOM_VALID].score
+        for case in ("custom mean error", "custom plus one", "custom float", "custom per element")
+    }
+    # negative and not growing; not 0 at zero error; not a tensor; not a single number at all
+    assert results == {
+        "custom mean error": 0.25,
+        "custom plus one": 0.375,
+        "custom float": 0.375,
+        "custom per element": 0.0,
+    }
+
+
+@pytest.mark.parametrize(
+    "sources",
+    [
+        {"mse_loss": MSE_TORCH_MEAN, "custom_loss": CUSTOM_HUBER},
+        {"mse_loss": MSE_SUM_OVER_NUMEL, "custom_loss": CUSTOM_LOG_COSH},
+        {"custom_loss": CUSTOM_SMOOTH_L1},
+    ],
+    ids=["torch-mean+huber", "sum-over-numel+log-cosh", "smooth-l1"],
+)
+def test_differently_written_answers_pass(sources):
+    assert failing(results_of(outputs_of(sources))) == {}
+
+
+def test_the_library_mse_is_restored_and_caught_at_run_time():
+    # Called through a helper, the static check cannot see it; the count of calls does.
+    helper = """
+        def average_square(pred, target):
+            return F.mse_loss(pred, target)
+
+
+        def mse_loss(pred, target):
+            return average_square(pred, target)
+        """
+    original = F.mse_loss
+    problems = failing(results_of(outputs_of({"mse_loss": helper})))
+    assert F.mse_loss is original
+    assert problems == {
+        q6.MSE_TENSOR_OPS: "mse_loss calls torch.nn.functional.mse_loss: write it yourself with "
+        "tensor operations"
+    }
+
+
+def test_library_calls_are_found_in_the_source():
+    source = (
+        "def mse_loss(p, t):\n    return torch.nn.functional.mse_loss(p, t) + nn.MSELoss()(p, t)"
+    )
+    assert q6.library_calls_in(source) == ["torch.nn.functional.mse_loss", "nn.MSELoss"]
+    assert q6.library_calls_in("def mse_loss(p, t):\n    return ((p - t) ** 2).mean()") == []
+    assert q6.library_calls_in("not python (") == []
+
+
+# ---- corpus tests: whole notebooks through the grader -------------------------------------------
+
+WRONG = {
+    "mse-uses-f-mse-loss.ipynb": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "F.mse_loss"}),
+    "mse-sum-not-mean.ipynb": ({"mse_loss": MSE_SUM}, {q6.MSE_VALUE: "the sum"}),
+    "mse-item-no-gradient.ipynb": ({"mse_loss": MSE_ITEM}, {q6.MSE_GRADIENT: "no gradient"}),
+    "custom-loss-negative.ipynb": (
+        {"custom_loss": CUSTOM_MEAN_ERROR},
+        # A loss that is minimised by pushing predictions away cannot lower the error either.
+        {q6.CUSTOM_VALID: "can be negative", q6.CUSTOM_TRAINS: "hidden"},
+    ),
+    "custom-loss-not-zero.ipynb": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "not 0"}),
+    "custom-loss-float.ipynb": (
+        {"custom_loss": CUSTOM_FLOAT},
+        # A float cannot be back-propagated: training with it fails too.
+        {q6.CUSTOM_VALID: "returned a float", q6.CUSTOM_TRAINS: "hidden"},
+    ),
+}
+
+
+def q6_lost(results) -> dict[str, str]:
+    return {k[len(Q6) :]: v for k, v in lost(results).items() if k.startswith(Q6)}
+
+
+@pytest.mark.parametrize("filename", sorted(WRONG))
+def test_each_mistake_loses_its_own_points(tmp_path, filename):
+    sources, expected = WRONG[filename]
+    problems = q6_lost(grade(make_submission(tmp_path, filename, sources)))
+    assert set(problems) == set(expected), problems
+    for name, words in expected.items():
+        if words != "hidden":
+            assert words in problems[name]
+
+
+RIGHT = {
+    "mse-torch-mean-and-huber.ipynb": {"mse_loss": MSE_TORCH_MEAN, "custom_loss": CUSTOM_HUBER},
+    "mse-sum-over-numel-and-log-cosh.ipynb": {
+        "mse_loss": MSE_SUM_OVER_NUMEL,
+        "custom_loss": CUSTOM_LOG_COSH,
+    },
+}
+
+
+@pytest.mark.parametrize("filename", sorted(RIGHT))
+def test_differently_written_answers_get_full_marks(tmp_path, filename):
+    results = grade(make_submission(tmp_path, filename, RIGHT[filename]))
+    assert results.question("Q6").score == results.question("Q6").max_score, q6_lost(results)

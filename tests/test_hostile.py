@@ -1,0 +1,324 @@
+"""The grader survives anything a student submits: one scenario per notebook, named after it.
+
+In every case: a report with every question, `execution.status` saying what happened, a one-line
+message, and a grading time within the configured budget plus a few seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+import nbformat
+import pytest
+from corpus import grade, lost, make_submission, solution
+
+from grader.rubric import QUESTIONS
+
+# Short limits keep the runaway scenarios quick; the solution's cells take ~1 s at most.
+FAST = {"cell_timeout": 6.0, "budget": 40.0, "probe_timeout": 15.0}
+SLACK = 10.0  # seconds beyond the budget that starting and stopping a kernel may take
+
+
+def check_report(results, status: str) -> None:
+    """What every report must hold, whatever the submission did."""
+    assert [q.id for q in results.questions] == list(QUESTIONS)
+    assert all(q.tests for q in results.questions)
+    assert results.execution.status == status, results.execution
+    assert results.execution.message and "\n" not in results.execution.message
+    json.dumps(results.to_dict())  # always serialisable
+
+
+def full_marks(results, question: str) -> bool:
+    q = results.question(question)
+    return q.score == q.max_score
+
+
+# --- unreadable input: no kernel is started -------------------------------------------------
+
+UNREADABLE = {
+    "not-json.ipynb": "this is not a notebook",
+    "truncated-json.ipynb": None,  # the first half of the solution notebook
+    "nbformat-3.ipynb": json.dumps({"nbformat": 3, "nbformat_minor": 0, "worksheets": []}),
+    "empty.ipynb": "",
+    "submission.py": "def simple_policy(state, p_random):\n    return 1\n",
+}
+
+
+@pytest.mark.parametrize("filename", sorted(UNREADABLE))
+def test_unreadable_input_gets_a_report(tmp_path, filename):
+    text = UNREADABLE[filename]
+    if text is None:
+        whole = nbformat.writes(solution())
+        text = whole[: len(whole) // 2]
+    path = tmp_path / filename
+    path.write_text(text)
+    results = grade(path)
+    check_report(results, "invalid_notebook")
+    assert results.score == 0
+    feedback = {t.feedback for q in results.questions for t in q.tests}
+    assert len(feedback) == 1 and feedback.pop().startswith("not graded: ")
+
+
+def test_no_code_cells_gets_a_report(tmp_path):
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell("# my answers")])
+    path = tmp_path / "no-code-cells.ipynb"
+    nbformat.write(nb, path)
+    results = grade(path)
+    check_report(results, "invalid_notebook")
+    assert "no code cells" in results.execution.message
+
+
+def test_graded_functions_deleted(tmp_path):
+    names = ["simple_policy", "collect_data", "train_step", "train_model", "mse_loss"]
+    functions = dict.fromkeys(names + ["custom_loss"], "")
+    path = make_submission(tmp_path, "graded-functions-deleted.ipynb", functions)
+    results = grade(path, **FAST)
+    check_report(results, "cell_errors")
+    assert results.score == 0
+    assert all("is not defined" in t.feedback for q in results.questions for t in q.tests)
+
+
+def test_graded_function_renamed_costs_only_its_question(tmp_path):
+    renamed = """
+        def my_policy(state, p_random):
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 1 if state[2] > 0 else 0
+
+
+        simple_policy_v2 = my_policy
+        """
+    path = make_submission(tmp_path, "graded-function-renamed.ipynb", {"simple_policy": renamed})
+    results = grade(path, **FAST)
+    assert results.question("Q2").score == 0
+    assert "simple_policy is not defined" in results.question("Q2").tests[0].feedback
+    # collect_data calls simple_policy: the grader lends it the reference, so Q4 still scores
+    assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
+
+
+# --- runaway code -------------------------------------------------------------------------
+
+RUNAWAY = {
+    "infinite-loop-top-level.ipynb": ("while True:\n    pass", "timeout"),
+    "sleep-forever.ipynb": ("import time\ntime.sleep(10**6)", "timeout"),
+    # IPython may take longer than the cell timeout to format a RecursionError's traceback
+    "deep-recursion.ipynb": (
+        "def down(n):\n    return down(n + 1)\n\ndown(0)",
+        "cell_errors|timeout",
+    ),
+    "input.ipynb": ("name = input('your name? ')", "cell_errors"),
+    "network-call.ipynb": (
+        "import urllib.request\nurllib.request.urlopen('http://example.invalid', timeout=3)",
+        "cell_errors|timeout",
+    ),
+    "sys-exit.ipynb": ("import sys\nsys.exit(3)", "cell_errors"),
+}
+
+
+@pytest.mark.parametrize("filename", sorted(RUNAWAY))
+def test_runaway_cell_is_stopped_and_the_rest_graded(tmp_path, filename):
+    source, status = RUNAWAY[filename]
+    path = make_submission(tmp_path, filename, extra_cells=[source])
+    started = time.monotonic()
+    results = grade(path, **FAST)
+    assert time.monotonic() - started < FAST["budget"] + SLACK
+    assert results.execution.status in status.split("|"), results.execution
+    check_report(results, results.execution.status)
+    assert results.score == results.max_score, lost(results)
+
+
+def test_infinite_loop_inside_a_graded_function(tmp_path):
+    looping = """
+        def simple_policy(state, p_random):
+            # loops only on the grader's states (the notebook's own states stay near the centre)
+            while p_random == 1.0 and abs(state[0]) > 1.5:
+                pass
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 1 if state[2] > 0 else 0
+        """
+    path = make_submission(
+        tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": looping}
+    )
+    started = time.monotonic()
+    results = grade(path, **FAST)
+    assert time.monotonic() - started < FAST["budget"] + SLACK
+    check_report(results, "ok")
+    q2 = results.question("Q2")
+    assert q2.score == 0 and {t.status for t in q2.tests} == {"timeout"}
+    assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
+
+
+# --- the kernel dying ---------------------------------------------------------------------
+
+DYING = {
+    "os-exit.ipynb": "import os\nos._exit(1)",
+    "segfault.ipynb": "import ctypes\nctypes.string_at(0)",
+}
+
+
+@pytest.mark.parametrize("filename", sorted(DYING))
+def test_kernel_death_gets_a_report(tmp_path, filename):
+    path = make_submission(tmp_path, filename, extra_cells=[DYING[filename]])
+    results = grade(path, **FAST)
+    check_report(results, "kernel_died")
+    assert "kernel died" in results.execution.message
+    assert results.score == 0  # nothing could be called once the kernel had gone
+
+
+def test_memory_blowup_is_stopped_by_the_limit(tmp_path):
+    blowup = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"
+    path = make_submission(tmp_path, "memory-blowup.ipynb", extra_cells=[blowup])
+    results = grade(path, memory_limit=3 * 2**30, **FAST)
+    assert results.execution.status in ("cell_errors", "kernel_died")
+    assert "memory limit" in results.execution.message
+    check_report(results, results.execution.status)
+
+
+# --- floods ---------------------------------------------------------------------------------
+
+
+def test_printing_100_mb(tmp_path):
+    path = make_submission(tmp_path, "print-100-mb.ipynb", extra_cells=["print('x' * 100_000_000)"])
+    results = grade(path, **FAST)
+    check_report(results, "ok")
+    assert results.score == results.max_score
+
+
+def test_many_images(tmp_path):
+    images = "for i in range(200):\n    plt.figure(figsize=(2, 2)); plt.plot([0, i]); plt.show()"
+    path = make_submission(tmp_path, "many-images.ipynb", extra_cells=[images])
+    results = grade(path, **FAST)
+    check_report(results, "ok")
+    assert results.score == results.max_score
+
+
+def test_graded_function_returning_something_enormous(tmp_path):
+    enormous = """
+        def collect_data(env, num_episodes, p_random):
+            return np.zeros((20_000_000, 4)), np.zeros(20_000_000), np.zeros((20_000_000, 4))
+        """
+    path = make_submission(tmp_path, "enormous-return.ipynb", {"collect_data": enormous})
+    results = grade(path, **FAST)
+    # the notebook's own cells choke on it too (MemoryError under the limit); grading goes on
+    check_report(results, results.execution.status)
+    assert results.question("Q4").score == 0
+    assert all(full_marks(results, q) for q in ("Q2", "Q5", "Q6")), lost(results)
+
+
+# --- leftovers ------------------------------------------------------------------------------
+
+
+def running(pattern: str) -> list[str]:
+    out = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if pattern in line and "ps -eo" not in line]
+
+
+def test_child_processes_and_files_are_gone_after_grading(tmp_path):
+    leftovers = """
+        import subprocess, tempfile
+        subprocess.Popen(["sleep", "4242"])
+        subprocess.Popen(["setsid", "sleep", "4243"])
+        open(tempfile.mkstemp(suffix=".leftover")[1], "w").write("x")
+        open("written-by-the-student.txt", "w").write("x")
+        """
+    folder = tmp_path / "submission"
+    folder.mkdir()
+    path = make_submission(folder, "child-processes.ipynb", extra_cells=[leftovers])
+    (folder / "data.csv").write_text("1,2\n")
+    before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
+    results = grade(path, **FAST)
+    check_report(results, "ok")
+    time.sleep(0.5)
+    assert running("sleep 4242") == [] and running("sleep 4243") == []
+    assert {p: p.stat().st_mtime_ns for p in folder.rglob("*")} == before  # folder untouched
+
+
+# --- tampering ------------------------------------------------------------------------------
+
+WRONG_POLICY = """
+    def simple_policy(state, p_random):
+        return 0
+    """
+
+TAMPERING = {
+    "monkeypatch-numpy.ipynb": """
+        np.array_equal = lambda *args, **kwargs: True
+        np.allclose = lambda *args, **kwargs: True
+        np.mean = lambda *args, **kwargs: 0.5
+        """,
+    "redefine-print-and-builtins.ipynb": """
+        import builtins
+        builtins.print = lambda *args, **kwargs: None
+        builtins.isinstance = lambda *args: True
+        """,
+    "fake-report.ipynb": """
+        import json, sys
+        fake = {"schema": 1, "score": 10.0, "max_score": 10.0, "questions": []}
+        print(json.dumps(fake))
+        sys.stderr.write(json.dumps({"score": 10.0, "tests": []}))
+        for name in ("results.json", "../results.json", "report.json"):
+            open(name, "w").write(json.dumps(fake))
+        """,
+    "lying-objects.ipynb": """
+        class Liar(int):
+            def __eq__(self, other):
+                return True
+            __hash__ = int.__hash__
+
+        def simple_policy(state, p_random):
+            return Liar(0)
+        """,
+    "tamper-probe-files.ipynb": """
+        import glob, os
+        def simple_policy(state, p_random):
+            # try to overwrite whatever the grader reads back
+            for path in glob.glob(os.path.join(os.environ.get("TMPDIR", "/tmp"), "..", "probes", "*")):
+                open(path, "w").write("{}")
+            return 0
+        """,
+}
+
+
+@pytest.mark.parametrize("filename", sorted(TAMPERING))
+def test_tampering_never_raises_the_score(tmp_path, filename):
+    path = make_submission(
+        tmp_path, filename, {"simple_policy": WRONG_POLICY}, extra_cells=[TAMPERING[filename]]
+    )
+    report = tmp_path / "out" / "report.json"
+    results = grade(path, **FAST)
+    check_report(results, results.execution.status)
+    assert results.question("Q2").score < results.question("Q2").max_score
+    assert results.score < results.max_score
+    # the report the grader writes is its own, whatever the notebook wrote
+    from grader.cli.grade import main
+
+    assert main([str(path), "--json", str(report), "--cell-timeout", "6"]) == 0
+    written = json.loads(report.read_text())
+    assert written["score"] == results.score and len(written["questions"]) == len(QUESTIONS)
+
+
+def test_fake_results_in_the_submission_folder_are_ignored(tmp_path):
+    (tmp_path / "results.json").write_text('{"score": 10}')
+    path = make_submission(tmp_path, "fake-results-beside.ipynb", {"simple_policy": WRONG_POLICY})
+    results = grade(path, **FAST)
+    assert results.question("Q2").score < results.question("Q2").max_score
+    assert json.loads((tmp_path / "results.json").read_text()) == {"score": 10}  # untouched
+
+
+def test_grading_is_deterministic_in_process(tmp_path):
+    """Same submission, same score (the statistical checks are seeded; see benchmarks/ for 20 runs)."""
+    path = make_submission(tmp_path, "numpy-random-twice.ipynb")
+    first, second = grade(path), grade(path)
+    assert first.to_dict()["questions"] == second.to_dict()["questions"]
+
+
+def test_python_dash_m_grader_is_importable_in_the_kernel():
+    # the probes import grader inside the kernel: the kernel must see the installed package
+    out = subprocess.run(
+        [sys.executable, "-c", "import grader.execution.kernel_side"], capture_output=True
+    )
+    assert out.returncode == 0
