@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,7 +24,12 @@ from grader.execution import (
 )
 from grader.execution.kernel import ProbeRequest
 from grader.reference import Reference, load_reference
-from grader.reports.results import ExecutionResult, GradingResults, QuestionResult
+from grader.reports.results import (
+    ExecutionResult,
+    ExecutionStatus,
+    GradingResults,
+    QuestionResult,
+)
 from grader.rubric import items_of
 
 DEFAULT_SEED = 20261212
@@ -57,6 +63,15 @@ def _all_failed(question: str, feedback: str) -> QuestionResult:
     return QuestionResult(question, to_results(question, verdicts))
 
 
+def not_graded(
+    submission: str, status: ExecutionStatus, message: str, seconds: float
+) -> GradingResults:
+    """The report of a submission that could not be graded: every question present, at 0."""
+    execution = ExecutionResult(status, seconds, (), message)
+    questions = tuple(_all_failed(q, f"not graded: {message}") for q in QUESTIONS)
+    return GradingResults(submission, questions, execution, __version__)
+
+
 def _judge(question: str, inputs: dict, run: ProbeRun, reference: Reference) -> QuestionResult:
     try:
         return QuestionResult(question, module_of(question).check(inputs, run, reference))
@@ -65,25 +80,50 @@ def _judge(question: str, inputs: dict, run: ProbeRun, reference: Reference) -> 
 
 
 def grade_notebook(path: Path, config: GradingConfig | None = None) -> GradingResults:
-    config = config or GradingConfig()
+    """Grade one submission. Never raises: whatever happens, the result has every question."""
     started = time.monotonic()
+    try:
+        return _grade(path, config or GradingConfig(), started)
+    except Exception as error:  # a bug of the grader's own: still a report, and a message for TAs
+        message = f"internal grader error ({type(error).__name__}: {error}); tell a TA"[:300]
+        return not_graded(path.name, "kernel_died", message, time.monotonic() - started)
+
+
+def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     try:
         nb = read_submission(path)
     except InvalidNotebook as error:
-        execution = ExecutionResult("invalid_notebook", time.monotonic() - started, (), str(error))
-        questions = tuple(_all_failed(q, f"not graded: {error}") for q in QUESTIONS)
-        return GradingResults(path.name, questions, execution, __version__)
+        return not_graded(path.name, "invalid_notebook", str(error), time.monotonic() - started)
     reference = load_reference()
-    rng = np.random.default_rng(config.seed)
-    inputs = {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
-    requests = [ProbeRequest(q, inputs[q]) for q in QUESTIONS]
-    try:
-        execution, runs = run_submission(
-            nb, path.parent, requests, config.execution(), notebook_name=path.name
-        )
-    except Exception as error:  # the kernel could not even start, or the client broke
-        message = f"the notebook could not be run: {type(error).__name__}: {error}"[:300]
-        execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message)
-        runs = {q: ProbeRun(q, "kernel_died", {}, message) for q in QUESTIONS}
+    # The grader's own preparation (choosing inputs; importing torch's optimisers, which takes
+    # seconds) runs in a thread while the kernel runs the notebook, off the critical path.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        prepared = pool.submit(_prepare, reference, config.seed)
+        try:
+            execution, runs = run_submission(
+                nb,
+                path.parent,
+                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result().items()],
+                config.execution(),
+                notebook_name=path.name,
+            )
+        except Exception as error:  # the kernel could not even start, or the client broke
+            execution, runs = _not_run(error, started)
+        inputs = prepared.result()
     questions = tuple(_judge(q, inputs[q], runs[q], reference) for q in QUESTIONS)
     return GradingResults(path.name, questions, execution, __version__)
+
+
+def _prepare(reference: Reference, seed: int) -> dict[str, dict]:
+    """Each question's inputs, from one seeded generator, and torch warmed up for the checks."""
+    import torch
+
+    torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1).zero_grad()
+    rng = np.random.default_rng(seed)
+    return {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
+
+
+def _not_run(error: Exception, started: float) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
+    message = f"the notebook could not be run: {type(error).__name__}: {error}"[:300]
+    execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message)
+    return execution, {q: ProbeRun(q, "kernel_died", {}, message) for q in QUESTIONS}

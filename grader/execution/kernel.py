@@ -12,7 +12,7 @@ import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -36,6 +36,7 @@ from grader.execution.sandbox import (
 from grader.reports.results import ExecutionError, ExecutionResult
 
 ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
+WARM_UP = '__import__("grader.execution.kernel_side", fromlist=["warm_up"]).warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 
 
@@ -140,11 +141,14 @@ def _client(nb: nbformat.NotebookNode, tmp: Path, workdir: Path, config: Executi
 def run_submission(
     nb: nbformat.NotebookNode,
     folder: Path,
-    probes: Sequence[ProbeRequest],
+    probes: Callable[[], Sequence[ProbeRequest]],
     config: ExecutionConfig,
     notebook_name: str = "submission.ipynb",
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
-    """Execute every cell of `nb`, then each probe; return what happened as plain values."""
+    """Execute every cell of `nb`, then each probe; return what happened as plain values.
+
+    `probes` is called once the notebook has run, so the grader can prepare them meanwhile.
+    """
     started = time.monotonic()
     deadline = started + config.budget
     errors: list[ExecutionError] = []
@@ -159,7 +163,9 @@ def run_submission(
         client, launch = _client(nb, tmp, workdir, config)
         try:
             with client.setup_kernel(**launch):
-                for index, cell in enumerate(list(nb.cells)):
+                cells = list(nb.cells)
+                _execute_extra(client, WARM_UP)
+                for index, cell in enumerate(cells):
                     if cell.cell_type != "code":
                         continue
                     remaining = deadline - time.monotonic()
@@ -185,7 +191,7 @@ def run_submission(
                     if error is not None:
                         errors.append(error)
                     cell.outputs = []  # judged already; a flood of output is not kept
-                for request in probes:
+                for request in probes():
                     run = _run_probe(client, request, probedir, deadline, config, died)
                     runs[request.question] = run
                     died = died or run.status == "kernel_died"

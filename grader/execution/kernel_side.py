@@ -7,6 +7,7 @@ the raw results back as plain data. It keeps no state in the kernel and judges n
 from __future__ import annotations
 
 import importlib
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -18,3 +19,9 @@ def run(namespace: dict[str, Any], question: str, stem: str) -> None:
     inputs = artefact_io.load(Path(stem + "-in"))
     outputs = probe(namespace, inputs)
     artefact_io.save(Path(stem + "-out"), outputs)
+
+
+def warm_up() -> None:
+    """Import torch's optimiser machinery (torch._dynamo, about a second) in the background while
+    the notebook's first cells run; the first optimiser a notebook creates would wait for it."""
+    threading.Thread(target=importlib.import_module, args=("torch._dynamo",), daemon=True).start()

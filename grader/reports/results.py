@@ -124,6 +124,33 @@ class GradingResults:
             out["grader_version"] = self.grader_version
         return out
 
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> GradingResults:
+        """Read a contract report (section 3) back into the value it was written from."""
+        questions = tuple(
+            QuestionResult(
+                q["id"],
+                tuple(
+                    TestResult(
+                        t["name"],
+                        float(t["score"]),
+                        float(t["max_score"]),
+                        t["status"],
+                        t.get("feedback", ""),
+                        bool(t.get("hidden", False)),
+                    )
+                    for t in q["tests"]
+                ),
+            )
+            for q in data["questions"]
+        )
+        ex = data["execution"]
+        errors = tuple(ExecutionError(e["cell"], e["kind"], e["message"]) for e in ex["errors"])
+        execution = ExecutionResult(
+            ex["status"], float(ex["seconds"]), errors, ex.get("message", "")
+        )
+        return cls(data["submission"], questions, execution, data.get("grader_version", ""))
+
     def to_gradescope_dict(self) -> dict[str, Any]:
         """Gradescope's results.json: hidden tests become visible only after grades are published."""
         tests = []

@@ -1,0 +1,65 @@
+# The course CI: on every push and pull request, the same checks as `make test`, then the solution
+# notebook must get full marks from the grader. A CPU build of torch keeps the install small.
+name: lab
+
+on:
+  push:
+  pull_request:
+
+permissions:
+  contents: read
+
+concurrency:
+  group: lab-${{ github.ref }}
+  cancel-in-progress: true
+
+jobs:
+  test:
+    runs-on: ubuntu-latest
+    timeout-minutes: 45
+    env:
+      SDL_VIDEODRIVER: dummy
+      MPLBACKEND: Agg
+      PIP_DISABLE_PIP_VERSION_CHECK: "1"
+    steps:
+      - uses: actions/checkout@v4
+
+      - uses: actions/setup-python@v5
+        with:
+          python-version: "3.11"
+          cache: pip
+          cache-dependency-path: pyproject.toml
+
+      - name: Install the kit with a CPU build of torch
+        run: |
+          python -m pip install --upgrade pip
+          pip install torch --index-url https://download.pytorch.org/whl/cpu
+          pip install -e '.[test]'
+
+      - name: Lint
+        run: |
+          ruff check .
+          ruff format --check .
+
+      - name: The student notebook is up to date with the solution
+        run: python -m grader build --check
+
+      - name: Tests
+        run: python -m pytest -n 2
+
+      - name: The solution notebook gets full marks
+        run: |
+          max_score=$(python -c "from grader.rubric import max_score; print(max_score())")
+          python -m grader grade solutions/lab3_solution.ipynb \
+            --json solution-report.json --feedback solution-feedback.md \
+            --fail-under "$max_score"
+
+      - name: Keep the solution's report
+        if: always()
+        uses: actions/upload-artifact@v4
+        with:
+          name: solution-report
+          path: |
+            solution-report.json
+            solution-feedback.md
+          if-no-files-found: ignore

@@ -1,0 +1,79 @@
+"""Issue 4's figure: batch grading throughput with one worker and with two, on the same class.
+
+Builds N submissions (copies of the solution notebook, one folder each, as a course export has
+them), runs `python -m grader batch` on them with each -j into a fresh output folder, and prints
+submissions per minute, seconds per submission and the speedup over the first -j, and the CPU
+seconds one submission costs (user + system, all processes): unlike wall-clock time, that figure
+does not depend on what else the machine is doing.
+
+Run: .venv/bin/python benchmarks/batch_speedup.py [--submissions 10] [--jobs 1 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from grader.reference.solution import DEFAULT_SOLUTION
+
+
+def make_class(folder: Path, count: int) -> None:
+    for i in range(count):
+        student = folder / f"student-{i:03d}"
+        student.mkdir(parents=True)
+        shutil.copy(DEFAULT_SOLUTION, student / "lab3.ipynb")
+
+
+def _cpu_of_children() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float]:
+    """Wall-clock and CPU seconds of one batch; fails loudly unless every submission ran ok."""
+    argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+    started, cpu = time.perf_counter(), _cpu_of_children()
+    done = subprocess.run([*argv, "-j", str(jobs)], env=env, capture_output=True, text=True)
+    seconds, cpu = time.perf_counter() - started, _cpu_of_children() - cpu
+    if done.returncode != 0:
+        raise SystemExit(f"batch -j{jobs} exited {done.returncode}:\n{done.stderr[-2000:]}")
+    with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
+        statuses = [row["status"] for row in csv.DictReader(source)]
+    if statuses.count("ok") != len(statuses):
+        raise SystemExit(f"batch -j{jobs}: not every submission ran ok: {statuses}")
+    return seconds, cpu
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--submissions", type=int, default=10)
+    parser.add_argument("--jobs", type=int, nargs="+", default=[1, 2])
+    args = parser.parse_args()
+    with tempfile.TemporaryDirectory(prefix="batch-speedup-") as tmp:
+        submissions = Path(tmp) / "class"
+        make_class(submissions, args.submissions)
+        timings = {j: run_batch(submissions, Path(tmp) / f"out-j{j}", j) for j in args.jobs}
+    load = os.getloadavg()[0]
+    print(f"{args.submissions} submissions (copies of the solution), {os.cpu_count()} cores")
+    print(f"load average at the end: {load:.1f} (other work on the machine slows wall-clock times)")
+    base = timings[args.jobs[0]][0]
+    for jobs, (seconds, cpu) in timings.items():
+        per_minute = args.submissions / seconds * 60
+        print(
+            f"  -j{jobs}: {seconds:6.1f} s  {per_minute:5.1f} submissions/min  "
+            f"{seconds / args.submissions:5.2f} s/submission  speedup {base / seconds:4.2f}x  "
+            f"CPU {cpu / args.submissions:5.2f} s/submission"
+        )
+
+
+if __name__ == "__main__":
+    main()

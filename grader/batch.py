@@ -1,0 +1,392 @@
+"""Grade many submissions: each in its own `python -m grader grade` subprocess, N at a time.
+
+A grader that crashes, hangs or is killed costs only its own submission, which still gets a report
+(every question at 0, `execution.status` "kernel_died"). Beside each report a small `.meta.json`
+records the grader version, the mode and the notebook's sha256: a later batch skips submissions
+whose meta still matches, except those whose report the batch had to write itself (tried again).
+The meta is written last, so a run cut short never looks finished.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import hashlib
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+import unicodedata
+from collections.abc import Callable, Iterable
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from tqdm import tqdm
+
+from grader import __version__
+from grader.pipeline import GradingConfig, not_graded
+from grader.reports.html import feedback_html
+from grader.reports.render import feedback_markdown
+from grader.reports.results import (
+    GradingResults,
+)
+from grader.rubric import QUESTIONS
+
+Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
+GRADEBOOK = "gradebook.csv"
+GRADEBOOK_COLUMNS = ("file", *QUESTIONS, "total", "max", "status")
+TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
+STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
+
+
+@dataclass(frozen=True)
+class Submission:
+    path: Path  # the notebook, absolute
+    relative: str  # its path relative to the input folder, posix style: the gradebook's "file"
+    stem: str  # the name of its outputs in the output folder, safe and unique
+
+    def output(self, out: Path, suffix: str) -> Path:
+        return out / f"{self.stem}{suffix}"
+
+
+# A worker command: (submission, json report, markdown feedback, full) -> argv.
+Command = Callable[[Submission, Path, Path, bool], list[str]]
+
+
+def grade_command(submission: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
+    """The real worker: the `grade` verb in a fresh interpreter."""
+    argv = [sys.executable, "-m", "grader", "grade", str(submission.path)]
+    argv += ["--json", str(report), "--feedback", str(feedback)]
+    return argv + (["--full"] if full else [])
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    out: Path
+    jobs: int = 1
+    full: bool = False
+    force: bool = False
+    timeout: float | None = None  # seconds per submission; None: the grader's budget + a margin
+    command: Command = grade_command
+    progress: bool = True
+
+    def worker_timeout(self) -> float:
+        if self.timeout is not None:
+            return self.timeout
+        return GradingConfig(full=self.full).execution().budget + TIMEOUT_MARGIN
+
+
+@dataclass
+class BatchSummary:
+    outcomes: dict[str, Outcome] = field(default_factory=dict)  # submission.relative -> outcome
+    interrupted: bool = False
+    missing: list[str] = field(default_factory=list)  # submissions left without a report
+
+    def count(self, outcome: Outcome) -> int:
+        return sum(1 for o in self.outcomes.values() if o == outcome)
+
+
+# ---- finding submissions and naming their outputs ------------------------------------------
+
+
+def output_stem(relative: str) -> str:
+    """A file-name-safe stem for a relative path; a digest of the path keeps stems unique even
+    where sanitising makes two names alike (`a/x` vs `a_x`, case-insensitive file systems)."""
+    text = unicodedata.normalize("NFC", relative)
+    text = text[: -len(".ipynb")] if text.lower().endswith(".ipynb") else text
+    readable = re.sub(r"[^\w.-]+", "_", text.replace("/", "__")).strip("._")[:80] or "notebook"
+    digest = hashlib.sha256(relative.encode("utf-8")).hexdigest()[:10]
+    return f"{readable}-{digest}"
+
+
+def _is_checkpoint(path: Path) -> bool:
+    return ".ipynb_checkpoints" in path.parts
+
+
+def discover(target: str) -> list[Submission]:
+    """Every `*.ipynb` under a folder (recursively), or every file a glob matches; sorted."""
+    folder = Path(target)
+    if folder.is_dir():
+        base = folder.resolve()
+        paths = [p for p in base.rglob("*.ipynb") if p.is_file()]
+    else:
+        paths = [Path(p).resolve() for p in glob.glob(target, recursive=True)]
+        paths = [p for p in paths if p.is_file()]
+        base = Path(os.path.commonpath([p.parent for p in paths])) if paths else Path.cwd()
+    paths = sorted(p for p in paths if not _is_checkpoint(p.relative_to(base)))
+    subs = [Submission(p, p.relative_to(base).as_posix(), "") for p in paths]
+    subs = [Submission(s.path, s.relative, output_stem(s.relative)) for s in subs]
+    stems = [s.stem for s in subs]
+    assert len(set(stems)) == len(stems), "two submissions map to one output name"
+    return sorted(subs, key=lambda s: s.relative)
+
+
+# ---- resume: the meta file beside each report ----------------------------------------------
+
+
+def notebook_digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _meta_of(submission: Submission, full: bool) -> dict[str, Any]:
+    return {
+        "source": submission.relative,
+        "sha256": notebook_digest(submission.path),
+        "grader_version": __version__,
+        "full": full,
+    }
+
+
+def _current_meta(submission: Submission, out: Path, full: bool) -> dict[str, Any] | None:
+    """The meta beside the report, when it matches this grader, mode and notebook content."""
+    meta = _read_json(submission.output(out, ".meta.json"))
+    report = _read_json(submission.output(out, ".json"))
+    if not isinstance(meta, dict) or not isinstance(report, dict):
+        return None
+    same = {k: meta.get(k) for k in ("source", "sha256", "grader_version", "full")}
+    return meta if same == _meta_of(submission, full) else None
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def is_up_to_date(submission: Submission, out: Path, full: bool) -> bool:
+    """Graded before by this grader version, in this mode, from this very notebook content.
+    A report the batch wrote because the grader gave none does not count: it is tried again."""
+    meta = _current_meta(submission, out, full)
+    return meta is not None and not meta.get("fallback", False)
+
+
+# ---- reports -------------------------------------------------------------------------------
+
+
+def _write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _last_words(log: Path) -> str:
+    try:
+        lines = [
+            ln.strip() for ln in log.read_text(encoding="utf-8", errors="replace").splitlines()
+        ]
+    except OSError:
+        return ""
+    return next((ln for ln in reversed(lines) if ln), "")[:200]
+
+
+def _why_no_report(returncode: int | None, log: Path, timeout: float) -> str:
+    if returncode is None:
+        return f"The grader ran over {timeout:g} s and was stopped; a TA can read its log."
+    if returncode < 0:
+        how = f"was killed (signal {-returncode})"
+    else:
+        how = f"stopped (exit status {returncode})"
+    words = _last_words(log)
+    return f"The grader {how} without writing a report" + (f": {words}" if words else ".")
+
+
+# ---- running workers -----------------------------------------------------------------------
+
+
+def _kill_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)  # the worker and whatever it started in its session
+    except (ProcessLookupError, PermissionError, AttributeError):
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+
+class Workers:
+    """Runs worker subprocesses, each in its own session, and stops them all on request."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.stopping = threading.Event()
+        self._lock = threading.Lock()
+        self._running: set[subprocess.Popen[bytes]] = set()
+
+    def run(self, argv: list[str], log: Path, timeout: float) -> int | None:
+        """The worker's exit status; None when it ran over `timeout` (then it is killed)."""
+        with self._lock, log.open("wb") as sink:
+            if self.stopping.is_set():
+                return None
+            try:
+                proc = subprocess.Popen(
+                    argv,
+                    stdin=subprocess.DEVNULL,
+                    stdout=sink,
+                    stderr=subprocess.STDOUT,
+                    env=self.env,
+                    start_new_session=True,  # Ctrl-C reaches the batch only; it stops workers
+                )
+            except OSError as error:  # no interpreter there: the same as a worker that died
+                sink.write(f"cannot start the grader: {error}\n".encode())
+                return 127
+            self._running.add(proc)
+        try:
+            return proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc, signal.SIGKILL)
+            proc.wait()
+            return None
+        finally:
+            with self._lock:
+                self._running.discard(proc)
+
+    def stop(self) -> None:
+        """Terminate every running worker (SIGTERM, then SIGKILL after a grace period)."""
+        self.stopping.set()
+        with self._lock:
+            running = list(self._running)
+        for proc in running:
+            _kill_group(proc, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE
+        for proc in running:
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _kill_group(proc, signal.SIGKILL)
+                proc.wait()
+
+
+def worker_environment() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("SDL_VIDEODRIVER", "dummy")
+    env.setdefault("MPLBACKEND", "Agg")
+    # The lab's networks are tiny: one torch thread per kernel does the work for less CPU than
+    # several (measured: 6.7 against 8 to 9 CPU seconds per submission), and N kernels side by side
+    # do not fight over the cores. The TA's own setting wins.
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(name, "1")
+    return env
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> Outcome:
+    """Grade one submission in a subprocess and leave its report, feedback, page and meta."""
+    out = config.out
+    report, feedback = submission.output(out, ".json"), submission.output(out, ".md")
+    meta, log = submission.output(out, ".meta.json"), submission.output(out, ".log")
+    meta.unlink(missing_ok=True)  # from here on the old outputs no longer count
+    report.unlink(missing_ok=True)
+    started = time.monotonic()
+    argv = config.command(submission, report, feedback, config.full)
+    returncode = workers.run(argv, log, config.worker_timeout())
+    if workers.stopping.is_set():
+        return "interrupted"
+    data = _read_json(report) if returncode == 0 else None
+    try:
+        results = GradingResults.from_dict(data) if isinstance(data, dict) else None
+    except (KeyError, TypeError, ValueError):
+        results = None
+    outcome: Outcome = "graded"
+    if results is None:
+        why = _why_no_report(returncode, log, config.worker_timeout())
+        results = not_graded(submission.path.name, "kernel_died", why, time.monotonic() - started)
+        _write(report, json.dumps(results.to_dict(), indent=2) + "\n")
+        _write(feedback, feedback_markdown(results))
+        outcome = "fallback"
+    _write(submission.output(out, ".html"), feedback_html(results))
+    record = {**_meta_of(submission, config.full), "fallback": outcome == "fallback"}
+    _write(meta, json.dumps(record, indent=2) + "\n")
+    return outcome
+
+
+# ---- the gradebook -------------------------------------------------------------------------
+
+
+def gradebook_row(submission: Submission, report: dict[str, Any]) -> dict[str, str]:
+    scores = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
+    row = {"file": submission.relative, **{q: scores.get(q, "") for q in QUESTIONS}}
+    row["total"] = f"{report['score']:g}"
+    row["max"] = f"{report['max_score']:g}"
+    row["status"] = report.get("execution", {}).get("status", "")
+    return row
+
+
+def write_gradebook(submissions: Iterable[Submission], config: BatchConfig) -> list[str]:
+    """One row per submission that has a current report, sorted by file; returns the others."""
+    rows, missing = [], []
+    for sub in sorted(submissions, key=lambda s: s.relative):
+        report = _read_json(sub.output(config.out, ".json"))
+        if isinstance(report, dict) and _current_meta(sub, config.out, config.full):
+            rows.append(gradebook_row(sub, report))
+        else:
+            missing.append(sub.relative)
+    path = config.out / GRADEBOOK
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", newline="", encoding="utf-8") as sink:
+        writer = csv.DictWriter(sink, fieldnames=GRADEBOOK_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+    return missing
+
+
+# ---- the batch -----------------------------------------------------------------------------
+
+
+def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummary:
+    """Grade what is not up to date, `config.jobs` at a time; Ctrl-C stops cleanly."""
+    config.out.mkdir(parents=True, exist_ok=True)
+    summary = BatchSummary()
+    todo = []
+    # Step 1: skip what an earlier batch already graded (same grader, mode and notebook).
+    for sub in submissions:
+        if not config.force and is_up_to_date(sub, config.out, config.full):
+            summary.outcomes[sub.relative] = "skipped"
+        else:
+            todo.append(sub)
+    workers = Workers(worker_environment())
+    bar = tqdm(
+        total=len(submissions),
+        initial=len(submissions) - len(todo),
+        unit="nb",
+        desc="grading",
+        disable=not config.progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    # Step 2: the rest in parallel, one subprocess each; a KeyboardInterrupt stops the workers.
+    pool = ThreadPoolExecutor(max_workers=max(1, config.jobs), thread_name_prefix="grade")
+    try:
+        futures = {pool.submit(grade_one, sub, config, workers): sub for sub in todo}
+        for future in as_completed(futures):
+            sub = futures[future]
+            try:
+                outcome = future.result()
+            except OSError as error:  # the output folder itself failed us (full disk, rights)
+                bar.write(f"{sub.relative}: cannot write its report: {error}")
+                outcome = "failed"
+            if outcome == "fallback":
+                bar.write(f"{sub.relative}: no report from the grader; wrote one (kernel_died)")
+            summary.outcomes[sub.relative] = outcome
+            bar.update()
+    except KeyboardInterrupt:
+        summary.interrupted = True
+        workers.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        pool.shutdown(wait=True)
+        bar.close()
+    # Step 3: the gradebook, for whatever has a current report.
+    summary.missing = write_gradebook(submissions, config)
+    return summary

@@ -1,0 +1,79 @@
+"""`python -m grader batch DIR_OR_GLOB --out DIR`: grade many submissions in parallel, one report,
+feedback page and HTML page each, plus `gradebook.csv`. Already graded submissions are skipped."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from grader.batch import (
+    GRADEBOOK,
+    TIMEOUT_MARGIN,
+    BatchConfig,
+    available_cores,
+    discover,
+    run_batch,
+)
+
+EXIT_INTERRUPTED = 130
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="python -m grader batch", description=__doc__)
+    p.add_argument(
+        "target", metavar="DIR_OR_GLOB", help="a folder (every *.ipynb under it) or a quoted glob"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="the folder for reports and gradebook",
+    )
+    p.add_argument(
+        "-j",
+        "--jobs",
+        type=int,
+        metavar="N",
+        default=available_cores(),
+        help=f"submissions graded at once [{available_cores()}: the number of cores]",
+    )
+    p.add_argument("--full", action="store_true", help="run as a student would (videos, training)")
+    p.add_argument("--force", action="store_true", help="re-grade submissions already graded")
+    p.add_argument(
+        "--timeout",
+        type=float,
+        metavar="SECONDS",
+        help="seconds before one submission's grader is stopped "
+        f"[its own time budget + {TIMEOUT_MARGIN:g}]",
+    )
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.jobs < 1:
+        print("batch: -j must be at least 1", file=sys.stderr)
+        return 2
+    submissions = discover(args.target)
+    if not submissions:
+        print(f"batch: no notebooks found in {args.target}", file=sys.stderr)
+        return 2
+    config = BatchConfig(
+        out=args.out, jobs=args.jobs, full=args.full, force=args.force, timeout=args.timeout
+    )
+    summary = run_batch(submissions, config)
+    print(
+        f"{len(submissions)} submissions: {summary.count('graded')} graded, "
+        f"{summary.count('skipped')} already up to date, "
+        f"{summary.count('fallback')} without a report from the grader (see their .log); "
+        f"gradebook: {args.out / GRADEBOOK}"
+    )
+    if summary.interrupted:
+        print(f"batch: interrupted; {len(summary.missing)} submissions not graded", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    if summary.missing:
+        print(f"batch: no report for {', '.join(summary.missing)}", file=sys.stderr)
+        return 1
+    return 0

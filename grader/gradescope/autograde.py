@@ -1,0 +1,110 @@
+"""The Python side of `run_autograder`: find the student's notebook, grade it in a subprocess, and
+always write `results/results.json`, with a score of 0 and a visible message when grading fails.
+
+    python -m grader.gradescope.autograde [--root /autograder]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from grader.batch import TIMEOUT_MARGIN
+from grader.pipeline import GradingConfig, not_graded
+
+EXPECTED_NAME = "lab3.ipynb"
+DEFAULT_RUN_AS = "student"  # setup.sh creates this user
+
+
+def find_notebook(submission: Path) -> tuple[Path | None, str]:
+    """The notebook to grade, and a note for the student when the choice was not obvious."""
+    found = sorted(
+        p
+        for p in submission.rglob("*.ipynb")
+        if p.is_file() and ".ipynb_checkpoints" not in p.relative_to(submission).parts
+    )
+    if not found:
+        return None, ""
+    if len(found) == 1:
+        return found[0], ""
+    chosen = next((p for p in found if p.name == EXPECTED_NAME), found[0])
+    names = ", ".join(p.relative_to(submission).as_posix() for p in found)
+    note = f"Your submission has {len(found)} notebooks ({names}); graded {chosen.name}."
+    return chosen, note
+
+
+def run_as(environ: Mapping[str, str], euid: int) -> str | None:
+    """The user the student's kernel runs as: `student` when the grader is root, unless
+    GRADER_RUN_AS says otherwise (an empty value: never switch)."""
+    if euid != 0:
+        return None
+    return environ.get("GRADER_RUN_AS", DEFAULT_RUN_AS) or None
+
+
+def grade_command(notebook: Path, results: Path, user: str | None) -> list[str]:
+    argv = [sys.executable, "-m", "grader", "grade", str(notebook), "--gradescope", str(results)]
+    return argv + (["--run-as", user] if user else [])
+
+
+def _write(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _not_graded(name: str, message: str, started: float) -> dict[str, Any]:
+    data = not_graded(name, "kernel_died", message, time.monotonic() - started).to_gradescope_dict()
+    data["score"] = 0.0
+    return data
+
+
+def autograde(root: Path) -> dict[str, Any]:
+    """Grade `root/submission` and return results.json's content (never raises for a submission)."""
+    started = time.monotonic()
+    notebook, note = find_notebook(root / "submission")
+    if notebook is None:
+        message = f"No notebook (.ipynb) was found in your submission. Upload your {EXPECTED_NAME}."
+        return _not_graded("(no notebook)", message, started)
+    # The grader in its own process: whatever the notebook does to it, this one writes a result.
+    graded = root / "results" / "graded.json"
+    graded.unlink(missing_ok=True)
+    argv = grade_command(notebook, graded, run_as(os.environ, os.geteuid()))
+    timeout = GradingConfig().execution().budget + TIMEOUT_MARGIN
+    try:
+        returncode: int | str = subprocess.run(argv, timeout=timeout, check=False).returncode
+    except subprocess.TimeoutExpired:
+        returncode = f"stopped after {timeout:g} s"
+    try:
+        data = json.loads(graded.read_text(encoding="utf-8")) if returncode == 0 else None
+    except (OSError, ValueError):
+        data = None
+    if not isinstance(data, dict):
+        why = f"the grader stopped without a result ({returncode})"
+        message = f"Your notebook could not be graded: {why}. Please tell your TA."
+        data = _not_graded(notebook.name, message, started)
+    if note:
+        data["output"] = f"{note}\n\n{data.get('output', '')}".strip()
+    return data
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m grader.gradescope.autograde")
+    parser.add_argument("--root", type=Path, default=Path("/autograder"), help="[/autograder]")
+    args = parser.parse_args(argv)
+    results = args.root / "results" / "results.json"
+    results.parent.mkdir(parents=True, exist_ok=True)
+    data = autograde(args.root)
+    _write(results, data)
+    print(f"results.json: score {data.get('score')}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# Gradescope runs this once, as root, when it builds the autograder image (Ubuntu). The zip is
+# unpacked in /autograder/source: install Python, a CPU build of torch, then the kit from there.
+set -euxo pipefail
+
+SOURCE=/autograder/source
+VENV=/autograder/venv
+export DEBIAN_FRONTEND=noninteractive
+
+# 1. Python with venv and pip (Gradescope's Ubuntu images ship python3 without them).
+apt-get update
+apt-get install -y --no-install-recommends python3 python3-venv python3-pip
+python3 -m venv "$VENV"
+"$VENV/bin/python" -m pip install --upgrade pip
+
+# 2. torch from its CPU index (no CUDA: a tenth of the download), then the kit itself. Editable, so
+#    the grader finds the reference solution in $SOURCE/solutions.
+"$VENV/bin/python" -m pip install torch --index-url https://download.pytorch.org/whl/cpu
+"$VENV/bin/python" -m pip install -e "$SOURCE"
+
+# 3. The unprivileged user the student's notebook runs as (run_autograder passes --run-as student).
+#    The grader (root) reads the reference solution; the student's code may not.
+id -u student >/dev/null 2>&1 || useradd --create-home --shell /usr/sbin/nologin student
+chmod -R go-rwx "$SOURCE/solutions"
+
+# 4. Smoke test: the image must give the solution notebook full marks, or the build fails here.
+cd /autograder
+export SDL_VIDEODRIVER=dummy MPLBACKEND=Agg
+MAX=$("$VENV/bin/python" -c "from grader.rubric import max_score; print(max_score())")
+"$VENV/bin/python" -m grader grade "$SOURCE/solutions/lab3_solution.ipynb" --run-as student \
+    --fail-under "$MAX"

@@ -1,0 +1,367 @@
+"""`python -m grader batch`: discovery, output names, gradebook, resume, crashed workers, Ctrl-C.
+
+Most tests run a fake worker (a few lines of Python that write a report at once) through the same
+subprocess machinery as the real one; a few grade real notebooks in real kernels."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+from corpus import make_submission
+from nbformat.v4 import new_code_cell, new_notebook
+
+import grader.batch
+from grader.batch import (
+    GRADEBOOK_COLUMNS,
+    BatchConfig,
+    BatchSummary,
+    Submission,
+    discover,
+    grade_command,
+    output_stem,
+    run_batch,
+)
+from grader.cli import batch as batch_cli
+from grader.pipeline import not_graded
+from grader.reference.solution import DEFAULT_SOLUTION
+from grader.reports.results import GradingResults
+from grader.rubric import QUESTIONS, max_score
+
+# A stand-in for `python -m grader grade`: full marks at once, unless the notebook asks otherwise.
+FAKE_WORKER = r"""
+import os, signal, sys, time
+from pathlib import Path
+from grader.reports.render import feedback_markdown
+from grader.reports.results import ExecutionResult, GradingResults, QuestionResult, TestResult
+from grader.rubric import QUESTIONS, items_of
+notebook, report, feedback, calls = map(Path, sys.argv[1:5])
+with calls.open("a", encoding="utf-8") as log:
+    log.write(notebook.name + "\n")
+text = notebook.read_text(encoding="utf-8", errors="replace")
+if "FAKE-SIGKILL" in text:
+    os.kill(os.getpid(), signal.SIGKILL)
+if "FAKE-CRASH" in text:
+    raise RuntimeError("the grader fell over")
+if "FAKE-HANG" in text:
+    Path(str(calls) + ".pid").write_text(str(os.getpid()))
+    time.sleep(600)
+questions = tuple(
+    QuestionResult(q, tuple(TestResult(i.name, i.points, i.points, "passed", "", i.hidden)
+                            for i in items_of(q)))
+    for q in QUESTIONS
+)
+results = GradingResults(notebook.name, questions, ExecutionResult("ok", 0.1), "fake")
+report.write_text(__import__("json").dumps(results.to_dict()), encoding="utf-8")
+feedback.write_text(feedback_markdown(results), encoding="utf-8")
+"""
+
+# The real grader, with Q2 only: fast, and independent of the other questions' checks.
+Q2_ONLY = (
+    "import grader.pipeline as p; p.QUESTIONS = ('Q2',); "
+    "from grader.cli import main; raise SystemExit(main())"
+)
+
+
+def fake_command(calls: Path):
+    def command(sub: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
+        return [
+            sys.executable,
+            "-c",
+            FAKE_WORKER,
+            str(sub.path),
+            str(report),
+            str(feedback),
+            str(calls),
+        ]
+
+    return command
+
+
+def q2_only(sub: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
+    return [sys.executable, "-c", Q2_ONLY, *grade_command(sub, report, feedback, full)[3:]]
+
+
+def notebook(path: Path, *sources: str) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    nbformat.write(new_notebook(cells=[new_code_cell(s) for s in sources or ["x = 1"]]), path)
+    return path
+
+
+def gradebook(out: Path) -> list[dict[str, str]]:
+    with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
+        return list(csv.DictReader(source))
+
+
+def calls_of(calls: Path) -> list[str]:
+    return sorted(calls.read_text(encoding="utf-8").splitlines()) if calls.exists() else []
+
+
+def batch(folder: Path, out: Path, calls: Path, **options) -> BatchSummary:
+    config = BatchConfig(out=out, command=fake_command(calls), progress=False, **options)
+    return run_batch(discover(str(folder)), config)
+
+
+# ---- discovery and names -------------------------------------------------------------------
+
+
+def test_a_folder_means_every_notebook_under_it_but_checkpoints(tmp_path):
+    for name in [
+        "b.ipynb",
+        "a/x.ipynb",
+        "a/deep/y.ipynb",
+        "a/.ipynb_checkpoints/x-checkpoint.ipynb",
+    ]:
+        notebook(tmp_path / "in" / name)
+    (tmp_path / "in" / "notes.txt").write_text("not a notebook")
+    found = [s.relative for s in discover(str(tmp_path / "in"))]
+    assert found == ["a/deep/y.ipynb", "a/x.ipynb", "b.ipynb"]
+
+
+def test_a_glob_is_expanded_by_python(tmp_path):
+    for name in ["s1/lab3.ipynb", "s2/lab3.ipynb", "s2/other.ipynb"]:
+        notebook(tmp_path / name)
+    found = discover(str(tmp_path / "*" / "lab3.ipynb"))
+    assert [s.relative for s in found] == ["s1/lab3.ipynb", "s2/lab3.ipynb"]
+    assert all(s.path.is_absolute() for s in found)
+    assert discover(str(tmp_path / "nothing-*.ipynb")) == []
+
+
+def test_output_names_are_safe_unique_and_stable():
+    paths = [
+        "a/x.ipynb",
+        "b/x.ipynb",
+        "a_x.ipynb",
+        "a b/x.ipynb",
+        "a_b/x.ipynb",
+        "A/x.ipynb",
+        "Zoë Ünïcode lab 3.ipynb",
+        "../weird/..name.ipynb",
+        "名前.ipynb",
+    ]
+    stems = [output_stem(p) for p in paths]
+    assert len(set(stems)) == len(stems)
+    assert len({s.lower() for s in stems}) == len(stems)  # case-insensitive file systems too
+    assert all(re.fullmatch(r"[\w][\w.-]*", s) for s in stems), stems
+    assert stems == [output_stem(p) for p in paths]
+    assert stems[0].startswith("a__x-") and "Zoë_Ünïcode_lab_3" in stems[6]
+
+
+# ---- gradebook, resume, failures (fake worker) ---------------------------------------------
+
+
+@pytest.fixture
+def course(tmp_path):
+    """Two same-named notebooks in different folders, a unicode name with spaces, a plain one."""
+    folder = tmp_path / "submissions"
+    for name in ["a/lab3.ipynb", "b/lab3.ipynb", "Zoë Ünïcode lab 3.ipynb", "plain.ipynb"]:
+        notebook(folder / name)
+    return folder
+
+
+def test_every_submission_gets_its_files_and_a_gradebook_row(tmp_path, course):
+    out, calls = tmp_path / "out", tmp_path / "calls"
+    summary = batch(course, out, calls, jobs=2)
+    assert summary.count("graded") == 4 and not summary.missing and not summary.interrupted
+    rows = gradebook(out)
+    assert list(rows[0]) == list(GRADEBOOK_COLUMNS)
+    assert [r["file"] for r in rows] == sorted(
+        ["a/lab3.ipynb", "b/lab3.ipynb", "Zoë Ünïcode lab 3.ipynb", "plain.ipynb"]
+    )
+    for row in rows:
+        assert row["total"] == row["max"] == f"{max_score():g}" and row["status"] == "ok"
+        assert all(row[q] for q in QUESTIONS)
+    for sub in discover(str(course)):
+        for suffix in (".json", ".md", ".html", ".meta.json"):
+            assert sub.output(out, suffix).is_file(), (sub.relative, suffix)
+        meta = json.loads(sub.output(out, ".meta.json").read_text(encoding="utf-8"))
+        assert meta["source"] == sub.relative and meta["grader_version"] == grader.__version__
+        assert "<!DOCTYPE html>" in sub.output(out, ".html").read_text(encoding="utf-8")
+
+
+def test_resume_skips_what_is_graded_unless_forced_or_changed(tmp_path, course):
+    out, calls = tmp_path / "out", tmp_path / "calls"
+    batch(course, out, calls, jobs=2)
+    assert len(calls_of(calls)) == 4
+    # Same grader, same notebooks: nothing runs again, and the gradebook is whole.
+    summary = batch(course, out, calls, jobs=2)
+    assert summary.count("skipped") == 4 and len(calls_of(calls)) == 4
+    assert len(gradebook(out)) == 4
+    # A changed notebook is graded again, alone.
+    notebook(course / "plain.ipynb", "x = 2")
+    summary = batch(course, out, calls, jobs=2)
+    assert summary.count("graded") == 1 and calls_of(calls).count("plain.ipynb") == 2
+    # --force grades everything again; so does another mode (--full).
+    summary = batch(course, out, calls, jobs=2, force=True)
+    assert summary.count("graded") == 4 and len(calls_of(calls)) == 9
+    assert batch(course, out, calls, jobs=2, full=True).count("graded") == 4
+
+
+def test_a_new_grader_version_grades_again(tmp_path, course, monkeypatch):
+    out, calls = tmp_path / "out", tmp_path / "calls"
+    batch(course, out, calls)
+    monkeypatch.setattr(grader.batch, "__version__", "9.9.9")
+    assert batch(course, out, calls).count("graded") == 4
+
+
+def test_a_killed_or_crashed_grader_still_gives_a_report_and_a_row(tmp_path):
+    folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
+    notebook(folder / "killed.ipynb", "# FAKE-SIGKILL")
+    notebook(folder / "crashed.ipynb", "# FAKE-CRASH")
+    notebook(folder / "fine.ipynb")
+    summary = batch(folder, out, calls, jobs=2)
+    assert summary.count("fallback") == 2 and not summary.missing
+    rows = {r["file"]: r for r in gradebook(out)}
+    assert rows["fine.ipynb"]["status"] == "ok"
+    for name, words in [("killed.ipynb", "killed (signal 9)"), ("crashed.ipynb", "fell over")]:
+        row = rows[name]
+        assert row["status"] == "kernel_died" and row["total"] == "0"
+        assert row["max"] == f"{max_score():g}" and all(row[q] == "0" for q in QUESTIONS)
+        sub = next(s for s in discover(str(folder)) if s.relative == name)
+        report = json.loads(sub.output(out, ".json").read_text(encoding="utf-8"))
+        assert [q["id"] for q in report["questions"]] == list(QUESTIONS)
+        assert report["execution"]["status"] == "kernel_died"
+        assert words in report["execution"]["message"]
+        assert words in sub.output(out, ".md").read_text(encoding="utf-8")
+    # A report the batch had to write itself is tried again next time; real ones are not.
+    summary = batch(folder, out, calls, jobs=2)
+    assert summary.count("skipped") == 1 and summary.count("fallback") == 2
+
+
+def test_a_grader_that_hangs_is_stopped_at_the_timeout(tmp_path):
+    folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
+    notebook(folder / "hangs.ipynb", "# FAKE-HANG")
+    started = time.monotonic()
+    summary = batch(folder, out, calls, timeout=2)
+    assert time.monotonic() - started < 30
+    assert summary.count("fallback") == 1
+    (row,) = gradebook(out)
+    assert row["status"] == "kernel_died"
+    report = json.loads(next(out.glob("hangs-*.json")).read_text(encoding="utf-8"))
+    assert "ran over 2 s" in report["execution"]["message"]
+
+
+INTERRUPTIBLE = """
+import signal, sys
+from pathlib import Path
+signal.signal(signal.SIGINT, signal.default_int_handler)
+from grader.batch import BatchConfig, discover, run_batch
+FAKE_WORKER, folder, out, calls = sys.argv[1:5]
+def command(sub, report, feedback, full):
+    return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls]
+summary = run_batch(discover(folder), BatchConfig(out=Path(out), jobs=2, command=command))
+raise SystemExit(130 if summary.interrupted else 0)
+"""
+
+
+def _wait_for(condition, seconds: float = 60) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert time.monotonic() < deadline, "timed out waiting"
+        time.sleep(0.1)
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    status = Path(f"/proc/{pid}/status")
+    return status.exists() and "State:\tZ" in status.read_text()  # a zombie is gone too
+
+
+def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tmp_path):
+    folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
+    notebook(folder / "a-hangs.ipynb", "# FAKE-HANG")
+    for name in ["b.ipynb", "c.ipynb", "d.ipynb"]:
+        notebook(folder / name)
+    argv = [sys.executable, "-c", INTERRUPTIBLE, FAKE_WORKER, str(folder), str(out), str(calls)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    pid_file = Path(str(calls) + ".pid")
+    _wait_for(lambda: pid_file.exists() and len(list(out.glob("*.meta.json"))) == 3)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr.decode()
+    assert [r["file"] for r in gradebook(out)] == ["b.ipynb", "c.ipynb", "d.ipynb"]
+    assert _gone(int(pid_file.read_text()))
+    assert not list(out.glob("a-hangs-*.meta.json"))  # no report pretends it was graded
+
+
+def test_the_cli_exit_statuses(tmp_path, monkeypatch, capsys):
+    assert batch_cli.main([str(tmp_path / "*.ipynb"), "--out", str(tmp_path / "out")]) == 2
+    notebook(tmp_path / "one.ipynb")
+    assert batch_cli.main([str(tmp_path), "--out", str(tmp_path / "out"), "-j", "0"]) == 2
+    for summary, status in [
+        (BatchSummary({"one.ipynb": "graded"}), 0),
+        (BatchSummary({"one.ipynb": "failed"}, missing=["one.ipynb"]), 1),
+        (BatchSummary({}, interrupted=True, missing=["one.ipynb"]), 130),
+    ]:
+        monkeypatch.setattr(batch_cli, "run_batch", lambda subs, config, s=summary: s)
+        assert batch_cli.main([str(tmp_path), "--out", str(tmp_path / "out")]) == status
+
+
+def test_reports_read_back_into_the_same_results():
+    results = not_graded("x.ipynb", "kernel_died", "The grader was killed (signal 9).", 1.5)
+    assert GradingResults.from_dict(json.loads(json.dumps(results.to_dict()))) == results
+    assert results.score == 0 and results.max_score == max_score()
+
+
+# ---- real kernels --------------------------------------------------------------------------
+
+KILLS_ITS_GRADER = "import os, signal\nos.kill(os.getppid(), signal.SIGKILL)"
+WRONG_SIGN = """
+def simple_policy(state, p_random):
+    if random.random() < p_random:
+        return random.randint(0, 1)
+    return 0 if state[2] > 0 else 1
+"""
+
+
+def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
+    folder, out = tmp_path / "class", tmp_path / "out"
+    (folder / "a").mkdir(parents=True)
+    (folder / "b").mkdir()
+    make_submission(folder / "a", "lab3.ipynb")
+    make_submission(folder / "b", "lab3.ipynb", {"simple_policy": WRONG_SIGN})
+    make_submission(folder, "Zoë Ünïcode lab 3.ipynb")
+    (folder / "invalid.ipynb").write_text("{ this is not a notebook", encoding="utf-8")
+    notebook(folder / "kills-its-grader.ipynb", KILLS_ITS_GRADER)
+    config = BatchConfig(out=out, jobs=2, command=q2_only, progress=False)
+    summary = run_batch(discover(str(folder)), config)
+    assert not summary.missing and summary.count("fallback") == 1
+    rows = {r["file"]: (r["Q2"], r["status"]) for r in gradebook(out)}
+    assert float(rows.pop("b/lab3.ipynb")[0]) < 2  # the wrong sign loses points
+    assert rows == {
+        "Zoë Ünïcode lab 3.ipynb": ("2", "ok"),
+        "a/lab3.ipynb": ("2", "ok"),
+        "invalid.ipynb": ("0", "invalid_notebook"),
+        "kills-its-grader.ipynb": ("0", "kernel_died"),
+    }
+    wrong = next(s for s in discover(str(folder)) if s.relative == "b/lab3.ipynb")
+    page = wrong.output(out, ".html").read_text(encoding="utf-8")
+    assert "check the sign of the angle" in page and "hidden test: " in page
+
+
+@pytest.mark.skipif(
+    not all(importlib.util.find_spec(f"grader.checks.{q.lower()}") for q in QUESTIONS),
+    reason="waits for the checks of every question to land",
+)
+def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
+    folder, out = tmp_path / "class", tmp_path / "out"
+    folder.mkdir()
+    (folder / "solution.ipynb").write_bytes(DEFAULT_SOLUTION.read_bytes())
+    argv = [sys.executable, "-m", "grader", "batch", str(folder), "--out", str(out), "-j", "1"]
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    (row,) = gradebook(out)
+    assert row["status"] == "ok" and float(row["total"]) == max_score(), row

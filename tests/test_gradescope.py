@@ -1,0 +1,212 @@
+"""The Gradescope autograder zip, and its `run_autograder` run end to end in a folder laid out like
+/autograder (source/ from the zip, submission/, results/), checked against Gradescope's format."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import jsonschema
+import nbformat
+import pytest
+from nbformat.v4 import new_code_cell, new_notebook
+
+from grader.cli import gradescope_zip
+from grader.gradescope import autograde
+from grader.reference.solution import DEFAULT_SOLUTION
+from grader.rubric import QUESTIONS, RUBRIC, max_score
+
+SCHEMA = json.loads(
+    (Path(__file__).parent / "schemas" / "gradescope-results.schema.json").read_text()
+)
+BASH = shutil.which("bash") or "/bin/bash"
+ALL_CHECKS = all(importlib.util.find_spec(f"grader.checks.{q.lower()}") for q in QUESTIONS)
+
+
+def validate(results: dict) -> None:
+    jsonschema.Draft202012Validator(SCHEMA).validate(results)
+
+
+@pytest.fixture(scope="module")
+def autograder_zip(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("zip") / "autograder.zip"
+    assert gradescope_zip.main([str(out)]) == 0
+    return out
+
+
+@pytest.fixture
+def root(tmp_path, autograder_zip) -> Path:
+    """/autograder as Gradescope lays it out: the zip unpacked in source/, and empty folders."""
+    root = tmp_path / "autograder"
+    with zipfile.ZipFile(autograder_zip) as archive:
+        archive.extractall(root / "source")
+    for name in ("submission", "results"):
+        (root / name).mkdir()
+    return root
+
+
+def run_autograder(root: Path, **env: str) -> dict:
+    """Run the zip's own run_autograder with bash; the grader is imported from source/ only."""
+    environ = {
+        "PATH": os.environ["PATH"],
+        "HOME": os.environ.get("HOME", "/tmp"),
+        "AUTOGRADER_ROOT": str(root),
+        "GRADER_PYTHON": sys.executable,
+        "GRADER_RUN_AS": "",  # tests may run as root, but there is no `student` user here
+        "PYTHONPATH": str(root / "source"),
+        **env,
+    }
+    environ = {k: v for k, v in environ.items() if v is not None}
+    script = root / "source" / "run_autograder"
+    done = subprocess.run(
+        [BASH, str(script)], cwd=root, env=environ, capture_output=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr.decode()
+    results = json.loads((root / "results" / "results.json").read_text(encoding="utf-8"))
+    validate(results)
+    return results
+
+
+# ---- the zip -------------------------------------------------------------------------------
+
+
+def test_the_zip_has_the_scripts_at_its_root_and_the_kit_beside_them(autograder_zip):
+    with zipfile.ZipFile(autograder_zip) as archive:
+        infos = {i.filename: i for i in archive.infolist()}
+    for script in ("setup.sh", "run_autograder"):
+        assert (infos[script].external_attr >> 16) & 0o111, f"{script} is not executable"
+    for name in [
+        "pyproject.toml",
+        "solutions/lab3_solution.ipynb",
+        "grader/__init__.py",
+        "grader/cli/grade.py",
+        "grader/gradescope/autograde.py",
+        "grader/rubric.py",
+    ]:
+        assert name in infos, name
+    assert not [n for n in infos if "__pycache__" in n or n.endswith(".pyc")]
+    allowed = ("setup.sh", "run_autograder", "pyproject.toml", "README.md", "grader/", "solutions/")
+    assert all(n.startswith(allowed) for n in infos), sorted(infos)
+
+
+def test_the_zip_is_the_same_every_time(tmp_path, autograder_zip):
+    again = tmp_path / "again.zip"
+    assert gradescope_zip.main([str(again)]) == 0
+    assert again.read_bytes() == autograder_zip.read_bytes()
+
+
+def test_the_scripts_are_valid_bash(root):
+    for script in ("setup.sh", "run_autograder"):
+        done = subprocess.run([BASH, "-n", str(root / "source" / script)], capture_output=True)
+        assert done.returncode == 0, done.stderr.decode()
+
+
+def test_setup_installs_a_cpu_torch_then_the_kit_and_the_student_user(root):
+    text = (root / "source" / "setup.sh").read_text()
+    torch = text.index("pip install torch --index-url https://download.pytorch.org/whl/cpu")
+    kit = text.index('pip install -e "$SOURCE"')
+    assert torch < kit
+    assert "useradd" in text and "student" in text
+    assert "--fail-under" in text  # the image build fails if the solution loses points
+
+
+def test_outside_a_checkout_the_zip_is_refused(tmp_path):
+    with pytest.raises(FileNotFoundError, match="not a checkout"):
+        gradescope_zip.write_zip(tmp_path / "x.zip", kit=tmp_path)
+
+
+# ---- the schema itself ---------------------------------------------------------------------
+
+
+def test_the_schema_is_valid_and_not_vacuous():
+    jsonschema.Draft202012Validator.check_schema(SCHEMA)
+    good = {"score": 1.0, "tests": [{"name": "t", "score": 1, "visibility": "after_published"}]}
+    validate(good)
+    for bad in [
+        {"tests": [{"name": "no score anywhere"}]},
+        {"score": 1, "visibility": "sometimes"},
+        {"score": 1, "tests": [{"score": 1, "status": "ok"}]},
+        {"score": "1"},
+        {"score": 1, "scroe": 2},
+    ]:
+        with pytest.raises(jsonschema.ValidationError):
+            validate(bad)
+
+
+# ---- run_autograder, end to end ------------------------------------------------------------
+
+
+def test_the_solution_gets_full_marks_with_hidden_tests_after_publication(root):
+    shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
+    results = run_autograder(root)
+    names = {t["name"]: t for t in results["tests"]}
+    assert len(names) == len(RUBRIC)
+    for item in RUBRIC:
+        test = names[f"{item.question}: {item.name}"]
+        assert test["visibility"] == ("after_published" if item.hidden else "visible")
+        assert test["max_score"] == item.points
+    if ALL_CHECKS:
+        assert results["score"] == max_score(), [
+            t for t in results["tests"] if t["status"] != "passed"
+        ]
+
+
+def test_no_notebook_still_gives_a_result_with_a_visible_message(root):
+    (root / "submission" / "lab3.py").write_text("print('wrong file')\n")
+    results = run_autograder(root)
+    assert results["score"] == 0
+    assert "No notebook" in results["output"] and results["visibility"] == "visible"
+
+
+def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
+    cell = new_code_cell("import os, signal\nos.kill(os.getppid(), signal.SIGKILL)")
+    nbformat.write(new_notebook(cells=[cell]), root / "submission" / "lab3.ipynb")
+    results = run_autograder(root)
+    assert results["score"] == 0 and "could not be graded" in results["output"]
+    assert len(results["tests"]) == len(RUBRIC) and all(t["score"] == 0 for t in results["tests"])
+
+
+def test_without_python_the_shell_still_writes_a_result(root):
+    shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
+    results = run_autograder(root, PATH=str(root / "no-such-bin"), GRADER_PYTHON=None)
+    assert results["score"] == 0 and "autograder itself failed" in results["output"]
+
+
+def test_a_broken_kit_still_gives_a_result(root):
+    shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
+    (root / "source" / "grader" / "gradescope" / "autograde.py").write_text("raise SystemExit(3)\n")
+    results = run_autograder(root)
+    assert results["score"] == 0 and "exit status 3" in results["output"]
+
+
+# ---- the Python side, in process -----------------------------------------------------------
+
+
+def test_the_kernel_runs_as_student_only_when_the_grader_is_root():
+    assert autograde.run_as({}, euid=0) == "student"
+    assert autograde.run_as({"GRADER_RUN_AS": "nobody"}, euid=0) == "nobody"
+    assert autograde.run_as({"GRADER_RUN_AS": ""}, euid=0) is None
+    assert autograde.run_as({}, euid=1000) is None
+    argv = autograde.grade_command(Path("nb.ipynb"), Path("r.json"), "student")
+    assert argv[-2:] == ["--run-as", "student"] and "--gradescope" in argv
+
+
+def test_with_several_notebooks_lab3_is_graded_and_the_student_told(tmp_path):
+    for name in [
+        "scratch.ipynb",
+        "lab3.ipynb",
+        "old/lab3-v1.ipynb",
+        ".ipynb_checkpoints/lab3.ipynb",
+    ]:
+        (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / name).write_text("{}")
+    chosen, note = autograde.find_notebook(tmp_path)
+    assert chosen == tmp_path / "lab3.ipynb"
+    assert "3 notebooks" in note and "graded lab3.ipynb" in note
+    assert autograde.find_notebook(tmp_path / "old") == (tmp_path / "old" / "lab3-v1.ipynb", "")

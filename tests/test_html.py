@@ -1,0 +1,92 @@
+"""The HTML feedback page: every question, student text escaped, hidden tests pass/fail only."""
+
+from __future__ import annotations
+
+from html.parser import HTMLParser
+
+from grader.reports import results as report
+from grader.reports.html import feedback_html
+from grader.rubric import QUESTIONS, items_of
+
+ATTACK = '<script>alert("x")</script><img src=x onerror=alert(1)>'
+SECRET = "the hidden inputs were 0.123 and 0.456"
+
+
+class Tags(HTMLParser):
+    """The tags and the text of a page, as a browser would parse them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.tags: list[str] = []
+        self.text: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def parsed(page: str) -> Tags:
+    tags = Tags()
+    tags.feed(page)
+    return tags
+
+
+def results(feedback: str = ATTACK, status: str = "failed") -> report.GradingResults:
+    """Every rubric question; every test failed with `feedback`, hidden ones too."""
+    questions = tuple(
+        report.QuestionResult(
+            q,
+            tuple(
+                report.TestResult(
+                    i.name, 0.0, i.points, status, feedback if not i.hidden else SECRET, i.hidden
+                )
+                for i in items_of(q)
+            ),
+        )
+        for q in QUESTIONS
+    )
+    errors = (report.ExecutionError(3, "NameError<b>", f"name {ATTACK} is not defined"),)
+    execution = report.ExecutionResult("cell_errors", 4.2, errors, "1 cell raised an error.")
+    return report.GradingResults(f"{ATTACK}.ipynb", questions, execution, "test")
+
+
+def test_student_text_is_escaped_everywhere():
+    page = feedback_html(results())
+    tags = parsed(page)
+    assert "script" not in tags.tags and "img" not in tags.tags and "b" not in tags.tags
+    assert "<script>" not in page and "onerror=alert(1)>" not in page
+    assert "&lt;script&gt;" in page
+    # the text still reads as the student wrote it
+    assert ATTACK in "".join(tags.text)
+
+
+def test_every_question_and_test_is_on_the_page():
+    page = feedback_html(results())
+    text = "".join(parsed(page).text)
+    for question in QUESTIONS:
+        assert f'id="{question}"' in page
+        for item in items_of(question):
+            assert item.name in text
+    assert "Score: 0 / " in text and "cell_errors" in text and "cell 3" in text
+
+
+def test_hidden_tests_show_pass_or_fail_only():
+    failed = "".join(parsed(feedback_html(results())).text)
+    assert SECRET not in failed and "hidden test: not passed" in failed
+    passed = "".join(parsed(feedback_html(results(status="passed"))).text)
+    assert SECRET not in passed and "hidden test: passed" in passed
+
+
+def test_passed_tests_carry_no_feedback_box():
+    page = feedback_html(results(feedback="well done", status="passed"))
+    assert "<pre>" not in page
+
+
+def test_the_page_is_self_contained():
+    page = feedback_html(results())
+    assert page.startswith("<!DOCTYPE html>") and '<meta charset="utf-8">' in page
+    tags = parsed(page).tags
+    assert "link" not in tags and "script" not in tags
+    assert "http://" not in page and "https://" not in page
