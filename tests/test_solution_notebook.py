@@ -50,6 +50,13 @@ def test_full_mode_writes_videos_that_show_the_model(tmp_path):
     # The trained model is far better than "predict no change" (figures: benchmarks/).
     assert quality["held_out_mse"] < quality["baseline_mse"] / 1000
     assert quality["tracked"] >= 0.8
+    # The self-check cells ran the grader's public checks in the notebook's own kernel.
+    text = "".join(
+        o.get("text", "") for cell in nb.cells for o in cell.get("outputs", []) if "text" in o
+    )
+    for question in ("Q2", "Q4", "Q5", "Q6"):
+        assert f"{question} self-check: " in text
+    assert "FAIL" not in text
     # Each video is embedded inline, so it plays in Colab too.
     html = "".join(
         o.get("data", {}).get("text/html", "")

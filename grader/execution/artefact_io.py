@@ -41,3 +41,8 @@ def load(stem: Path) -> dict[str, Any]:
         raise ValueError(f"{js.name} does not hold an object")
     data.update(rest)
     return data
+
+
+def probe_files(stem: Path) -> tuple[Path, Path]:
+    """Where a probe's inputs and outputs live: `<stem>-in.*` and `<stem>-out.*`."""
+    return stem.with_name(stem.name + "-in"), stem.with_name(stem.name + "-out")

@@ -256,8 +256,8 @@ def _run_probe(
     if remaining <= 1:
         return ProbeRun(request.question, "timeout", {}, "no time was left for this check")
     stem = probedir / request.question.lower()
-    artefact_io.save(stem.with_name(stem.name + "-in"), request.inputs)
-    out = stem.with_name(stem.name + "-out")
+    inputs_path, out = artefact_io.probe_files(stem)
+    artefact_io.save(inputs_path, request.inputs)
     call = (
         '__import__("grader.execution.kernel_side", fromlist=["run"])'
         f".run(globals(), {request.question!r}, {str(stem)!r})"

@@ -16,9 +16,10 @@ from grader.execution import artefact_io
 
 def run(namespace: dict[str, Any], question: str, stem: str) -> None:
     probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe
-    inputs = artefact_io.load(Path(stem + "-in"))
+    inputs_path, outputs_path = artefact_io.probe_files(Path(stem))
+    inputs = artefact_io.load(inputs_path)
     outputs = probe(namespace, inputs)
-    artefact_io.save(Path(stem + "-out"), outputs)
+    artefact_io.save(outputs_path, outputs)
 
 
 def warm_up() -> None:

@@ -1,0 +1,60 @@
+"""check("Q2") in the student's notebook runs the grader's public checks in the student's kernel."""
+
+from __future__ import annotations
+
+import sys
+
+import nbformat
+import pytest
+
+from grader.reference import load_reference
+from grader.reference.solution import DEFAULT_SOLUTION
+from grader.selfcheck import check, run_selfcheck, summary
+
+
+def reference_namespace() -> dict:
+    """A stand-in for a student's kernel in which every graded function is the reference's."""
+    return load_reference().namespace()
+
+
+@pytest.mark.parametrize("question", ["Q2", "Q4", "Q5", "Q6"])
+def test_the_reference_passes_every_public_check(question):
+    tests = run_selfcheck(question, reference_namespace())
+    assert tests and all(t.status == "passed" for t in tests if not t.hidden)
+    assert f"{question} self-check: " in summary(question, tests)
+
+
+def test_a_wrong_policy_gets_the_graders_hint_and_no_hidden_feedback():
+    namespace = reference_namespace()
+    exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
+    tests = run_selfcheck("Q2", namespace)
+    text = summary("Q2", tests)
+    assert "FAIL sensible action when p_random = 0" in text
+    assert "check the sign of the angle" in text
+    hidden = [t for t in tests if t.hidden]
+    assert hidden and all(t.name not in text for t in hidden)
+    assert "hidden, run when you are graded" in text
+
+
+def test_not_implemented_yet_is_said_plainly():
+    namespace = reference_namespace()
+    exec("def mse_loss(pred, target):\n    raise NotImplementedError", namespace)
+    text = summary("Q6", run_selfcheck("Q6", namespace))
+    assert "mse_loss is not implemented yet" in text
+
+
+def test_in_grading_mode_the_self_check_does_nothing(monkeypatch, capsys):
+    monkeypatch.setenv("LAB_GRADING", "1")
+    check("Q2")
+    assert capsys.readouterr().out == ""
+
+
+def test_without_the_kit_the_cell_says_how_to_get_it(monkeypatch, capsys):
+    # The notebook's import cell, run where `grader` cannot be imported (a bare Colab).
+    nb = nbformat.read(DEFAULT_SOLUTION, as_version=4)
+    (cell,) = [c for c in nb.cells if "from grader.selfcheck import check" in c.source]
+    monkeypatch.setitem(sys.modules, "grader.selfcheck", None)  # import now raises ImportError
+    namespace: dict = {"os": __import__("os")}  # imported by the cell before it
+    exec(compile(cell.source, "import-cell", "exec"), namespace)
+    namespace["check"]("Q2")
+    assert "needs the lab kit installed" in capsys.readouterr().out
