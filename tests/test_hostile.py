@@ -199,11 +199,13 @@ def test_many_images(tmp_path):
 def test_graded_function_returning_something_enormous(tmp_path):
     enormous = """
         def collect_data(env, num_episodes, p_random):
+            if env.spec.max_episode_steps >= 500:  # the notebook's own envs: behave
+                return np.zeros((10, 4)), np.zeros(10), np.zeros((10, 4))
+            # the grader's env (a short time limit): 1.6 GB of float64
             return np.zeros((20_000_000, 4)), np.zeros(20_000_000), np.zeros((20_000_000, 4))
         """
     path = make_submission(tmp_path, "enormous-return.ipynb", {"collect_data": enormous})
     results = grade(path, **FAST)
-    # the notebook's own cells choke on it too (MemoryError under the limit); grading goes on
     check_report(results, results.execution.status)
     assert results.question("Q4").score == 0
     assert all(full_marks(results, q) for q in ("Q2", "Q5", "Q6")), lost(results)
