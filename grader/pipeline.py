@@ -94,33 +94,33 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
         nb = read_submission(path)
     except InvalidNotebook as error:
         return not_graded(path.name, "invalid_notebook", str(error), time.monotonic() - started)
-    reference = load_reference()
-    # The grader's own preparation (choosing inputs; importing torch's optimisers, which takes
-    # seconds) runs in a thread while the kernel runs the notebook, off the critical path.
+    # The grader's own preparation (reading the reference, choosing inputs, importing torch's
+    # optimisers, which takes a second) runs in a thread while the kernel runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        prepared = pool.submit(_prepare, reference, config.seed)
+        prepared = pool.submit(_prepare, config.seed)
         try:
             execution, runs = run_submission(
                 nb,
                 path.parent,
-                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result().items()],
+                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result()[1].items()],
                 config.execution(),
                 notebook_name=path.name,
             )
         except Exception as error:  # the kernel could not even start, or the client broke
             execution, runs = _not_run(error, started)
-        inputs = prepared.result()
+        reference, inputs = prepared.result()
     questions = tuple(_judge(q, inputs[q], runs[q], reference) for q in QUESTIONS)
     return GradingResults(path.name, questions, execution, __version__)
 
 
-def _prepare(reference: Reference, seed: int) -> dict[str, dict]:
-    """Each question's inputs, from one seeded generator, and torch warmed up for the checks."""
+def _prepare(seed: int) -> tuple[Reference, dict[str, dict]]:
+    """The reference, each question's inputs from one seeded generator, and torch warmed up."""
     import torch
 
+    reference = load_reference()
     torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1).zero_grad()
     rng = np.random.default_rng(seed)
-    return {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
+    return reference, {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
 
 
 def _not_run(error: Exception, started: float) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
