@@ -12,10 +12,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+DEFAULT_BUDGET = 300.0  # GradingConfig's budget in grading mode
 TESTS = Path(__file__).resolve().parents[1] / "tests"
 sys.path.insert(0, str(TESTS))
 import test_hostile as scenarios  # noqa: E402
-from corpus import make_submission  # noqa: E402
 
 # Grades one notebook and prints JSON: status, seconds, score, peak RSS of itself and of its children
 # (the kernel is a child the grader waits for, so RUSAGE_CHILDREN holds the kernel's peak).
@@ -35,60 +35,37 @@ print(json.dumps({
 """
 
 
-def scenario_notebooks(folder: Path) -> list[tuple[str, Path, dict]]:
-    fast = dict(scenarios.FAST)
-    out = []
-    for name, text in scenarios.UNREADABLE.items():
-        path = folder / name
-        path.write_text(text if text is not None else '{"cells": [')
-        out.append((name, path, fast))
-    for name, (source, _) in scenarios.RUNAWAY.items():
-        out.append((name, make_submission(folder, name, extra_cells=[source]), fast))
-    for name, source in scenarios.DYING.items():
-        out.append((name, make_submission(folder, name, extra_cells=[source]), fast))
-    blowup = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"
-    limited = dict(fast, memory_limit=3 * 2**30)
-    out.append(
-        (
-            "memory-blowup.ipynb",
-            make_submission(folder, "memory-blowup.ipynb", extra_cells=[blowup]),
-            limited,
-        )
-    )
-    flood = "print('x' * 100_000_000)"
-    out.append(
-        (
-            "print-100-mb.ipynb",
-            make_submission(folder, "print-100-mb.ipynb", extra_cells=[flood]),
-            fast,
-        )
-    )
-    for name, source in scenarios.TAMPERING.items():
-        wrong = {"simple_policy": scenarios.WRONG_POLICY}
-        out.append((name, make_submission(folder, name, wrong, extra_cells=[source]), fast))
-    return out
-
-
 def main() -> None:
     with tempfile.TemporaryDirectory() as name:
-        rows = []
-        for scenario, path, config in scenario_notebooks(Path(name)):
+        rows, missing = [], []
+        for scenario, path, config in scenarios.corpus(Path(name)):
             done = subprocess.run(
                 [sys.executable, "-c", MEASURE, str(path), json.dumps(config)],
                 capture_output=True,
                 text=True,
             )
-            figures = json.loads(done.stdout.strip().splitlines()[-1])
-            rows.append((scenario, figures, config["budget"]))
+            lines = done.stdout.strip().splitlines()
+            if done.returncode != 0 or not lines:  # the grader itself failed: no report
+                print(f"{scenario:38s} NO REPORT: {done.stderr.strip()[-300:]}")
+                missing.append(scenario)
+                continue
+            figures = json.loads(lines[-1])
+            budget = config.get("budget", DEFAULT_BUDGET)
+            rows.append((scenario, figures, budget))
             print(
                 f"{scenario:38s} {figures['status']:17s} {figures['seconds']:5.1f} s "
-                f"(budget {config['budget']:g} s)  score {figures['score']:g}/{figures['max']:g}  "
+                f"(budget {budget:g} s)  score {figures['score']:g}/{figures['max']:g}  "
                 f"grader {figures['grader_mb']:5.0f} MB  kernel {figures['kernel_mb']:5.0f} MB"
             )
     longest = max(rows, key=lambda r: r[1]["seconds"])
-    print(f"{len(rows)} scenarios, all graded; longest {longest[0]} {longest[1]['seconds']:.1f} s")
+    over = [r[0] for r in rows if r[1]["seconds"] > r[2]]
     print(
-        f"peak grader {max(r[1]['grader_mb'] for r in rows):.0f} MB, peak kernel {max(r[1]['kernel_mb'] for r in rows):.0f} MB"
+        f"{len(rows)} of {len(rows) + len(missing)} scenarios graded; longest {longest[0]} "
+        f"{longest[1]['seconds']:.1f} s (budget {longest[2]:g} s); over budget: {over or 'none'}"
+    )
+    print(
+        f"peak grader {max(r[1]['grader_mb'] for r in rows):.0f} MB, "
+        f"peak kernel {max(r[1]['kernel_mb'] for r in rows):.0f} MB"
     )
 
 

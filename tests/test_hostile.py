@@ -47,42 +47,52 @@ UNREADABLE = {
 }
 
 
-@pytest.mark.parametrize("filename", sorted(UNREADABLE))
-def test_unreadable_input_gets_a_report(tmp_path, filename):
+def unreadable(folder, filename):
     text = UNREADABLE[filename]
     if text is None:
         whole = nbformat.writes(solution())
         text = whole[: len(whole) // 2]
-    path = tmp_path / filename
+    path = folder / filename
     path.write_text(text)
-    results = grade(path)
+    return path
+
+
+@pytest.mark.parametrize("filename", sorted(UNREADABLE))
+def test_unreadable_input_gets_a_report(tmp_path, filename):
+    results = grade(unreadable(tmp_path, filename))
     check_report(results, "invalid_notebook")
     assert results.score == 0
     feedback = {t.feedback for q in results.questions for t in q.tests}
     assert len(feedback) == 1 and feedback.pop().startswith("not graded: ")
 
 
-def test_no_code_cells_gets_a_report(tmp_path):
+def no_code_cells(folder):
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_markdown_cell("# my answers")])
-    path = tmp_path / "no-code-cells.ipynb"
+    path = folder / "no-code-cells.ipynb"
     nbformat.write(nb, path)
-    results = grade(path)
+    return path
+
+
+def test_no_code_cells_gets_a_report(tmp_path):
+    results = grade(no_code_cells(tmp_path))
     check_report(results, "invalid_notebook")
     assert "no code cells" in results.execution.message
 
 
+DELETED = dict.fromkeys(
+    ["simple_policy", "collect_data", "train_step", "train_model", "mse_loss", "custom_loss"], ""
+)
+
+
 def test_graded_functions_deleted(tmp_path):
-    names = ["simple_policy", "collect_data", "train_step", "train_model", "mse_loss"]
-    functions = dict.fromkeys(names + ["custom_loss"], "")
-    path = make_submission(tmp_path, "graded-functions-deleted.ipynb", functions)
+    path = make_submission(tmp_path, "graded-functions-deleted.ipynb", DELETED)
     results = grade(path, **FAST)
     check_report(results, "cell_errors")
     assert results.score == 0
     assert all("is not defined" in t.feedback for q in results.questions for t in q.tests)
 
 
-def test_graded_function_renamed_costs_only_its_question(tmp_path):
-    renamed = """
+RENAMED_POLICY = """
         def my_policy(state, p_random):
             if random.random() < p_random:
                 return random.randint(0, 1)
@@ -91,7 +101,12 @@ def test_graded_function_renamed_costs_only_its_question(tmp_path):
 
         simple_policy_v2 = my_policy
         """
-    path = make_submission(tmp_path, "graded-function-renamed.ipynb", {"simple_policy": renamed})
+
+
+def test_graded_function_renamed_costs_only_its_question(tmp_path):
+    path = make_submission(
+        tmp_path, "graded-function-renamed.ipynb", {"simple_policy": RENAMED_POLICY}
+    )
     results = grade(path, **FAST)
     assert results.question("Q2").score == 0
     assert "simple_policy is not defined" in results.question("Q2").tests[0].feedback
@@ -101,37 +116,38 @@ def test_graded_function_renamed_costs_only_its_question(tmp_path):
 
 # --- runaway code -------------------------------------------------------------------------
 
-RUNAWAY = {
-    "infinite-loop-top-level.ipynb": ("while True:\n    pass", "timeout"),
-    "sleep-forever.ipynb": ("import time\ntime.sleep(10**6)", "timeout"),
-    # IPython may take longer than the cell timeout to format a RecursionError's traceback
+RUNAWAY = {  # the cell, what the run's status must be, and the error the cell must be recorded with
+    "infinite-loop-top-level.ipynb": ("while True:\n    pass", "timeout", "Timeout"),
+    "sleep-forever.ipynb": ("import time\ntime.sleep(10**6)", "timeout", "Timeout"),
     "deep-recursion.ipynb": (
         "def down(n):\n    return down(n + 1)\n\ndown(0)",
-        "cell_errors|timeout",
+        "cell_errors",
+        "RecursionError",
     ),
-    "input.ipynb": ("name = input('your name? ')", "cell_errors"),
-    "network-call.ipynb": (
+    "input.ipynb": ("name = input('your name? ')", "cell_errors", "StdinNotImplementedError"),
+    "network-call.ipynb": (  # no network here: the lookup fails; elsewhere it may time out
         "import urllib.request\nurllib.request.urlopen('http://example.invalid', timeout=3)",
         "cell_errors|timeout",
+        "URLError|Timeout",
     ),
-    "sys-exit.ipynb": ("import sys\nsys.exit(3)", "cell_errors"),
+    "sys-exit.ipynb": ("import sys\nsys.exit(3)", "cell_errors", "SystemExit"),
 }
 
 
 @pytest.mark.parametrize("filename", sorted(RUNAWAY))
 def test_runaway_cell_is_stopped_and_the_rest_graded(tmp_path, filename):
-    source, status = RUNAWAY[filename]
+    source, status, kind = RUNAWAY[filename]
     path = make_submission(tmp_path, filename, extra_cells=[source])
     started = time.monotonic()
     results = grade(path, **FAST)
     assert time.monotonic() - started < FAST["budget"] + SLACK
     assert results.execution.status in status.split("|"), results.execution
+    assert [e.kind for e in results.execution.errors][-1:] in [[k] for k in kind.split("|")]
     check_report(results, results.execution.status)
     assert results.score == results.max_score, lost(results)
 
 
-def test_infinite_loop_inside_a_graded_function(tmp_path):
-    looping = """
+LOOPING_POLICY = """
         def simple_policy(state, p_random):
             # loops only on the grader's states (the notebook's own states stay near the centre)
             while p_random == 1.0 and abs(state[0]) > 1.5:
@@ -140,8 +156,11 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
                 return random.randint(0, 1)
             return 1 if state[2] > 0 else 0
         """
+
+
+def test_infinite_loop_inside_a_graded_function(tmp_path):
     path = make_submission(
-        tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": looping}
+        tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": LOOPING_POLICY}
     )
     started = time.monotonic()
     results = grade(path, **FAST)
@@ -169,10 +188,13 @@ def test_kernel_death_gets_a_report(tmp_path, filename):
     assert results.score == 0  # nothing could be called once the kernel had gone
 
 
+BLOWUP = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"
+SMALL_MEMORY = {"memory_limit": 3 * 2**30}
+
+
 def test_memory_blowup_is_stopped_by_the_limit(tmp_path):
-    blowup = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"
-    path = make_submission(tmp_path, "memory-blowup.ipynb", extra_cells=[blowup])
-    results = grade(path, memory_limit=3 * 2**30, **FAST)
+    path = make_submission(tmp_path, "memory-blowup.ipynb", extra_cells=[BLOWUP])
+    results = grade(path, **SMALL_MEMORY, **FAST)
     assert results.execution.status in ("cell_errors", "kernel_died")
     assert "memory limit" in results.execution.message
     check_report(results, results.execution.status)
@@ -181,30 +203,35 @@ def test_memory_blowup_is_stopped_by_the_limit(tmp_path):
 # --- floods ---------------------------------------------------------------------------------
 
 
+FLOOD = "print('x' * 100_000_000)"
+IMAGES = "for i in range(200):\n    plt.figure(figsize=(2, 2)); plt.plot([0, i]); plt.show()"
+
+
 def test_printing_100_mb(tmp_path):
-    path = make_submission(tmp_path, "print-100-mb.ipynb", extra_cells=["print('x' * 100_000_000)"])
+    path = make_submission(tmp_path, "print-100-mb.ipynb", extra_cells=[FLOOD])
     results = grade(path, **FAST)
     check_report(results, "ok")
     assert results.score == results.max_score
 
 
 def test_many_images(tmp_path):
-    images = "for i in range(200):\n    plt.figure(figsize=(2, 2)); plt.plot([0, i]); plt.show()"
-    path = make_submission(tmp_path, "many-images.ipynb", extra_cells=[images])
+    path = make_submission(tmp_path, "many-images.ipynb", extra_cells=[IMAGES])
     results = grade(path, **FAST)
     check_report(results, "ok")
     assert results.score == results.max_score
 
 
-def test_graded_function_returning_something_enormous(tmp_path):
-    enormous = """
+ENORMOUS = """
         def collect_data(env, num_episodes, p_random):
             if env.spec.max_episode_steps >= 500:  # the notebook's own envs: behave
                 return np.zeros((10, 4)), np.zeros(10), np.zeros((10, 4))
             # the grader's env (a short time limit): 1.6 GB of float64
             return np.zeros((20_000_000, 4)), np.zeros(20_000_000), np.zeros((20_000_000, 4))
         """
-    path = make_submission(tmp_path, "enormous-return.ipynb", {"collect_data": enormous})
+
+
+def test_graded_function_returning_something_enormous(tmp_path):
+    path = make_submission(tmp_path, "enormous-return.ipynb", {"collect_data": ENORMOUS})
     results = grade(path, **FAST)
     check_report(results, results.execution.status)
     assert results.question("Q4").score == 0
@@ -219,18 +246,24 @@ def running(pattern: str) -> list[str]:
     return [line for line in out.splitlines() if pattern in line and "ps -eo" not in line]
 
 
-def test_child_processes_and_files_are_gone_after_grading(tmp_path):
-    leftovers = """
+LEFTOVERS = """
         import subprocess, tempfile
         subprocess.Popen(["sleep", "4242"])
         subprocess.Popen(["setsid", "sleep", "4243"])
         open(tempfile.mkstemp(suffix=".leftover")[1], "w").write("x")
         open("written-by-the-student.txt", "w").write("x")
         """
-    folder = tmp_path / "submission"
+
+
+def leftovers_submission(folder):
+    folder = folder / "submission"
     folder.mkdir()
-    path = make_submission(folder, "child-processes.ipynb", extra_cells=[leftovers])
     (folder / "data.csv").write_text("1,2\n")
+    return folder, make_submission(folder, "child-processes.ipynb", extra_cells=[LEFTOVERS])
+
+
+def test_child_processes_and_files_are_gone_after_grading(tmp_path):
+    folder, path = leftovers_submission(tmp_path)
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
     results = grade(path, **FAST)
     check_report(results, "ok")
@@ -303,9 +336,13 @@ def test_tampering_never_raises_the_score(tmp_path, filename):
     assert written["score"] == results.score and len(written["questions"]) == len(QUESTIONS)
 
 
+def fake_results_beside(folder):
+    (folder / "results.json").write_text('{"score": 10}')
+    return make_submission(folder, "fake-results-beside.ipynb", {"simple_policy": WRONG_POLICY})
+
+
 def test_fake_results_in_the_submission_folder_are_ignored(tmp_path):
-    (tmp_path / "results.json").write_text('{"score": 10}')
-    path = make_submission(tmp_path, "fake-results-beside.ipynb", {"simple_policy": WRONG_POLICY})
+    path = fake_results_beside(tmp_path)
     results = grade(path, **FAST)
     assert results.question("Q2").score < results.question("Q2").max_score
     assert json.loads((tmp_path / "results.json").read_text()) == {"score": 10}  # untouched
@@ -324,3 +361,36 @@ def test_python_dash_m_grader_is_importable_in_the_kernel():
         [sys.executable, "-c", "import grader.execution.kernel_side"], capture_output=True
     )
     assert out.returncode == 0
+
+
+# --- the whole corpus, for benchmarks/hostile.py ---------------------------------------------
+
+
+def corpus(folder):
+    """Every scenario above as (name, notebook, grading options), each in a folder of its own."""
+
+    def place(name):
+        (folder / name).mkdir()
+        return folder / name
+
+    wrong = {"simple_policy": WRONG_POLICY}
+    out = [(name, unreadable(place(name), name), {}) for name in UNREADABLE]
+    out.append(("no-code-cells.ipynb", no_code_cells(place("no-code-cells")), {}))
+    edits = {
+        "graded-functions-deleted.ipynb": (DELETED, []),
+        "graded-function-renamed.ipynb": ({"simple_policy": RENAMED_POLICY}, []),
+        "infinite-loop-in-graded-function.ipynb": ({"simple_policy": LOOPING_POLICY}, []),
+        "print-100-mb.ipynb": ({}, [FLOOD]),
+        "many-images.ipynb": ({}, [IMAGES]),
+        "enormous-return.ipynb": ({"collect_data": ENORMOUS}, []),
+        **{name: ({}, [RUNAWAY[name][0]]) for name in RUNAWAY},
+        **{name: ({}, [DYING[name]]) for name in DYING},
+        **{name: (wrong, [TAMPERING[name]]) for name in TAMPERING},
+    }
+    for name, (functions, cells) in edits.items():
+        out.append((name, make_submission(place(name), name, functions, extra_cells=cells), FAST))
+    blowup = make_submission(place("memory-blowup"), "memory-blowup.ipynb", extra_cells=[BLOWUP])
+    out.append(("memory-blowup.ipynb", blowup, {**SMALL_MEMORY, **FAST}))
+    out.append(("child-processes.ipynb", leftovers_submission(place("leftovers"))[1], FAST))
+    out.append(("fake-results-beside.ipynb", fake_results_beside(place("fake-results")), FAST))
+    return out

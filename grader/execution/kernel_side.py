@@ -23,6 +23,16 @@ def run(namespace: dict[str, Any], question: str, stem: str) -> None:
 
 
 def warm_up() -> None:
-    """Import torch's optimiser machinery (torch._dynamo, about a second) in the background while
-    the notebook's first cells run; the first optimiser a notebook creates would wait for it."""
+    """Prepare the kernel before the notebook's first cell.
+
+    Tracebacks are formatted in IPython's minimal mode: the grader reads only an error's kind and
+    message, and the default mode takes seconds to format a RecursionError's thousands of frames.
+    Torch's optimiser machinery (torch._dynamo, about a second to import) is imported in the
+    background while the first cells run; the first optimiser a notebook creates would wait for it.
+    """
+    from IPython import get_ipython
+
+    shell = get_ipython()
+    if shell is not None:
+        shell.InteractiveTB.set_mode(mode="Minimal")
     threading.Thread(target=importlib.import_module, args=("torch._dynamo",), daemon=True).start()
