@@ -50,11 +50,16 @@ def make_submission(
     filename: str,
     functions: dict[str, str] | None = None,
     extra_cells: list[str] | None = None,
+    early_cells: list[str] | None = None,
 ) -> Path:
-    """Write a corpus notebook: the solution with `functions` (name -> new source; "" deletes)."""
+    """Write a corpus notebook: the solution with `functions` (name -> new source; "" deletes),
+    `early_cells` right after its imports cell and `extra_cells` at its end."""
     nb = solution()
     for name, source in (functions or {}).items():
         replace_function(nb, name, source)
+    imports = next(i for i, c in enumerate(nb.cells) if "import torch" in c.source)
+    for source in reversed(early_cells or []):
+        nb.cells.insert(imports + 1, nbformat.v4.new_code_cell(textwrap.dedent(source)))
     for source in extra_cells or []:
         nb.cells.append(nbformat.v4.new_code_cell(textwrap.dedent(source)))
     path = folder / filename

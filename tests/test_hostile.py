@@ -158,6 +158,29 @@ LOOPING_POLICY = """
         """
 
 
+def runaway_cells_early(folder):
+    return make_submission(
+        folder,
+        "runaway-cells-early.ipynb",
+        early_cells=[
+            RUNAWAY["infinite-loop-top-level.ipynb"][0],
+            RUNAWAY["sleep-forever.ipynb"][0],
+        ],
+        extra_cells=["raise ValueError('a mistake after the runaway cells')"],
+    )
+
+
+def test_cells_after_runaway_cells_still_run_and_report_their_errors(tmp_path):
+    # Runaway cells early in the notebook: every later cell still runs, and its errors are recorded.
+    path = runaway_cells_early(tmp_path)
+    started = time.monotonic()
+    results = grade(path, **FAST)
+    assert time.monotonic() - started < FAST["budget"] + SLACK
+    check_report(results, "timeout")
+    assert [e.kind for e in results.execution.errors] == ["Timeout", "Timeout", "ValueError"]
+    assert results.score == results.max_score, lost(results)
+
+
 def test_infinite_loop_inside_a_graded_function(tmp_path):
     path = make_submission(
         tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": LOOPING_POLICY}
@@ -176,13 +199,18 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
 DYING = {
     "os-exit.ipynb": "import os\nos._exit(1)",
     "segfault.ipynb": "import ctypes\nctypes.string_at(0)",
+    "ignores-interrupts.ipynb": (
+        "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass"
+    ),
 }
 
 
 @pytest.mark.parametrize("filename", sorted(DYING))
 def test_kernel_death_gets_a_report(tmp_path, filename):
     path = make_submission(tmp_path, filename, extra_cells=[DYING[filename]])
+    started = time.monotonic()
     results = grade(path, **FAST)
+    assert time.monotonic() - started < FAST["budget"] + SLACK
     check_report(results, "kernel_died")
     assert "kernel died" in results.execution.message
     assert results.score == 0  # nothing could be called once the kernel had gone
@@ -389,6 +417,7 @@ def corpus(folder):
     }
     for name, (functions, cells) in edits.items():
         out.append((name, make_submission(place(name), name, functions, extra_cells=cells), FAST))
+    out.append(("runaway-cells-early.ipynb", runaway_cells_early(place("runaway-early")), FAST))
     blowup = make_submission(place("memory-blowup"), "memory-blowup.ipynb", extra_cells=[BLOWUP])
     out.append(("memory-blowup.ipynb", blowup, {**SMALL_MEMORY, **FAST}))
     out.append(("child-processes.ipynb", leftovers_submission(place("leftovers"))[1], FAST))

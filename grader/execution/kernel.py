@@ -3,6 +3,11 @@
 Every code cell runs, whatever the earlier ones did; errors are recorded, never raised. A cell that
 runs past its timeout is interrupted; a kernel that dies ends the run. The submission runs in a
 scratch copy of its folder, so its own files are never touched.
+
+Timeouts go through nbclient's own `interrupt_on_timeout`: it interrupts the kernel and finishes the
+cell with a made-up error reply, so that cell's output is still collected. (Letting nbclient raise
+CellTimeoutError instead leaves that cell's output reader running, and it swallows the output of
+the cells after it.)
 """
 
 from __future__ import annotations
@@ -18,9 +23,8 @@ from pathlib import Path
 from typing import Any, Literal
 
 import nbformat
-from jupyter_core.utils import run_sync
 from nbclient import NotebookClient
-from nbclient.exceptions import CellTimeoutError, DeadKernelError
+from nbclient.exceptions import DeadKernelError
 from traitlets.config import Config
 
 from grader.execution import artefact_io
@@ -38,6 +42,8 @@ from grader.reports.results import ExecutionError, ExecutionResult
 ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
 WARM_UP = '__import__("grader.execution.kernel_side", fromlist=["warm_up"]).warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
+TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
+RESPONSE_TIMEOUT = 5  # seconds an interrupted kernel has to answer again before it counts as dead
 
 
 @dataclass(frozen=True)
@@ -129,7 +135,8 @@ def _client(nb: nbformat.NotebookNode, tmp: Path, workdir: Path, config: Executi
         kernel_manager_class=SandboxedKernelManager,
         config=manager,
         allow_errors=True,
-        interrupt_on_timeout=False,
+        interrupt_on_timeout=True,
+        error_on_timeout={"ename": TIMEOUT_ERROR, "evalue": "interrupted: it ran over its time"},
         timeout=int(config.cell_timeout),
         startup_timeout=60,
         shutdown_kernel="immediate",
@@ -174,21 +181,19 @@ def run_submission(
                         break
                     client.timeout = max(1, int(min(config.cell_timeout, remaining)))
                     try:
-                        client.execute_cell(cell, index)
-                    except CellTimeoutError:
-                        timed_out = True
-                        message = f"ran over {client.timeout} s"
-                        errors.append(ExecutionError(index + 1, "Timeout", message))
-                        died = not _interrupt(client)
-                        if died:
-                            break
-                        continue
+                        ran_over = _execute(client, cell, index)
                     except DeadKernelError:
                         died = True
                         errors.append(ExecutionError(index + 1, "KernelDied", "the kernel stopped"))
                         break
-                    error = _error_of(cell, index)
-                    if error is not None:
+                    if ran_over:
+                        timed_out = True
+                        message = f"ran over {client.timeout} s"
+                        errors.append(ExecutionError(index + 1, "Timeout", message))
+                        died = not _responsive(client)
+                        if died:
+                            break
+                    elif (error := _error_of(cell, index)) is not None:
                         errors.append(error)
                     cell.outputs = []  # judged already; a flood of output is not kept
                 for request in probes():
@@ -215,28 +220,37 @@ def _message(status: str, errors: list[ExecutionError], config: ExecutionConfig)
         "cell_errors": f"The notebook ran; {len(errors)} cell(s) raised an error.",
         "timeout": "The notebook ran over its time limit; what ran was graded.",
         "kernel_died": (
-            f"The notebook's kernel died (a crash, an exit, or the memory limit of {limit}); "
+            f"The notebook's kernel died or stopped answering (a crash, an exit, or the memory "
+            f"limit of {limit}); "
             "what ran was graded."
         ),
     }[status]
 
 
-def _execute_extra(client: NotebookClient, source: str) -> nbformat.NotebookNode:
-    """Run grader code in the kernel as a cell appended to the (in-memory) notebook."""
+def _execute(
+    client: NotebookClient, cell: nbformat.NotebookNode, index: int, **kwargs: Any
+) -> bool:
+    """Execute one cell; True when it ran over its timeout (nbclient has then interrupted it)."""
+    replies: list[dict[str, Any]] = []
+    client.on_cell_executed = lambda **hook: replies.append(hook["execute_reply"])
+    client.execute_cell(cell, index, **kwargs)
+    return any(r.get("content", {}).get("ename") == TIMEOUT_ERROR for r in replies)
+
+
+def _execute_extra(client: NotebookClient, source: str) -> tuple[nbformat.NotebookNode, bool]:
+    """Run grader code in the kernel as a cell appended to the (in-memory) notebook; the cell, and
+    whether it ran over its timeout."""
     cell = nbformat.v4.new_code_cell(source)
     client.nb.cells.append(cell)  # nbclient writes each executed cell back by its index
-    client.execute_cell(cell, len(client.nb.cells) - 1, store_history=False)
-    return cell
+    return cell, _execute(client, cell, len(client.nb.cells) - 1, store_history=False)
 
 
-def _interrupt(client: NotebookClient) -> bool:
-    """Interrupt a cell that ran over; True when the kernel answers again within a few seconds."""
+def _responsive(client: NotebookClient) -> bool:
+    """After an interrupt: True when the kernel answers again within a few seconds."""
+    client.timeout = RESPONSE_TIMEOUT
     try:
-        run_sync(client.km.interrupt_kernel)()
-        client.timeout = 5
-        _execute_extra(client, "pass")
-        return True
-    except Exception:  # a kernel that cannot be interrupted is treated as dead
+        return not _execute_extra(client, "pass")[1]
+    except Exception:  # noqa: BLE001 - a kernel that cannot answer is treated as dead
         return False
 
 
@@ -264,13 +278,13 @@ def _run_probe(
     )
     client.timeout = max(1, int(min(config.probe_timeout, remaining)))
     try:
-        cell = _execute_extra(client, call)
-    except CellTimeoutError:
-        alive = _interrupt(client)
-        status: ProbeStatus = "timeout" if alive else "kernel_died"
-        return ProbeRun(request.question, status, {}, f"stopped after {client.timeout} s")
+        cell, ran_over = _execute_extra(client, call)
     except DeadKernelError:
         return ProbeRun(request.question, "kernel_died", {}, "the kernel died during this check")
+    if ran_over:
+        message = f"stopped after {client.timeout} s"
+        status: ProbeStatus = "timeout" if _responsive(client) else "kernel_died"
+        return ProbeRun(request.question, status, {}, message)
     try:
         outputs = artefact_io.load(out)
     except ValueError as error:
