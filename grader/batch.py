@@ -59,10 +59,16 @@ class Submission:
 Command = Callable[[Submission, Path, Path, bool], list[str]]
 
 
+def page_of(report: Path) -> Path:
+    """The feedback page beside a report: `<stem>.json` -> `<stem>.html`."""
+    return report.with_suffix(".html")
+
+
 def grade_command(submission: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
     """The real worker: the `grade` verb in a fresh interpreter."""
     argv = [sys.executable, "-m", "grader", "grade", str(submission.path)]
     argv += ["--json", str(report), "--feedback", str(feedback)]
+    argv += ["--html", str(page_of(report))]
     return argv + (["--full"] if full else [])
 
 
@@ -287,6 +293,7 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
     meta, log = submission.output(out, ".meta.json"), submission.output(out, ".log")
     meta.unlink(missing_ok=True)  # from here on the old outputs no longer count
     report.unlink(missing_ok=True)
+    page_of(report).unlink(missing_ok=True)
     started = time.monotonic()
     argv = config.command(submission, report, feedback, config.full)
     returncode = workers.run(argv, log, config.worker_timeout())
@@ -304,7 +311,8 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
         _write(report, json.dumps(results.to_dict(), indent=2) + "\n")
         _write(feedback, feedback_markdown(results))
         outcome = "fallback"
-    _write(submission.output(out, ".html"), feedback_html(results))
+    if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
+        _write(page_of(report), feedback_html(results))
     record = {**_meta_of(submission, config.full), "fallback": outcome == "fallback"}
     _write(meta, json.dumps(record, indent=2) + "\n")
     return outcome

@@ -73,10 +73,16 @@ def not_graded(
 
 
 def _judge(question: str, inputs: dict, run: ProbeRun, reference: Reference) -> QuestionResult:
+    module = module_of(question)
     try:
-        return QuestionResult(question, module_of(question).check(inputs, run, reference))
+        tests = module.check(inputs, run, reference)
     except Exception as error:  # a bug in a check must not cost the batch: report it instead
         return _all_failed(question, f"internal grader error in this check ({error!r}); tell a TA")
+    try:  # a picture for the feedback page, where a question has one
+        rollout = module.illustrate(inputs, run) if hasattr(module, "illustrate") else None
+    except Exception:  # noqa: BLE001 - weights the kernel sent that make no model: no picture
+        rollout = None
+    return QuestionResult(question, tests, rollout)
 
 
 def grade_notebook(path: Path, config: GradingConfig | None = None) -> GradingResults:

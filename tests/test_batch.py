@@ -365,3 +365,10 @@ def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
     assert done.returncode == 0, done.stderr
     (row,) = gradebook(out)
     assert row["status"] == "ok" and float(row["total"]) == max_score(), row
+    # the page comes from the worker's own result: Q5 shows the model's rollout
+    (page,) = out.glob("solution-*.html")
+    q5_section = (
+        page.read_text(encoding="utf-8").split('<section id="Q5">')[1].split("</section>")[0]
+    )
+    assert '<img alt="true and predicted trajectories' in q5_section
+    assert 'src="data:image/png;base64,' in q5_section

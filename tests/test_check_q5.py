@@ -343,6 +343,37 @@ def test_a_function_that_cannot_run_scores_zero_for_its_own_tests_only(solution_
     assert all(t.score == 0 and t.status == "timeout" for t in timed_out.values())
 
 
+def rollout_error(rollout, steps: int = 20) -> float:
+    return float(np.abs(rollout.predicted_states - rollout.true_states)[:steps].max())
+
+
+def test_the_feedback_page_rollout_shows_the_trained_model(solution_outputs):
+    trained = q5.illustrate(INPUTS, ProbeRun("Q5", "ok", solution_outputs))
+    steps = len(INPUTS["rollout_actions"])
+    assert trained.true_states.shape == trained.predicted_states.shape == (steps + 1, 4)
+    assert np.array_equal(trained.predicted_states[0], trained.true_states[0])
+    untrained = q5.illustrate(
+        INPUTS, ProbeRun("Q5", "ok", outputs_of({"train_model": TRAINS_A_COPY}))
+    )
+    # the picture is of the model train_model left: the trained one follows the truth far closer
+    assert rollout_error(trained) < 0.2 * rollout_error(untrained)
+
+
+def test_no_rollout_when_train_model_did_not_run(solution_outputs):
+    error = {"kind": "NotImplementedError", "message": "", "excerpt": ""}
+    failed = dict(solution_outputs, errors={"train_model": error})
+    assert q5.illustrate(INPUTS, ProbeRun("Q5", "ok", failed)) is None
+    assert q5.illustrate(INPUTS, ProbeRun("Q5", "timeout", {})) is None
+
+
+def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
+    from grader.pipeline import _judge
+
+    broken = dict(solution_outputs, **{"trained/net.0.weight": np.zeros((2, 2), np.float32)})
+    result = _judge("Q5", INPUTS, ProbeRun("Q5", "ok", broken), REFERENCE)
+    assert result.rollout is None and result.tests
+
+
 def test_the_probe_is_reproducible_and_fast(solution_outputs):
     import time
 

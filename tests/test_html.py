@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import base64
+from dataclasses import replace
 from html.parser import HTMLParser
+
+import numpy as np
 
 from grader.reports import results as report
 from grader.reports.html import feedback_html
@@ -90,3 +94,25 @@ def test_the_page_is_self_contained():
     tags = parsed(page).tags
     assert "link" not in tags and "script" not in tags
     assert "http://" not in page and "https://" not in page
+
+
+def with_rollout(page_results: report.GradingResults) -> report.GradingResults:
+    t = np.linspace(0, 1, 31)[:, None]
+    true = np.hstack([np.sin(3 * t), np.cos(3 * t), 0.1 * t, -t]).astype(np.float32)
+    predicted = true + np.float32(0.05) * t
+    predicted[-1, 0] = np.inf  # a prediction that blew up still draws
+    rollout = report.Rollout(true, predicted, f"caption {ATTACK}")
+    questions = tuple(
+        replace(q, rollout=rollout) if q.id == "Q5" else q for q in page_results.questions
+    )
+    return replace(page_results, questions=questions)
+
+
+def test_q5_shows_the_rollout_plot_when_there_is_one():
+    page = feedback_html(with_rollout(results(feedback="plain text")))
+    q5 = page.split('<section id="Q5">')[1].split("</section>")[0]
+    assert page.count("<img ") == 1 and "<img " in q5
+    data = q5.split('src="data:image/png;base64,')[1].split('"')[0]
+    assert base64.b64decode(data).startswith(b"\x89PNG")
+    assert "caption &lt;script&gt;" in q5  # the caption is escaped like all else
+    assert "<img " not in feedback_html(results(feedback="plain text"))  # no rollout, no plot

@@ -21,7 +21,7 @@ from grader.execution.kernel import ProbeRun
 from grader.execution.probes import models
 from grader.execution.probes.q5 import UNKNOWN_ROW
 from grader.reference import Reference
-from grader.reports.results import TestResult
+from grader.reports.results import Rollout, TestResult
 
 QUESTION = "Q5"
 STATE_RANGE = np.array([2.4, 2.0, 0.21, 2.0])  # |x|, |x_dot|, |theta|, |theta_dot| of the states
@@ -30,6 +30,7 @@ STEP_BATCH = 32
 STEP_LR = 0.1  # plain SGD: a missing zero_grad visibly changes the second step
 MODEL_LR = 1e-2  # Adam
 NUM_EPOCHS, BATCH_SIZE = 3, 64  # 1000 rows: 15 batches of 64 and a last one of 40
+ROLLOUT_STEPS, ROLLOUT_P_RANDOM = 60, 0.25  # the episode the feedback page's plot replays
 GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "predict no change"
 PARAM_TOL = {"rtol": 1e-4, "atol": 1e-6}
 LOSS_TOL = {"rtol": 1e-4, "atol": 1e-8}
@@ -63,8 +64,26 @@ def cartpole_transitions(rng: np.random.Generator, n: int) -> tuple[np.ndarray, 
     return inputs[keep], next_states[keep]
 
 
+def rollout_episode(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One CartPole episode (up to ROLLOUT_STEPS steps): its states (T + 1, 4) and actions (T,),
+    the actions mostly the sensible ones, as in the lab's data."""
+    env = CartPoleEnv()
+    state, _ = env.reset(seed=int(rng.integers(2**31)))
+    states, actions = [state], []
+    for _ in range(ROLLOUT_STEPS):
+        random_action = rng.random() < ROLLOUT_P_RANDOM
+        action = int(rng.integers(2)) if random_action else int(state[2] > 0)
+        state, _, terminated, _, _ = env.step(action)
+        states.append(state)
+        actions.append(action)
+        if terminated:
+            break
+    return np.array(states, np.float32), np.array(actions, np.int64)
+
+
 def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
     x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST + 2 * STEP_BATCH)
+    rollout_states, rollout_actions = rollout_episode(rng)
     test, steps = slice(NUM_TRAIN, NUM_TRAIN + NUM_TEST), NUM_TRAIN + NUM_TEST
     return {
         "seed": int(rng.integers(2**31)),
@@ -83,6 +102,8 @@ def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any
         "num_epochs": NUM_EPOCHS,
         "batch_size": BATCH_SIZE,
         "train_step_source": reference.source_of("train_step"),
+        "rollout_states": rollout_states,
+        "rollout_actions": rollout_actions,
     }
 
 
@@ -402,3 +423,24 @@ def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[
             "train_model": lambda outputs: check_train_model(inputs, outputs),
         },
     )
+
+
+def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
+    """For the feedback page: the model the student's train_model trained, predicting the grader's
+    episode open-loop (each prediction fed back as the next input); None when it did not train."""
+    if run.status != "ok" or "train_model" in run.outputs.get("errors", {}):
+        return None
+    model = models.model_from(run.outputs, "trained")
+    states, actions = inputs["rollout_states"], inputs["rollout_actions"]
+    predicted = [np.asarray(states[0], np.float32)]
+    with torch.no_grad():
+        for action in actions:
+            x = torch.as_tensor(np.append(predicted[-1], np.float32(action)))[None]
+            predicted.append(model(x)[0].numpy())
+    caption = (
+        f"The grader's model after your train_model trained it ({NUM_EPOCHS} epochs on "
+        f"{NUM_TRAIN} transitions), predicting a {len(actions)}-step episode from its first state, "
+        "each prediction fed back as the next input. After so short a training some drift is "
+        "expected; a model that has not learnt leaves the true curves within a few steps."
+    )
+    return Rollout(np.asarray(states), np.array(predicted), caption)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
+from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
 from grader.reports.results import GradingResults
 
@@ -18,6 +19,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--json", type=Path, help="write the JSON report here")
     p.add_argument("--gradescope", type=Path, help="write Gradescope's results.json here")
     p.add_argument("--feedback", type=Path, help="write the student's Markdown feedback here")
+    p.add_argument("--html", type=Path, help="write the student's feedback page (HTML) here")
     p.add_argument("--full", action="store_true", help="run as a student would (videos, training)")
     p.add_argument("--fail-under", type=float, metavar="SCORE", help="exit 1 below this score")
     p.add_argument("--cell-timeout", type=float, help="seconds per cell [60; 300 with --full]")
@@ -37,11 +39,14 @@ def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
         args.json: lambda: json.dumps(results.to_dict(), indent=2),
         args.gradescope: lambda: json.dumps(results.to_gradescope_dict(), indent=2),
         args.feedback: lambda: feedback_markdown(results),
+        args.html: lambda: feedback_html(results),
     }
     for path, render in writes.items():
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(render() + ("" if path == args.feedback else "\n"), encoding="utf-8")
+            path.write_text(
+                render() + ("" if path in (args.feedback, args.html) else "\n"), encoding="utf-8"
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

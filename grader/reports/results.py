@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numpy as np
+
 SCHEMA_VERSION = 1
 
 TestStatus = Literal["passed", "failed", "error", "timeout"]
@@ -38,9 +40,20 @@ class TestResult:
 
 
 @dataclass(frozen=True)
+class Rollout:
+    """A trajectory the student's model predicted open-loop beside the true one, for the feedback
+    page (not part of the JSON report): arrays of shape (steps + 1, 4), in the state's units."""
+
+    true_states: np.ndarray = field(compare=False)
+    predicted_states: np.ndarray = field(compare=False)
+    caption: str = ""
+
+
+@dataclass(frozen=True)
 class QuestionResult:
     id: str
     tests: tuple[TestResult, ...]
+    rollout: Rollout | None = field(default=None, compare=False)
 
     @property
     def score(self) -> float:
