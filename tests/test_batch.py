@@ -370,5 +370,5 @@ def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
     q5_section = (
         page.read_text(encoding="utf-8").split('<section id="Q5">')[1].split("</section>")[0]
     )
-    assert '<img alt="true and predicted trajectories' in q5_section
-    assert 'src="data:image/png;base64,' in q5_section
+    assert '<svg role="img" aria-label="true and predicted trajectories' in q5_section
+    assert q5_section.count("<polyline ") >= 8

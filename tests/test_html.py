@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import base64
+import xml.etree.ElementTree as ET
 from dataclasses import replace
 from html.parser import HTMLParser
 
@@ -100,7 +100,7 @@ def with_rollout(page_results: report.GradingResults) -> report.GradingResults:
     t = np.linspace(0, 1, 31)[:, None]
     true = np.hstack([np.sin(3 * t), np.cos(3 * t), 0.1 * t, -t]).astype(np.float32)
     predicted = true + np.float32(0.05) * t
-    predicted[-1, 0] = np.inf  # a prediction that blew up still draws
+    predicted[15, 0] = np.inf  # a prediction that blew up: the line breaks there
     rollout = report.Rollout(true, predicted, f"caption {ATTACK}")
     questions = tuple(
         replace(q, rollout=rollout) if q.id == "Q5" else q for q in page_results.questions
@@ -111,8 +111,13 @@ def with_rollout(page_results: report.GradingResults) -> report.GradingResults:
 def test_q5_shows_the_rollout_plot_when_there_is_one():
     page = feedback_html(with_rollout(results(feedback="plain text")))
     q5 = page.split('<section id="Q5">')[1].split("</section>")[0]
-    assert page.count("<img ") == 1 and "<img " in q5
-    data = q5.split('src="data:image/png;base64,')[1].split('"')[0]
-    assert base64.b64decode(data).startswith(b"\x89PNG")
+    assert page.count("<svg ") == 1 and "<svg " in q5
+    svg = ET.fromstring(q5[q5.index("<svg ") : q5.index("</svg>") + len("</svg>")])
+    lines = svg.findall(".//{http://www.w3.org/2000/svg}polyline")
+    # per state variable a true and a predicted line; the predicted x breaks at its infinity
+    points = [len(line.get("points").split()) for line in lines]
+    assert points == [31, 15, 15] + [31] * 6
+    names = [t.text for t in svg.findall(".//{http://www.w3.org/2000/svg}text")]
+    assert "cart position x (m)" in names and "- - predicted" in names
     assert "caption &lt;script&gt;" in q5  # the caption is escaped like all else
-    assert "<img " not in feedback_html(results(feedback="plain text"))  # no rollout, no plot
+    assert "<svg " not in feedback_html(results(feedback="plain text"))  # no rollout, no plot

@@ -5,12 +5,9 @@ rollout against the true trajectory when the grading produced one."""
 
 from __future__ import annotations
 
-import base64
-import io
 from html import escape
 
 import numpy as np
-from matplotlib.figure import Figure
 
 from grader.reports.results import GradingResults, QuestionResult, Rollout, TestResult
 
@@ -31,7 +28,7 @@ th, td { border: 1px solid #ccc; padding: .3rem .7rem; text-align: left; }
 .hidden { color: #555; font-style: italic; }
 pre { white-space: pre-wrap; background: #f5f5f5; padding: .5rem .7rem; margin: .3rem 0 .8rem; }
 li { margin: .3rem 0; }
-figure { margin: 1rem 0; } figure img { max-width: 100%; }
+figure { margin: 1rem 0; } figure svg { max-width: 100%; height: auto; }
 figcaption { color: #444; font-size: .9rem; }
 """
 
@@ -58,32 +55,76 @@ def _test_item(test: TestResult) -> str:
     return f"{head}</li>"
 
 
-def rollout_png(rollout: Rollout) -> bytes:
-    """The four state variables, true against predicted, as a PNG (matplotlib, no pyplot state)."""
+PANEL_WIDTH, PANEL_HEIGHT, PAD = 230, 150, 34  # one panel per state variable, in SVG pixels
+TRUE_COLOUR, PREDICTED_COLOUR = "#1f77b4", "#ff7f0e"
+
+
+def _polyline(values: np.ndarray, x0: float, low: float, high: float, style: str) -> str:
+    """One series as an SVG polyline in the panel at x0; values outside [low, high] are clipped by
+    the panel's clip path, non-finite ones break the line."""
+    steps = max(len(values) - 1, 1)
+    width, height = PANEL_WIDTH - 2 * PAD, PANEL_HEIGHT - 2 * PAD
+    runs, run = [], []
+    for i, value in enumerate(values):
+        if not np.isfinite(value):
+            runs, run = runs + [run], []
+            continue
+        y = PAD + height * (high - float(np.clip(value, 2 * low - high, 2 * high - low))) / (
+            high - low
+        )
+        run.append(f"{x0 + PAD + width * i / steps:.1f},{y:.1f}")
+    lines = [r for r in runs + [run] if len(r) > 1]
+    return "".join(f'<polyline points="{" ".join(r)}" {style}/>' for r in lines)
+
+
+def rollout_svg(rollout: Rollout) -> str:
+    """The four state variables, true (solid) against predicted (dashed), as inline SVG: a few
+    kilobytes, and no plotting library in every grading process. The y range is the true curve's
+    with a margin, so a prediction far off leaves the panel and the truth stays readable."""
     true = np.asarray(rollout.true_states, np.float64)
     predicted = np.asarray(rollout.predicted_states, np.float64)
-    predicted = np.where(np.isfinite(predicted), predicted, np.nan)
-    figure = Figure(figsize=(12, 2.6), layout="constrained")
-    for i, ax in enumerate(figure.subplots(1, 4)):
-        ax.plot(true[:, i], label="true")
-        ax.plot(predicted[:, i], "--", label="predicted")
+    parts = []
+    for i, name in enumerate(STATE_NAMES):
+        x0 = i * PANEL_WIDTH
         low, high = float(true[:, i].min()), float(true[:, i].max())
-        margin = max(high - low, 0.05)  # a prediction far off leaves the plot, the truth stays read
-        ax.set_ylim(low - margin, high + margin)
-        ax.set_title(STATE_NAMES[i], fontsize=9)
-        ax.set_xlabel("step", fontsize=8)
-    figure.axes[0].legend(fontsize=8)
-    buffer = io.BytesIO()
-    figure.savefig(buffer, format="png", dpi=80)
-    return buffer.getvalue()
+        margin = max(high - low, 0.05)
+        low, high = low - margin, high + margin
+        parts.append(
+            f'<clipPath id="panel{i}"><rect x="{x0 + PAD}" y="{PAD}" '
+            f'width="{PANEL_WIDTH - 2 * PAD}" height="{PANEL_HEIGHT - 2 * PAD}"/></clipPath>'
+            f'<rect x="{x0 + PAD}" y="{PAD}" width="{PANEL_WIDTH - 2 * PAD}" '
+            f'height="{PANEL_HEIGHT - 2 * PAD}" fill="none" stroke="#999"/>'
+            f'<text x="{x0 + PANEL_WIDTH / 2}" y="16" text-anchor="middle">{_text(name)}</text>'
+            f'<text x="{x0 + PAD - 3}" y="{PAD + 4}" text-anchor="end">{high:.2g}</text>'
+            f'<text x="{x0 + PAD - 3}" y="{PANEL_HEIGHT - PAD}" text-anchor="end">{low:.2g}</text>'
+            f'<g clip-path="url(#panel{i})">'
+            + _polyline(true[:, i], x0, low, high, f'fill="none" stroke="{TRUE_COLOUR}"')
+            + _polyline(
+                predicted[:, i],
+                x0,
+                low,
+                high,
+                f'fill="none" stroke="{PREDICTED_COLOUR}" stroke-dasharray="5 3"',
+            )
+            + "</g>"
+        )
+    legend = (
+        f'<text x="{PAD}" y="{PANEL_HEIGHT - 6}" fill="{TRUE_COLOUR}">— true</text>'
+        f'<text x="{PAD + 60}" y="{PANEL_HEIGHT - 6}" fill="{PREDICTED_COLOUR}">- - predicted</text>'
+        f'<text x="{2 * PANEL_WIDTH}" y="{PANEL_HEIGHT - 6}" text-anchor="middle">'
+        f"step 0 to {len(true) - 1}</text>"
+    )
+    width = 4 * PANEL_WIDTH
+    return (
+        f'<svg role="img" aria-label="true and predicted trajectories of the four state variables" '
+        f'viewBox="0 0 {width} {PANEL_HEIGHT}" width="{width}" font-size="11" '
+        f'xmlns="http://www.w3.org/2000/svg">{"".join(parts)}{legend}</svg>'
+    )
 
 
 def _rollout_figure(rollout: Rollout) -> str:
-    data = base64.b64encode(rollout_png(rollout)).decode("ascii")
-    alt = "true and predicted trajectories of the four state variables"
     return (
-        f'<figure><img alt="{alt}" src="data:image/png;base64,{data}">'
-        f"<figcaption>{_text(rollout.caption)}</figcaption></figure>"
+        f"<figure>{rollout_svg(rollout)}<figcaption>{_text(rollout.caption)}</figcaption></figure>"
     )
 
 
