@@ -3,8 +3,8 @@
 Builds N submissions (copies of the solution notebook, one folder each, as a course export has
 them), runs `python -m grader batch` on them with each -j into a fresh output folder, and prints
 submissions per minute, seconds per submission and the speedup over the first -j, and the CPU
-seconds one submission costs (user + system, all processes): unlike wall-clock time, that figure
-does not depend on what else the machine is doing.
+seconds the machine spent per submission (from /proc/stat, so it counts the forkserver's workers
+and their kernels too, and anything else running: measure on an idle machine).
 
 Run: .venv/bin/python benchmarks/batch_speedup.py [--submissions 10] [--jobs 1 2]
 """
@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import resource
 import shutil
 import subprocess
 import sys
@@ -32,18 +31,21 @@ def make_class(folder: Path, count: int) -> None:
         shutil.copy(DEFAULT_SOLUTION, student / "lab3.ipynb")
 
 
-def _cpu_of_children() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime
+def _machine_cpu() -> float:
+    """CPU seconds the whole machine has spent busy (all processes: the batch, its forkserver's
+    workers, their kernels; and anything else running, so measure on an idle machine)."""
+    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
+    busy = sum(fields) - fields[3] - fields[4]  # all but idle and iowait
+    return busy / os.sysconf("SC_CLK_TCK")
 
 
 def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float]:
     """Wall-clock and CPU seconds of one batch; fails loudly unless every submission ran ok."""
     argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
-    started, cpu = time.perf_counter(), _cpu_of_children()
+    started, cpu = time.perf_counter(), _machine_cpu()
     done = subprocess.run([*argv, "-j", str(jobs)], env=env, capture_output=True, text=True)
-    seconds, cpu = time.perf_counter() - started, _cpu_of_children() - cpu
+    seconds, cpu = time.perf_counter() - started, _machine_cpu() - cpu
     if done.returncode != 0:
         raise SystemExit(f"batch -j{jobs} exited {done.returncode}:\n{done.stderr[-2000:]}")
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
@@ -71,7 +73,7 @@ def main() -> None:
         print(
             f"  -j{jobs}: {seconds:6.1f} s  {per_minute:5.1f} submissions/min  "
             f"{seconds / args.submissions:5.2f} s/submission  speedup {base / seconds:4.2f}x  "
-            f"CPU {cpu / args.submissions:5.2f} s/submission"
+            f"machine CPU {cpu / args.submissions:5.2f} s/submission"
         )
 
 

@@ -1,4 +1,9 @@
-"""Grade many submissions: each in its own `python -m grader grade` subprocess, N at a time.
+"""Grade many submissions: each in its own `python -m grader grade` process, N at a time.
+
+Those processes are forked from a `multiprocessing` forkserver that has imported the grader, torch
+and gymnasium once: the same as starting `python -m grader grade` afresh, without 1.6 CPU seconds
+of start-up per submission (a quarter of its CPU on this 2-core machine). A worker command of this
+interpreter (`-m MODULE ...` or `-c CODE ...`) is forked so; any other runs as a plain subprocess.
 
 A grader that crashes, hangs or is killed costs only its own submission, which still gets a report
 (every question at 0, `execution.status` "kernel_died"). Beside each report a small `.meta.json`
@@ -13,8 +18,10 @@ import csv
 import glob
 import hashlib
 import json
+import multiprocessing
 import os
 import re
+import runpy
 import signal
 import subprocess
 import sys
@@ -43,6 +50,14 @@ GRADEBOOK = "gradebook.csv"
 GRADEBOOK_COLUMNS = ("file", *QUESTIONS, "total", "max", "status")
 TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
+# What a forked grader would otherwise import itself, once per submission.
+PRELOAD = [
+    "grader.cli.grade",
+    *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
+    "grader.reports.html",
+    "torch",
+    "gymnasium",
+]
 
 
 @dataclass(frozen=True)
@@ -206,7 +221,59 @@ def _why_no_report(returncode: int | None, log: Path, timeout: float) -> str:
 # ---- running workers -----------------------------------------------------------------------
 
 
-def _kill_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+def _forked_worker(args: list[str], log: str, env: dict[str, str]) -> None:
+    """A worker forked from the preloaded server, run as `python ARGS` would run it (ARGS is
+    `-m MODULE ...` or `-c CODE ...`): in its own session, in the worker environment, its output
+    to the log."""
+    os.setsid()  # Ctrl-C reaches the batch only; it stops workers, group and all
+    sink = os.open(log, os.O_WRONLY | os.O_APPEND)
+    os.dup2(sink, 1)
+    os.dup2(sink, 2)
+    os.close(sink)
+    os.environ.clear()
+    os.environ.update(env)  # the kernel it starts inherits it
+    option, target, *rest = args
+    if option == "-m":
+        sys.argv = [target, *rest]
+        runpy.run_module(target, run_name="__main__", alter_sys=True)
+    else:
+        sys.argv = ["-c", *rest]
+        exec(compile(target, "<string>", "exec"), {"__name__": "__main__"})
+
+
+def _main_is_safe_to_fork() -> bool:
+    """multiprocessing re-imports the parent's main script in each forked child; that is harmless
+    for `python -m PACKAGE` (skipped) and for no script at all (`-c`, a notebook), not for a TA's
+    own script, which would run again. There, workers are plain subprocesses."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name.endswith("__main__"):
+        return True
+    return getattr(main, "__file__", None) is None
+
+
+class _Forked:
+    """A forked worker, with the part of Popen's interface the batch uses."""
+
+    def __init__(self, process: multiprocessing.process.BaseProcess) -> None:
+        self.process = process
+        self.pid = process.pid
+
+    def poll(self) -> int | None:
+        return self.process.exitcode
+
+    def wait(self, timeout: float | None = None) -> int:
+        self.process.join(timeout)
+        if self.process.exitcode is None:
+            raise subprocess.TimeoutExpired("python -m grader", timeout or 0)
+        return self.process.exitcode
+
+    def send_signal(self, sig: int) -> None:
+        if self.process.exitcode is None:
+            os.kill(self.pid, sig)
+
+
+def _kill_group(proc: subprocess.Popen[bytes] | _Forked, sig: int) -> None:
     try:
         os.killpg(proc.pid, sig)  # the worker and whatever it started in its session
     except (ProcessLookupError, PermissionError, AttributeError):
@@ -217,26 +284,40 @@ def _kill_group(proc: subprocess.Popen[bytes], sig: int) -> None:
 class Workers:
     """Runs worker subprocesses, each in its own session, and stops them all on request."""
 
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], fork: bool = True) -> None:
         self.env = env
+        self.fork = fork  # fork `python -m grader` workers from the preloaded server
         self.stopping = threading.Event()
         self._lock = threading.Lock()
-        self._running: set[subprocess.Popen[bytes]] = set()
+        self._running: set[subprocess.Popen[bytes] | _Forked] = set()
+        self._server: multiprocessing.context.BaseContext | None = None
+
+    def _start_forked(self, args: list[str], log: Path) -> _Forked:
+        if self._server is None:
+            self._server = multiprocessing.get_context("forkserver")
+            self._server.set_forkserver_preload(PRELOAD)
+        process = self._server.Process(target=_forked_worker, args=(args, str(log), self.env))
+        process.start()
+        return _Forked(process)
 
     def run(self, argv: list[str], log: Path, timeout: float) -> int | None:
         """The worker's exit status; None when it ran over `timeout` (then it is killed)."""
+        forkable = len(argv) >= 3 and argv[0] == sys.executable and argv[1] in ("-m", "-c")
         with self._lock, log.open("wb") as sink:
             if self.stopping.is_set():
                 return None
             try:
-                proc = subprocess.Popen(
-                    argv,
-                    stdin=subprocess.DEVNULL,
-                    stdout=sink,
-                    stderr=subprocess.STDOUT,
-                    env=self.env,
-                    start_new_session=True,  # Ctrl-C reaches the batch only; it stops workers
-                )
+                if self.fork and forkable and _main_is_safe_to_fork():
+                    proc: subprocess.Popen[bytes] | _Forked = self._start_forked(argv[1:], log)
+                else:
+                    proc = subprocess.Popen(
+                        argv,
+                        stdin=subprocess.DEVNULL,
+                        stdout=sink,
+                        stderr=subprocess.STDOUT,
+                        env=self.env,
+                        start_new_session=True,  # Ctrl-C reaches the batch only
+                    )
             except OSError as error:  # no interpreter there: the same as a worker that died
                 sink.write(f"cannot start the grader: {error}\n".encode())
                 return 127

@@ -297,6 +297,41 @@ def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tm
     assert not list(out.glob("a-hangs-*.meta.json"))  # no report pretends it was graded
 
 
+TA_SCRIPT = """
+import sys
+from pathlib import Path
+sys.path.insert(0, {tests!r})
+with open({runs!r}, "a") as runs:  # no `if __name__ == "__main__"`: as a TA might write it
+    runs.write("ran\\n")
+import test_batch as tb
+from grader.batch import BatchConfig, discover, run_batch
+config = BatchConfig(out=Path({out!r}), jobs=2, command=tb.fake_command(Path({calls!r})))
+summary = run_batch(discover({folder!r}), config)
+raise SystemExit(0 if summary.count("graded") == 2 else 1)
+"""
+
+
+def test_a_ta_script_without_a_main_guard_runs_once(tmp_path):
+    folder, runs = tmp_path / "in", tmp_path / "runs"
+    notebook(folder / "a.ipynb")
+    notebook(folder / "b.ipynb")
+    script = tmp_path / "grade_my_class.py"
+    script.write_text(
+        TA_SCRIPT.format(
+            tests=str(Path(__file__).parent),
+            runs=str(runs),
+            out=str(tmp_path / "out"),
+            calls=str(tmp_path / "calls"),
+            folder=str(folder),
+        )
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert runs.read_text() == "ran\n"  # not once more in each worker
+
+
 def test_the_cli_exit_statuses(tmp_path, monkeypatch, capsys):
     assert batch_cli.main([str(tmp_path / "*.ipynb"), "--out", str(tmp_path / "out")]) == 2
     notebook(tmp_path / "one.ipynb")
