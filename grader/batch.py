@@ -56,6 +56,7 @@ PRELOAD = [
     *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
     "grader.reports.html",
     "torch",
+    "torch._dynamo",  # what torch's optimisers import on first use: a second of CPU
     "gymnasium",
 ]
 
