@@ -15,14 +15,9 @@ import numpy as np
 from grader import __version__
 from grader.checks import QUESTIONS, module_of
 from grader.checks.common import Verdict, to_results
-from grader.execution import (
-    ExecutionConfig,
-    InvalidNotebook,
-    ProbeRun,
-    read_submission,
-    run_submission,
-)
-from grader.execution.kernel import ProbeRequest
+from grader.execution.kernel import ExecutionConfig, run_submission
+from grader.execution.notebook import InvalidNotebook, read_submission
+from grader.execution.runs import ProbeRequest, ProbeRun
 from grader.reference import Reference, load_reference
 from grader.reports.results import (
     ExecutionResult,

@@ -18,7 +18,7 @@ import numpy as np
 
 from grader.checks import QUESTIONS, module_of
 from grader.execution import artefact_io, kernel_side
-from grader.execution.kernel import ProbeRun
+from grader.execution.runs import ProbeRun
 from grader.reference import load_reference
 from grader.reports.results import TestResult
 

@@ -18,8 +18,8 @@ import pytest
 from corpus import grade, lost, make_submission
 
 from grader.checks import q4
-from grader.execution.kernel import ProbeRun
 from grader.execution.probes import q4 as probe_q4
+from grader.execution.runs import ProbeRun
 from grader.reference import load_reference
 from grader.rubric import items_of
 

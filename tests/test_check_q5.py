@@ -20,8 +20,8 @@ from corpus import grade, lost, make_submission
 
 from grader.checks import q5
 from grader.execution import artefact_io
-from grader.execution.kernel import ProbeRun
 from grader.execution.probes import q5 as probe_q5
+from grader.execution.runs import ProbeRun
 from grader.reference import load_reference
 
 Q5 = "Q5: "

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import subprocess
 import sys
 
 import nbformat
@@ -58,3 +59,15 @@ def test_without_the_kit_the_cell_says_how_to_get_it(monkeypatch, capsys):
     exec(compile(cell.source, "import-cell", "exec"), namespace)
     namespace["check"]("Q2")
     assert "needs the lab kit installed" in capsys.readouterr().out
+
+
+def test_the_kernel_side_loads_without_the_kernel_machinery():
+    # The student's kernel imports the self-check and the grader's probe entry point; neither
+    # should pull in nbclient, jupyter_client or zmq (they cost a fifth of a second per grading).
+    code = (
+        "import sys, grader.selfcheck, grader.execution.kernel_side; "
+        "print(sorted(m for m in ('nbclient', 'jupyter_client', 'zmq') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from grader.execution.kernel import ProbeRun
+from grader.execution.runs import ProbeRun
 from grader.reports.results import TestResult, TestStatus
 from grader.rubric import items_of
 

@@ -23,7 +23,7 @@ import numpy as np
 
 from grader.checks.common import Verdict, judge
 from grader.checks.stats import binomial_bounds
-from grader.execution.kernel import ProbeRun
+from grader.execution.runs import ProbeRun
 from grader.reference import Reference
 from grader.reports.results import TestResult
 

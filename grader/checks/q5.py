@@ -17,9 +17,9 @@ import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from grader.checks.common import Verdict, judge
-from grader.execution.kernel import ProbeRun
 from grader.execution.probes import models
 from grader.execution.probes.q5 import UNKNOWN_ROW
+from grader.execution.runs import ProbeRun
 from grader.reference import Reference
 from grader.reports.results import Rollout, TestResult
 

@@ -16,8 +16,8 @@ import numpy as np
 
 from grader.checks.common import Verdict, judge
 from grader.checks.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
-from grader.execution.kernel import ProbeRun
 from grader.execution.probes import models
+from grader.execution.runs import ProbeRun
 from grader.reference import Reference
 from grader.reports.results import TestResult
 

@@ -20,7 +20,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import nbformat
 from nbclient import NotebookClient
@@ -28,6 +28,7 @@ from nbclient.exceptions import DeadKernelError
 from traitlets.config import Config
 
 from grader.execution import artefact_io
+from grader.execution.runs import ProbeRequest, ProbeRun, ProbeStatus
 from grader.execution.sandbox import (
     MARKER_VARIABLE,
     SandboxedKernelManager,
@@ -39,7 +40,6 @@ from grader.execution.sandbox import (
 )
 from grader.reports.results import ExecutionError, ExecutionResult
 
-ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
 WARM_UP = '__import__("grader.execution.kernel_side", fromlist=["warm_up"]).warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
@@ -55,22 +55,6 @@ class ExecutionConfig:
     memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel (None: no limit)
     run_as: str | None = None  # run the kernel as this user (the grader must be root)
     extra_env: dict[str, str] = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class ProbeRequest:
-    """Ask the kernel to run `grader.execution.probes.<question>.probe` on these inputs."""
-
-    question: str
-    inputs: dict[str, Any]
-
-
-@dataclass(frozen=True)
-class ProbeRun:
-    question: str
-    status: ProbeStatus
-    outputs: dict[str, Any]
-    message: str = ""
 
 
 def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:

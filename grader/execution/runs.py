@@ -1,0 +1,25 @@
+"""What the grader asks of the kernel and what comes back, as plain values (no kernel machinery:
+the checks and the students' self-check import this without nbclient)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal
+
+ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
+
+
+@dataclass(frozen=True)
+class ProbeRequest:
+    """Ask the kernel to run `grader.execution.probes.<question>.probe` on these inputs."""
+
+    question: str
+    inputs: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class ProbeRun:
+    question: str
+    status: ProbeStatus
+    outputs: dict[str, Any]
+    message: str = ""
