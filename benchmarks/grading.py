@@ -1,5 +1,5 @@
 """Issue 3's figures: grading the solution notebook against executing a bare notebook, side by side,
-and the same submission graded 20 times.
+the same submission graded 20 times, and how long each question's probe takes.
 
 Run: .venv/bin/python benchmarks/grading.py [--repeats 20]   (prints the figures; asserts nothing)
 """
@@ -7,15 +7,19 @@ Run: .venv/bin/python benchmarks/grading.py [--repeats 20]   (prints the figures
 from __future__ import annotations
 
 import argparse
+import importlib
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import nbformat
+import numpy as np
 from nbclient import NotebookClient
 
-from grader.pipeline import grade_notebook
+from grader.checks import QUESTIONS, module_of
+from grader.pipeline import DEFAULT_SEED, grade_notebook
+from grader.reference import load_reference
 from grader.reference.solution import DEFAULT_SOLUTION
 
 BARE = "import torch\nimport gymnasium as gym\n\nenv = gym.make('CartPole-v1')\nenv.reset(seed=0)"
@@ -34,6 +38,22 @@ def run_bare(folder: Path) -> float:
         nb, kernel_name="python3", resources={"metadata": {"path": str(folder)}}
     ).execute()
     return time.perf_counter() - started
+
+
+def probe_seconds() -> dict[str, float]:
+    """Each question's probe on the reference functions, in this process as the kernel runs it."""
+    reference = load_reference()
+    rng = np.random.default_rng(DEFAULT_SEED)
+    seconds = {}
+    for question in QUESTIONS:
+        inputs = module_of(question).make_inputs(rng, reference)
+        namespace = reference.namespace()
+        exec("import copy\nimport random\n\nimport numpy as np\nimport torch", namespace)
+        probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe
+        started = time.perf_counter()
+        probe(namespace, inputs)
+        seconds[question] = time.perf_counter() - started
+    return seconds
 
 
 def run_grade() -> tuple[float, float]:
@@ -62,6 +82,11 @@ def main() -> None:
         f"= {grade_median / bare_median:.2f}x (target <= 2x)"
     )
     print(f"scores over {len(scores)} gradings: {sorted(set(scores))} (target: one value)")
+    probes = probe_seconds()
+    print(
+        "probes, in-process on the reference: "
+        + ", ".join(f"{q} {t:.2f} s" for q, t in probes.items())
+    )
 
 
 if __name__ == "__main__":

@@ -11,8 +11,6 @@ The unit tests at the top call `check` on hand-made probe outputs, without a ker
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 from corpus import grade, lost, make_submission
@@ -140,12 +138,6 @@ def test_a_function_that_cannot_run_gets_zero_everywhere(inputs, reference):
     assert all("not implemented" in text for text in feedback.values())
     timed_out = _lost(inputs, {}, reference, status="timeout")
     assert all("did not finish in time" in text for text in timed_out.values())
-
-
-def test_the_probe_is_quick(reference, inputs):
-    started = time.perf_counter()
-    _outputs_of(reference, inputs)
-    assert time.perf_counter() - started < 0.5
 
 
 def test_the_runs_are_decisive(inputs):

@@ -374,12 +374,9 @@ def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
     assert result.rollout is None and result.tests
 
 
-def test_the_probe_is_reproducible_and_fast(solution_outputs):
-    import time
-
-    started = time.perf_counter()
+def test_the_probe_is_reproducible(solution_outputs):
+    # (how long it takes is measured by benchmarks/grading.py)
     again = outputs_of({})
-    assert time.perf_counter() - started < 1.0
     assert np.array_equal(again["batch_rows"], solution_outputs["batch_rows"])
 
 

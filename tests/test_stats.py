@@ -1,0 +1,50 @@
+"""The statistical checks' bounds: a correct submission fails less than once in a million
+gradings, and the wrong answers they are there for do not pass."""
+
+from __future__ import annotations
+
+import pytest
+
+from grader.checks import q2, q4
+from grader.checks.stats import (
+    FALSE_FAIL_RATE,
+    PER_DECISION,
+    STATISTICAL_DECISIONS,
+    binomial_bounds,
+    false_fail_rate,
+)
+
+# (rows, the rate a correct answer has, rates that wrong answers have), as the checks use them
+DECISIONS = {
+    "Q2 p_random=1: share of 1s": (q2.NUM_RANDOM_CALLS, 0.5, [0.0, 1.0, 0.4, 0.6]),
+    "Q2 p_random=1: changed actions": (q2.NUM_RANDOM_CALLS, 0.5, [0.0, 0.25, 0.4]),
+    # p_random/2 of the actions differ from the sensible one; forgetting the /2 or using p twice
+    "Q2 p_random=0.5: changed actions": (q2.NUM_RANDOM_CALLS, 0.25, [0.0, 0.125, 0.5]),
+    "Q4 p_random=0.5: random actions": (q4.MAX_POLICY_ROWS, 0.25, [0.0, 0.125, 0.5]),
+}
+
+
+def pass_rate(n: int, rate: float, low: int, high: int) -> float:
+    if rate in (0.0, 1.0):
+        count = round(rate * n)
+        return float(low <= count <= high)
+    return 1.0 - false_fail_rate(n, rate, low, high)
+
+
+def test_one_grading_fails_a_correct_submission_less_than_once_in_a_million():
+    assert len(DECISIONS) == STATISTICAL_DECISIONS
+    total = 0.0
+    for n, p, _ in DECISIONS.values():
+        low, high = binomial_bounds(n, p)
+        assert false_fail_rate(n, p, low, high) <= PER_DECISION
+        total += false_fail_rate(n, p, low, high)
+    assert total < FALSE_FAIL_RATE
+
+
+@pytest.mark.parametrize("name", sorted(DECISIONS))
+def test_the_wrong_rates_are_caught(name):
+    n, p, wrong_rates = DECISIONS[name]
+    low, high = binomial_bounds(n, p)
+    for rate in wrong_rates:
+        limit = 0.2 if abs(rate - p) < 0.15 else 1e-6  # near misses are caught most of the time
+        assert pass_rate(n, rate, low, high) < limit, (name, rate)
