@@ -285,9 +285,8 @@ def _kill_group(proc: subprocess.Popen[bytes] | _Forked, sig: int) -> None:
 class Workers:
     """Runs worker subprocesses, each in its own session, and stops them all on request."""
 
-    def __init__(self, env: dict[str, str], fork: bool = True) -> None:
+    def __init__(self, env: dict[str, str]) -> None:
         self.env = env
-        self.fork = fork  # fork `python -m grader` workers from the preloaded server
         self.stopping = threading.Event()
         self._lock = threading.Lock()
         self._running: set[subprocess.Popen[bytes] | _Forked] = set()
@@ -308,7 +307,7 @@ class Workers:
             if self.stopping.is_set():
                 return None
             try:
-                if self.fork and forkable and _main_is_safe_to_fork():
+                if forkable and _main_is_safe_to_fork():
                     proc: subprocess.Popen[bytes] | _Forked = self._start_forked(argv[1:], log)
                 else:
                     proc = subprocess.Popen(
