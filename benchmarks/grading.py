@@ -17,7 +17,8 @@ import nbformat
 import numpy as np
 from nbclient import NotebookClient
 
-from grader.checks import QUESTIONS, module_of
+from grader import checks
+from grader.checks import QUESTIONS
 from grader.pipeline import DEFAULT_SEED, grade_notebook
 from grader.reference import load_reference
 from grader.reference.solution import DEFAULT_SOLUTION
@@ -46,7 +47,7 @@ def probe_seconds() -> dict[str, float]:
     rng = np.random.default_rng(DEFAULT_SEED)
     seconds = {}
     for question in QUESTIONS:
-        inputs = module_of(question).make_inputs(rng, reference)
+        inputs = checks.make_inputs(question, rng, reference)
         namespace = reference.namespace()
         exec("import copy\nimport random\n\nimport numpy as np\nimport torch", namespace)
         probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe

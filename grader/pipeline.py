@@ -12,13 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from grader import __version__
-from grader.checks import QUESTIONS, module_of
+from grader import __version__, checks
+from grader.checks import QUESTIONS
 from grader.checks.common import Verdict, to_results
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.runs import ProbeRequest, ProbeRun
-from grader.reference import Reference, load_reference
+from grader.reference import load_reference
 from grader.reports.results import (
     ExecutionResult,
     ExecutionStatus,
@@ -67,14 +67,13 @@ def not_graded(
     return GradingResults(submission, questions, execution, __version__)
 
 
-def _judge(question: str, inputs: dict, run: ProbeRun, reference: Reference) -> QuestionResult:
-    module = module_of(question)
+def _judge(question: str, inputs: dict, run: ProbeRun) -> QuestionResult:
     try:
-        tests = module.check(inputs, run, reference)
+        tests = checks.check(question, inputs, run)
     except Exception as error:  # a bug in a check must not cost the batch: report it instead
         return _all_failed(question, f"internal grader error in this check ({error!r}); tell a TA")
     try:  # a picture for the feedback page, where a question has one
-        rollout = module.illustrate(inputs, run) if hasattr(module, "illustrate") else None
+        rollout = checks.illustrate(question, inputs, run)
     except Exception:  # noqa: BLE001 - weights the kernel sent that make no model: no picture
         rollout = None
     return QuestionResult(question, tests, rollout)
@@ -103,25 +102,26 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
             execution, runs = run_submission(
                 nb,
                 path.parent,
-                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result()[1].items()],
+                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result().items()],
                 config.execution(),
                 notebook_name=path.name,
             )
         except Exception as error:  # the kernel could not even start, or the client broke
             execution, runs = _not_run(error, started)
-        reference, inputs = prepared.result()
-    questions = tuple(_judge(q, inputs[q], runs[q], reference) for q in QUESTIONS)
+        inputs = prepared.result()
+    questions = tuple(_judge(q, inputs[q], runs[q]) for q in QUESTIONS)
     return GradingResults(path.name, questions, execution, __version__)
 
 
-def _prepare(seed: int) -> tuple[Reference, dict[str, dict]]:
-    """The reference, each question's inputs from one seeded generator, and torch warmed up."""
+def _prepare(seed: int) -> dict[str, dict]:
+    """Each question's inputs (public and hidden tests', with the reference's callees to lend the
+    kernel) from one seeded generator; torch's optimisers warmed up on the way."""
     import torch
 
     reference = load_reference()
     torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1).zero_grad()
     rng = np.random.default_rng(seed)
-    return reference, {q: module_of(q).make_inputs(rng, reference) for q in QUESTIONS}
+    return {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
 
 
 def _not_run(error: Exception, started: float) -> tuple[ExecutionResult, dict[str, ProbeRun]]:

@@ -1,9 +1,11 @@
 """`check("Q2")` in the student's own notebook: the grader's public checks, run in the student's
 kernel on the grader's kind of inputs, printing what passed and a hint for what failed.
 
-It shares everything with the grader: the same inputs (`checks.qN.make_inputs`), the same probe
+It shares everything with the grader: the same inputs (`checks.make_inputs`), the same probe
 (`execution.kernel_side.run`, here in-process), the same plain-data round trip and the same
-verdicts (`checks.qN.check`). Hidden tests are not shown: the grader runs them.
+verdicts (`checks.check`). It needs neither the solution nor the hidden tests, so it runs from the
+student kit (`python -m grader student-kit`), which has neither: the hidden tests are not asked
+for, and the student's functions call their own helpers (the grader lends correct ones).
 """
 
 from __future__ import annotations
@@ -16,20 +18,22 @@ from typing import Any
 
 import numpy as np
 
-from grader.checks import QUESTIONS, module_of
+from grader import checks
+from grader.checks import QUESTIONS
 from grader.execution import artefact_io, kernel_side
 from grader.execution.runs import ProbeRun
-from grader.reference import load_reference
 from grader.reports.results import TestResult
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading
+# The student's own helper that a question's functions call here; the grader lends a correct one.
+OWN_CALLEES = {"Q4": ("collect_data", "simple_policy"), "Q5": ("train_model", "train_step")}
 
 
 def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult, ...]:
-    """Probe the functions defined in `namespace` and judge them, as the grader would."""
-    reference = load_reference()
-    module = module_of(question)
-    inputs = module.make_inputs(np.random.default_rng(SELF_CHECK_SEED), reference)
+    """Probe the functions defined in `namespace` and judge them with the public tests."""
+    inputs = checks.make_inputs(
+        question, np.random.default_rng(SELF_CHECK_SEED), reference=None, hidden=False
+    )
     with tempfile.TemporaryDirectory(prefix="lab3-selfcheck-") as folder:
         stem = Path(folder) / question.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
@@ -39,7 +43,7 @@ def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult,
             run = ProbeRun(question, "ok", artefact_io.load(outputs_path))
         except Exception as error:  # noqa: BLE001 - reported like the grader reports it
             run = ProbeRun(question, "error", {}, f"{type(error).__name__}: {error}")
-    return module.check(inputs, run, reference)
+    return checks.check(question, inputs, run, hidden=False)
 
 
 def summary(question: str, tests: tuple[TestResult, ...]) -> str:
@@ -53,6 +57,13 @@ def summary(question: str, tests: tuple[TestResult, ...]) -> str:
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
         if test.status != "passed" and test.feedback:
             lines.extend(f"         {line}" for line in test.feedback.splitlines())
+    if passed < len(public) and question in OWN_CALLEES:
+        caller, callee = OWN_CALLEES[question]
+        lines.append(
+            f"  (here {caller} calls your own {callee}: if {callee}'s own check fails, mend it "
+            f"first. When you are graded {caller} gets a correct {callee}, so a mistake in "
+            f"{callee} costs its own points only.)"
+        )
     return "\n".join(lines)
 
 
@@ -65,7 +76,7 @@ def check(question: str) -> None:
         return
     try:
         tests = run_selfcheck(question, vars(sys.modules["__main__"]))
-    except (OSError, RuntimeError) as error:  # e.g. a kit installed without its solutions folder
-        print(f"{question} self-check is unavailable here ({error}).")
+    except Exception as error:  # noqa: BLE001 - a fault of the self-check's own, not the student's
+        print(f"{question} self-check could not run ({type(error).__name__}: {error}); tell a TA.")
         return
     print(summary(question, tests))

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from corpus import grade, lost, make_submission
 
+from grader import checks
 from grader.checks import q4
 from grader.execution.probes import q4 as probe_q4
 from grader.execution.runs import ProbeRun
@@ -35,7 +36,7 @@ def reference():
 
 @pytest.fixture(scope="module")
 def inputs(reference):
-    return q4.make_inputs(np.random.default_rng(4), reference)
+    return checks.make_inputs("Q4", np.random.default_rng(4), reference)
 
 
 def _outputs_of(reference, inputs, source: str | None = None) -> dict:
@@ -52,7 +53,7 @@ def solution_outputs(reference, inputs):
 
 
 def _lost(inputs, outputs, reference, status="ok") -> dict[str, str]:
-    results = q4.check(inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s"), reference)
+    results = checks.check("Q4", inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s"))
     return {r.name: r.feedback for r in results if r.score < r.max_score}
 
 

@@ -16,10 +16,15 @@ from typing import Any
 
 import numpy as np
 import pytest
+import torch
+import torch.nn.functional as F
 from corpus import grade, lost, make_submission
 
+from grader import checks
 from grader.checks import q5
+from grader.checks.hidden import q5 as hidden_q5
 from grader.execution import artefact_io
+from grader.execution.probes import models
 from grader.execution.probes import q5 as probe_q5
 from grader.execution.runs import ProbeRun
 from grader.reference import load_reference
@@ -28,7 +33,7 @@ Q5 = "Q5: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
-INPUTS = q5.make_inputs(np.random.default_rng(5), REFERENCE)
+INPUTS = checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------
 
@@ -225,7 +230,7 @@ def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
 
 def results_of(outputs: dict[str, Any], status: str = "ok") -> dict[str, Any]:
     run = ProbeRun("Q5", status, outputs, "stopped after 60 s" if status == "timeout" else "")
-    return {t.name: t for t in q5.check(INPUTS, run, REFERENCE)}
+    return {t.name: t for t in checks.check("Q5", INPUTS, run)}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
@@ -270,7 +275,7 @@ UNIT_CASES = {
     "sum of the batch losses": ({"train_model": SUMS_LOSSES}, {q5.EPOCH_LOSSES: "their sum"}),
     "trains a copy": (
         {"train_model": TRAINS_A_COPY},
-        {q5.PREDICTS_WELL: "the model's weights did not change"},
+        {hidden_q5.PREDICTS_WELL: "the model's weights did not change"},
     ),
 }
 
@@ -294,6 +299,24 @@ def test_each_mistake_fails_its_own_test(case):
 )
 def test_differently_written_answers_pass(sources):
     assert failing(results_of(outputs_of(sources))) == {}
+
+
+def test_the_expected_step_is_what_the_reference_train_step_does():
+    # The check works out one SGD step by definition (it ships to students without the solution);
+    # the solution's train_step must agree with it, twice in a row.
+    train_step = REFERENCE.namespace("train_step")["train_step"]
+    model = models.model_from(INPUTS, "step_init")
+    optimiser = torch.optim.SGD(model.parameters(), lr=float(INPUTS["step_lr"]))
+    weights = q5.unprefixed(INPUTS, "step_init")
+    for step in (1, 2):
+        x, y = INPUTS[f"step_x{step}"], INPUTS[f"step_y{step}"]
+        expected = q5.expected_step(weights, x, y, float(INPUTS["step_lr"]))
+        loss = train_step(model, optimiser, F.mse_loss, torch.as_tensor(x), torch.as_tensor(y))
+        weights = q5.unprefixed(models.weights_of(model, "w"), "w")
+        assert q5.close(weights, expected.weights)
+        assert q5.close(q5.unprefixed(models.gradients_of(model, "w"), "w"), expected.grads)
+        assert np.isclose(loss, expected.loss, **q5.LOSS_TOL)
+        assert not q5.close(weights, q5.unprefixed(INPUTS, "step_init"))  # it did move
 
 
 def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):
@@ -370,7 +393,7 @@ def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
     from grader.pipeline import _judge
 
     broken = dict(solution_outputs, **{"trained/net.0.weight": np.zeros((2, 2), np.float32)})
-    result = _judge("Q5", INPUTS, ProbeRun("Q5", "ok", broken), REFERENCE)
+    result = _judge("Q5", INPUTS, ProbeRun("Q5", "ok", broken))
     assert result.rollout is None and result.tests
 
 

@@ -18,7 +18,9 @@ import pytest
 import torch.nn.functional as F
 from corpus import grade, lost, make_submission
 
+from grader import checks
 from grader.checks import q6
+from grader.checks.hidden import q6 as hidden_q6
 from grader.execution import artefact_io
 from grader.execution.probes import q6 as probe_q6
 from grader.execution.runs import ProbeRun
@@ -28,7 +30,7 @@ Q6 = "Q6: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
-INPUTS = q6.make_inputs(np.random.default_rng(6), REFERENCE)
+INPUTS = checks.make_inputs("Q6", np.random.default_rng(6), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------
 
@@ -131,7 +133,7 @@ def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
 
 
 def results_of(outputs: dict[str, Any]) -> dict[str, Any]:
-    return {t.name: t for t in q6.check(INPUTS, ProbeRun("Q6", "ok", outputs), REFERENCE)}
+    return {t.name: t for t in checks.check("Q6", INPUTS, ProbeRun("Q6", "ok", outputs))}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
@@ -159,16 +161,19 @@ UNIT_CASES = {
     "mse of shape (1,)": ({"mse_loss": MSE_KEEPDIM}, {q6.MSE_VALUE: "shape (1,)"}),
     "custom mean error": (
         {"custom_loss": CUSTOM_MEAN_ERROR},
-        {q6.CUSTOM_VALID: "can be negative", q6.CUSTOM_TRAINS: "held-out MSE"},
+        {q6.CUSTOM_VALID: "can be negative", hidden_q6.CUSTOM_TRAINS: "held-out MSE"},
     ),
     "custom plus one": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "is 1, not 0"}),
     "custom float": (
         {"custom_loss": CUSTOM_FLOAT},
-        {q6.CUSTOM_VALID: "returned a float", q6.CUSTOM_TRAINS: "training with custom_loss failed"},
+        {
+            q6.CUSTOM_VALID: "returned a float",
+            hidden_q6.CUSTOM_TRAINS: "training with custom_loss failed",
+        },
     ),
     "custom per element": (
         {"custom_loss": CUSTOM_PER_ELEMENT},
-        {q6.CUSTOM_VALID: "shape (16, 4)", q6.CUSTOM_TRAINS: "failed: RuntimeError"},
+        {q6.CUSTOM_VALID: "shape (16, 4)", hidden_q6.CUSTOM_TRAINS: "failed: RuntimeError"},
     ),
 }
 
@@ -246,13 +251,13 @@ WRONG = {
     "custom-loss-negative.ipynb": (
         {"custom_loss": CUSTOM_MEAN_ERROR},
         # A loss that is minimised by pushing predictions away cannot lower the error either.
-        {q6.CUSTOM_VALID: "can be negative", q6.CUSTOM_TRAINS: "hidden"},
+        {q6.CUSTOM_VALID: "can be negative", hidden_q6.CUSTOM_TRAINS: "hidden"},
     ),
     "custom-loss-not-zero.ipynb": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "not 0"}),
     "custom-loss-float.ipynb": (
         {"custom_loss": CUSTOM_FLOAT},
         # A float cannot be back-propagated: training with it fails too.
-        {q6.CUSTOM_VALID: "returned a float", q6.CUSTOM_TRAINS: "hidden"},
+        {q6.CUSTOM_VALID: "returned a float", hidden_q6.CUSTOM_TRAINS: "hidden"},
     ),
 }
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -72,20 +73,26 @@ def to_results(question: str, verdicts: list[Verdict]) -> tuple[TestResult, ...]
     return tuple(results)
 
 
-def judge(question: str, run: ProbeRun, checks: dict[str, Any]) -> tuple[TestResult, ...]:
-    """Run each function's checks unless the function could not run; then score with the rubric.
+Checks = dict[str, Callable[[dict[str, Any]], list[Verdict]]]
+"""A graded function's name -> how to judge its probe's outputs (a list of verdicts)."""
 
-    `checks` maps a graded function name to a callable `(outputs) -> list[Verdict]`.
-    """
-    pending = dict(checks)
+
+def judge(question: str, run: ProbeRun, suites: Iterable[Checks]) -> tuple[TestResult, ...]:
+    """Run each function's checks, from every suite (public, hidden), unless the function could not
+    run at all; then score with the rubric (a test no suite judged scores 0, "did not run")."""
+    suites = list(suites)
+    items = items_of(question)
     verdicts: list[Verdict] = []
-    for item in items_of(question):
-        if any(v.name == item.name for v in verdicts):
-            continue
-        reason = unavailable(run, item.function)
+    for function in dict.fromkeys(item.function for item in items):
+        reason = unavailable(run, function)
         if reason is not None:
-            verdicts.append(Verdict(item.name, 0.0, reason.feedback, reason.status))
+            verdicts.extend(
+                Verdict(item.name, 0.0, reason.feedback, reason.status)
+                for item in items
+                if item.function == function
+            )
             continue
-        if item.function in pending:
-            verdicts.extend(pending.pop(item.function)(run.outputs))
+        for suite in suites:
+            if function in suite:
+                verdicts.extend(suite[function](run.outputs))
     return to_results(question, verdicts)

@@ -1,16 +1,16 @@
-"""Q2 simple_policy: sensible at p_random = 0, uniform at p_random = 1, mixed in between."""
+"""Q2 simple_policy: sensible at p_random = 0, uniform at p_random = 1 (in between: hidden/q2.py)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Verdict, judge
+from grader.checks.common import Checks, Verdict
 from grader.checks.stats import binomial_bounds
-from grader.execution.runs import ProbeRun
-from grader.reference import Reference
-from grader.reports.results import TestResult
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
 
 QUESTION = "Q2"
 NUM_SENSIBLE_STATES = 400
@@ -27,17 +27,25 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
     return rng.permutation(states).astype(np.float32)
 
 
-def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     sensible_states = random_states(rng, NUM_SENSIBLE_STATES)
-    repeats = NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES
     return {
         "seed": int(rng.integers(2**31)),
         "p0_states": sensible_states,
         # The random checks revisit the same states, so each call can be compared with what the
         # policy itself does there at p_random = 0: a wrong rule then costs only the rule's test.
-        "p1_states": np.tile(sensible_states, (repeats, 1)),
-        "p_half_states": np.tile(sensible_states, (repeats, 1)),
+        "p1_states": revisited(sensible_states),
     }
+
+
+def revisited(states: np.ndarray) -> np.ndarray:
+    """The p_random = 0 states, each visited NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES times."""
+    return np.tile(states, (NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES, 1))
+
+
+def own_choices(outputs: dict[str, Any]) -> np.ndarray:
+    """The policy's own p_random = 0 choice for every state of the random checks."""
+    return np.tile(outputs["p0_actions"], NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
 
 
 def sensible(states: np.ndarray) -> np.ndarray:
@@ -71,7 +79,7 @@ def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
 
 
 def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
-    actions = {key: outputs[f"{key}_actions"] for key in ("p0", "p1", "p_half")}
+    actions = {key: outputs[f"{key}_actions"] for key in ("p0", "p1")}
     verdicts = []
     name = "returns an action, 0 or 1"
     if outputs["bad_return"]:
@@ -88,8 +96,7 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     else:
         verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions["p0"])))
 
-    # The policy's own choice at p_random = 0 for every state of the random checks.
-    own = np.tile(actions["p0"], NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
+    own = own_choices(outputs)
     n = NUM_RANDOM_CALLS
     low, high = binomial_bounds(n, 0.5)
     ones = int(np.sum(actions["p1"] == 1))
@@ -106,23 +113,8 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
                 f"{n // 2} of each",
             )
         )
-
-    low, high = binomial_bounds(n, 0.25)
-    off = int(np.sum(actions["p_half"] != own))
-    name = "random with probability p_random"
-    if low <= off <= high:
-        verdicts.append(Verdict.passed(name))
-    else:
-        verdicts.append(
-            Verdict.failed(
-                name,
-                f"with p_random=0.5 your policy differed from its own p_random=0 choice in {off} "
-                f"of {n} calls; expected about {n // 4} (a random action half the time, which "
-                "differs half of that time)",
-            )
-        )
     return verdicts
 
 
-def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
-    return judge(QUESTION, run, {"simple_policy": lambda outputs: check_policy(inputs, outputs)})
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {"simple_policy": lambda outputs: check_policy(inputs, outputs)}

@@ -16,16 +16,16 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
-from grader.checks.common import Verdict, judge
+from grader.checks.common import Checks, Verdict
 from grader.checks.stats import binomial_bounds
-from grader.execution.runs import ProbeRun
-from grader.reference import Reference
-from grader.reports.results import TestResult
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
 
 QUESTION = "Q4"
 ENV_ID = "CartPole-v1"
@@ -43,7 +43,7 @@ EPISODES = "runs num_episodes episodes on env, from reset to end"
 POLICY = "actions follow simple_policy at the given p_random"
 
 
-def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     # Two calls: p_random = 0 (few episodes) and p_random = 0.5 (enough steps for the rate).
     runs = [
         {"key": "p0", "p_random": 0.0, "num_episodes": int(rng.integers(6, 10))},
@@ -51,12 +51,10 @@ def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any
     ]
     for run in runs:
         run["seed"] = int(rng.integers(2**31))
-    return {
-        "env_id": ENV_ID,
-        "time_limit": TIME_LIMIT,
-        "runs": runs,
-        "reference_source": reference.source_of("simple_policy"),
-    }
+    inputs: dict[str, Any] = {"env_id": ENV_ID, "time_limit": TIME_LIMIT, "runs": runs}
+    if reference is not None:  # collect_data runs with a correct simple_policy (see the probe)
+        inputs["reference_source"] = reference.source_of("simple_policy")
+    return inputs
 
 
 # ---------------------------------------------------------------- reading what the kernel returned
@@ -413,7 +411,5 @@ def check_collect_data(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[
     return verdicts + [_verdict(name, _first(problems[name])) for name in others]
 
 
-def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
-    return judge(
-        QUESTION, run, {"collect_data": lambda outputs: check_collect_data(inputs, outputs)}
-    )
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {"collect_data": lambda outputs: check_collect_data(inputs, outputs)}

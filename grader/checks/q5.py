@@ -1,27 +1,30 @@
 """Q5 train_step and train_model.
 
 train_step is run twice from the grader's weights with plain SGD (no momentum), so that stale
-gradients change the second step; the reference train_step, run here from the same weights, says
-what each call should give. train_model trains the grader's model on CartPole transitions with the
-reference train_step swapped in; its batches are recorded row by row in the kernel.
+gradients change the second step; what each call should give is one SGD step on the batch's mean
+squared error, worked out here with autograd. train_model trains the grader's model on CartPole
+transitions (with the reference train_step lent to it when the grader has one); its batches are
+recorded row by row in the kernel. How well the trained model predicts is a hidden test
+(hidden/q5.py).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-from grader.checks.common import Verdict, judge
+from grader.checks.common import Checks, Verdict
 from grader.execution.probes import models
 from grader.execution.probes.q5 import UNKNOWN_ROW
 from grader.execution.runs import ProbeRun
-from grader.reference import Reference
-from grader.reports.results import Rollout, TestResult
+from grader.reports.results import Rollout
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
 
 QUESTION = "Q5"
 STATE_RANGE = np.array([2.4, 2.0, 0.21, 2.0])  # |x|, |x_dot|, |theta|, |theta_dot| of the states
@@ -31,7 +34,6 @@ STEP_LR = 0.1  # plain SGD: a missing zero_grad visibly changes the second step
 MODEL_LR = 1e-2  # Adam
 NUM_EPOCHS, BATCH_SIZE = 3, 64  # 1000 rows: 15 batches of 64 and a last one of 40
 ROLLOUT_STEPS, ROLLOUT_P_RANDOM = 60, 0.25  # the episode the feedback page's plot replays
-GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "predict no change"
 PARAM_TOL = {"rtol": 1e-4, "atol": 1e-6}
 LOSS_TOL = {"rtol": 1e-4, "atol": 1e-8}
 
@@ -40,7 +42,6 @@ SECOND_STEP = "train_step: second step matches (gradients reset)"
 RETURNS_LOSS = "train_step: returns the batch loss"
 EPOCH_LOSSES = "train_model: returns one mean loss per epoch"
 VISITS_ROWS = "train_model: each epoch visits every row once, shuffled"
-PREDICTS_WELL = "train_model: the trained model predicts well"
 
 Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact prefix
 
@@ -81,30 +82,29 @@ def rollout_episode(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return np.array(states, np.float32), np.array(actions, np.int64)
 
 
-def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
-    x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST + 2 * STEP_BATCH)
+def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
+    x, y = cartpole_transitions(rng, NUM_TRAIN + 2 * STEP_BATCH)
     rollout_states, rollout_actions = rollout_episode(rng)
-    test, steps = slice(NUM_TRAIN, NUM_TRAIN + NUM_TEST), NUM_TRAIN + NUM_TEST
-    return {
+    inputs = {
         "seed": int(rng.integers(2**31)),
         **models.initial_weights(int(rng.integers(2**31)), "step_init"),
         "step_lr": STEP_LR,
-        "step_x1": x[steps : steps + STEP_BATCH],
-        "step_y1": y[steps : steps + STEP_BATCH],
-        "step_x2": x[steps + STEP_BATCH :],
-        "step_y2": y[steps + STEP_BATCH :],
+        "step_x1": x[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
+        "step_y1": y[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
+        "step_x2": x[NUM_TRAIN + STEP_BATCH :],
+        "step_y2": y[NUM_TRAIN + STEP_BATCH :],
         **models.initial_weights(int(rng.integers(2**31)), "model_init"),
         "model_lr": MODEL_LR,
         "train_x": x[:NUM_TRAIN],
         "train_y": y[:NUM_TRAIN],
-        "test_x": x[test],
-        "test_y": y[test],
         "num_epochs": NUM_EPOCHS,
         "batch_size": BATCH_SIZE,
-        "train_step_source": reference.source_of("train_step"),
         "rollout_states": rollout_states,
         "rollout_actions": rollout_actions,
     }
+    if reference is not None:  # train_model runs with a correct train_step (see the probe)
+        inputs["train_step_source"] = reference.source_of("train_step")
+    return inputs
 
 
 # ---- train_step ------------------------------------------------------------------------------
@@ -112,7 +112,7 @@ def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any
 
 @dataclass(frozen=True)
 class Step:
-    """One call of the reference train_step: the weights after it, its gradients, the loss before."""
+    """What one call of train_step should do: the weights after it, its gradients, the loss before."""
 
     weights: Weights
     grads: Weights
@@ -123,16 +123,16 @@ def unprefixed(arrays: dict[str, Any], prefix: str) -> Weights:
     return {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
 
 
-def reference_step(
-    train_step: Callable, weights: Weights, x: np.ndarray, y: np.ndarray, lr: float
-) -> Step:
-    """What one call of the reference train_step does from `weights` with the grader's SGD."""
+def expected_step(weights: Weights, x: np.ndarray, y: np.ndarray, lr: float) -> Step:
+    """One plain SGD step from `weights` on the batch's mean squared error, as the contract defines
+    train_step (fresh gradients, then the step): the gradients by autograd, then w - lr * grad."""
     model = models.model_from({f"w/{k}": v for k, v in weights.items()}, "w")
-    optimiser = torch.optim.SGD(model.parameters(), lr=lr)
-    loss = train_step(model, optimiser, torch.nn.functional.mse_loss, *map(torch.as_tensor, (x, y)))
-    after = unprefixed(models.weights_of(model, "w"), "w")
-    grads = unprefixed(models.gradients_of(model, "w"), "w")
-    return Step(after, {k: grads[k] for k in after if k in grads}, float(loss))
+    names = [name for name, _ in model.named_parameters()]
+    loss = torch.nn.functional.mse_loss(model(torch.as_tensor(x)), torch.as_tensor(y))
+    grads = torch.autograd.grad(loss, list(model.parameters()))
+    grad_of = {n: g.numpy().astype(np.float32) for n, g in zip(names, grads, strict=True)}
+    after = {k: (v - lr * grad_of[k] if k in grad_of else v) for k, v in weights.items()}
+    return Step(after, grad_of, loss.item())
 
 
 def batch_loss(weights: Weights, x: np.ndarray, y: np.ndarray) -> float:
@@ -226,10 +226,7 @@ def returned_loss_feedback(returned: dict[str, Any], before: float, after: float
     return f"train_step returned {value:.6g}; the batch loss before the step was {before:.6g}"
 
 
-def check_train_step(
-    inputs: dict[str, Any], outputs: dict[str, Any], reference: Reference
-) -> list[Verdict]:
-    train_step = reference.namespace("train_step")["train_step"]
+def check_train_step(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
     start = unprefixed(inputs, "step_init")
     after1, after2 = unprefixed(outputs, "step1"), unprefixed(outputs, "step2")
     grads1, grads2 = unprefixed(outputs, "grad1"), unprefixed(outputs, "grad2")
@@ -237,8 +234,8 @@ def check_train_step(
     batch2 = inputs["step_x2"], inputs["step_y2"]
     # The first call from the grader's weights; the second from wherever the first call left them.
     lr = float(inputs["step_lr"])
-    expected1 = reference_step(train_step, start, *batch1, lr)
-    expected2 = reference_step(train_step, after1, *batch2, lr)
+    expected1 = expected_step(start, *batch1, lr)
+    expected2 = expected_step(after1, *batch2, lr)
     verdicts = [
         first_step_verdict(start, after1, grads1, expected1),
         second_step_verdict(after1, after2, grads1, grads2, expected2),
@@ -390,39 +387,18 @@ def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
     return Verdict(VISITS_ROWS, 1.0 - 0.5 * len(problems), "; ".join(problems))
 
 
-def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    test = inputs["test_x"], inputs["test_y"]
-    trained = models.mse(models.model_from(outputs, "trained"), *test)
-    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
-    baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
-    if trained <= GOOD_MODEL * baseline:
-        return Verdict.passed(PREDICTS_WELL)
-    text = (
-        f"after train_model the held-out MSE is {trained:.2e} (untrained {untrained:.2e}; "
-        f"predicting no change {baseline:.2e}); a trained model gets below {GOOD_MODEL * baseline:.2e}"
-    )
-    if close(unprefixed(outputs, "trained"), unprefixed(inputs, "model_init")):
-        text += ": the model's weights did not change (train the model you are given, in place)"
-    return Verdict.failed(PREDICTS_WELL, text)
-
-
 def check_train_model(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
     return [
         epoch_losses_verdict(inputs, outputs),
         visits_verdict(inputs, outputs),
-        predicts_well_verdict(inputs, outputs),
     ]
 
 
-def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
-    return judge(
-        QUESTION,
-        run,
-        {
-            "train_step": lambda outputs: check_train_step(inputs, outputs, reference),
-            "train_model": lambda outputs: check_train_model(inputs, outputs),
-        },
-    )
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {
+        "train_step": lambda outputs: check_train_step(inputs, outputs),
+        "train_model": lambda outputs: check_train_model(inputs, outputs),
+    }
 
 
 def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:

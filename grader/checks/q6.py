@@ -2,39 +2,34 @@
 
 mse_loss is compared with the mean squared error in value and gradient on tensors of several
 shapes; whether it uses PyTorch's own MSE is read from its source and from a count of the calls of
-F.mse_loss during the probe. custom_loss is checked for the properties of a loss on growing errors,
-and a short training run with it (through the reference train_model) must lower the held-out MSE.
+F.mse_loss during the probe. custom_loss is checked for the properties of a loss on growing errors;
+whether training with it lowers the error is a hidden test (hidden/q6.py).
 """
 
 from __future__ import annotations
 
 import ast
 import textwrap
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Verdict, judge
-from grader.checks.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
-from grader.execution.probes import models
-from grader.execution.runs import ProbeRun
-from grader.reference import Reference
-from grader.reports.results import TestResult
+from grader.checks.common import Checks, Verdict
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
 
 QUESTION = "Q6"
 MSE_SHAPES = ((8, 4), (1, 4), (3, 5, 2), (7,))
 CUSTOM_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # the error is multiplied by each in turn
-NUM_TRAIN, NUM_TEST = 1000, 500
 ROUNDING = 1e-7  # float32 rounding allowed below zero, and at zero error
 LIBRARY_MSE = {"mse_loss", "MSELoss"}  # names whose call means PyTorch computes the MSE
-LOWERS_ERROR = 0.5  # training must at least halve the error of the untrained model and baseline
 VALUE_TOL = {"rtol": 1e-4, "atol": 1e-7}
 
 MSE_VALUE = "mse_loss: equals the mean squared error"
 MSE_GRADIENT = "mse_loss: its gradient is right"
 MSE_TENSOR_OPS = "mse_loss: written with tensor operations"
 CUSTOM_VALID = "custom_loss: a valid loss"
-CUSTOM_TRAINS = "custom_loss: training with it lowers the error"
 
 
 def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -51,7 +46,7 @@ def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]
     ]
 
 
-def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any]:
+def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     inputs: dict[str, Any] = {"seed": int(rng.integers(2**31)), "num_mse_cases": len(MSE_SHAPES)}
     for i, shape in enumerate(MSE_SHAPES):
         inputs[f"mse_pred{i}"] = rng.normal(size=shape).astype(np.float32)
@@ -60,18 +55,6 @@ def make_inputs(rng: np.random.Generator, reference: Reference) -> dict[str, Any
     inputs["num_custom_cases"], inputs["custom_scales"] = len(cases), list(CUSTOM_SCALES)
     for j, (target, error) in enumerate(cases):
         inputs[f"custom_target{j}"], inputs[f"custom_error{j}"] = target, error
-    x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST)
-    inputs.update(
-        models.initial_weights(int(rng.integers(2**31)), "model_init"),
-        model_lr=MODEL_LR,
-        num_epochs=NUM_EPOCHS,
-        batch_size=BATCH_SIZE,
-        train_x=x[:NUM_TRAIN],
-        train_y=y[:NUM_TRAIN],
-        test_x=x[NUM_TRAIN:],
-        test_y=y[NUM_TRAIN:],
-        train_model_source=reference.source_of("train_step", "train_model"),
-    )
     return inputs
 
 
@@ -231,36 +214,8 @@ def custom_valid_verdict(outputs: dict[str, Any]) -> Verdict:
     return Verdict(CUSTOM_VALID, 1.0 - failed / 4, "; ".join(problems))
 
 
-def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    if "training_error" in outputs:
-        error = outputs["training_error"]
-        return Verdict.failed(
-            CUSTOM_TRAINS,
-            f"training with custom_loss failed: {error['kind']}: {error['message']}",
-        )
-    test = inputs["test_x"], inputs["test_y"]
-    trained = models.mse(models.model_from(outputs, "trained"), *test)
-    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
-    baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
-    target = LOWERS_ERROR * min(untrained, baseline)
-    if trained <= target:
-        return Verdict.passed(CUSTOM_TRAINS)
-    return Verdict.failed(
-        CUSTOM_TRAINS,
-        f"after a short training with custom_loss the held-out MSE is {trained:.2e} (untrained "
-        f"{untrained:.2e}; predicting no change {baseline:.2e}); it should get below {target:.2e}",
-    )
-
-
-def check(inputs: dict[str, Any], run: ProbeRun, reference: Reference) -> tuple[TestResult, ...]:
-    return judge(
-        QUESTION,
-        run,
-        {
-            "mse_loss": lambda outputs: mse_verdicts(inputs, outputs),
-            "custom_loss": lambda outputs: [
-                custom_valid_verdict(outputs),
-                custom_trains_verdict(inputs, outputs),
-            ],
-        },
-    )
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {
+        "mse_loss": lambda outputs: mse_verdicts(inputs, outputs),
+        "custom_loss": lambda outputs: [custom_valid_verdict(outputs)],
+    }

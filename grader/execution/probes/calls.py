@@ -67,3 +67,14 @@ def swapped(namespace: dict[str, Any], name: str, replacement: Any) -> Iterator[
             namespace.pop(name, None)
         else:
             namespace[name] = original
+
+
+@contextlib.contextmanager
+def lent_callee(namespace: dict[str, Any], name: str, source: str | None) -> Iterator[None]:
+    """While the block runs, `name` is the reference's (defined from `source`), when the grader
+    sent its source; without one (the self-check) the student's own `name` stays."""
+    if source is None:
+        yield
+        return
+    with swapped(namespace, name, load_reference(source)[name]):
+        yield

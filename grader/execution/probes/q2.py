@@ -28,6 +28,8 @@ def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     np.random.seed(int(inputs["seed"]))
     outputs: dict[str, Any] = {"errors": {}, "bad_return": ""}
     for key, p_random in (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5)):
+        if f"{key}_states" not in inputs:  # the self-check asks for the public tests' calls only
+            continue
         states = inputs[f"{key}_states"]
         actions = np.full(len(states), INVALID, dtype=np.int64)
         for i, state in enumerate(states):

@@ -1,7 +1,7 @@
 """Q4 in the kernel: call collect_data on freshly made, seeded CartPole envs with a short time limit.
 
-While collect_data runs, it sees the reference simple_policy (a wrong simple_policy costs Q2 points,
-never Q4's). The probe returns the arrays it got back and whether the env it passed was used.
+While collect_data runs, it sees the reference simple_policy when the grader sends one (a wrong
+simple_policy costs Q2 points, never Q4's); in the self-check it runs with the student's own. The probe returns the arrays it got back and whether the env it passed was used.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from grader.execution.probes.calls import call, load_reference, swapped
+from grader.execution.probes.calls import call, lent_callee
 
 NAMES = ("states", "actions", "next_states")
 
@@ -61,8 +61,7 @@ def _make_env(env_id: str, time_limit: int, seed: int) -> gym.Env:
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     outputs: dict[str, Any] = {"errors": {}}
-    reference = load_reference(inputs["reference_source"])
-    with swapped(namespace, "simple_policy", reference["simple_policy"]):
+    with lent_callee(namespace, "simple_policy", inputs.get("reference_source")):
         for run in inputs["runs"]:
             key, seed = run["key"], int(run["seed"])
             env = _make_env(inputs["env_id"], int(inputs["time_limit"]), seed)

@@ -1,5 +1,6 @@
-"""Q5 in the kernel: two calls of train_step on the grader's model, then train_model with the
-reference train_step swapped in, recording which rows every training batch held."""
+"""Q5 in the kernel: two calls of train_step on the grader's model, then train_model (with the
+reference train_step lent to it when the grader sends one), recording which rows every training
+batch held."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ import torch
 import torch.nn.functional as F
 
 from grader.execution.probes import models
-from grader.execution.probes.calls import call, load_reference, swapped
+from grader.execution.probes.calls import call, lent_callee
 
 UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
 
@@ -84,13 +85,13 @@ def _as_floats(value: Any) -> np.ndarray | None:
 
 
 def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    """Train the grader's model with Adam; the reference train_step stands in for the student's."""
-    reference = load_reference(inputs["train_step_source"])
+    """Train the grader's model with Adam; the reference train_step, if sent, stands in for the
+    student's."""
     model = models.model_from(inputs, "model_init")
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
     recorder = BatchRecorder(inputs["train_y"])
     x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
-    with swapped(namespace, "train_step", reference["train_step"]):
+    with lent_callee(namespace, "train_step", inputs.get("train_step_source")):
         result = call(
             namespace,
             "train_model",

@@ -1,5 +1,6 @@
 """Q6 in the kernel: mse_loss's values and gradients (and whether it calls PyTorch's MSE), then
-custom_loss on growing errors, and a short training run with it through the reference train_model."""
+custom_loss on growing errors, and (when the grader sends the reference train_model) a short
+training run with it."""
 
 from __future__ import annotations
 
@@ -106,7 +107,8 @@ def probe_custom(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str,
     if not result.ok:
         return {"error": result.error}
     outputs = {"custom_values": values, "custom_returned": describe_loss(result.value, pred)}
-    outputs.update(train_with(namespace["custom_loss"], inputs))
+    if "train_model_source" in inputs:  # the grader's hidden test; the self-check does not ask
+        outputs.update(train_with(namespace["custom_loss"], inputs))
     return outputs
 
 

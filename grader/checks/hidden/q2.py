@@ -1,0 +1,42 @@
+"""Q2, hidden: at p_random = 0.5 the policy is random about half the time."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from grader.checks.common import Checks, Verdict
+from grader.checks.q2 import NUM_RANDOM_CALLS, own_choices, revisited
+from grader.checks.stats import binomial_bounds
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
+
+RANDOM_WITH_P = "random with probability p_random"
+
+
+def make_inputs(
+    rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
+) -> dict[str, Any]:
+    return {"p_half_states": revisited(public["p0_states"])}
+
+
+def random_with_p_verdict(outputs: dict[str, Any]) -> Verdict:
+    """A random action half the time differs from the policy's own p_random = 0 choice a quarter
+    of the time."""
+    n = NUM_RANDOM_CALLS
+    low, high = binomial_bounds(n, 0.25)
+    off = int(np.sum(outputs["p_half_actions"] != own_choices(outputs)))
+    if low <= off <= high:
+        return Verdict.passed(RANDOM_WITH_P)
+    return Verdict.failed(
+        RANDOM_WITH_P,
+        f"with p_random=0.5 your policy differed from its own p_random=0 choice in {off} "
+        f"of {n} calls; expected about {n // 4} (a random action half the time, which "
+        "differs half of that time)",
+    )
+
+
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {"simple_policy": lambda outputs: [random_with_p_verdict(outputs)]}

@@ -1,0 +1,44 @@
+"""Q5, hidden: the model the student's train_model trained predicts held-out transitions well."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from grader.checks.common import Checks, Verdict
+from grader.checks.q5 import NUM_TEST, cartpole_transitions, close, unprefixed
+from grader.execution.probes import models
+
+if TYPE_CHECKING:
+    from grader.reference import Reference
+
+PREDICTS_WELL = "train_model: the trained model predicts well"
+GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "predict no change"
+
+
+def make_inputs(
+    rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
+) -> dict[str, Any]:
+    test_x, test_y = cartpole_transitions(rng, NUM_TEST)
+    return {"test_x": test_x, "test_y": test_y}
+
+
+def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+    test = inputs["test_x"], inputs["test_y"]
+    trained = models.mse(models.model_from(outputs, "trained"), *test)
+    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
+    baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
+    if trained <= GOOD_MODEL * baseline:
+        return Verdict.passed(PREDICTS_WELL)
+    text = (
+        f"after train_model the held-out MSE is {trained:.2e} (untrained {untrained:.2e}; "
+        f"predicting no change {baseline:.2e}); a trained model gets below {GOOD_MODEL * baseline:.2e}"
+    )
+    if close(unprefixed(outputs, "trained"), unprefixed(inputs, "model_init")):
+        text += ": the model's weights did not change (train the model you are given, in place)"
+    return Verdict.failed(PREDICTS_WELL, text)
+
+
+def checks(inputs: dict[str, Any]) -> Checks:
+    return {"train_model": lambda outputs: [predicts_well_verdict(inputs, outputs)]}
