@@ -58,7 +58,7 @@ def test_without_the_kit_the_cell_says_how_to_get_it(monkeypatch, capsys):
     namespace: dict = {"os": __import__("os")}  # imported by the cell before it
     exec(compile(cell.source, "import-cell", "exec"), namespace)
     namespace["check"]("Q2")
-    assert "needs the lab kit installed" in capsys.readouterr().out
+    assert "student kit beside this notebook" in capsys.readouterr().out
 
 
 def test_the_kernel_side_loads_without_the_kernel_machinery():

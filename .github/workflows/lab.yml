@@ -1,5 +1,6 @@
 # The course CI: on every push and pull request, the same checks as `make test`, then the solution
-# notebook must get full marks from the grader. A CPU build of torch keeps the install small.
+# notebook must get full marks from the grader, and the student kit is built for the TAs to hand out.
+# A CPU build of torch keeps the install small.
 name: lab
 
 on:
@@ -63,3 +64,12 @@ jobs:
             solution-report.json
             solution-feedback.md
           if-no-files-found: ignore
+
+      - name: Build the student kit (what to hand students)
+        run: python -m grader student-kit lab3-student-kit.zip
+
+      - name: Keep the student kit
+        uses: actions/upload-artifact@v4
+        with:
+          name: lab3-student-kit
+          path: lab3-student-kit.zip

@@ -1,0 +1,165 @@
+"""`python -m grader student-kit OUT.zip`: the notebook and the self-check for students, with no
+solution and no hidden test in it, and a self-check that works from the kit alone."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import nbformat
+import pytest
+
+from grader.authoring import student_kit
+from grader.authoring.build import DEFAULT_SOLUTION, DEFAULT_STUDENT, MARKERS
+from grader.cli import main
+from grader.reference import load_reference
+from grader.reference.solution import GRADED_FUNCTIONS
+
+HIDDEN_TESTS = Path(student_kit.__file__).parents[1] / "checks" / "hidden"
+
+
+@pytest.fixture(scope="module")
+def kit(tmp_path_factory) -> Path:
+    """The kit as the CLI writes it, unzipped into a folder of its own."""
+    out = tmp_path_factory.mktemp("kit")
+    assert main(["student-kit", str(out / "lab3-student-kit.zip")]) == 0
+    folder = out / "unzipped"
+    with zipfile.ZipFile(out / "lab3-student-kit.zip") as archive:
+        archive.extractall(folder)
+    return folder
+
+
+def kit_texts(kit: Path) -> dict[str, str]:
+    return {p.relative_to(kit).as_posix(): p.read_text() for p in kit.rglob("*") if p.is_file()}
+
+
+def test_the_kit_holds_the_student_notebook_a_readme_and_the_self_check(kit):
+    names = set(kit_texts(kit))
+    assert {"lab3.ipynb", "README.md", "grader/selfcheck.py", "grader/checks/q5.py"} <= names
+    assert (kit / "lab3.ipynb").read_bytes() == DEFAULT_STUDENT.read_bytes()
+    assert not [n for n in names if n.startswith(("grader/reference", "grader/checks/hidden"))]
+    assert not [n for n in names if n.startswith(("solutions", "grader/cli", "grader/gradescope"))]
+
+
+def solution_lines() -> set[str]:
+    """The solution's own code: every line between the solution notebook's markers that is long
+    enough to be told apart from the grader's feedback (which quotes `loss.item()` and the like)."""
+    begin, end = MARKERS["code"]
+    lines, inside = set(), False
+    for cell in nbformat.read(DEFAULT_SOLUTION, as_version=4).cells:
+        if cell.cell_type != "code":
+            continue
+        for line in cell.source.splitlines():
+            stripped = line.strip()
+            if stripped in (begin, end):
+                inside = stripped == begin
+            elif inside and len(stripped) > 30 and not stripped.startswith("#"):
+                lines.add(stripped)
+    return lines
+
+
+def test_no_answer_of_the_solution_is_in_the_kit(kit):
+    answers = solution_lines()
+    assert len(answers) > 10  # the solution does have answers to look for
+    # The notebook is the student notebook (the first test), whose stubs test_build checks.
+    texts = {name: text for name, text in kit_texts(kit).items() if name != "lab3.ipynb"}
+    leaked = {(name, line) for name, text in texts.items() for line in answers if line in text}
+    assert leaked == set()
+    for function in GRADED_FUNCTIONS:
+        source = load_reference().functions[function]
+        assert not any(source in text for text in texts.values()), function
+
+
+def test_no_hidden_test_is_in_the_kit(kit):
+    hidden_names = set()
+    for module in HIDDEN_TESTS.glob("q*.py"):
+        for node in ast.parse(module.read_text()).body:
+            if isinstance(node, ast.FunctionDef) and node.name not in ("make_inputs", "checks"):
+                hidden_names.add(node.name)
+            if isinstance(node, ast.Assign):
+                hidden_names.update(t.id for t in node.targets if isinstance(t, ast.Name))
+    assert {"predicts_well_verdict", "custom_trains_verdict", "GOOD_MODEL"} <= hidden_names
+    code = "\n".join(t for n, t in kit_texts(kit).items() if n.endswith(".py"))
+    assert sorted(name for name in hidden_names if name in code) == []
+
+
+# A student's script in the kit's folder: the editable install of the full kit is taken off the
+# import path first, as on a student's machine, where only the kit is.
+STUDENT_SCRIPT = """
+import importlib.util
+import sys
+
+sys.meta_path[:] = [f for f in sys.meta_path if "Editable" not in getattr(f, "__name__", "")]
+import grader
+from grader.selfcheck import check
+
+print("grader from", grader.__file__)
+for name in ("grader.reference", "grader.checks.hidden"):
+    assert importlib.util.find_spec(name) is None, name
+
+{functions}
+
+for question in ("Q2", "Q4", "Q5", "Q6"):
+    check(question)
+
+{mistakes}
+
+check("Q5")
+"""
+
+NO_ZERO_GRAD = """
+def train_step(model, optimiser, loss_fn, inputs, targets):
+    loss = loss_fn(model(inputs), targets)
+    loss.backward()
+    optimiser.step()
+    return loss.item()
+"""
+
+
+def test_the_self_check_runs_from_the_kit_alone(kit):
+    functions = load_reference().source_of(*GRADED_FUNCTIONS)
+    script = kit / "student.py"
+    script.write_text(
+        textwrap.dedent(STUDENT_SCRIPT).format(functions=functions, mistakes=NO_ZERO_GRAD)
+    )
+    done = subprocess.run(
+        [sys.executable, str(script)], cwd=kit, capture_output=True, text=True, timeout=300
+    )
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert f"grader from {kit / 'grader' / '__init__.py'}" in out
+    for line in (
+        "Q2 self-check: 3 of 3 tests passed (1 more, hidden, run when you are graded)",
+        "Q4 self-check: 5 of 5 tests passed",
+        "Q5 self-check: 5 of 5 tests passed (1 more, hidden, run when you are graded)",
+        "Q6 self-check: 4 of 4 tests passed (1 more, hidden, run when you are graded)",
+        "Q5 self-check: 4 of 5 tests passed",
+        "FAIL train_step: second step matches (gradients reset)",
+        "call optimiser.zero_grad() at the start of train_step",
+        "here train_model calls your own train_step",
+    ):
+        assert line in out
+
+
+def test_a_self_check_that_would_ship_hidden_tests_is_refused(monkeypatch, tmp_path):
+    leaky = [*student_kit.self_check_modules(), "grader.checks.hidden.q5"]
+    monkeypatch.setattr(student_kit, "self_check_modules", lambda: leaky)
+    with pytest.raises(student_kit.StudentKitError, match="grader.checks.hidden"):
+        student_kit.write_student_kit(tmp_path / "kit.zip")
+    assert not (tmp_path / "kit.zip").exists()
+
+
+def test_the_same_kit_gives_the_same_zip(tmp_path):
+    first, second = tmp_path / "a.zip", tmp_path / "b.zip"
+    student_kit.write_student_kit(first)
+    student_kit.write_student_kit(second)
+    assert first.read_bytes() == second.read_bytes()
+
+
+def test_the_cli_wants_a_zip_name(tmp_path, capsys):
+    assert main(["student-kit", str(tmp_path / "kit")]) == 2
+    assert "name it OUT.zip" in capsys.readouterr().err
