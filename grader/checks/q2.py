@@ -12,7 +12,6 @@ from grader.checks.stats import binomial_bounds
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-QUESTION = "Q2"
 NUM_SENSIBLE_STATES = 400
 NUM_RANDOM_CALLS = 4000
 STATE_NAMES = ("cart position", "cart velocity", "pole angle", "angular velocity")

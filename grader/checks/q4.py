@@ -27,7 +27,6 @@ from grader.checks.stats import binomial_bounds
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-QUESTION = "Q4"
 ENV_ID = "CartPole-v1"
 TIME_LIMIT = 25  # steps; the sensible policy lasts longer, so most episodes end by truncation
 RESET_BOUND = 0.05  # env.reset() draws every variable uniformly from [-0.05, 0.05]

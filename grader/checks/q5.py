@@ -26,7 +26,6 @@ from grader.reports.results import Rollout
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-QUESTION = "Q5"
 STATE_RANGE = np.array([2.4, 2.0, 0.21, 2.0])  # |x|, |x_dot|, |theta|, |theta_dot| of the states
 NUM_TRAIN, NUM_TEST = 1000, 500
 STEP_BATCH = 32

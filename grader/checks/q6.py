@@ -19,7 +19,6 @@ from grader.checks.common import Checks, Verdict
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-QUESTION = "Q6"
 MSE_SHAPES = ((8, 4), (1, 4), (3, 5, 2), (7,))
 CUSTOM_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # the error is multiplied by each in turn
 ROUNDING = 1e-7  # float32 rounding allowed below zero, and at zero error

@@ -1,7 +1,8 @@
 """Q4 in the kernel: call collect_data on freshly made, seeded CartPole envs with a short time limit.
 
 While collect_data runs, it sees the reference simple_policy when the grader sends one (a wrong
-simple_policy costs Q2 points, never Q4's); in the self-check it runs with the student's own. The probe returns the arrays it got back and whether the env it passed was used.
+simple_policy costs Q2 points, never Q4's); in the self-check it runs with the student's own. The
+probe returns the arrays it got back and whether the env it passed was used.
 """
 
 from __future__ import annotations
