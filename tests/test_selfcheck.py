@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import types
+from typing import Any
 
 import nbformat
 import pytest
@@ -50,15 +52,35 @@ def test_in_grading_mode_the_self_check_does_nothing(monkeypatch, capsys):
     assert capsys.readouterr().out == ""
 
 
-def test_without_the_kit_the_cell_says_how_to_get_it(monkeypatch, capsys):
-    # The notebook's import cell, run where `grader` cannot be imported (a bare Colab).
+def notebook_check() -> Any:
+    """The notebook's own `check`, from its import cell."""
     nb = nbformat.read(DEFAULT_SOLUTION, as_version=4)
     (cell,) = [c for c in nb.cells if "from grader.selfcheck import check" in c.source]
-    monkeypatch.setitem(sys.modules, "grader.selfcheck", None)  # import now raises ImportError
     namespace: dict = {"os": __import__("os")}  # imported by the cell before it
     exec(compile(cell.source, "import-cell", "exec"), namespace)
-    namespace["check"]("Q2")
-    assert "student kit beside this notebook" in capsys.readouterr().out
+    return namespace["check"]
+
+
+def test_without_the_kit_the_cell_says_how_to_get_it(monkeypatch, capsys):
+    check_in_notebook = notebook_check()
+    # Where `grader` cannot be imported (a bare Colab), the import now raises ImportError.
+    monkeypatch.setitem(sys.modules, "grader.selfcheck", None)
+    check_in_notebook("Q2")
+    out = capsys.readouterr().out
+    assert "student kit beside this notebook" in out
+    assert "!unzip -o lab3-student-kit.zip" in out
+
+
+def test_the_kit_unzipped_after_the_import_cell_is_found_at_the_next_call(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "grader.selfcheck", None)
+    check_in_notebook = notebook_check()  # the cell ran before the kit was there
+    monkeypatch.delitem(sys.modules, "grader.selfcheck")  # ... and now it is
+    monkeypatch.delenv("LAB_GRADING", raising=False)
+    monkeypatch.setitem(sys.modules, "__main__", types.ModuleType("__main__"))  # defines nothing
+    check_in_notebook("Q2")
+    out = capsys.readouterr().out
+    assert out.startswith("Q2 self-check: 0 of 3 tests passed")
+    assert "simple_policy is not defined" in out
 
 
 def test_the_kernel_side_loads_without_the_kernel_machinery():
