@@ -1,4 +1,5 @@
-"""Authoring: make the student notebook from the solution notebook (`python -m grader build`)."""
+"""Authoring: the student notebook from the solution notebook (`python -m grader build`), and the
+student kit that carries it to students with the self-check (`python -m grader student-kit`)."""
 
 from grader.authoring.build import (
     DEFAULT_SOLUTION,
