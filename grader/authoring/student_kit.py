@@ -14,9 +14,9 @@ import json
 import os
 import subprocess
 import sys
-import zipfile
 from pathlib import Path
 
+from grader.authoring import archive
 from grader.authoring.build import DEFAULT_SOLUTION, student_notebook_text
 from grader.rubric import QUESTIONS
 
@@ -25,7 +25,6 @@ README = Path(__file__).with_name("student-kit-README.md")
 NOTEBOOK_NAME = "lab3.ipynb"
 # What must never reach students: the solution's code, and the hidden tests.
 NEVER_SHIPPED = ("grader.reference", "grader.checks.hidden")
-FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the same kit gives the same zip, byte for byte
 
 # Prints the files of every `grader` module that importing the given modules loads.
 _LIST_MODULES = """
@@ -92,14 +91,4 @@ def kit_entries(solution: Path = DEFAULT_SOLUTION) -> dict[str, bytes]:
 
 def write_student_kit(out: Path, solution: Path = DEFAULT_SOLUTION) -> list[str]:
     """Write the student kit's zip (no folder at its root: it unzips beside the notebook)."""
-    entries = kit_entries(solution)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, data in entries.items():
-            info = zipfile.ZipInfo(name, date_time=FIXED_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = (0o100000 | 0o644) << 16  # a regular file, readable by all
-            archive.writestr(info, data)
-    tmp.replace(out)
-    return list(entries)
+    return archive.write_zip(out, ((n, data, 0o644) for n, data in kit_entries(solution).items()))

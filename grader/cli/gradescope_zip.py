@@ -5,18 +5,17 @@ from __future__ import annotations
 
 import argparse
 import sys
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import grader
+from grader.authoring import archive
 from grader.gradescope import SCRIPTS, TEMPLATES
 
 KIT_ROOT = Path(grader.__file__).resolve().parent.parent
 KIT_FILES = ("pyproject.toml", "solutions/lab3_solution.ipynb")  # required beside the package
 OPTIONAL_FILES = ("README.md",)
 SKIPPED = {"__pycache__", ".ipynb_checkpoints"}
-FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # the same kit gives the same zip, byte for byte
 
 
 def entries(kit: Path) -> Iterator[tuple[str, Path]]:
@@ -40,19 +39,13 @@ def write_zip(out: Path, kit: Path = KIT_ROOT) -> list[str]:
     missing = [name for name in KIT_FILES if not (kit / name).is_file()]
     if missing:
         raise FileNotFoundError(f"not a checkout of the kit ({kit}): no {', '.join(missing)}")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
-    names = []
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, path in entries(kit):
-            info = zipfile.ZipInfo(name, date_time=FIXED_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            mode = 0o755 if name in SCRIPTS else 0o644
-            info.external_attr = (0o100000 | mode) << 16  # a regular file, with Unix permissions
-            archive.writestr(info, path.read_bytes())
-            names.append(name)
-    tmp.replace(out)
-    return names
+    return archive.write_zip(
+        out,
+        (
+            (name, path.read_bytes(), 0o755 if name in SCRIPTS else 0o644)
+            for name, path in entries(kit)
+        ),
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
