@@ -25,8 +25,6 @@ from grader.execution.runs import ProbeRun
 from grader.reports.results import TestResult
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading
-# The student's own helper that a question's functions call here; the grader lends a correct one.
-OWN_CALLEES = {"Q4": ("collect_data", "simple_policy"), "Q5": ("train_model", "train_step")}
 
 
 def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult, ...]:
@@ -57,8 +55,10 @@ def summary(question: str, tests: tuple[TestResult, ...]) -> str:
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
         if test.status != "passed" and test.feedback:
             lines.extend(f"         {line}" for line in test.feedback.splitlines())
-    if passed < len(public) and question in OWN_CALLEES:
-        caller, callee = OWN_CALLEES[question]
+    # A function that calls another of the student's: here it calls theirs, the grader lends its own.
+    lent = getattr(checks.module_of(question), "LENT", None)
+    if passed < len(public) and lent is not None:
+        caller, callee = lent
         lines.append(
             f"  (here {caller} calls your own {callee}: if {callee}'s own check fails, mend it "
             f"first. When you are graded {caller} gets a correct {callee}, so a mistake in "

@@ -40,6 +40,8 @@ PHYSICS = "each next state follows from its state and action"
 CHAIN = "rows chain within an episode"
 EPISODES = "runs num_episodes episodes on env, from reset to end"
 POLICY = "actions follow simple_policy at the given p_random"
+# collect_data calls simple_policy: the grader lends it the reference's (the self-check cannot).
+LENT = ("collect_data", "simple_policy")
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
@@ -52,7 +54,7 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         run["seed"] = int(rng.integers(2**31))
     inputs: dict[str, Any] = {"env_id": ENV_ID, "time_limit": TIME_LIMIT, "runs": runs}
     if reference is not None:  # collect_data runs with a correct simple_policy (see the probe)
-        inputs["reference_source"] = reference.source_of("simple_policy")
+        inputs["reference_source"] = reference.source_of(LENT[1])
     return inputs
 
 

@@ -42,6 +42,9 @@ RETURNS_LOSS = "train_step: returns the batch loss"
 EPOCH_LOSSES = "train_model: returns one mean loss per epoch"
 VISITS_ROWS = "train_model: each epoch visits every row once, shuffled"
 
+# train_model calls train_step: the grader lends it the reference's (the self-check cannot).
+LENT = ("train_model", "train_step")
+
 Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact prefix
 
 
@@ -102,7 +105,7 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         "rollout_actions": rollout_actions,
     }
     if reference is not None:  # train_model runs with a correct train_step (see the probe)
-        inputs["train_step_source"] = reference.source_of("train_step")
+        inputs["train_step_source"] = reference.source_of(LENT[1])
     return inputs
 
 
