@@ -12,12 +12,13 @@ the cells after it.)
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import subprocess
 import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,7 @@ WARM_UP = '__import__("grader.execution.kernel_side", fromlist=["warm_up"]).warm
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
 RESPONSE_TIMEOUT = 5  # seconds an interrupted kernel has to answer again before it counts as dead
+KERNEL_START_ATTEMPTS = 3  # a kernel that dies while starting (a port taken meanwhile) is retried
 
 
 @dataclass(frozen=True)
@@ -153,7 +155,7 @@ def run_submission(
         _scratch_copy(folder, notebook_name, workdir)
         client, launch = _client(nb, tmp, workdir, config)
         try:
-            with client.setup_kernel(**launch):
+            with _started_kernel(client, launch):
                 cells = list(nb.cells)
                 _execute_extra(client, WARM_UP)
                 for index, cell in enumerate(cells):
@@ -191,6 +193,25 @@ def run_submission(
     )
     seconds = time.monotonic() - started
     return ExecutionResult(status, seconds, tuple(errors), _message(status, errors, config)), runs
+
+
+@contextlib.contextmanager
+def _started_kernel(client: NotebookClient, launch: dict[str, Any]) -> Iterator[None]:
+    """nbclient's `setup_kernel`, started again when the kernel dies before it first answers.
+
+    Kernels that start at the same moment (a batch, parallel tests) can pick the same free port,
+    and then one of them exits with "Address already in use" (jupyter_client#487). Nothing of the
+    notebook has run yet, and nbclient has cleaned the dead kernel up, so starting afresh is safe.
+    """
+    with contextlib.ExitStack() as stack:
+        for attempt in range(1, KERNEL_START_ATTEMPTS + 1):
+            try:
+                stack.enter_context(client.setup_kernel(**launch))
+                break
+            except RuntimeError as error:  # "Kernel died before replying to kernel_info"
+                if "died" not in str(error) or attempt == KERNEL_START_ATTEMPTS:
+                    raise
+        yield
 
 
 def _message(status: str, errors: list[ExecutionError], config: ExecutionConfig) -> str:

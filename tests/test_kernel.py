@@ -1,0 +1,49 @@
+"""grader.execution.kernel: a kernel that dies while starting is started again.
+
+Kernels started at the same moment can pick the same free port, and one of them then exits with
+"Address already in use" before it answers (jupyter_client#487): seen here as a submission graded
+0 in a batch. Here the first kernels are shut down just before the client's first request, which
+nbclient reports the same way ("Kernel died before replying to kernel_info").
+"""
+
+from __future__ import annotations
+
+import nbformat
+import pytest
+from nbclient import NotebookClient
+from nbclient.util import run_sync
+
+from grader.execution.kernel import KERNEL_START_ATTEMPTS, ExecutionConfig, run_submission
+
+
+def kernels_dying_at_start(monkeypatch, deaths: int) -> list[int]:
+    """The first `deaths` kernels die before they answer; the list counts the starts."""
+    starts: list[int] = []
+    original = NotebookClient.async_start_new_kernel_client
+
+    async def start(self):
+        starts.append(1)
+        if len(starts) <= deaths:
+            await self.km.shutdown_kernel(now=True)
+        return await original(self)
+
+    monkeypatch.setattr(NotebookClient, "start_new_kernel_client", run_sync(start))
+    return starts
+
+
+def notebook() -> nbformat.NotebookNode:
+    return nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("answer = 6 * 7")])
+
+
+def test_a_kernel_that_dies_while_starting_is_started_again(monkeypatch, tmp_path):
+    starts = kernels_dying_at_start(monkeypatch, deaths=1)
+    result, _ = run_submission(notebook(), tmp_path, lambda: [], ExecutionConfig())
+    assert len(starts) == 2
+    assert result.status == "ok", result.message
+
+
+def test_a_kernel_that_never_starts_is_given_up_on(monkeypatch, tmp_path):
+    starts = kernels_dying_at_start(monkeypatch, deaths=KERNEL_START_ATTEMPTS)
+    with pytest.raises(RuntimeError, match="died"):  # the pipeline reports it as kernel_died
+        run_submission(notebook(), tmp_path, lambda: [], ExecutionConfig())
+    assert len(starts) == KERNEL_START_ATTEMPTS
