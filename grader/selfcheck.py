@@ -2,7 +2,7 @@
 kernel on the grader's kind of inputs, printing what passed and a hint for what failed.
 
 It shares everything with the grader: the same inputs (`checks.make_inputs`), the same probe
-(`execution.kernel_side.run`, here in-process), the same plain-data round trip and the same
+(`kernel_side.run`, here in-process), the same plain-data round trip and the same
 verdicts (`checks.check`). It needs neither the solution nor the hidden tests, so it runs from the
 student kit (`python -m grader student-kit`), which has neither: the hidden tests are not asked
 for, and the student's functions call their own helpers (the grader lends correct ones).
@@ -18,10 +18,10 @@ from typing import Any
 
 import numpy as np
 
-from grader import checks
+from grader import checks, kernel_side
 from grader.checks import QUESTIONS
-from grader.execution import artefact_io, kernel_side
 from grader.execution.runs import ProbeRun
+from grader.kernel_side import artefact_io
 from grader.reports.results import TestResult
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading

@@ -17,8 +17,8 @@ from corpus import grade, lost, make_submission
 
 from grader import checks
 from grader.checks import q4
-from grader.execution.probes import q4 as probe_q4
 from grader.execution.runs import ProbeRun
+from grader.kernel_side import q4 as probe_q4
 from grader.reference import load_reference
 from grader.rubric import items_of
 

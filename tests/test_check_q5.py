@@ -23,10 +23,9 @@ from corpus import grade, lost, make_submission
 from grader import checks
 from grader.checks import q5
 from grader.checks.hidden import q5 as hidden_q5
-from grader.execution import artefact_io
-from grader.execution.probes import models
-from grader.execution.probes import q5 as probe_q5
 from grader.execution.runs import ProbeRun
+from grader.kernel_side import artefact_io, models
+from grader.kernel_side import q5 as probe_q5
 from grader.reference import load_reference
 
 Q5 = "Q5: "

@@ -21,9 +21,9 @@ from corpus import grade, lost, make_submission
 from grader import checks
 from grader.checks import q6
 from grader.checks.hidden import q6 as hidden_q6
-from grader.execution import artefact_io
-from grader.execution.probes import q6 as probe_q6
 from grader.execution.runs import ProbeRun
+from grader.kernel_side import artefact_io
+from grader.kernel_side import q6 as probe_q6
 from grader.reference import load_reference
 
 Q6 = "Q6: "

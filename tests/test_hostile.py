@@ -385,9 +385,7 @@ def test_grading_is_deterministic_in_process(tmp_path):
 
 def test_python_dash_m_grader_is_importable_in_the_kernel():
     # the probes import grader inside the kernel: the kernel must see the installed package
-    out = subprocess.run(
-        [sys.executable, "-c", "import grader.execution.kernel_side"], capture_output=True
-    )
+    out = subprocess.run([sys.executable, "-c", "import grader.kernel_side"], capture_output=True)
     assert out.returncode == 0
 
 

@@ -87,7 +87,7 @@ def test_the_kernel_side_loads_without_the_kernel_machinery():
     # The student's kernel imports the self-check and the grader's probe entry point; neither
     # should pull in nbclient, jupyter_client or zmq (they cost a fifth of a second per grading).
     code = (
-        "import sys, grader.selfcheck, grader.execution.kernel_side; "
+        "import sys, grader.selfcheck, grader.kernel_side; "
         "print(sorted(m for m in ('nbclient', 'jupyter_client', 'zmq') if m in sys.modules))"
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

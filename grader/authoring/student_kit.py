@@ -45,7 +45,7 @@ def self_check_modules() -> list[str]:
     return [
         "grader.selfcheck",
         *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
-        *(f"grader.execution.probes.{q.lower()}" for q in QUESTIONS),
+        *(f"grader.kernel_side.{q.lower()}" for q in QUESTIONS),
     ]
 
 

@@ -18,9 +18,9 @@ import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from grader.checks.common import Checks, Verdict
-from grader.execution.probes import models
-from grader.execution.probes.q5 import UNKNOWN_ROW
 from grader.execution.runs import ProbeRun
+from grader.kernel_side import models
+from grader.kernel_side.q5 import UNKNOWN_ROW
 from grader.reports.results import Rollout
 
 if TYPE_CHECKING:

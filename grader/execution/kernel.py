@@ -28,7 +28,6 @@ from nbclient import NotebookClient
 from nbclient.exceptions import DeadKernelError
 from traitlets.config import Config
 
-from grader.execution import artefact_io
 from grader.execution.runs import ProbeRequest, ProbeRun, ProbeStatus
 from grader.execution.sandbox import (
     MARKER_VARIABLE,
@@ -39,9 +38,10 @@ from grader.execution.sandbox import (
     new_marker,
     user_ids,
 )
+from grader.kernel_side import artefact_io
 from grader.reports.results import ExecutionError, ExecutionResult
 
-WARM_UP = '__import__("grader.execution.kernel_side", fromlist=["warm_up"]).warm_up()'
+WARM_UP = '__import__("grader.kernel_side", fromlist=["warm_up"]).warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
 RESPONSE_TIMEOUT = 5  # seconds an interrupted kernel has to answer again before it counts as dead
@@ -278,7 +278,7 @@ def _run_probe(
     inputs_path, out = artefact_io.probe_files(stem)
     artefact_io.save(inputs_path, request.inputs)
     call = (
-        '__import__("grader.execution.kernel_side", fromlist=["run"])'
+        '__import__("grader.kernel_side", fromlist=["run"])'
         f".run(globals(), {request.question!r}, {str(stem)!r})"
     )
     client.timeout = max(1, int(min(config.probe_timeout, remaining)))

@@ -11,7 +11,7 @@ ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
 
 @dataclass(frozen=True)
 class ProbeRequest:
-    """Ask the kernel to run `grader.execution.probes.<question>.probe` on these inputs."""
+    """Ask the kernel to run `kernel_side.<question>.probe` on these inputs."""
 
     question: str
     inputs: dict[str, Any]

@@ -8,7 +8,7 @@ import numpy as np
 
 from grader.checks.common import Checks, Verdict
 from grader.checks.q5 import NUM_TEST, cartpole_transitions, close, unprefixed
-from grader.execution.probes import models
+from grader.kernel_side import models
 
 if TYPE_CHECKING:
     from grader.reference import Reference

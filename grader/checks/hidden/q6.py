@@ -9,7 +9,7 @@ import numpy as np
 
 from grader.checks.common import Checks, Verdict
 from grader.checks.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
-from grader.execution.probes import models
+from grader.kernel_side import models
 
 if TYPE_CHECKING:
     from grader.reference import Reference

@@ -1,7 +1,11 @@
-"""The one entry point the grader calls inside the student's kernel.
+"""The code that runs inside the student's kernel: the one entry point the grader calls there.
 
-It reads the grader's inputs, lets the question's probe call the student's functions, and writes
-the raw results back as plain data. It keeps no state in the kernel and judges nothing.
+`run` reads the grader's inputs, lets the question's probe (`q2`, `q4`, ...) call the student's
+functions, and writes what they returned and what was observed back as plain data (`artefact_io`).
+It keeps no state in the kernel and judges nothing: every comparison happens in the grader.
+
+This package imports nothing else of the grader (relative imports only), so the sandbox copies it
+into the kernel's world under its own name, and the student kit ships it for the self-check.
 """
 
 from __future__ import annotations
@@ -11,11 +15,11 @@ import threading
 from pathlib import Path
 from typing import Any
 
-from grader.execution import artefact_io
+from . import artefact_io
 
 
 def run(namespace: dict[str, Any], question: str, stem: str) -> None:
-    probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe
+    probe = importlib.import_module(f".{question.lower()}", __package__).probe
     inputs_path, outputs_path = artefact_io.probe_files(Path(stem))
     inputs = artefact_io.load(inputs_path)
     outputs = probe(namespace, inputs)

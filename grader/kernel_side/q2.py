@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from grader.execution.probes.calls import call
+from .calls import call
 
 INVALID = -1  # recorded when the policy returns something that is not 0 or 1
 

@@ -14,9 +14,9 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from grader.execution.probes import models
-from grader.execution.probes.calls import call, describe, load_reference
-from grader.execution.probes.q5 import describe_value
+from . import models
+from .calls import call, describe, load_reference
+from .q5 import describe_value
 
 
 def _seed(seed: int) -> None:

@@ -11,8 +11,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from grader.execution.probes import models
-from grader.execution.probes.calls import call, lent_callee
+from . import models
+from .calls import call, lent_callee
 
 UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
 

@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from grader.execution.probes.calls import call, lent_callee
+from .calls import call, lent_callee
 
 NAMES = ("states", "actions", "next_states")
 
