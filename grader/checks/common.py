@@ -38,16 +38,24 @@ def unavailable(run: ProbeRun, function: str) -> Verdict | None:
     error = run.outputs.get("errors", {}).get(function)
     if error is None:
         return None
+    return failed_call("", function, error)
+
+
+def failed_call(name: str, function: str, error: dict[str, str]) -> Verdict:
+    """Test `name` scores 0 because a call of `function` failed as `error` (from the kernel's
+    description of it): status "timeout" when the call ran past its timeout, else "error"."""
     kind = error.get("kind", "error")
     if kind == "missing":
         text = f"{error['message']}: keep the function's name and define it at the top level"
+    elif kind == "timeout":
+        text = error.get("message") or f"{function} did not return in time"
     elif kind == "NotImplementedError":
         text = f"{function} is not implemented yet (it raises NotImplementedError)"
     else:
         text = f"{function} raised {kind}: {error.get('message', '')}"
-        if error.get("excerpt"):
-            text += f"\n{error['excerpt']}"
-    return Verdict("", 0.0, text, "error")
+    if kind not in ("missing", "NotImplementedError") and error.get("excerpt"):
+        text += f"\n{error['excerpt']}"
+    return Verdict(name, 0.0, text, "timeout" if kind == "timeout" else "error")
 
 
 def to_results(question: str, verdicts: list[Verdict]) -> tuple[TestResult, ...]:

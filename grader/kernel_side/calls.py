@@ -3,12 +3,21 @@
 from __future__ import annotations
 
 import contextlib
+import signal
+import threading
+import time
 import traceback
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
 MAX_EXCERPT_LINES = 4
+REARM_SECONDS = 0.5  # a timeout the function swallows (a bare except) is raised again this often
+
+
+class CallTimeout(BaseException):
+    """Raised in the main thread when a student's function runs past its call's timeout (a
+    BaseException, so that `except Exception` in the student's code does not swallow it)."""
 
 
 @dataclass
@@ -31,20 +40,83 @@ def describe(error: BaseException) -> dict[str, str]:
     return {"kind": type(error).__name__, "message": message, "excerpt": excerpt}
 
 
-def call(namespace: dict[str, Any], name: str, *args: Any) -> Call:
-    """Call the student's `name(*args)`; any failure becomes a value, never an exception."""
+def timeout_of(inputs: dict[str, Any], name: str) -> float | None:
+    """The grader's per-call timeout for `name` in seconds (None: no timeout was sent)."""
+    seconds = (inputs.get("call_timeout") or {}).get(name)
+    return None if seconds is None else float(seconds)
+
+
+def _timer_available() -> bool:
+    return hasattr(signal, "setitimer") and threading.current_thread() is threading.main_thread()
+
+
+def run_timed(
+    function: Callable[..., Any], args: tuple[Any, ...], timeout: float | None, shown: str
+) -> Call:
+    """`function(*args)` with at most `timeout` seconds of wall time (when the process can arm a
+    timer: on the main thread, where signals exist); any failure becomes a value, a timeout the
+    error kind "timeout"."""
+    timed = timeout is not None and timeout > 0 and _timer_available()
+    fired: list[bool] = []
+    armed = [timed]
+
+    def on_alarm(signum: int, frame: Any) -> None:
+        if armed[0]:
+            fired.append(True)
+            raise CallTimeout
+
+    previous_handler: Any = None
+    previous_timer = (0.0, 0.0)
+    started = time.monotonic()
+    if timed:
+        previous_handler = signal.signal(signal.SIGALRM, on_alarm)
+        previous_timer = signal.setitimer(signal.ITIMER_REAL, timeout, REARM_SECONDS)
+    try:
+        try:
+            value = function(*args)
+        finally:
+            armed[0] = False  # from here on a late alarm is ignored
+        if fired:  # the function swallowed the timeout and returned anyway
+            raise CallTimeout
+        return Call(value, None)
+    except KeyboardInterrupt:
+        raise  # the grader's timeout for the whole probe: let it stop the probe
+    except CallTimeout as error:
+        described = describe(error)
+        message = f"{shown} did not return within {timeout:g} s"
+        return Call(None, {"kind": "timeout", "message": message, "excerpt": described["excerpt"]})
+    except BaseException as error:  # noqa: BLE001 - SystemExit from a student's function included
+        return Call(None, describe(error))
+    finally:
+        if timed:
+            _restore(previous_handler, previous_timer, time.monotonic() - started)
+
+
+def _restore(handler: Any, timer: tuple[float, float], elapsed: float) -> None:
+    """Put back the SIGALRM handler and the timer that were there before the call."""
+    signal.setitimer(signal.ITIMER_REAL, 0)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL if handler is None else handler)
+    delay, interval = timer
+    if delay > 0:  # someone else's timer was running: it goes on with what it had left
+        signal.setitimer(signal.ITIMER_REAL, max(delay - elapsed, 1e-3), interval)
+
+
+def call(
+    namespace: dict[str, Any],
+    name: str,
+    *args: Any,
+    timeout: float | None = None,
+    shown: str | None = None,
+) -> Call:
+    """Call the student's `name(*args)`, for at most `timeout` seconds; any failure becomes a value,
+    never an exception. `shown` is how the call reads in the feedback (default `name(...)`)."""
     function = namespace.get(name)
     if function is None:
         return Call(None, {"kind": "missing", "message": f"{name} is not defined", "excerpt": ""})
     if not callable(function):
         message = f"{name} is a {type(function).__name__}, not a function"
         return Call(None, {"kind": "missing", "message": message, "excerpt": ""})
-    try:
-        return Call(function(*args), None)
-    except KeyboardInterrupt:
-        raise  # the grader's timeout: let it stop the probe
-    except BaseException as error:  # noqa: BLE001 - SystemExit from a student's function included
-        return Call(None, describe(error))
+    return run_timed(function, args, timeout, shown or f"{name}(...)")
 
 
 def load_reference(source: str) -> dict[str, Any]:
