@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
+from grader.checks.common import Checks, Verdict, failed_call
 from grader.checks.stats import binomial_bounds
 
 if TYPE_CHECKING:
@@ -15,6 +15,11 @@ if TYPE_CHECKING:
 NUM_SENSIBLE_STATES = 400
 NUM_RANDOM_CALLS = 4000
 STATE_NAMES = ("cart position", "cart velocity", "pole angle", "angular velocity")
+CALL_TIMEOUT = 10.0  # seconds for one call of simple_policy: a correct one takes microseconds
+KEYS = ("p0", "p1", "p_half")  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
+P_RANDOM = {"p0": 0.0, "p1": 1.0, "p_half": 0.5}
+INVALID = -1  # the action of a return value that is not 0 or 1
+INTEGER_BASES = ("builtins.int", "numpy.integer")  # a Python int or numpy integer (not a bool)
 
 
 def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -30,6 +35,7 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
     sensible_states = random_states(rng, NUM_SENSIBLE_STATES)
     return {
         "seed": int(rng.integers(2**31)),
+        "call_timeout": {"simple_policy": CALL_TIMEOUT},
         "p0_states": sensible_states,
         # The random checks revisit the same states, so each call can be compared with what the
         # policy itself does there at p_random = 0: a wrong rule then costs only the rule's test.
@@ -44,7 +50,64 @@ def revisited(states: np.ndarray) -> np.ndarray:
 
 def own_choices(outputs: dict[str, Any]) -> np.ndarray:
     """The policy's own p_random = 0 choice for every state of the random checks."""
-    return np.tile(outputs["p0_actions"], NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
+    return np.tile(actions_of(outputs, "p0"), NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
+
+
+# ---- reading what the kernel observed --------------------------------------------------------
+
+
+def action_of(returned: dict[str, Any]) -> int:
+    """The action a return value stands for: its number if that is 0 or 1, else INVALID."""
+    value = returned.get("value")
+    return int(value) if value in (0.0, 1.0) else INVALID
+
+
+def is_integer(returned: dict[str, Any]) -> bool:
+    """Whether the number returned is an integer type: a Python int or numpy integer, not a bool."""
+    bases = returned.get("number_bases", [])
+    return any(base in bases for base in INTEGER_BASES) and "builtins.bool" not in bases
+
+
+def actions_of(outputs: dict[str, Any], key: str) -> np.ndarray:
+    """The action of every call at `key`'s p_random (INVALID where none)."""
+    actions = np.array([action_of(r) for r in outputs["returns"]] + [INVALID], np.int64)
+    indices = np.asarray(outputs[f"{key}_returns"], np.int64)
+    return actions[np.where((indices >= 0) & (indices < len(actions) - 1), indices, -1)]
+
+
+def bad_return(outputs: dict[str, Any]) -> str:
+    """How the first return value that is not an integer 0 or 1 prints ("" when there is none),
+    over the calls at every p_random that completed, in the order they were made."""
+    returns = outputs["returns"]
+    for key in KEYS:
+        if f"{key}_returns" not in outputs:
+            continue
+        for index in np.asarray(outputs[f"{key}_returns"], np.int64):
+            returned = returns[index] if 0 <= index < len(returns) else {}
+            if action_of(returned) == INVALID or not is_integer(returned):
+                return f"{returned.get('type', '?')} {returned.get('shown', '?')}"
+    return ""
+
+
+def failed_at(name: str, outputs: dict[str, Any], keys: tuple[str, ...]) -> Verdict | None:
+    """Test `name` needs the calls at `keys`: a failed verdict if one of them failed (raised or ran
+    past its timeout), naming the p_random it failed at; None when all of them completed. When no
+    call at any p_random completed, the function failed as a whole: the first failure is said as
+    it is, like a function that cannot run."""
+    errors = outputs.get("key_errors", {})
+    whole = not any(f"{key}_returns" in outputs for key in KEYS)
+    for key in keys:
+        if f"{key}_returns" in outputs:
+            continue
+        error = errors.get(key) or {"kind": "error", "message": "it was not called"}
+        if whole:
+            error = next(iter(errors.values()), error)
+            return failed_call(name, "simple_policy", error)
+        verdict = failed_call(name, "simple_policy", error)
+        return Verdict(
+            name, 0.0, f"with p_random={P_RANDOM[key]}: {verdict.feedback}", verdict.status
+        )
+    return None
 
 
 def sensible(states: np.ndarray) -> np.ndarray:
@@ -78,29 +141,34 @@ def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
 
 
 def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
-    actions = {key: outputs[f"{key}_actions"] for key in ("p0", "p1")}
     verdicts = []
     name = "returns an action, 0 or 1"
-    if outputs["bad_return"]:
-        verdicts.append(
-            Verdict.failed(name, f"simple_policy returned {outputs['bad_return']}: return 0 or 1")
-        )
+    if not any(f"{key}_returns" in outputs for key in KEYS):  # no call returned at all
+        verdicts.append(failed_at(name, outputs, KEYS) or Verdict.failed(name, "no call returned"))
+    elif problem := bad_return(outputs):
+        verdicts.append(Verdict.failed(name, f"simple_policy returned {problem}: return 0 or 1"))
     else:
         verdicts.append(Verdict.passed(name))
 
     states = inputs["p0_states"]
     name = "sensible action when p_random = 0"
-    if np.array_equal(actions["p0"], sensible(states)):
+    if failed := failed_at(name, outputs, ("p0",)):
+        verdicts.append(failed)
+    elif np.array_equal(actions := actions_of(outputs, "p0"), sensible(states)):
         verdicts.append(Verdict.passed(name))
     else:
-        verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions["p0"])))
+        verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions)))
 
+    name = "uniformly random when p_random = 1"
+    if failed := failed_at(name, outputs, ("p0", "p1")):
+        verdicts.append(failed)
+        return verdicts
     own = own_choices(outputs)
+    p1 = actions_of(outputs, "p1")
     n = NUM_RANDOM_CALLS
     low, high = binomial_bounds(n, 0.5)
-    ones = int(np.sum(actions["p1"] == 1))
-    off = int(np.sum(actions["p1"] != own))
-    name = "uniformly random when p_random = 1"
+    ones = int(np.sum(p1 == 1))
+    off = int(np.sum(p1 != own))
     if low <= ones <= high and low <= off <= high:
         verdicts.append(Verdict.passed(name))
     else:

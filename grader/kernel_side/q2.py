@@ -1,44 +1,82 @@
-"""Q2 in the kernel: call simple_policy on the grader's states at several p_random."""
+"""Q2 in the kernel: call simple_policy on the grader's states at several p_random.
+
+What each call returned is recorded as observed, never judged: its type, the type of the number it
+holds (after `.item()`, as a Python scalar) with that type's base classes, its value as a float
+(NaN when float() refuses it) and how it prints. Calls that returned alike share one description
+(`returns`), and each call keeps the index of its own. A call that fails (raises, or runs past its
+timeout) ends the calls at that p_random only: its error is kept under that key, and the other
+p_random are still asked.
+"""
 
 from __future__ import annotations
 
+import math
 import random
 from typing import Any
 
 import numpy as np
 
-from .calls import call
+from .calls import call, timeout_of
 
-INVALID = -1  # recorded when the policy returns something that is not 0 or 1
+KEYS = (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5))
 
 
-def _read(value: Any) -> tuple[int, bool]:
-    """The action a return value stands for (INVALID if none), and whether it is an integer type."""
+def _type_name(kind: type) -> str:
+    return f"{getattr(kind, '__module__', '?')}.{getattr(kind, '__qualname__', kind.__name__)}"
+
+
+def observe(value: Any) -> dict[str, Any]:
+    """What a return value is, as plain data (no judgement of whether it is an action)."""
+    number: Any = value
     try:
         number = value.item() if hasattr(value, "item") else value
-        action = int(number) if float(number) in (0.0, 1.0) else INVALID
-    except Exception:  # noqa: BLE001 - anything that cannot be read as a number is no action
-        return INVALID, False
-    integer = isinstance(number, int | np.integer) and not isinstance(number, bool)
-    return action, integer
+        as_float = float(number)
+    except Exception:  # noqa: BLE001 - anything that cannot be read as a number: no float
+        as_float = math.nan
+    return {
+        "type": type(value).__name__,
+        "number_type": _type_name(type(number)),
+        "number_bases": [_type_name(base) for base in type(number).__mro__],
+        "value": None if math.isnan(as_float) else as_float,
+    }
+
+
+def shown(value: Any) -> str:
+    """How a return value prints (the start of it)."""
+    try:
+        return str(value)[:60]
+    except Exception:  # noqa: BLE001 - a value whose __str__ fails
+        return "?"
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     random.seed(int(inputs["seed"]))
     np.random.seed(int(inputs["seed"]))
-    outputs: dict[str, Any] = {"errors": {}, "bad_return": ""}
-    for key, p_random in (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5)):
+    outputs: dict[str, Any] = {"errors": {}, "key_errors": {}, "returns": []}
+    seen: dict[tuple[str, str, str], int] = {}  # (type, number type, value) -> index in returns
+    timeout = timeout_of(inputs, "simple_policy")
+    for key, p_random in KEYS:
         if f"{key}_states" not in inputs:  # the self-check asks for the public tests' calls only
             continue
         states = inputs[f"{key}_states"]
-        actions = np.full(len(states), INVALID, dtype=np.int64)
+        indices = np.zeros(len(states), dtype=np.int64)
         for i, state in enumerate(states):
-            result = call(namespace, "simple_policy", state, p_random)
+            written = f"simple_policy(state, {p_random})"
+            result = call(
+                namespace, "simple_policy", state, p_random, timeout=timeout, shown=written
+            )
             if not result.ok:
-                outputs["errors"]["simple_policy"] = result.error
-                return outputs
-            actions[i], integer = _read(result.value)
-            if not (integer and actions[i] != INVALID) and not outputs["bad_return"]:
-                outputs["bad_return"] = f"{type(result.value).__name__} {str(result.value)[:60]}"
-        outputs[f"{key}_actions"] = actions
+                if result.error["kind"] == "missing":  # no function at all: nothing else to ask
+                    outputs["errors"]["simple_policy"] = result.error
+                    return outputs
+                outputs["key_errors"][key] = result.error
+                break
+            observed = observe(result.value)
+            signature = (observed["type"], observed["number_type"], repr(observed["value"]))
+            if signature not in seen:
+                seen[signature] = len(outputs["returns"])
+                outputs["returns"].append({**observed, "shown": shown(result.value)})
+            indices[i] = seen[signature]
+        else:
+            outputs[f"{key}_returns"] = indices
     return outputs

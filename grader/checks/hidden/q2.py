@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import Checks, Verdict
-from grader.checks.q2 import NUM_RANDOM_CALLS, own_choices, revisited
+from grader.checks.q2 import NUM_RANDOM_CALLS, actions_of, failed_at, own_choices, revisited
 from grader.checks.stats import binomial_bounds
 
 if TYPE_CHECKING:
@@ -25,9 +25,11 @@ def make_inputs(
 def random_with_p_verdict(outputs: dict[str, Any]) -> Verdict:
     """A random action half the time differs from the policy's own p_random = 0 choice a quarter
     of the time."""
+    if failed := failed_at(RANDOM_WITH_P, outputs, ("p0", "p_half")):
+        return failed
     n = NUM_RANDOM_CALLS
     low, high = binomial_bounds(n, 0.25)
-    off = int(np.sum(outputs["p_half_actions"] != own_choices(outputs)))
+    off = int(np.sum(actions_of(outputs, "p_half") != own_choices(outputs)))
     if low <= off <= high:
         return Verdict.passed(RANDOM_WITH_P)
     return Verdict.failed(
