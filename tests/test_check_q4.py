@@ -113,7 +113,8 @@ def test_a_missing_episode_costs_the_episodes_test_only(inputs, solution_outputs
 
 
 def test_an_unused_env_costs_the_episodes_test_only(inputs, solution_outputs, reference):
-    outputs = _copy(solution_outputs) | {"p0_env_used": False}
+    # The env's state after the call is the one it was handed over in.
+    outputs = _copy(solution_outputs) | {"p0_state_after": solution_outputs["p0_state_before"]}
     feedback = _lost(inputs, outputs, reference)
     assert list(feedback) == [EPISODES]
     assert "did not use the env it was given" in feedback[EPISODES]

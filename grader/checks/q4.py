@@ -34,6 +34,10 @@ TOLERANCE = {"rtol": 1e-5, "atol": 1e-5}  # float32 observations replayed in flo
 THRESHOLD_MARGIN = 1e-5  # float32 rounding at the termination thresholds
 MAX_POLICY_ROWS = 600  # the p_random = 0.5 rate is counted on this many rows
 MIN_POLICY_ROWS = 100
+# Seconds for one call of collect_data: a correct one (at most a thousand steps) takes well under one.
+# The probe stops at the first call that fails, so one hang (after at most one correct call) must
+# end within the question's probe budget (60 s) to be reported as the call's own timeout.
+CALL_TIMEOUT = 30.0
 
 SHAPES = "returns arrays of the right shapes"
 PHYSICS = "each next state follows from its state and action"
@@ -52,7 +56,12 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
     ]
     for run in runs:
         run["seed"] = int(rng.integers(2**31))
-    inputs: dict[str, Any] = {"env_id": ENV_ID, "time_limit": TIME_LIMIT, "runs": runs}
+    inputs: dict[str, Any] = {
+        "env_id": ENV_ID,
+        "time_limit": TIME_LIMIT,
+        "runs": runs,
+        "call_timeout": {"collect_data": CALL_TIMEOUT},
+    }
     if reference is not None:  # collect_data runs with a correct simple_policy (see the probe)
         inputs["reference_source"] = reference.source_of(LENT[1])
     return inputs
@@ -122,9 +131,33 @@ def read_runs(inputs: dict[str, Any], outputs: dict[str, Any]) -> tuple[list[Run
         usable = _usable(*arrays)
         if usable is None:
             return [], problem
-        used = bool(outputs.get(f"{key}_env_used", True))
+        used = env_used(inputs, spec, outputs)
         runs.append(Run(call, float(spec["p_random"]), int(spec["num_episodes"]), used, *usable))
     return runs, problem
+
+
+@functools.cache
+def initial_state(env_id: str, time_limit: int, seed: int) -> tuple[float, ...]:
+    """The state of an env made and seeded as the probe makes the one it hands to collect_data."""
+    env = gym.make(env_id, max_episode_steps=time_limit)
+    env.reset(seed=seed)
+    state = tuple(float(v) for v in env.unwrapped.state)
+    env.close()
+    return state
+
+
+def env_used(inputs: dict[str, Any], spec: dict[str, Any], outputs: dict[str, Any]) -> bool:
+    """Did collect_data step or reset the env it was given? Not if the env's state after the call is
+    still the one it was handed over in: the state the grader's own env has after the same seeded
+    reset, or the state the kernel saw before the call (the same, unless gymnasium differs there)."""
+    key = spec["key"]
+    after = outputs.get(f"{key}_state_after")
+    if after is None:  # not observed: give the benefit of the doubt
+        return True
+    after = tuple(float(v) for v in after)
+    before = tuple(float(v) for v in outputs.get(f"{key}_state_before") or ())
+    initial = initial_state(inputs["env_id"], int(inputs["time_limit"]), int(spec["seed"]))
+    return after not in (initial, before)
 
 
 # ---------------------------------------------------------------------- replaying and reading rows

@@ -2,7 +2,8 @@
 
 While collect_data runs, it sees the reference simple_policy when the grader sends one (a wrong
 simple_policy costs Q2 points, never Q4's); in the self-check it runs with the student's own. The
-probe returns the arrays it got back and whether the env it passed was used.
+probe returns the arrays it got back and the env's state before and after the call, as it finds
+them: whether the env was used is the grader's to tell.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .calls import call, lent_callee
+from .calls import call, lent_callee, timeout_of
 
 NAMES = ("states", "actions", "next_states")
 
@@ -60,23 +61,39 @@ def _make_env(env_id: str, time_limit: int, seed: int) -> gym.Env:
     return env
 
 
+def _state_of(env: gym.Env) -> list[float]:
+    """The env's CartPole state as plain floats ([] when it is not four numbers)."""
+    try:
+        state = [float(v) for v in env.unwrapped.state]
+    except Exception:  # noqa: BLE001 - a state that was replaced by something else
+        return []
+    return state if len(state) == 4 else []
+
+
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     outputs: dict[str, Any] = {"errors": {}}
+    timeout = timeout_of(inputs, "collect_data")
     with lent_callee(namespace, "simple_policy", inputs.get("reference_source")):
         for run in inputs["runs"]:
             key, seed = run["key"], int(run["seed"])
+            num_episodes, p_random = int(run["num_episodes"]), run["p_random"]
             env = _make_env(inputs["env_id"], int(inputs["time_limit"]), seed)
-            before = np.array(env.unwrapped.state, copy=True)
+            outputs[f"{key}_state_before"] = _state_of(env)
             _seed_everything(seed)
             with warnings.catch_warnings():
-                warnings.simplefilter(
-                    "ignore"
-                )  # gymnasium's "step() after terminated" and the like
+                # gymnasium's "step() after terminated" and the like
+                warnings.simplefilter("ignore")
                 result = call(
-                    namespace, "collect_data", env, int(run["num_episodes"]), run["p_random"]
+                    namespace,
+                    "collect_data",
+                    env,
+                    num_episodes,
+                    p_random,
+                    timeout=timeout,
+                    shown=f"collect_data(env, {num_episodes}, {p_random})",
                 )
             # The env moved iff collect_data stepped or reset it (a new env leaves this one alone).
-            outputs[f"{key}_env_used"] = not np.array_equal(before, env.unwrapped.state)
+            outputs[f"{key}_state_after"] = _state_of(env)
             env.close()
             if not result.ok:
                 outputs["errors"]["collect_data"] = result.error
