@@ -320,7 +320,8 @@ def test_the_expected_step_is_what_the_reference_train_step_does():
 
 def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):
     # Hand-built: every epoch takes the rows in their original order and stops 40 rows short.
-    outputs = dict(solution_outputs, batch_rows=np.tile(np.arange(960), 3))
+    targets = INPUTS["train_y"][np.tile(np.arange(960), 3)]
+    outputs = dict(solution_outputs, batch_targets=targets)
     outputs.update(
         batch_sizes=np.full(45, 64), batch_losses=np.full(45, 0.5), losses=np.full(3, 0.5)
     )
@@ -332,11 +333,10 @@ def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):
 
 def test_unknown_rows_and_no_batches(solution_outputs):
     outputs = dict(solution_outputs)
-    outputs["batch_rows"] = np.where(
-        np.arange(len(outputs["batch_rows"])) == 3, probe_q5.UNKNOWN_ROW, outputs["batch_rows"]
-    )
+    outputs["batch_targets"] = outputs["batch_targets"].copy()
+    outputs["batch_targets"][3] += 1.0  # a row that is not one of the grader's targets
     assert "not rows of `targets`" in failing(results_of(outputs))[q5.VISITS_ROWS]
-    outputs.update(batch_sizes=np.zeros(0, np.int64), batch_rows=np.zeros(0, np.int64))
+    outputs.update(batch_sizes=np.zeros(0, np.int64), batch_targets=np.zeros((0, 4), np.float32))
     outputs["batch_losses"] = np.zeros(0)
     problems = failing(results_of(outputs))
     assert set(problems) == {q5.VISITS_ROWS}  # the losses cannot be split into epochs: not judged
@@ -348,7 +348,7 @@ def test_wrong_number_of_rows_and_unreadable_losses(solution_outputs):
     outputs.update(
         batch_sizes=outputs["batch_sizes"][:-1], batch_losses=outputs["batch_losses"][:-1]
     )
-    outputs["batch_rows"] = outputs["batch_rows"][: int(outputs["batch_sizes"].sum())]
+    outputs["batch_targets"] = outputs["batch_targets"][: int(outputs["batch_sizes"].sum())]
     assert "make 3000 rows" in failing(results_of(outputs))[q5.VISITS_ROWS]
     outputs = dict(solution_outputs, losses_readable=False, returned_type="NoneType")
     assert "returned NoneType" in failing(results_of(outputs))[q5.EPOCH_LOSSES]
@@ -399,7 +399,7 @@ def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
 def test_the_probe_is_reproducible(solution_outputs):
     # (how long it takes is measured by benchmarks/grading.py)
     again = outputs_of({})
-    assert np.array_equal(again["batch_rows"], solution_outputs["batch_rows"])
+    assert np.array_equal(again["batch_targets"], solution_outputs["batch_targets"])
 
 
 # ---- corpus tests: whole notebooks through the grader -------------------------------------------

@@ -3,9 +3,9 @@
 train_step is run twice from the grader's weights with plain SGD (no momentum), so that stale
 gradients change the second step; what each call should give is one SGD step on the batch's mean
 squared error, worked out here with autograd. train_model trains the grader's model on CartPole
-transitions (with the reference train_step lent to it when the grader has one); its batches are
-recorded row by row in the kernel. How well the trained model predicts is a hidden test
-(hidden/q5.py).
+transitions (with the reference train_step lent to it when the grader has one); the kernel records
+the targets of its batches, and which rows they are is worked out here. How well the trained model
+predicts is a hidden test (hidden/q5.py).
 """
 
 from __future__ import annotations
@@ -20,7 +20,6 @@ from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from grader.checks.common import Checks, Verdict
 from grader.execution.runs import ProbeRun
 from grader.kernel_side import models
-from grader.kernel_side.q5 import UNKNOWN_ROW
 from grader.reports.results import Rollout
 
 if TYPE_CHECKING:
@@ -35,6 +34,14 @@ NUM_EPOCHS, BATCH_SIZE = 3, 64  # 1000 rows: 15 batches of 64 and a last one of 
 ROLLOUT_STEPS, ROLLOUT_P_RANDOM = 60, 0.25  # the episode the feedback page's plot replays
 PARAM_TOL = {"rtol": 1e-4, "atol": 1e-6}
 LOSS_TOL = {"rtol": 1e-4, "atol": 1e-8}
+UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
+# The kernel records the targets of at most this many training rows (10 times what is asked for:
+# 30000 rows, 480 KB); a train_model that trains on more is told so from the batch sizes alone.
+MAX_RECORDED_ROWS = 10 * NUM_EPOCHS * NUM_TRAIN
+# Seconds for one call: a correct train_step takes milliseconds, a correct train_model (48 steps)
+# well under a second. A hang in train_step (which ends its calls) and one in train_model must fit
+# in the question's probe budget (60 s) together, so that each costs its own tests only.
+CALL_TIMEOUT = {"train_step": 20.0, "train_model": 30.0}
 
 FIRST_STEP = "train_step: first step matches the reference"
 SECOND_STEP = "train_step: second step matches (gradients reset)"
@@ -103,6 +110,8 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         "batch_size": BATCH_SIZE,
         "rollout_states": rollout_states,
         "rollout_actions": rollout_actions,
+        "max_recorded_rows": MAX_RECORDED_ROWS,
+        "call_timeout": dict(CALL_TIMEOUT),
     }
     if reference is not None:  # train_model runs with a correct train_step (see the probe)
         inputs["train_step_source"] = reference.source_of(LENT[1])
@@ -355,8 +364,15 @@ def shuffling_problem(orders: list[np.ndarray]) -> str:
     return ""
 
 
+def batch_rows(inputs: dict[str, Any], outputs: dict[str, Any]) -> np.ndarray:
+    """Which row of the grader's targets each recorded batch row is (UNKNOWN_ROW for none)."""
+    row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(inputs["train_y"], np.float32))}
+    targets = np.asarray(outputs["batch_targets"], np.float32).reshape(-1, 4)
+    return np.array([row_of.get(row.tobytes(), UNKNOWN_ROW) for row in targets], np.int64)
+
+
 def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    sizes, rows = outputs["batch_sizes"], outputs["batch_rows"]
+    sizes, rows = outputs["batch_sizes"], batch_rows(inputs, outputs)
     num_rows, num_epochs = len(inputs["train_y"]), int(inputs["num_epochs"])
     batch_size = int(inputs["batch_size"])
     if len(sizes) == 0:
@@ -372,7 +388,7 @@ def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
             "inputs and targets to train_step, unchanged",
         )
     spans = epoch_spans(sizes, num_rows, num_epochs)
-    if spans is None:
+    if spans is None or len(rows) < int(sizes.sum()):  # (not all recorded: far too many rows)
         return Verdict.failed(
             VISITS_ROWS,
             f"train_model trained on {int(sizes.sum())} rows in {count(len(sizes), 'batch', 'batches')}; "

@@ -1,6 +1,6 @@
 """Q5 in the kernel: two calls of train_step on the grader's model, then train_model (with the
-reference train_step lent to it when the grader sends one), recording which rows every training
-batch held."""
+reference train_step lent to it when the grader sends one), recording the targets every training
+batch held (which rows of the grader's targets they are is the grader's to tell)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import torch
 import torch.nn.functional as F
 
 from . import models
-from .calls import call, lent_callee
+from .calls import call, lent_callee, timeout_of
 
-UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
+MAX_RECORDED_ROWS = 10**6  # unless the grader says otherwise; the batch sizes are always recorded
 
 
 def _seed(seed: int) -> None:
@@ -44,7 +44,16 @@ def probe_train_step(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[
     outputs: dict[str, Any] = {}
     for step in (1, 2):
         batch = (torch.as_tensor(inputs[f"step_x{step}"]), torch.as_tensor(inputs[f"step_y{step}"]))
-        result = call(namespace, "train_step", model, optimiser, F.mse_loss, *batch)
+        result = call(
+            namespace,
+            "train_step",
+            model,
+            optimiser,
+            F.mse_loss,
+            *batch,
+            timeout=timeout_of(inputs, "train_step"),
+            shown=f"train_step(...) (call {step})",
+        )
         if not result.ok:
             return {"error": result.error}
         outputs[f"returned{step}"] = describe_value(result.value)
@@ -54,20 +63,26 @@ def probe_train_step(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[
 
 
 class BatchRecorder:
-    """A loss function (the MSE) that records, for every training call, which rows it was given."""
+    """A loss function (the MSE) that records, for every training call, the targets it was given
+    (up to `max_rows` rows in all; the number of rows of every call, always) and its loss."""
 
-    def __init__(self, targets: np.ndarray) -> None:
-        self.row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(targets, np.float32))}
-        self.rows: list[np.ndarray] = []
+    def __init__(self, max_rows: int) -> None:
+        self.max_rows = max_rows
+        self.targets: list[np.ndarray] = []
+        self.recorded = 0  # rows in self.targets
+        self.sizes: list[int] = []
         self.losses: list[float] = []
 
     def __call__(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         loss = F.mse_loss(pred, target)
         if torch.is_grad_enabled() and loss.requires_grad:  # a training call, not an evaluation
             values = target.detach().cpu().numpy().astype(np.float32).reshape(-1, 4)
-            self.rows.append(
-                np.array([self.row_of.get(r.tobytes(), UNKNOWN_ROW) for r in values], np.int64)
-            )
+            self.sizes.append(len(values))
+            if self.recorded + len(values) > self.max_rows:
+                self.max_rows = self.recorded  # full: no more targets, only sizes and losses
+            else:
+                self.targets.append(values)
+                self.recorded += len(values)
             self.losses.append(loss.item())
         return loss
 
@@ -89,7 +104,7 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
     student's."""
     model = models.model_from(inputs, "model_init")
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
-    recorder = BatchRecorder(inputs["train_y"])
+    recorder = BatchRecorder(int(inputs.get("max_recorded_rows", MAX_RECORDED_ROWS)))
     x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
     with lent_callee(namespace, "train_step", inputs.get("train_step_source")):
         result = call(
@@ -102,17 +117,19 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
             y,
             int(inputs["num_epochs"]),
             int(inputs["batch_size"]),
+            timeout=timeout_of(inputs, "train_model"),
+            shown="train_model(...)",
         )
     if not result.ok:
         return {"error": result.error}
     losses = _as_floats(result.value)
-    sizes = [len(rows) for rows in recorder.rows]
+    targets = recorder.targets
     outputs: dict[str, Any] = {
         "returned_type": type(result.value).__name__,
         "losses": np.zeros(0) if losses is None else losses,
         "losses_readable": losses is not None,
-        "batch_sizes": np.array(sizes, np.int64),
-        "batch_rows": np.concatenate(recorder.rows) if sizes else np.zeros(0, np.int64),
+        "batch_sizes": np.array(recorder.sizes, np.int64),
+        "batch_targets": np.concatenate(targets) if targets else np.zeros((0, 4), np.float32),
         "batch_losses": np.array(recorder.losses, np.float64),
     }
     outputs.update(models.weights_of(model, "trained"))
