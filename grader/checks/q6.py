@@ -24,6 +24,10 @@ CUSTOM_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # the error is multiplied by ea
 ROUNDING = 1e-7  # float32 rounding allowed below zero, and at zero error
 LIBRARY_MSE = {"mse_loss", "MSELoss"}  # names whose call means PyTorch computes the MSE
 VALUE_TOL = {"rtol": 1e-4, "atol": 1e-7}
+# Seconds: one call of a loss takes microseconds, the hidden test's training (48 steps) well under
+# one. A hang in mse_loss, one in custom_loss and one in the training must fit in the question's
+# probe budget (60 s) together, so that each costs its own tests only.
+CALL_TIMEOUT = {"mse_loss": 10.0, "custom_loss": 10.0, "training": 30.0}
 
 MSE_VALUE = "mse_loss: equals the mean squared error"
 MSE_GRADIENT = "mse_loss: its gradient is right"
@@ -46,7 +50,11 @@ def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
-    inputs: dict[str, Any] = {"seed": int(rng.integers(2**31)), "num_mse_cases": len(MSE_SHAPES)}
+    inputs: dict[str, Any] = {
+        "seed": int(rng.integers(2**31)),
+        "num_mse_cases": len(MSE_SHAPES),
+        "call_timeout": dict(CALL_TIMEOUT),
+    }
     for i, shape in enumerate(MSE_SHAPES):
         inputs[f"mse_pred{i}"] = rng.normal(size=shape).astype(np.float32)
         inputs[f"mse_target{i}"] = rng.normal(size=shape).astype(np.float32)
@@ -62,6 +70,20 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
 
 def shape_text(shape: tuple[int, ...]) -> str:
     return str(tuple(shape))
+
+
+def grad_problem(returned: dict[str, Any], grad: np.ndarray) -> str:
+    """Why no usable gradient came back to pred from a returned loss ("" when one did), from what the
+    kernel saw when it back-propagated it and the gradient pred then had."""
+    if not returned["is_tensor"]:
+        return "not a tensor"
+    if returned.get("backward_error"):
+        return returned["backward_error"]
+    if not returned.get("has_grad"):
+        return "no gradient reached pred"
+    if not np.isfinite(np.asarray(grad, np.float64)).all():
+        return "the gradient is not finite"
+    return ""
 
 
 def mse_value_problem(returned: dict[str, Any], pred: np.ndarray, target: np.ndarray) -> str:
@@ -93,9 +115,9 @@ def mse_gradient_problem(
             f"mse_loss returned a {returned['type']}, not a tensor: no gradient can flow back "
             "through it; keep the result a tensor (no .item() or float())"
         )
-    if returned["grad_problem"]:
+    if problem := grad_problem(returned, grad):
         return (
-            f"mse_loss's result has no gradient with respect to pred ({returned['grad_problem']}): "
+            f"mse_loss's result has no gradient with respect to pred ({problem}): "
             "build it from pred with tensor operations; torch.tensor(...), .detach() or .item() "
             "cut it off from pred"
         )
@@ -161,7 +183,7 @@ def mse_verdicts(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
 # ---- custom_loss -----------------------------------------------------------------------------
 
 
-def differentiable_problem(returned: dict[str, Any]) -> str:
+def differentiable_problem(returned: dict[str, Any], grad: np.ndarray) -> str:
     if not returned["is_tensor"]:
         return (
             f"custom_loss returned a {returned['type']}: return a tensor, so that it can be "
@@ -172,8 +194,8 @@ def differentiable_problem(returned: dict[str, Any]) -> str:
             f"custom_loss returned a tensor of shape {shape_text(returned['shape'])}: reduce it to "
             "one number, a 0-dim tensor (for instance with .mean())"
         )
-    if returned["grad_problem"]:
-        return f"custom_loss cannot be differentiated with respect to pred ({returned['grad_problem']})"
+    if problem := grad_problem(returned, grad):
+        return f"custom_loss cannot be differentiated with respect to pred ({problem})"
     return ""
 
 
@@ -181,7 +203,8 @@ def custom_problems(outputs: dict[str, Any]) -> tuple[int, list[str]]:
     """How many of the four properties of a loss custom_loss lacks, and what is wrong with it:
     a differentiable 0-dim tensor, never negative, 0 at zero error, growing with the error."""
     values = outputs["custom_values"]
-    problems = [p for p in [differentiable_problem(outputs["custom_returned"])] if p]
+    returned, grad = outputs["custom_returned"], outputs["custom_grad"]
+    problems = [p for p in [differentiable_problem(returned, grad)] if p]
     if np.isnan(values).any():
         text = "custom_loss did not return a single number, so its values could not be checked"
         return 4, [*problems, text]

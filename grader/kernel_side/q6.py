@@ -15,7 +15,7 @@ import torch
 import torch.nn.functional as F
 
 from . import models
-from .calls import call, describe, load_reference
+from .calls import call, load_reference, run_timed, timeout_of
 from .q5 import describe_value
 
 
@@ -42,23 +42,25 @@ def counting_library_mse() -> Iterator[list[int]]:
 
 
 def describe_loss(value: Any, pred: torch.Tensor) -> dict[str, Any]:
-    """A returned loss as plain data, with the gradient it sends back to `pred` (if any)."""
+    """A returned loss as plain data, and what happened when it was back-propagated to `pred`: the
+    error backward() raised ("" if none) and whether pred then had a gradient (the gradient itself
+    is the caller's to send, `gradient_of`)."""
     described = describe_value(value)
     described["shape"] = list(value.shape) if isinstance(value, torch.Tensor) else None
-    described["grad_problem"] = ""
-    if not isinstance(value, torch.Tensor):
-        described["grad_problem"] = "not a tensor"
-        return described
-    try:
-        value.sum().backward()
-    except Exception as error:  # noqa: BLE001 - e.g. a result cut off from the graph
-        described["grad_problem"] = f"{type(error).__name__}: {str(error).strip()[:200]}"
-        return described
-    if pred.grad is None:
-        described["grad_problem"] = "no gradient reached pred"
-    elif not torch.isfinite(pred.grad).all():
-        described["grad_problem"] = "the gradient is not finite"
+    described["backward_error"] = ""
+    if isinstance(value, torch.Tensor):
+        try:
+            value.sum().backward()
+        except Exception as error:  # noqa: BLE001 - e.g. a result cut off from the graph
+            described["backward_error"] = f"{type(error).__name__}: {str(error).strip()[:200]}"
+    described["has_grad"] = pred.grad is not None
     return described
+
+
+def gradient_of(pred: torch.Tensor) -> np.ndarray:
+    """pred's gradient as an array (zeros when it has none)."""
+    grad = pred.grad if pred.grad is not None else torch.zeros_like(pred)
+    return grad.detach().cpu().numpy().copy()
 
 
 def source_of(function: Any) -> str:
@@ -73,12 +75,14 @@ def probe_mse(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, An
     with counting_library_mse() as library_calls:
         for i in range(int(inputs["num_mse_cases"])):
             pred = torch.tensor(inputs[f"mse_pred{i}"], requires_grad=True)
-            result = call(namespace, "mse_loss", pred, torch.as_tensor(inputs[f"mse_target{i}"]))
+            target = torch.as_tensor(inputs[f"mse_target{i}"])
+            result = call(
+                namespace, "mse_loss", pred, target, timeout=timeout_of(inputs, "mse_loss")
+            )
             if not result.ok:
                 return {"error": result.error}
             outputs[f"mse_returned{i}"] = describe_loss(result.value, pred)
-            grad = pred.grad if pred.grad is not None else torch.zeros_like(pred)
-            outputs[f"mse_grad{i}"] = grad.detach().numpy().copy()
+            outputs[f"mse_grad{i}"] = gradient_of(pred)
     outputs["mse_library_calls"] = library_calls[0]
     return outputs
 
@@ -90,23 +94,29 @@ def _loss_value(value: Any) -> float:
 
 
 def probe_custom(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    timeout = timeout_of(inputs, "custom_loss")
     scales = [float(k) for k in inputs["custom_scales"]]
     values = np.full((int(inputs["num_custom_cases"]), len(scales)), np.nan)
     for j in range(len(values)):
         target = torch.as_tensor(inputs[f"custom_target{j}"])
         error = torch.as_tensor(inputs[f"custom_error{j}"])
         for k, scale in enumerate(scales):
-            result = call(namespace, "custom_loss", target + scale * error, target)
+            result = call(namespace, "custom_loss", target + scale * error, target, timeout=timeout)
             if not result.ok:
                 return {"error": result.error}
             values[j, k] = _loss_value(result.value)
     # Differentiable? One call with a prediction that requires its gradient.
     pred = torch.as_tensor(inputs["custom_target0"]) + torch.as_tensor(inputs["custom_error0"])
     pred.requires_grad_(True)
-    result = call(namespace, "custom_loss", pred, torch.as_tensor(inputs["custom_target0"]))
+    target = torch.as_tensor(inputs["custom_target0"])
+    result = call(namespace, "custom_loss", pred, target, timeout=timeout)
     if not result.ok:
         return {"error": result.error}
-    outputs = {"custom_values": values, "custom_returned": describe_loss(result.value, pred)}
+    outputs = {
+        "custom_values": values,
+        "custom_returned": describe_loss(result.value, pred),
+        "custom_grad": gradient_of(pred),
+    }
     if "train_model_source" in inputs:  # the grader's hidden test; the self-check does not ask
         outputs.update(train_with(namespace["custom_loss"], inputs))
     return outputs
@@ -119,14 +129,23 @@ def train_with(loss_fn: Any, inputs: dict[str, Any]) -> dict[str, Any]:
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
     x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
     _seed(int(inputs["seed"]))
-    try:
-        reference["train_model"](
-            model, optimiser, loss_fn, x, y, int(inputs["num_epochs"]), int(inputs["batch_size"])
-        )
-    except KeyboardInterrupt:
-        raise  # the grader's timeout
-    except BaseException as error:  # noqa: BLE001 - a loss that cannot be trained with
-        return {"training_error": describe(error)}
+    arguments = (
+        model,
+        optimiser,
+        loss_fn,
+        x,
+        y,
+        int(inputs["num_epochs"]),
+        int(inputs["batch_size"]),
+    )
+    result = run_timed(
+        reference["train_model"],
+        arguments,
+        timeout_of(inputs, "training"),
+        "a short training with custom_loss",
+    )
+    if not result.ok:  # a loss that cannot be trained with
+        return {"training_error": result.error}
     return models.weights_of(model, "trained")
 
 

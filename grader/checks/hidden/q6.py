@@ -41,6 +41,8 @@ def make_inputs(
 def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
     if "training_error" in outputs:
         error = outputs["training_error"]
+        if error.get("kind") == "timeout":  # (no excerpt: it would show the reference's lines)
+            return Verdict(CUSTOM_TRAINS, 0.0, error["message"], "timeout")
         return Verdict.failed(
             CUSTOM_TRAINS,
             f"training with custom_loss failed: {error['kind']}: {error['message']}",
