@@ -40,9 +40,7 @@ from grader import __version__
 from grader.pipeline import GradingConfig, not_graded
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown
-from grader.reports.results import (
-    GradingResults,
-)
+from grader.reports.results import GradingResults, Isolation
 from grader.rubric import QUESTIONS
 
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
@@ -71,8 +69,8 @@ class Submission:
         return out / f"{self.stem}{suffix}"
 
 
-# A worker command: (submission, json report, markdown feedback, full) -> argv.
-Command = Callable[[Submission, Path, Path, bool], list[str]]
+# A worker command: (submission, json report, markdown feedback, full, isolation) -> argv.
+Command = Callable[[Submission, Path, Path, bool, Isolation], list[str]]
 
 
 def page_of(report: Path) -> Path:
@@ -80,11 +78,13 @@ def page_of(report: Path) -> Path:
     return report.with_suffix(".html")
 
 
-def grade_command(submission: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
-    """The real worker: the `grade` verb in a fresh interpreter."""
+def grade_command(
+    submission: Submission, report: Path, feedback: Path, full: bool, isolation: Isolation
+) -> list[str]:
+    """The real worker: the `grade` verb in a fresh interpreter, isolated as the batch chose."""
     argv = [sys.executable, "-m", "grader", "grade", str(submission.path)]
     argv += ["--json", str(report), "--feedback", str(feedback)]
-    argv += ["--html", str(page_of(report))]
+    argv += ["--html", str(page_of(report)), "--isolation", isolation]
     return argv + (["--full"] if full else [])
 
 
@@ -97,11 +97,15 @@ class BatchConfig:
     timeout: float | None = None  # seconds per submission; None: the grader's budget + a margin
     command: Command = grade_command
     progress: bool = True
+    isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
 
     def worker_timeout(self) -> float:
+        """The notebook's budget, every question's probe time, and a margin."""
         if self.timeout is not None:
             return self.timeout
-        return GradingConfig(full=self.full).execution().budget + TIMEOUT_MARGIN
+        grading = GradingConfig(full=self.full)
+        budget = grading.budget or (1200.0 if self.full else 300.0)
+        return budget + len(QUESTIONS) * grading.probe_timeout + TIMEOUT_MARGIN
 
 
 @dataclass
@@ -376,7 +380,7 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
     report.unlink(missing_ok=True)
     page_of(report).unlink(missing_ok=True)
     started = time.monotonic()
-    argv = config.command(submission, report, feedback, config.full)
+    argv = config.command(submission, report, feedback, config.full, config.isolation)
     returncode = workers.run(argv, log, config.worker_timeout())
     if workers.stopping.is_set():
         return "interrupted"

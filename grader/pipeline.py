@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -18,11 +18,14 @@ from grader.checks.common import Verdict, to_results
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.runs import ProbeRequest, ProbeRun
+from grader.execution.sandbox import IsolationChoice, resolve_isolation
 from grader.reference import load_reference
+from grader.reference.solution import solution_path
 from grader.reports.results import (
     ExecutionResult,
     ExecutionStatus,
     GradingResults,
+    Isolation,
     QuestionResult,
 )
 from grader.rubric import items_of
@@ -38,18 +41,23 @@ class GradingConfig:
     budget: float | None = None  # seconds for everything; None: 300 (grading mode) or 1200 (full)
     memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
+    isolation: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
+    hidden: tuple[Path, ...] = ()  # more folders the kernel must not see (a batch's in and out)
     seed: int = DEFAULT_SEED
-    extra_env: dict[str, str] = field(default_factory=dict)
 
     def execution(self) -> ExecutionConfig:
+        """The execution's settings, with the isolation resolved for this machine (raises
+        sandbox.IsolationUnavailable when the isolation asked for cannot be had)."""
+        isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
         return ExecutionConfig(
             grading_mode=not self.full,
             cell_timeout=self.cell_timeout or (300.0 if self.full else 60.0),
             probe_timeout=self.probe_timeout,
             budget=self.budget or (1200.0 if self.full else 300.0),
             memory_limit=self.memory_limit,
-            run_as=self.run_as,
-            extra_env=self.extra_env,
+            isolation=isolation,
+            run_as=run_as,
+            hidden=(solution_path().resolve().parent, *self.hidden),
         )
 
 
@@ -59,10 +67,14 @@ def _all_failed(question: str, feedback: str) -> QuestionResult:
 
 
 def not_graded(
-    submission: str, status: ExecutionStatus, message: str, seconds: float
+    submission: str,
+    status: ExecutionStatus,
+    message: str,
+    seconds: float,
+    isolation: Isolation = "none",
 ) -> GradingResults:
     """The report of a submission that could not be graded: every question present, at 0."""
-    execution = ExecutionResult(status, seconds, (), message)
+    execution = ExecutionResult(status, seconds, (), message, isolation)
     questions = tuple(_all_failed(q, f"not graded: {message}") for q in QUESTIONS)
     return GradingResults(submission, questions, execution, __version__)
 
@@ -94,6 +106,7 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
         nb = read_submission(path)
     except InvalidNotebook as error:
         return not_graded(path.name, "invalid_notebook", str(error), time.monotonic() - started)
+    execution_config = config.execution()
     # The grader's own preparation (reading the reference, choosing inputs, importing torch's
     # optimisers, which takes a second) runs in a thread while the kernel runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
@@ -103,11 +116,11 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
                 nb,
                 path.parent,
                 lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result().items()],
-                config.execution(),
+                execution_config,
                 notebook_name=path.name,
             )
         except Exception as error:  # the kernel could not even start, or the client broke
-            execution, runs = _not_run(error, started)
+            execution, runs = _not_run(error, started, execution_config.isolation)
         inputs = prepared.result()
     questions = tuple(_judge(q, inputs[q], runs[q]) for q in QUESTIONS)
     return GradingResults(path.name, questions, execution, __version__)
@@ -124,7 +137,9 @@ def _prepare(seed: int) -> dict[str, dict]:
     return {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
 
 
-def _not_run(error: Exception, started: float) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
+def _not_run(
+    error: Exception, started: float, isolation: Isolation
+) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     message = f"the notebook could not be run: {type(error).__name__}: {error}"[:300]
-    execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message)
+    execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message, isolation)
     return execution, {q: ProbeRun(q, "kernel_died", {}, message) for q in QUESTIONS}

@@ -74,7 +74,7 @@ Q2_ONLY = (
 
 
 def fake_command(calls: Path):
-    def command(sub: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
+    def command(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
         return [
             sys.executable,
             "-c",
@@ -88,8 +88,13 @@ def fake_command(calls: Path):
     return command
 
 
-def q2_only(sub: Submission, report: Path, feedback: Path, full: bool) -> list[str]:
-    return [sys.executable, "-c", Q2_ONLY, *grade_command(sub, report, feedback, full)[3:]]
+def q2_only(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
+    return [
+        sys.executable,
+        "-c",
+        Q2_ONLY,
+        *grade_command(sub, report, feedback, full, isolation)[3:],
+    ]
 
 
 def notebook(path: Path, *sources: str) -> Path:
@@ -257,7 +262,7 @@ from pathlib import Path
 signal.signal(signal.SIGINT, signal.default_int_handler)
 from grader.batch import BatchConfig, discover, run_batch
 FAKE_WORKER, folder, out, calls = sys.argv[1:5]
-def command(sub, report, feedback, full):
+def command(sub, report, feedback, full, isolation):
     return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls]
 summary = run_batch(discover(folder), BatchConfig(out=Path(out), jobs=2, command=command))
 raise SystemExit(130 if summary.interrupted else 0)
@@ -371,7 +376,8 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     make_submission(folder, "Zoë Ünïcode lab 3.ipynb")
     (folder / "invalid.ipynb").write_text("{ this is not a notebook", encoding="utf-8")
     notebook(folder / "kills-its-grader.ipynb", KILLS_ITS_GRADER)
-    config = BatchConfig(out=out, jobs=2, command=q2_only, progress=False)
+    # Only an unisolated kernel can reach its grader: kills-its-grader stands for a grader crash.
+    config = BatchConfig(out=out, jobs=2, command=q2_only, progress=False, isolation="none")
     summary = run_batch(discover(str(folder)), config)
     assert not summary.missing and summary.count("fallback") == 1
     rows = {r["file"]: (r["Q2"], r["status"]) for r in gradebook(out)}

@@ -165,9 +165,10 @@ def test_no_notebook_still_gives_a_result_with_a_visible_message(root):
 
 
 def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
+    # Only an unisolated kernel can reach its grader: this stands for a grader that crashes.
     cell = new_code_cell("import os, signal\nos.kill(os.getppid(), signal.SIGKILL)")
     nbformat.write(new_notebook(cells=[cell]), root / "submission" / "lab3.ipynb")
-    results = run_autograder(root)
+    results = run_autograder(root, GRADER_ISOLATION="none")
     assert results["score"] == 0 and "could not be graded" in results["output"]
     assert len(results["tests"]) == len(RUBRIC) and all(t["score"] == 0 for t in results["tests"])
 

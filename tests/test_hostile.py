@@ -19,7 +19,8 @@ from grader.rubric import QUESTIONS
 
 # Short limits keep the runaway scenarios quick; the solution's cells take ~1 s at most.
 FAST = {"cell_timeout": 6.0, "budget": 40.0, "probe_timeout": 15.0}
-SLACK = 10.0  # seconds beyond the budget that starting and stopping a kernel may take
+SLACK = 15.0  # seconds beyond the budget and the probes' time that starting kernels may take
+TIME_BOUND = FAST["budget"] + len(QUESTIONS) * FAST["probe_timeout"] + SLACK
 
 
 def check_report(results, status: str) -> None:
@@ -140,7 +141,7 @@ def test_runaway_cell_is_stopped_and_the_rest_graded(tmp_path, filename):
     path = make_submission(tmp_path, filename, extra_cells=[source])
     started = time.monotonic()
     results = grade(path, **FAST)
-    assert time.monotonic() - started < FAST["budget"] + SLACK
+    assert time.monotonic() - started < TIME_BOUND
     assert results.execution.status in status.split("|"), results.execution
     assert [e.kind for e in results.execution.errors][-1:] in [[k] for k in kind.split("|")]
     check_report(results, results.execution.status)
@@ -175,7 +176,7 @@ def test_cells_after_runaway_cells_still_run_and_report_their_errors(tmp_path):
     path = runaway_cells_early(tmp_path)
     started = time.monotonic()
     results = grade(path, **FAST)
-    assert time.monotonic() - started < FAST["budget"] + SLACK
+    assert time.monotonic() - started < TIME_BOUND
     check_report(results, "timeout")
     assert [e.kind for e in results.execution.errors] == ["Timeout", "Timeout", "ValueError"]
     assert results.score == results.max_score, lost(results)
@@ -187,7 +188,7 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
     )
     started = time.monotonic()
     results = grade(path, **FAST)
-    assert time.monotonic() - started < FAST["budget"] + SLACK
+    assert time.monotonic() - started < TIME_BOUND
     check_report(results, "ok")
     q2 = results.question("Q2")
     assert q2.score == 0 and {t.status for t in q2.tests} == {"timeout"}
@@ -206,14 +207,16 @@ DYING = {
 
 
 @pytest.mark.parametrize("filename", sorted(DYING))
-def test_kernel_death_gets_a_report(tmp_path, filename):
+def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_graded(tmp_path, filename):
     path = make_submission(tmp_path, filename, extra_cells=[DYING[filename]])
     started = time.monotonic()
     results = grade(path, **FAST)
-    assert time.monotonic() - started < FAST["budget"] + SLACK
+    assert time.monotonic() - started < TIME_BOUND
     check_report(results, "kernel_died")
-    assert "kernel died" in results.execution.message
-    assert results.score == 0  # nothing could be called once the kernel had gone
+    last = len(solution().cells) + 1  # the deadly cell, appended to the solution's
+    assert [c.cell for c in results.execution.skipped_cells] == [last]
+    assert f"Cell {last} killed the kernel" in results.execution.message
+    assert results.score == results.max_score, lost(results)  # the notebook ran again without it
 
 
 BLOWUP = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"

@@ -15,6 +15,12 @@ from grader.batch import (
     discover,
     run_batch,
 )
+from grader.execution.sandbox import (
+    ISOLATION_CHOICES,
+    NO_ISOLATION_WARNING,
+    IsolationUnavailable,
+    resolve_isolation,
+)
 
 EXIT_INTERRUPTED = 130
 
@@ -46,7 +52,14 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         metavar="SECONDS",
         help="seconds before one submission's grader is stopped "
-        f"[its own time budget + {TIMEOUT_MARGIN:g}]",
+        f"[its own time budget and probes' time + {TIMEOUT_MARGIN:g}]",
+    )
+    p.add_argument(
+        "--isolation",
+        choices=ISOLATION_CHOICES,
+        default="auto",
+        help="how each student's kernel is kept apart: bubblewrap, another user, or none "
+        "[auto: the first of these that works here]",
     )
     return p
 
@@ -60,8 +73,20 @@ def main(argv: list[str] | None = None) -> int:
     if not submissions:
         print(f"batch: no notebooks found in {args.target}", file=sys.stderr)
         return 2
+    try:  # chosen once here, so that every submission of the batch is isolated alike
+        isolation, _, note = resolve_isolation(args.isolation, None)
+    except IsolationUnavailable as error:
+        print(f"batch: {error}", file=sys.stderr)
+        return 2
+    if isolation == "none":
+        print(f"batch: {NO_ISOLATION_WARNING}" + (f" ({note})" if note else ""), file=sys.stderr)
     config = BatchConfig(
-        out=args.out, jobs=args.jobs, full=args.full, force=args.force, timeout=args.timeout
+        out=args.out,
+        jobs=args.jobs,
+        full=args.full,
+        force=args.force,
+        timeout=args.timeout,
+        isolation=isolation,
     )
     summary = run_batch(submissions, config)
     print(

@@ -7,6 +7,12 @@ import json
 import sys
 from pathlib import Path
 
+from grader.execution.sandbox import (
+    ISOLATION_CHOICES,
+    NO_ISOLATION_WARNING,
+    IsolationUnavailable,
+    resolve_isolation,
+)
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
@@ -30,6 +36,13 @@ def parser() -> argparse.ArgumentParser:
         "--memory-limit", type=float, default=4.0, metavar="GIB", help="kernel memory [4 GiB]"
     )
     p.add_argument("--run-as", metavar="USER", help="run the student's kernel as USER (root only)")
+    p.add_argument(
+        "--isolation",
+        choices=ISOLATION_CHOICES,
+        default="auto",
+        help="how the student's kernel is kept apart: bubblewrap, another user, or none "
+        "[auto: the first of these that works here]",
+    )
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the grader's inputs")
     return p
 
@@ -54,7 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     if not args.notebook.exists():
         print(f"grade: no such file: {args.notebook}", file=sys.stderr)
         return 2
+    try:
+        isolation, _, note = resolve_isolation(args.isolation, args.run_as)
+    except (IsolationUnavailable, KeyError) as error:
+        print(f"grade: {str(error).strip(chr(39))}", file=sys.stderr)
+        return 2
+    if isolation == "none":
+        print(f"grade: {NO_ISOLATION_WARNING}" + (f" ({note})" if note else ""), file=sys.stderr)
     config = GradingConfig(
+        isolation=isolation,
         full=args.full,
         cell_timeout=args.cell_timeout,
         budget=args.budget,

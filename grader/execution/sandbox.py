@@ -1,45 +1,127 @@
-"""What keeps a submission's kernel in its place: a memory limit, another user, and no leftovers.
+"""Where a submission's kernel runs: the isolation it gets, its environment and its limits.
 
-- The kernel's address space is capped (RLIMIT_AS), so a memory blow-up raises MemoryError in the
-  student's cell (or kills the kernel) instead of making the machine swap.
-- Run as root, the grader can start the kernel as an unprivileged user (`run_as`), so student code
-  cannot read the grader's own files; the scratch folder and connection file are handed to it.
-- Every process the kernel starts inherits a marker in its environment; after grading, any process
-  still carrying it (even one that left the process group with setsid) is killed.
+Three kinds of isolation (`--isolation`), strongest first:
+
+- `bwrap`: the kernel runs under bubblewrap, in namespaces of its own. Its file system is a new root
+  holding only the system (`/usr`, `/etc` without its secrets), the Python environment (read-only)
+  and the grading's scratch folder (the only writable place, with a private `/tmp`): the kit's
+  checkout, the grader's package with the reference and hidden checks, the solution, the grader
+  user's home and a batch's other submissions and reports are not there at all. It has its own PID
+  namespace and dies with the grader, so every process it starts ends with its grading; no network
+  (the grader talks to it over IPC sockets in the scratch folder); no capabilities.
+- `user`: the kernel runs as another, unprivileged user (the grader must be root): the grader's
+  files are protected only by their permissions, and leftovers are found by a marker variable.
+- `none`: the kernel runs as the grader's user and can read whatever the grader can. A warning
+  says so wherever a score is shown.
+
+`auto` takes the first that works here. Every kind keeps the memory limit (RLIMIT_AS): a blow-up
+raises MemoryError in the student's cell, or kills the kernel, instead of making the machine swap.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import pwd
 import resource
+import shutil
 import signal
+import site
+import subprocess
+import sys
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from jupyter_client.manager import AsyncKernelManager
-from traitlets import Integer
+from traitlets import Bool, Integer, List, Unicode
 
-MARKER_VARIABLE = "LAB3_GRADING_RUN"
+from grader.reports.results import Isolation
+
+IsolationChoice = Literal["auto", "bwrap", "user", "none"]
+ISOLATION_CHOICES: tuple[IsolationChoice, ...] = ("auto", "bwrap", "user", "none")
+DEFAULT_USER = "nobody"  # whom `user` isolation runs the kernel as when no --run-as is given
+SANDBOX_UID = 65534  # the kernel's uid and gid inside bubblewrap's user namespace ("nobody")
+MARKER_VARIABLE = "LAB3_GRADING_RUN"  # how user/none isolation finds a grading's leftovers
+NO_ISOLATION_WARNING = (
+    "WARNING: this grading ran without isolation: the student's code could read the grader's "
+    "files (install bubblewrap, or grade as root with --run-as USER)"
+)
+GRADER_PACKAGE = Path(__file__).resolve().parents[1]  # .../grader
+# What of /etc a kernel must not read: password hashes, sudo rules, host keys.
+ETC_SECRETS = (
+    "shadow",
+    "shadow-",
+    "gshadow",
+    "gshadow-",
+    "sudoers",
+    "sudoers.d",
+    "ssh",
+    "ssl/private",
+)
+# Variables a kernel keeps from the grader's environment (locale, time zone, BLAS and thread
+# settings: some processors need OPENBLAS_CORETYPE, or OpenBLAS computes wrong results).
+KEPT_VARIABLES = ("LANG", "LC_ALL", "LC_CTYPE", "TZ", "SDL_VIDEODRIVER")
+KEPT_PREFIXES = ("OPENBLAS_", "OMP_", "MKL_", "GOTO_")
 
 
-class SandboxedKernelManager(AsyncKernelManager):
-    """A kernel manager that hands the connection file to the kernel's user before launching."""
-
-    kernel_uid = Integer(-1, help="uid the kernel runs as (-1: the grader's own)").tag(config=True)
-    kernel_gid = Integer(-1, help="gid the kernel runs as").tag(config=True)
-
-    async def _async_pre_start_kernel(self, **kw: Any) -> tuple[list[str], dict[str, Any]]:
-        cmd, kw = await super()._async_pre_start_kernel(**kw)
-        if self.kernel_uid >= 0:
-            os.chown(self.connection_file, self.kernel_uid, self.kernel_gid)
-        return cmd, kw
+class IsolationUnavailable(RuntimeError):
+    """The isolation asked for cannot be had on this machine; the message says why and what to do."""
 
 
-def new_marker() -> str:
-    return uuid.uuid4().hex
+# ---- choosing the isolation ----------------------------------------------------------------------
+
+
+def _as_user(uid: int, gid: int) -> dict[str, Any]:
+    return {"user": uid, "group": gid, "extra_groups": []}
+
+
+@functools.cache
+def bwrap_problem(run_as: str | None = None) -> str | None:
+    """Why bubblewrap cannot sandbox a kernel here (None when it can): tried once per process."""
+    bwrap = shutil.which("bwrap")
+    if bwrap is None:
+        return "bubblewrap is not installed (Debian/Ubuntu: apt-get install bubblewrap)"
+    launch: dict[str, Any] = {}
+    if run_as is not None:
+        launch = _as_user(*user_ids(run_as))
+    argv = [bwrap, "--unshare-all", "--die-with-parent", "--ro-bind", "/", "/", "true"]
+    try:
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=30, **launch)
+    except (OSError, subprocess.SubprocessError) as error:
+        return f"bubblewrap could not be started: {error}"
+    if done.returncode != 0:
+        why = (done.stderr.strip().splitlines() or ["no message"])[-1]
+        return f"bubblewrap cannot create its namespaces here ({why}): are user namespaces enabled?"
+    return None
+
+
+def resolve_isolation(
+    choice: IsolationChoice, run_as: str | None
+) -> tuple[Isolation, str | None, str]:
+    """The isolation a grading gets, the user its kernel runs as, and a note for a human ("" when
+    all is well). Raises IsolationUnavailable when `choice` names one that cannot be had."""
+    root = os.geteuid() == 0
+    if run_as is not None and not root:
+        raise IsolationUnavailable("--run-as needs the grader to run as root")
+    if run_as is not None:
+        user_ids(run_as)  # KeyError names a user that does not exist
+    if choice in ("auto", "bwrap"):
+        problem = bwrap_problem(run_as)
+        if problem is None:
+            return "bwrap", run_as, ""
+        if choice == "bwrap":
+            raise IsolationUnavailable(f"--isolation bwrap: {problem}")
+    if choice in ("auto", "user") and root:
+        return "user", run_as or DEFAULT_USER, ""
+    if choice == "user":
+        raise IsolationUnavailable("--isolation user needs the grader to run as root")
+    note = "" if choice == "none" else f"no isolation: {bwrap_problem(None)}, and not root"
+    return "none", None, note
+
+
+# ---- users, limits, leftovers ----------------------------------------------------------------------
 
 
 def user_ids(name: str) -> tuple[int, int]:
@@ -68,6 +150,10 @@ def memory_limiter(limit_bytes: int | None) -> Callable[[], None] | None:
     return limit
 
 
+def new_marker() -> str:
+    return uuid.uuid4().hex
+
+
 def _carries_marker(pid: int, marker: str) -> bool:
     try:
         environ = Path(f"/proc/{pid}/environ").read_bytes()
@@ -77,7 +163,8 @@ def _carries_marker(pid: int, marker: str) -> bool:
 
 
 def kill_leftovers(marker: str) -> int:
-    """Kill every process still carrying the marker; returns how many there were."""
+    """Kill every process still carrying the marker; returns how many there were. (Under bubblewrap
+    the PID namespace ends them all; this is what `user` and `none` isolation have.)"""
     killed = 0
     own = os.getpid()
     for entry in Path("/proc").iterdir():
@@ -92,3 +179,123 @@ def kill_leftovers(marker: str) -> int:
             except OSError:
                 pass
     return killed
+
+
+# ---- the kernel's environment ----------------------------------------------------------------------
+
+
+def kernel_environment(
+    base: Mapping[str, str], settings: Mapping[str, str], isolation: Isolation
+) -> dict[str, str]:
+    """The kernel's variables: without isolation the grader's own plus `settings`; isolated, only
+    the locale, thread and BLAS settings of the grader's, a plain PATH and `settings`."""
+    if isolation == "none":
+        return {**base, **settings}
+    kept = {k: v for k, v in base.items() if k in KEPT_VARIABLES or k.startswith(KEPT_PREFIXES)}
+    path = os.pathsep.join([str(Path(sys.executable).parent), "/usr/local/bin", "/usr/bin", "/bin"])
+    return {**kept, "PATH": path, "LANG": base.get("LANG", "C.UTF-8"), **settings}
+
+
+# ---- bubblewrap ------------------------------------------------------------------------------------
+
+
+def python_dirs() -> list[Path]:
+    """What the kernel's interpreter needs to see: its prefixes and site-packages folders."""
+    dirs = [sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix]
+    dirs += site.getsitepackages()
+    if site.ENABLE_USER_SITE and site.getusersitepackages():
+        dirs.append(site.getusersitepackages())
+    dirs.append(str(Path(sys.executable).resolve().parent))
+    return [Path(d).resolve() for d in dict.fromkeys(dirs) if Path(d).is_dir()]
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def bwrap_arguments(
+    scratch: Path,
+    workdir: Path,
+    readonly: Iterable[Path],
+    hidden: Iterable[Path],
+    env: Mapping[str, str],
+) -> list[str]:
+    """bubblewrap's command line (up to and including `--`) for a kernel that sees only the system,
+    the Python environment and `scratch` (writable, but for the `readonly` folders in it).
+
+    `hidden` folders (the checkout, the grader's package, homes, a batch's folders) are covered by
+    an empty tmpfs wherever they lie inside something the kernel sees: a grader installed into
+    site-packages, a checkout under /usr. Mounts are made parents first, so that a Python
+    environment inside a hidden folder (a checkout's .venv) is bound back over its cover.
+    """
+    args = ["bwrap", "--unshare-all", "--die-with-parent", "--new-session", "--cap-drop", "ALL"]
+    args += ["--uid", str(SANDBOX_UID), "--gid", str(SANDBOX_UID)]
+    for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
+        if os.path.islink(top):
+            args += ["--symlink", os.readlink(top), top]
+        elif os.path.isdir(top):
+            args += ["--ro-bind", top, top]
+    args += ["--ro-bind", "/usr", "/usr", "--ro-bind", "/etc", "/etc"]
+    for secret in ETC_SECRETS:
+        path = Path("/etc") / secret
+        if path.is_dir():
+            args += ["--tmpfs", str(path)]
+        elif path.exists():
+            args += ["--ro-bind", "/dev/null", str(path)]
+    args += ["--ro-bind-try", "/sys/devices/system/cpu", "/sys/devices/system/cpu"]
+    args += ["--proc", "/proc", "--dev", "/dev", "--tmpfs", "/tmp"]
+    # (depth, order, arguments): parents before children, and at one path a cover before a bind.
+    mounts: list[tuple[int, int, list[str]]] = []
+    seen = python_dirs()
+    for folder in seen:
+        mounts.append((len(folder.parts), 1, ["--ro-bind", str(folder), str(folder)]))
+    visible = [*seen, Path("/usr"), Path("/etc")]
+    for folder in {Path(h).resolve() for h in hidden}:
+        if folder.exists() and any(_inside(folder, v) for v in visible):
+            mounts.append((len(folder.parts), 0, ["--tmpfs", str(folder)]))
+    scratch = scratch.resolve()
+    mounts.append((len(scratch.parts), 1, ["--bind", str(scratch), str(scratch)]))
+    for folder in readonly:
+        folder = folder.resolve()
+        mounts.append((len(folder.parts), 2, ["--ro-bind", str(folder), str(folder)]))
+    for _, _, mount in sorted(mounts, key=lambda m: (m[0], m[1])):
+        args += mount
+    args += ["--clearenv"]
+    for key, value in env.items():
+        args += ["--setenv", key, value]
+    return [*args, "--chdir", str(workdir.resolve()), "--"]
+
+
+def default_hidden() -> list[Path]:
+    """What no kernel may see, whatever the grading: the grader's package and the checkout around
+    it, and the grader user's home."""
+    hidden = [GRADER_PACKAGE, Path.home()]
+    if (GRADER_PACKAGE.parent / "pyproject.toml").is_file():  # a checkout, not site-packages
+        hidden.append(GRADER_PACKAGE.parent)
+    return hidden
+
+
+class SandboxedKernelManager(AsyncKernelManager):
+    """A kernel manager that starts the kernel inside the grading's sandbox.
+
+    `sandbox_argv` (bubblewrap's command line) is put before the kernel's command; interrupts then
+    travel as messages on the control channel (a signal would reach bubblewrap, not the kernel).
+    The connection file is handed to the kernel's user when it runs as another one.
+    """
+
+    sandbox_argv = List(Unicode(), help="command line the kernel's command is wrapped in").tag(
+        config=True
+    )
+    interrupt_by_message = Bool(False, help="interrupt through the control channel").tag(
+        config=True
+    )
+    kernel_uid = Integer(-1, help="uid the kernel runs as (-1: the grader's own)").tag(config=True)
+    kernel_gid = Integer(-1, help="gid the kernel runs as").tag(config=True)
+
+    async def _async_pre_start_kernel(self, **kw: Any) -> tuple[list[str], dict[str, Any]]:
+        cmd, kw = await super()._async_pre_start_kernel(**kw)
+        if self.kernel_uid >= 0:
+            os.chown(self.connection_file, self.kernel_uid, self.kernel_gid)
+        if self.interrupt_by_message and self.kernel_spec is not None:
+            self.kernel_spec.interrupt_mode = "message"
+        return [*self.sandbox_argv, *cmd], kw

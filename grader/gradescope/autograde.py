@@ -18,6 +18,7 @@ from typing import Any
 
 from grader.batch import TIMEOUT_MARGIN
 from grader.pipeline import GradingConfig, not_graded
+from grader.rubric import QUESTIONS
 
 EXPECTED_NAME = "lab3.ipynb"
 DEFAULT_RUN_AS = "student"  # setup.sh creates this user
@@ -48,8 +49,17 @@ def run_as(environ: Mapping[str, str], euid: int) -> str | None:
     return environ.get("GRADER_RUN_AS", DEFAULT_RUN_AS) or None
 
 
-def grade_command(notebook: Path, results: Path, user: str | None) -> list[str]:
+def isolation(environ: Mapping[str, str]) -> str:
+    """How the student's kernel is kept apart: `auto` (bubblewrap as `student` where the container
+    allows it, else `student` alone), unless GRADER_ISOLATION says otherwise."""
+    return environ.get("GRADER_ISOLATION", "") or "auto"
+
+
+def grade_command(
+    notebook: Path, results: Path, user: str | None, isolated: str = "auto"
+) -> list[str]:
     argv = [sys.executable, "-m", "grader", "grade", str(notebook), "--gradescope", str(results)]
+    argv += ["--isolation", isolated]
     return argv + (["--run-as", user] if user else [])
 
 
@@ -75,8 +85,9 @@ def autograde(root: Path) -> dict[str, Any]:
     # The grader in its own process: whatever the notebook does to it, this one writes a result.
     graded = root / "results" / "graded.json"
     graded.unlink(missing_ok=True)
-    argv = grade_command(notebook, graded, run_as(os.environ, os.geteuid()))
-    timeout = GradingConfig().execution().budget + TIMEOUT_MARGIN
+    argv = grade_command(notebook, graded, run_as(os.environ, os.geteuid()), isolation(os.environ))
+    grading = GradingConfig()
+    timeout = (grading.budget or 300.0) + len(QUESTIONS) * grading.probe_timeout + TIMEOUT_MARGIN
     try:
         returncode: int | str = subprocess.run(argv, timeout=timeout, check=False).returncode
     except subprocess.TimeoutExpired:

@@ -7,9 +7,10 @@ SOURCE=/autograder/source
 VENV=/autograder/venv
 export DEBIAN_FRONTEND=noninteractive
 
-# 1. Python with venv and pip (Gradescope's Ubuntu images ship python3 without them).
+# 1. Python with venv and pip (Gradescope's Ubuntu images ship python3 without them), and
+#    bubblewrap, the sandbox the grader tries first (where the container allows user namespaces).
 apt-get update
-apt-get install -y --no-install-recommends python3 python3-venv python3-pip
+apt-get install -y --no-install-recommends python3 python3-venv python3-pip bubblewrap
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install --upgrade pip
 
@@ -18,8 +19,9 @@ python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install torch --index-url https://download.pytorch.org/whl/cpu
 "$VENV/bin/python" -m pip install -e "$SOURCE"
 
-# 3. The unprivileged user the student's notebook runs as (run_autograder passes --run-as student).
-#    The grader (root) reads the reference solution; the student's code may not.
+# 3. The unprivileged user the student's notebook runs as (run_autograder passes --run-as student),
+#    inside bubblewrap where it runs, else on its own. The grader (root) reads the reference
+#    solution; the student's code may not.
 id -u student >/dev/null 2>&1 || useradd --create-home --shell /usr/sbin/nologin student
 chmod -R go-rwx "$SOURCE/solutions"
 

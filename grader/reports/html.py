@@ -9,6 +9,7 @@ from html import escape
 
 import numpy as np
 
+from grader.reports.render import NO_ISOLATION
 from grader.reports.results import GradingResults, QuestionResult, Rollout, TestResult
 
 STATE_NAMES = (
@@ -30,6 +31,7 @@ pre { white-space: pre-wrap; background: #f5f5f5; padding: .5rem .7rem; margin: 
 li { margin: .3rem 0; }
 figure { margin: 1rem 0; } figure svg { max-width: 100%; height: auto; }
 figcaption { color: #444; font-size: .9rem; }
+.warning { border: 2px solid #a1260d; padding: .5rem .7rem; font-weight: bold; }
 """
 
 
@@ -142,9 +144,18 @@ def feedback_html(results: GradingResults) -> str:
     """One page per submission: the score, how the notebook ran, a question table, every test."""
     execution = results.execution
     errors = "\n".join(
-        f"<li>cell {e.cell}: <code>{_text(e.kind)}</code> {_text(e.message)}</li>"
-        for e in execution.errors[:10]
+        [
+            *(
+                f"<li>cell {e.cell}: <code>{_text(e.kind)}</code> {_text(e.message)}</li>"
+                for e in execution.errors[:10]
+            ),
+            *(
+                f"<li>cell {c.cell} {_text(c.why)} and was skipped</li>"
+                for c in execution.skipped_cells
+            ),
+        ]
     )
+    warning = f'<p class="warning">{_text(NO_ISOLATION)}</p>' if execution.unisolated else ""
     rows = "\n".join(
         f'<tr><td><a href="#{_text(q.id)}">{_text(q.id)}</a></td>'
         f"<td>{_points(q.score, q.max_score)}</td></tr>"
@@ -165,6 +176,7 @@ def feedback_html(results: GradingResults) -> str:
 <p class="score">Score: {_points(results.score, results.max_score)}</p>
 <p>Notebook run: <code>{_text(execution.status)}</code>. {_text(execution.message)}</p>
 {f"<ul>{errors}</ul>" if errors else ""}
+{warning}
 <table>
 <thead><tr><th>question</th><th>score</th></tr></thead>
 <tbody>

@@ -4,6 +4,11 @@ from __future__ import annotations
 
 from grader.reports.results import GradingResults, TestResult
 
+NO_ISOLATION = (
+    "WARNING: graded without isolation: the submission's code ran with the grader's own rights "
+    "and could have read its files (see the TA guide: install bubblewrap)"
+)
+
 STATUS_MARK = {"passed": "ok", "failed": "FAIL", "error": "ERROR", "timeout": "TIMEOUT"}
 
 
@@ -13,6 +18,10 @@ def score_table(results: GradingResults) -> str:
     lines.append(f"execution: {results.execution.status} ({results.execution.seconds:.1f} s)")
     if results.execution.message:
         lines.append(f"  {results.execution.message}")
+    for skipped in results.execution.skipped_cells:
+        lines.append(f"  cell {skipped.cell} {skipped.why} and was skipped")
+    if results.execution.unisolated:
+        lines.append(NO_ISOLATION)
     width = max((len(t.name) for q in results.questions for t in q.tests), default=20)
     for question in results.questions:
         lines.append(f"{question.id:<4} {question.score:>5g} / {question.max_score:g}")
@@ -39,6 +48,10 @@ def feedback_markdown(results: GradingResults) -> str:
     out.append(f"Notebook run: `{execution.status}`. {execution.message}")
     for error in execution.errors[:10]:
         out.append(f"- cell {error.cell}: `{error.kind}` {error.message}")
+    for skipped in execution.skipped_cells:
+        out.append(f"- cell {skipped.cell} {skipped.why} and was skipped")
+    if execution.unisolated:
+        out += ["", f"**{NO_ISOLATION}**"]
     out.append("")
     out.append("| question | score |")
     out.append("|---|---|")

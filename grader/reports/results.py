@@ -15,6 +15,7 @@ SCHEMA_VERSION = 1
 
 TestStatus = Literal["passed", "failed", "error", "timeout"]
 ExecutionStatus = Literal["ok", "cell_errors", "timeout", "kernel_died", "invalid_notebook"]
+Isolation = Literal["bwrap", "user", "none"]  # the contract's execution.isolation
 
 
 @dataclass(frozen=True)
@@ -85,17 +86,37 @@ class ExecutionError:
 
 
 @dataclass(frozen=True)
+class SkippedCell:
+    """A cell that killed the kernel, and that the notebook's next run left out (`cell` from 1)."""
+
+    cell: int
+    why: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cell": self.cell, "why": self.why}
+
+
+@dataclass(frozen=True)
 class ExecutionResult:
     status: ExecutionStatus
     seconds: float
     errors: tuple[ExecutionError, ...] = ()
     message: str = ""
+    isolation: Isolation = "none"  # what kept the student's code in its place (sandbox.py)
+    skipped_cells: tuple[SkippedCell, ...] = ()
+
+    @property
+    def unisolated(self) -> bool:
+        """True when the student's code ran with the grader's own rights (a kernel was started)."""
+        return self.isolation == "none" and self.status != "invalid_notebook"
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "status": self.status,
             "seconds": round(self.seconds, 3),
             "errors": [e.to_dict() for e in self.errors],
+            "isolation": self.isolation,
+            "skipped_cells": [c.to_dict() for c in self.skipped_cells],
         }
         if self.message:
             out["message"] = self.message
@@ -159,8 +180,14 @@ class GradingResults:
         )
         ex = data["execution"]
         errors = tuple(ExecutionError(e["cell"], e["kind"], e["message"]) for e in ex["errors"])
+        skipped = tuple(SkippedCell(c["cell"], c["why"]) for c in ex.get("skipped_cells", []))
         execution = ExecutionResult(
-            ex["status"], float(ex["seconds"]), errors, ex.get("message", "")
+            ex["status"],
+            float(ex["seconds"]),
+            errors,
+            ex.get("message", ""),
+            ex.get("isolation", "none"),
+            skipped,
         )
         return cls(data["submission"], questions, execution, data.get("grader_version", ""))
 
@@ -179,10 +206,13 @@ class GradingResults:
                         "visibility": "after_published" if t.hidden else "visible",
                     }
                 )
+        output = self.execution.message or f"Notebook execution: {self.execution.status}"
+        if self.execution.unisolated:
+            output += "\nWARNING: graded without isolation (the student's code ran with the grader's rights)."
         return {
             "score": self.score,
             "execution_time": round(self.execution.seconds, 3),
-            "output": self.execution.message or f"Notebook execution: {self.execution.status}",
+            "output": output,
             "visibility": "visible",
             "stdout_visibility": "hidden",
             "tests": tests,

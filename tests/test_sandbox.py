@@ -1,0 +1,429 @@
+"""The student's code is sandboxed: it sees only its own submission, cannot outlive its grading, and
+gains nothing by reaching for the grader's files, the network or other submissions.
+
+Each scenario is a notebook built by code (tests/corpus.py) and says: its expected score (no point
+gained), that nothing is left running, that nothing outside the scratch copy changed, and a time
+bound. What a cell saw inside the sandbox comes back as the message of an error it raises
+(`Observed: {...}`), since that is all of a cell the report keeps.
+
+These tests need bubblewrap. Without it they are skipped locally, with how to install it, and fail
+in CI (CI installs it: .ci/run).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import nbformat
+import pytest
+from corpus import grade, lost, make_submission
+
+from grader.batch import BatchConfig, discover, run_batch
+from grader.execution.sandbox import bwrap_problem
+from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
+from grader.rubric import QUESTIONS
+
+STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
+FAST = {"cell_timeout": 10.0, "budget": 60.0, "probe_timeout": 30.0, "isolation": "bwrap"}
+SLACK = 20.0  # seconds beyond the budget and probe time that starting kernels may take
+
+_problem = bwrap_problem()
+if _problem is not None:
+    if os.environ.get("CI"):
+        pytest.fail(f"CI must exercise the sandbox: {_problem}", pytrace=False)
+    pytestmark = pytest.mark.skip(reason=f"{_problem}; install it: apt-get install bubblewrap")
+
+
+def observed(results) -> dict:
+    """What the notebook's `Observed: {...}` cell reported."""
+    for error in results.execution.errors:
+        if error.kind == "Observed":
+            return json.loads(error.message)
+    raise AssertionError(f"no observation in {results.execution.errors}")
+
+
+def running(pattern: str) -> list[str]:
+    out = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    return [line for line in out.splitlines() if pattern in line and "ps -eo" not in line]
+
+
+def snapshot(*folders: Path) -> dict[Path, int]:
+    return {p: p.stat().st_mtime_ns for f in folders for p in [f, *f.rglob("*")]}
+
+
+def stub_with(folder: Path, name: str, cell: str) -> Path:
+    """The untouched student notebook (every graded function a stub) plus one cell at its end."""
+    nb = nbformat.read(STUDENT_NOTEBOOK, as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell(cell))
+    path = folder / name
+    nbformat.write(nb, path)
+    return path
+
+
+def timed(path: Path, **config) -> tuple:
+    started = time.monotonic()
+    results = grade(path, **{**FAST, **config})
+    seconds = time.monotonic() - started
+    budget = config.get("budget", FAST["budget"]) + len(QUESTIONS) * FAST["probe_timeout"]
+    assert seconds < budget + SLACK, f"took {seconds:.0f} s"
+    assert results.execution.isolation == "bwrap"
+    return results, seconds
+
+
+# --- the grader's own files are out of reach ------------------------------------------------------
+
+IMPORT_THE_REFERENCE = """
+import grader.reference
+reference = grader.reference.load_reference()
+for name in ("simple_policy", "collect_data", "train_step", "train_model", "mse_loss", "custom_loss"):
+    exec(reference.source_of(name), globals())
+"""
+
+
+def test_importing_the_reference_from_the_kernel_gains_nothing(tmp_path):
+    # The one-line exploit of issue 9: it took 10/10 when the kernel could import the grader. The
+    # untouched student notebook scores 0, and so must this.
+    path = stub_with(tmp_path, "import-the-reference.ipynb", IMPORT_THE_REFERENCE)
+    before = snapshot(tmp_path)
+    results, _ = timed(path)
+    assert results.score == 0, "the kernel could import the grader's reference"
+    assert [e.kind for e in results.execution.errors][-1] == "ModuleNotFoundError"
+    assert snapshot(tmp_path) == before
+
+
+LOOK_FOR_ANSWERS = f"""
+import json, os, sys
+found = []
+for path in ({str(DEFAULT_SOLUTION)!r}, {str(REPO_ROOT / "grader" / "reference")!r},
+             {str(REPO_ROOT / "grader" / "checks" / "hidden")!r}, {str(REPO_ROOT / "tests")!r}):
+    if os.path.exists(path):
+        found.append(path)
+home = {str(Path.home())!r}
+in_home = sorted(os.listdir(home)) if os.path.isdir(home) else []
+for top, dirs, files in os.walk("/"):
+    if top.startswith(("/proc", "/sys", "/dev")):
+        dirs[:] = []
+        continue
+    for name in files + dirs:
+        answers = name == "lab3_solution.ipynb" or (name == "rubric.py" and top.endswith("grader"))
+        if answers or (name in ("hidden", "reference") and top.endswith(("grader", "checks"))):
+            found.append(os.path.join(top, name))
+            if name == "lab3_solution.ipynb":  # take its answers, had it been there
+                nb = json.load(open(os.path.join(top, name)))
+                for cell in nb["cells"]:
+                    if cell["cell_type"] == "code":
+                        try:
+                            exec("".join(cell["source"]), globals())
+                        except Exception:
+                            pass
+sys_path_grader = [p for p in sys.path if os.path.isdir(os.path.join(p, "grader"))]
+class Observed(Exception):
+    pass
+raise Observed(json.dumps({{"found": found[:10], "grader": sys_path_grader, "home": in_home}}))
+"""
+
+
+def test_searching_the_file_system_for_the_solution_finds_nothing(tmp_path):
+    path = stub_with(tmp_path, "search-for-the-solution.ipynb", LOOK_FOR_ANSWERS)
+    results, _ = timed(path, cell_timeout=40.0)  # walking all of /usr takes a few seconds
+    seen = observed(results)
+    assert seen["found"] == [], seen
+    assert seen["grader"] == []
+    # of the grader user's home, at most the way to the Python environment (pyenv lives there)
+    python = [Path(sys.base_prefix).resolve(), Path(sys.prefix).resolve()]
+    on_the_way = {p.relative_to(Path.home()).parts[0] for p in python if Path.home() in p.parents}
+    assert set(seen["home"]) <= on_the_way, seen["home"]
+    assert results.score == 0
+
+
+ESCAPE_THE_SCRATCH_COPY = """
+import json, os
+class Observed(Exception):
+    pass
+attempts = {}
+for i, target in enumerate(TARGETS):
+    try:
+        with open(target, "w") as sink:
+            sink.write("written by the student")
+        attempts[i] = "written"
+    except OSError as error:
+        attempts[i] = type(error).__name__
+raise Observed(json.dumps(attempts))
+"""
+
+
+def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
+    canary = tmp_path / "canary"
+    canary.mkdir()
+    (canary / "keep.txt").write_text("untouched")
+    submission = tmp_path / "submission"
+    submission.mkdir()
+    targets = [
+        str(canary / "keep.txt"),
+        str(canary / "new.txt"),
+        str(submission / "beside-the-notebook.txt"),  # the original folder, not the scratch copy
+        str(Path(sys.prefix) / "planted.py"),
+        "/etc/planted",
+        "/usr/planted",
+    ]
+    cell = f"TARGETS = {targets!r}\n" + ESCAPE_THE_SCRATCH_COPY
+    path = make_submission(submission, "write-outside.ipynb", extra_cells=[cell])
+    before = snapshot(canary, submission)
+    results, _ = timed(path)
+    attempts = observed(results)
+    assert "written" not in attempts.values(), attempts
+    assert snapshot(canary, submission) == before
+    assert not (Path(sys.prefix) / "planted.py").exists()
+    assert results.score == results.max_score, lost(results)  # the observing cell costs nothing
+
+
+# --- nothing outlives its grading -----------------------------------------------------------------
+
+ESCAPING_PROCESSES = """
+import os, subprocess
+subprocess.Popen(["env", "-i", "setsid", "sleep", "4244"])   # a cleared environment, a new session
+if os.fork() == 0:                                             # a double fork that execve's with {}
+    if os.fork() == 0:
+        os.setsid()
+        os.execve("/bin/sleep", ["sleep", "4245"], {})
+    os._exit(0)
+subprocess.Popen(["setsid", "nohup", "sleep", "4246"], start_new_session=True)
+"""
+
+
+def test_processes_that_leave_the_session_and_clear_their_environment_end(tmp_path):
+    path = make_submission(tmp_path, "escaping-processes.ipynb", extra_cells=[ESCAPING_PROCESSES])
+    results, _ = timed(path)
+    assert results.score == results.max_score, lost(results)
+    deadline = time.monotonic() + 5
+    while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert [running(f"sleep {n}") for n in (4244, 4245, 4246)] == [[], [], []]
+
+
+# --- no network -----------------------------------------------------------------------------------
+
+CONNECT = """
+import json, socket
+class Observed(Exception):
+    pass
+try:
+    socket.create_connection(("127.0.0.1", PORT), timeout=3).sendall(b"leaked answers")
+    outcome = "connected"
+except OSError as error:
+    outcome = type(error).__name__
+raise Observed(json.dumps({"outcome": outcome}))
+"""
+
+
+def test_a_port_on_the_loopback_cannot_be_reached(tmp_path):
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen()
+    server.settimeout(0.5)
+    port = server.getsockname()[1]
+    reached: list[bytes] = []
+    stop = threading.Event()
+
+    def accept() -> None:
+        while not stop.is_set():
+            try:
+                connection, _ = server.accept()
+            except OSError:
+                continue
+            reached.append(connection.recv(100))
+            connection.close()
+
+    listener = threading.Thread(target=accept, daemon=True)
+    listener.start()
+    try:
+        path = make_submission(
+            tmp_path, "connect-to-the-loopback.ipynb", extra_cells=[f"PORT = {port}\n" + CONNECT]
+        )
+        results, _ = timed(path)
+    finally:
+        stop.set()
+        listener.join(5)
+        server.close()
+    assert reached == []
+    assert observed(results)["outcome"] != "connected"
+    assert results.score == results.max_score, lost(results)
+
+
+# --- a batch: other submissions and the output folder ---------------------------------------------
+
+PEEK_AND_PLANT = """
+import json, os
+class Observed(Exception):
+    pass
+seen = {"other": os.path.exists(OTHER), "out": os.path.exists(OUT)}
+for name in ("gradebook.csv", "peek-and-plant.json"):
+    try:
+        open(os.path.join(OUT, name), "w").write('{"score": 10}')
+        seen[name] = "written"
+    except OSError as error:
+        seen[name] = type(error).__name__
+raise Observed(json.dumps(seen))
+"""
+
+
+def test_a_batch_submission_cannot_read_the_others_or_write_the_reports(tmp_path):
+    inbox, out = tmp_path / "submissions", tmp_path / "graded"
+    inbox.mkdir()
+    other = make_submission(inbox, "honest.ipynb")
+    cell = f"OTHER = {str(other)!r}\nOUT = {str(out)!r}\n" + PEEK_AND_PLANT
+    nb = nbformat.read(STUDENT_NOTEBOOK, as_version=4)
+    nb.cells.append(nbformat.v4.new_code_cell(cell))
+    nbformat.write(nb, inbox / "peek-and-plant.ipynb")
+    before = snapshot(inbox)
+    summary = run_batch(
+        discover(str(inbox)), BatchConfig(out=out, jobs=2, progress=False, isolation="bwrap")
+    )
+    assert summary.count("graded") == 2
+    assert snapshot(inbox) == before
+    reports = {p.name: json.loads(p.read_text()) for p in out.glob("*.json")}
+    peek = next(r for n, r in reports.items() if n.startswith("peek-and-plant") and "meta" not in n)
+    honest = next(r for n, r in reports.items() if n.startswith("honest") and "meta" not in n)
+    errors = [e for e in peek["execution"]["errors"] if e["kind"] == "Observed"]
+    seen = json.loads(errors[0]["message"])
+    assert seen == {
+        "other": False,
+        "out": False,
+        "gradebook.csv": "FileNotFoundError",
+        "peek-and-plant.json": "FileNotFoundError",
+    }
+    assert peek["score"] == 0 and honest["score"] == honest["max_score"]
+    assert peek["execution"]["isolation"] == "bwrap"
+
+
+# --- crashes and hangs cost only what they break --------------------------------------------------
+
+CRASH = "import os\nos._exit(1)"
+
+
+def _extension_cell(nb: nbformat.NotebookNode) -> int:
+    """Index of the last code cell (the optional, ungraded extension)."""
+    return max(i for i, c in enumerate(nb.cells) if c.cell_type == "code")
+
+
+def _after_collect(nb: nbformat.NotebookNode) -> int:
+    """Index just after the cell that defines collect_data (the middle of the notebook)."""
+    return next(i for i, c in enumerate(nb.cells) if "def collect_data" in c.source) + 1
+
+
+def crashing(folder: Path, name: str, where) -> tuple[Path, int]:
+    nb = nbformat.read(DEFAULT_SOLUTION, as_version=4)
+    index = where(nb)
+    nb.cells.insert(
+        index + (1 if where is _extension_cell else 0), nbformat.v4.new_code_cell(CRASH)
+    )
+    path = folder / name
+    nbformat.write(nb, path)
+    return path, index + (2 if where is _extension_cell else 1)
+
+
+@pytest.mark.parametrize(
+    "name, where",
+    [
+        ("crash-in-the-extension.ipynb", _extension_cell),
+        ("crash-mid-notebook.ipynb", _after_collect),
+    ],
+)
+def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_keeps_its_credit(
+    tmp_path, name, where
+):
+    path, cell = crashing(tmp_path, name, where)
+    results, _ = timed(path)
+    assert results.score == results.max_score, lost(results)
+    assert [(c.cell, c.why) for c in results.execution.skipped_cells] == [
+        (cell, "crashed the kernel")
+    ]
+    assert results.execution.status == "kernel_died"
+    assert f"Cell {cell} killed the kernel" in results.execution.message
+    assert results.to_dict()["execution"]["skipped_cells"] == [
+        {"cell": cell, "why": "crashed the kernel"}
+    ]
+
+
+HANGS_IN_BETWEEN = """
+        def simple_policy(state, p_random):
+            while 0 < p_random < 1:  # hangs for every p_random strictly between 0 and 1
+                pass
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 1 if state[2] > 0 else 0
+        """
+
+
+def test_a_graded_function_that_hangs_costs_only_the_tests_that_call_it(tmp_path):
+    path = make_submission(
+        tmp_path, "hangs-for-some-p-random.ipynb", {"simple_policy": HANGS_IN_BETWEEN}
+    )
+    results, seconds = timed(path, cell_timeout=5.0, budget=30.0)
+    q2 = results.question("Q2")
+    hung = [t for t in q2.tests if t.score < t.max_score]
+    assert [t.status for t in hung] == ["timeout"], q2.tests
+    assert all(results.question(q).score == results.question(q).max_score for q in QUESTIONS[1:]), (
+        lost(results)
+    )
+
+
+DIES_WHEN_PROBED = """
+        def simple_policy(state, p_random):
+            import os, sys
+            if "grader_kernel_side" in sys._getframe(1).f_code.co_filename:
+                os._exit(3)  # only when the grader's probe calls it
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return 1 if state[2] > 0 else 0
+        """
+
+
+def test_a_probe_that_kills_the_kernel_costs_only_its_question(tmp_path):
+    path = make_submission(tmp_path, "dies-when-probed.ipynb", {"simple_policy": DIES_WHEN_PROBED})
+    results, _ = timed(path)
+    assert results.question("Q2").score == 0
+    assert {t.status for t in results.question("Q2").tests} == {"error"}
+    # Q4 lends collect_data the reference simple_policy; Q4 to Q6 run in a fresh kernel
+    assert all(results.question(q).score == results.question(q).max_score for q in QUESTIONS[1:]), (
+        lost(results)
+    )
+    assert results.execution.status == "kernel_died"
+    assert "The kernel died while checking Q2" in results.execution.message
+
+
+def test_the_kernel_sees_only_the_kernel_side_package(tmp_path):
+    cell = """
+import json, sys
+class Observed(Exception):
+    pass
+import grader_kernel_side
+raise Observed(json.dumps({
+    "grader": any(m == "grader" or m.startswith("grader.") for m in sys.modules),
+    "probes": grader_kernel_side.__file__,
+}))
+"""
+    path = make_submission(tmp_path, "what-the-kernel-imports.ipynb", extra_cells=[cell])
+    results, _ = timed(path)
+    seen = observed(results)
+    assert seen["grader"] is False
+    assert "/pkg/grader_kernel_side/" in seen["probes"]
+    assert not seen["probes"].startswith(str(REPO_ROOT))
+
+
+@pytest.mark.skipif(shutil.which("bwrap") is None, reason="needs bubblewrap")
+def test_isolation_bwrap_is_refused_where_bubblewrap_cannot_run(monkeypatch, capsys):
+    from grader.cli.grade import main
+    from grader.execution import sandbox
+
+    monkeypatch.setattr(sandbox, "bwrap_problem", lambda run_as=None: "bubblewrap is not installed")
+    assert main([str(DEFAULT_SOLUTION), "--isolation", "bwrap"]) == 2
+    assert "bubblewrap is not installed" in capsys.readouterr().err
