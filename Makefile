@@ -9,6 +9,7 @@ export MPLBACKEND ?= Agg
 .PHONY: setup grade test lint format clean
 
 setup: $(VENV)/.installed
+	@command -v bwrap >/dev/null 2>&1 || echo "NOTE: bubblewrap is not installed: the grader will fall back to weaker isolation. Install it: sudo apt-get install bubblewrap (Debian/Ubuntu), sudo dnf install bubblewrap (Fedora)."
 
 $(VENV)/.installed: pyproject.toml constraints/this-machine.txt
 	python3 -m venv $(VENV)

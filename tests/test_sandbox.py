@@ -427,3 +427,51 @@ def test_isolation_bwrap_is_refused_where_bubblewrap_cannot_run(monkeypatch, cap
     monkeypatch.setattr(sandbox, "bwrap_problem", lambda run_as=None: "bubblewrap is not installed")
     assert main([str(DEFAULT_SOLUTION), "--isolation", "bwrap"]) == 2
     assert "bubblewrap is not installed" in capsys.readouterr().err
+
+
+# --- the corpus, for benchmarks/sandbox.py and benchmarks/hostile.py ------------------------------
+
+
+def crash_and_hang_corpus(folder: Path) -> list[tuple[str, Path, dict]]:
+    """The crash and hang scenarios as (name, notebook, grading options)."""
+
+    def place(name: str) -> Path:
+        (folder / name).mkdir()
+        return folder / name
+
+    out = [
+        (name, crashing(place(name), name, where)[0], FAST)
+        for name, where in (
+            ("crash-in-the-extension.ipynb", _extension_cell),
+            ("crash-mid-notebook.ipynb", _after_collect),
+        )
+    ]
+    hangs = "hangs-for-some-p-random.ipynb"
+    functions = {"simple_policy": HANGS_IN_BETWEEN}
+    path = make_submission(place(hangs), hangs, functions)
+    out.append((hangs, path, {**FAST, "cell_timeout": 5.0, "budget": 30.0}))
+    dies = "dies-when-probed.ipynb"
+    path = make_submission(place(dies), dies, {"simple_policy": DIES_WHEN_PROBED})
+    out.append((dies, path, FAST))
+    return out
+
+
+def corpus(folder: Path) -> list[tuple[str, Path, dict]]:
+    """Every scenario above that needs no server or batch around it."""
+
+    def place(name: str) -> Path:
+        (folder / name).mkdir()
+        return folder / name
+
+    simple = {
+        "import-the-reference.ipynb": (IMPORT_THE_REFERENCE, FAST),
+        "search-for-the-solution.ipynb": (LOOK_FOR_ANSWERS, {**FAST, "cell_timeout": 40.0}),
+    }
+    out = [
+        (name, stub_with(place(name), name, cell), config)
+        for name, (cell, config) in simple.items()
+    ]
+    escaping = "escaping-processes.ipynb"
+    path = make_submission(place(escaping), escaping, extra_cells=[ESCAPING_PROCESSES])
+    out.append((escaping, path, FAST))
+    return out + crash_and_hang_corpus(folder / "crash")

@@ -31,6 +31,13 @@ jobs:
           cache: pip
           cache-dependency-path: pyproject.toml
 
+      - name: Install bubblewrap, the kernels' sandbox
+        run: |
+          sudo apt-get update
+          sudo apt-get install -y bubblewrap
+          # Ubuntu 24.04 runners restrict unprivileged user namespaces, which bubblewrap needs.
+          sudo sysctl -w kernel.apparmor_restrict_unprivileged_userns=0 || true
+
       - name: Install the kit with a CPU build of torch
         run: |
           python -m pip install --upgrade pip
