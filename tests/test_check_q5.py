@@ -325,6 +325,7 @@ def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):
     outputs.update(
         batch_sizes=np.full(45, 64), batch_losses=np.full(45, 0.5), losses=np.full(3, 0.5)
     )
+    outputs.update(batch_grad_enabled=np.ones(45, bool), batch_requires_grad=np.ones(45, bool))
     result = results_of(outputs)[q5.VISITS_ROWS]
     assert result.score == 0.0
     assert "960 of 1000" in result.feedback and "not shuffled" in result.feedback
@@ -337,6 +338,7 @@ def test_unknown_rows_and_no_batches(solution_outputs):
     outputs["batch_targets"][3] += 1.0  # a row that is not one of the grader's targets
     assert "not rows of `targets`" in failing(results_of(outputs))[q5.VISITS_ROWS]
     outputs.update(batch_sizes=np.zeros(0, np.int64), batch_targets=np.zeros((0, 4), np.float32))
+    outputs.update(batch_grad_enabled=np.zeros(0, bool), batch_requires_grad=np.zeros(0, bool))
     outputs["batch_losses"] = np.zeros(0)
     problems = failing(results_of(outputs))
     assert set(problems) == {q5.VISITS_ROWS}  # the losses cannot be split into epochs: not judged
@@ -346,7 +348,11 @@ def test_unknown_rows_and_no_batches(solution_outputs):
 def test_wrong_number_of_rows_and_unreadable_losses(solution_outputs):
     outputs = dict(solution_outputs)
     outputs.update(
-        batch_sizes=outputs["batch_sizes"][:-1], batch_losses=outputs["batch_losses"][:-1]
+        {
+            name: outputs[name][:-1]
+            for name in outputs
+            if name.startswith("batch_") and "target" not in name
+        }
     )
     outputs["batch_targets"] = outputs["batch_targets"][: int(outputs["batch_sizes"].sum())]
     assert "make 3000 rows" in failing(results_of(outputs))[q5.VISITS_ROWS]

@@ -191,6 +191,33 @@ def test_a_forged_np_array_cannot_shuffle_the_batches(monkeypatch):
     assert outputs["batch_targets"].shape == (3000, 4)  # the raw targets: 48 KB
 
 
+EVALUATES_EACH_EPOCH = """
+def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+    history = []
+    for _ in range(num_epochs):
+        order = torch.randperm(len(inputs))
+        for i in range(0, len(inputs), batch_size):
+            batch = order[i : i + batch_size]
+            train_step(model, optimiser, loss_fn, inputs[batch], targets[batch])
+        with torch.no_grad():  # the whole data set, to report: not a training batch
+            history.append(loss_fn(model(inputs), targets).item())
+        loss_fn(model(inputs).detach(), targets)  # nor is a loss that needs no gradient
+    return history
+"""
+
+
+def test_which_loss_calls_trained_is_told_in_the_grader():
+    inputs = checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE)
+    outputs = probe_q5.probe(namespace_with(EVALUATES_EACH_EPOCH), inputs)
+    # The kernel sends every call of the loss; the grader keeps the 48 training batches.
+    assert len(outputs["batch_sizes"]) == 48 + 2 * 3
+    assert (~outputs["batch_grad_enabled"]).sum() == 3
+    assert (~outputs["batch_requires_grad"]).sum() == 6
+    assert len(q5.training_batches(through_files(outputs)).sizes) == 48
+    problems = failing(judged("Q5", inputs, outputs))
+    assert q5.VISITS_ROWS not in problems  # (the epoch losses are of the whole set: not the mean)
+
+
 # ---- Q6: whether a loss's gradient is finite is told in the grader -------------------------------
 
 NAN_GRADIENT = """

@@ -299,8 +299,37 @@ def epoch_loss_problem(returned: float, losses: np.ndarray, sizes: np.ndarray) -
     return text
 
 
+@dataclass(frozen=True)
+class Batches:
+    """The training calls of the loss during train_model, in order: each one's number of rows and
+    loss, and the targets of all (fewer rows than sizes.sum() when the kernel stopped recording)."""
+
+    sizes: np.ndarray
+    losses: np.ndarray
+    targets: np.ndarray
+
+
+def training_batches(outputs: dict[str, Any]) -> Batches:
+    """The loss's calls that trained (gradients on, and a loss that requires one), not those that
+    only evaluated."""
+    sizes = np.asarray(outputs["batch_sizes"], np.int64)
+    losses = np.asarray(outputs["batch_losses"], np.float64)
+    targets = np.asarray(outputs["batch_targets"], np.float32).reshape(-1, 4)
+    training = np.ones(len(sizes), bool)
+    for key in ("batch_grad_enabled", "batch_requires_grad"):
+        flags = np.asarray(outputs.get(key, training), bool)
+        training &= flags if flags.shape == training.shape else True
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    rows = np.concatenate(
+        [np.arange(starts[i], starts[i + 1]) for i in np.flatnonzero(training)]
+        or [np.zeros(0, int)]
+    )
+    return Batches(sizes[training], losses[training], targets[rows[rows < len(targets)]])
+
+
 def epoch_losses_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    num_epochs, sizes = int(inputs["num_epochs"]), outputs["batch_sizes"]
+    batches = training_batches(outputs)
+    num_epochs, sizes = int(inputs["num_epochs"]), batches.sizes
     if not outputs["losses_readable"]:
         return Verdict.failed(
             EPOCH_LOSSES,
@@ -319,7 +348,7 @@ def epoch_losses_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ver
     if spans is None:
         return Verdict.passed(EPOCH_LOSSES)  # the batches are judged by the next test
     for epoch, span in enumerate(spans, start=1):
-        problem = epoch_loss_problem(losses[epoch - 1], outputs["batch_losses"][span], sizes[span])
+        problem = epoch_loss_problem(losses[epoch - 1], batches.losses[span], sizes[span])
         if problem:
             return Verdict.failed(EPOCH_LOSSES, f"epoch {epoch}: {problem}")
     return Verdict.passed(EPOCH_LOSSES)
@@ -364,15 +393,15 @@ def shuffling_problem(orders: list[np.ndarray]) -> str:
     return ""
 
 
-def batch_rows(inputs: dict[str, Any], outputs: dict[str, Any]) -> np.ndarray:
-    """Which row of the grader's targets each recorded batch row is (UNKNOWN_ROW for none)."""
+def batch_rows(inputs: dict[str, Any], targets: np.ndarray) -> np.ndarray:
+    """Which row of the grader's targets each batch row is (UNKNOWN_ROW for none)."""
     row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(inputs["train_y"], np.float32))}
-    targets = np.asarray(outputs["batch_targets"], np.float32).reshape(-1, 4)
     return np.array([row_of.get(row.tobytes(), UNKNOWN_ROW) for row in targets], np.int64)
 
 
 def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    sizes, rows = outputs["batch_sizes"], batch_rows(inputs, outputs)
+    batches = training_batches(outputs)
+    sizes, rows = batches.sizes, batch_rows(inputs, batches.targets)
     num_rows, num_epochs = len(inputs["train_y"]), int(inputs["num_epochs"])
     batch_size = int(inputs["batch_size"])
     if len(sizes) == 0:

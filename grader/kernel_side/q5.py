@@ -63,8 +63,9 @@ def probe_train_step(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[
 
 
 class BatchRecorder:
-    """A loss function (the MSE) that records, for every training call, the targets it was given
-    (up to `max_rows` rows in all; the number of rows of every call, always) and its loss."""
+    """A loss function (the MSE) that records every call: the targets it was given (up to
+    `max_rows` rows in all), their number, its loss, and whether gradients were on and the loss
+    required one (which calls were training is the grader's to tell)."""
 
     def __init__(self, max_rows: int) -> None:
         self.max_rows = max_rows
@@ -72,18 +73,21 @@ class BatchRecorder:
         self.recorded = 0  # rows in self.targets
         self.sizes: list[int] = []
         self.losses: list[float] = []
+        self.grad_enabled: list[bool] = []
+        self.requires_grad: list[bool] = []
 
     def __call__(self, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         loss = F.mse_loss(pred, target)
-        if torch.is_grad_enabled() and loss.requires_grad:  # a training call, not an evaluation
-            values = target.detach().cpu().numpy().astype(np.float32).reshape(-1, 4)
-            self.sizes.append(len(values))
-            if self.recorded + len(values) > self.max_rows:
-                self.max_rows = self.recorded  # full: no more targets, only sizes and losses
-            else:
-                self.targets.append(values)
-                self.recorded += len(values)
-            self.losses.append(loss.item())
+        values = target.detach().cpu().numpy().astype(np.float32).reshape(-1, 4)
+        self.sizes.append(len(values))
+        if self.recorded + len(values) > self.max_rows:
+            self.max_rows = self.recorded  # full: no more targets, only what else is recorded
+        else:
+            self.targets.append(values)
+            self.recorded += len(values)
+        self.losses.append(loss.item())
+        self.grad_enabled.append(torch.is_grad_enabled())
+        self.requires_grad.append(loss.requires_grad)
         return loss
 
 
@@ -131,6 +135,8 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
         "batch_sizes": np.array(recorder.sizes, np.int64),
         "batch_targets": np.concatenate(targets) if targets else np.zeros((0, 4), np.float32),
         "batch_losses": np.array(recorder.losses, np.float64),
+        "batch_grad_enabled": np.array(recorder.grad_enabled, np.bool_),
+        "batch_requires_grad": np.array(recorder.requires_grad, np.bool_),
     }
     outputs.update(models.weights_of(model, "trained"))
     return outputs
