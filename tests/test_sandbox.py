@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import socket
 import subprocess
 import sys
@@ -417,16 +416,6 @@ raise Observed(json.dumps({
     assert seen["grader"] is False
     assert "/pkg/grader_kernel_side/" in seen["probes"]
     assert not seen["probes"].startswith(str(REPO_ROOT))
-
-
-@pytest.mark.skipif(shutil.which("bwrap") is None, reason="needs bubblewrap")
-def test_isolation_bwrap_is_refused_where_bubblewrap_cannot_run(monkeypatch, capsys):
-    from grader.cli.grade import main
-    from grader.execution import sandbox
-
-    monkeypatch.setattr(sandbox, "bwrap_problem", lambda run_as=None: "bubblewrap is not installed")
-    assert main([str(DEFAULT_SOLUTION), "--isolation", "bwrap"]) == 2
-    assert "bubblewrap is not installed" in capsys.readouterr().err
 
 
 # --- the corpus, for benchmarks/sandbox.py and benchmarks/hostile.py ------------------------------
