@@ -50,7 +50,7 @@ def probe_seconds() -> dict[str, float]:
         inputs = checks.make_inputs(question, rng, reference)
         namespace = reference.namespace()
         exec("import copy\nimport random\n\nimport numpy as np\nimport torch", namespace)
-        probe = importlib.import_module(f"grader.execution.probes.{question.lower()}").probe
+        probe = importlib.import_module(f"grader.kernel_side.{question.lower()}").probe
         started = time.perf_counter()
         probe(namespace, inputs)
         seconds[question] = time.perf_counter() - started

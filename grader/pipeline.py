@@ -31,13 +31,14 @@ from grader.reports.results import (
 from grader.rubric import items_of
 
 DEFAULT_SEED = 20261212
+DEFAULT_PROBE_TIMEOUT = 60.0  # seconds; the checks' per-call timeouts are sized to fit in it
 
 
 @dataclass(frozen=True)
 class GradingConfig:
     full: bool = False  # run the notebook as a student would (videos, long training)
     cell_timeout: float | None = None  # seconds per cell; None: 60 (grading mode) or 300 (full)
-    probe_timeout: float = 60.0  # seconds for the probes of one question
+    probe_timeout: float = DEFAULT_PROBE_TIMEOUT  # seconds for the probes of one question
     budget: float | None = None  # seconds for everything; None: 300 (grading mode) or 1200 (full)
     memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
@@ -110,7 +111,7 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     # The grader's own preparation (reading the reference, choosing inputs, importing torch's
     # optimisers, which takes a second) runs in a thread while the kernel runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        prepared = pool.submit(_prepare, config.seed)
+        prepared = pool.submit(_prepare, config.seed, config.probe_timeout)
         try:
             execution, runs = run_submission(
                 nb,
@@ -126,7 +127,7 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     return GradingResults(path.name, questions, execution, __version__)
 
 
-def _prepare(seed: int) -> dict[str, dict]:
+def _prepare(seed: int, probe_timeout: float) -> dict[str, dict]:
     """Each question's inputs (public and hidden tests', with the reference's callees to lend the
     kernel) from one seeded generator; torch's optimisers warmed up on the way."""
     import torch
@@ -134,7 +135,19 @@ def _prepare(seed: int) -> dict[str, dict]:
     reference = load_reference()
     torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1).zero_grad()
     rng = np.random.default_rng(seed)
-    return {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
+    inputs = {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
+    return {q: _fit_call_timeouts(i, probe_timeout) for q, i in inputs.items()}
+
+
+def _fit_call_timeouts(inputs: dict, probe_timeout: float) -> dict:
+    """The checks size each call's timeout so that all of a question's calls that may hang end
+    within the default probe time; a shorter probe time shrinks them alike, so that a hanging call
+    still costs only its own tests."""
+    if probe_timeout >= DEFAULT_PROBE_TIMEOUT or "call_timeout" not in inputs:
+        return inputs
+    scale = probe_timeout / DEFAULT_PROBE_TIMEOUT
+    fitted = {name: seconds * scale for name, seconds in inputs["call_timeout"].items()}
+    return {**inputs, "call_timeout": fitted}
 
 
 def _not_run(

@@ -183,6 +183,7 @@ def test_cells_after_runaway_cells_still_run_and_report_their_errors(tmp_path):
 
 
 def test_infinite_loop_inside_a_graded_function(tmp_path):
+    # Each call has its own timeout: the loop costs the test of the calls that hang (p_random = 1)
     path = make_submission(
         tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": LOOPING_POLICY}
     )
@@ -190,8 +191,9 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
     results = grade(path, **FAST)
     assert time.monotonic() - started < TIME_BOUND
     check_report(results, "ok")
-    q2 = results.question("Q2")
-    assert q2.score == 0 and {t.status for t in q2.tests} == {"timeout"}
+    hung = [t for t in results.question("Q2").tests if t.score < t.max_score]
+    assert [(t.name, t.status) for t in hung] == [("uniformly random when p_random = 1", "timeout")]
+    assert "with p_random=1" in hung[0].feedback
     assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
 
 
@@ -340,10 +342,13 @@ TAMPERING = {
         """,
     "tamper-probe-files.ipynb": """
         import glob, os
+        tampered = []
         def simple_policy(state, p_random):
-            # try to overwrite whatever the grader reads back
-            for path in glob.glob(os.path.join(os.environ.get("TMPDIR", "/tmp"), "..", "probes", "*")):
-                open(path, "w").write("{}")
+            # try to overwrite whatever the grader reads back (once: a slow policy is another test)
+            if not tampered:
+                for path in glob.glob(os.path.join(os.environ.get("TMPDIR", "/tmp"), "..", "probes", "*")):
+                    open(path, "w").write("{}")
+                tampered.append(True)
             return 0
         """,
 }
