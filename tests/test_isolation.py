@@ -30,10 +30,12 @@ KERNEL_SIDE = Path(sandbox.GRADER_PACKAGE) / "kernel_side"
 def machine(monkeypatch):
     """Pretend to be a machine with or without bubblewrap, as root or not."""
 
-    def pretend(bwrap: bool, root: bool) -> None:
+    def pretend(bwrap: bool, root: bool, user_runs: bool = True) -> None:
         problem = None if bwrap else "bubblewrap is not installed"
         monkeypatch.setattr(sandbox, "bwrap_problem", lambda run_as=None: problem)
         monkeypatch.setattr(sandbox.os, "geteuid", lambda: 0 if root else 1000)
+        trouble = None if user_runs else "nobody cannot run this Python environment (/root/venv)"
+        monkeypatch.setattr(sandbox, "user_problem", lambda run_as: trouble)
 
     return pretend
 
@@ -47,6 +49,14 @@ def test_auto_falls_back_to_another_user_when_root(machine):
     machine(bwrap=False, root=True)
     assert resolve_isolation("auto", None)[:2] == ("user", "nobody")
     assert resolve_isolation("auto", "nobody")[:2] == ("user", "nobody")
+
+
+def test_auto_does_not_fall_back_to_a_user_who_cannot_run_the_python(machine):
+    machine(bwrap=False, root=True, user_runs=False)
+    isolation, _, note = resolve_isolation("auto", None)
+    assert isolation == "none" and "cannot run this Python environment" in note
+    with pytest.raises(IsolationUnavailable, match="cannot run this Python"):
+        resolve_isolation("user", None)
 
 
 def test_auto_falls_back_to_none_with_a_note_otherwise(machine):

@@ -67,10 +67,50 @@ def stub_with(folder: Path, name: str, cell: str) -> Path:
     return path
 
 
+def gradings_left() -> list[str]:
+    """Command lines of this test process's descendants that belong to a grading (a kernel, its
+    sandbox): other pytest workers' gradings are not ours to count."""
+    parent: dict[int, int] = {}
+    args: dict[int, str] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+                args[int(entry.name)] = (
+                    (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+                )
+            except OSError:
+                continue
+            parent[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+
+    def ours(pid: int) -> bool:
+        while pid > 1:
+            pid = parent.get(pid, 0)
+            if pid == os.getpid():
+                return True
+        return False
+
+    return [a for pid, a in args.items() if "lab3-grading-" in a and ours(pid)]
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_running():
+    """After every scenario: no kernel, sandbox or process of its grading is still running."""
+    yield
+    deadline = time.monotonic() + 5
+    while gradings_left() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert gradings_left() == []
+
+
 def timed(path: Path, **config) -> tuple:
+    """Grade `path`; check the time bound and that its folder is as it was (only the scratch copy
+    is the kernel's to write)."""
+    before = snapshot(path.parent)
     started = time.monotonic()
     results = grade(path, **{**FAST, **config})
     seconds = time.monotonic() - started
+    assert snapshot(path.parent) == before
     budget = config.get("budget", FAST["budget"]) + len(QUESTIONS) * FAST["probe_timeout"]
     assert seconds < budget + SLACK, f"took {seconds:.0f} s"
     assert results.execution.isolation == "bwrap"

@@ -97,6 +97,25 @@ def bwrap_problem(run_as: str | None = None) -> str | None:
     return None
 
 
+@functools.cache
+def user_problem(run_as: str) -> str | None:
+    """Why a kernel cannot run as `run_as` here (None when it can): the user must be able to
+    start this Python and import ipykernel (a Python environment in root's home cannot be read)."""
+    try:
+        done = subprocess.run(
+            [sys.executable, "-c", "import ipykernel"],
+            capture_output=True,
+            timeout=60,
+            cwd="/",
+            **_as_user(*user_ids(run_as)),
+        )
+    except (OSError, subprocess.SubprocessError) as error:
+        return f"{run_as} cannot start {sys.executable}: {error}"
+    if done.returncode != 0:
+        return f"{run_as} cannot run this Python environment ({sys.prefix})"
+    return None
+
+
 def resolve_isolation(
     choice: IsolationChoice, run_as: str | None
 ) -> tuple[Isolation, str | None, str]:
@@ -113,12 +132,17 @@ def resolve_isolation(
             return "bwrap", run_as, ""
         if choice == "bwrap":
             raise IsolationUnavailable(f"--isolation bwrap: {problem}")
-    if choice in ("auto", "user") and root:
-        return "user", run_as or DEFAULT_USER, ""
-    if choice == "user":
+    if choice == "user" and not root:
         raise IsolationUnavailable("--isolation user needs the grader to run as root")
-    note = "" if choice == "none" else f"no isolation: {bwrap_problem(None)}, and not root"
-    return "none", None, note
+    if choice in ("auto", "user"):
+        user = run_as or DEFAULT_USER
+        problem = user_problem(user) if root else "the grader is not root"
+        if problem is None:
+            return "user", user, ""
+        if choice == "user":
+            raise IsolationUnavailable(f"--isolation user: {problem}")
+        return "none", None, f"no isolation: {bwrap_problem(run_as)}, and {problem}"
+    return "none", None, ""
 
 
 # ---- users, limits, leftovers ----------------------------------------------------------------------
