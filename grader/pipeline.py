@@ -10,11 +10,14 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
+import nbformat
 import numpy as np
 
 from grader import __version__, checks
+from grader.answers import extract_answers, solution_answers
 from grader.checks import QUESTIONS
 from grader.checks.common import Verdict, to_results
+from grader.execution.environment import fingerprint
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.runs import ProbeRequest, ProbeRun
@@ -27,6 +30,7 @@ from grader.reports.results import (
     GradingResults,
     Isolation,
     QuestionResult,
+    WrittenAnswer,
 )
 from grader.rubric import items_of
 
@@ -77,7 +81,22 @@ def not_graded(
     """The report of a submission that could not be graded: every question present, at 0."""
     execution = ExecutionResult(status, seconds, (), message, isolation)
     questions = tuple(_all_failed(q, f"not graded: {message}") for q in QUESTIONS)
-    return GradingResults(submission, questions, execution, __version__)
+    return GradingResults(submission, questions, execution, __version__, written_answers(None))
+
+
+def written_answers(nb: nbformat.NotebookNode | None) -> tuple[WrittenAnswer, ...]:
+    """The submission's written answers, each declared question present ("not_found" when the
+    notebook could not be read, or when the declarations cannot be: never an exception)."""
+    try:
+        specs, own = solution_answers(solution_path())
+    except Exception:  # noqa: BLE001 - no solution to read: a grading without written answers
+        return ()
+    if nb is not None:
+        try:
+            return extract_answers(nb, specs, own)
+        except Exception:  # noqa: BLE001 - a notebook shaped beyond what extraction expects
+            pass
+    return tuple(WrittenAnswer(s.id, s.question, "", "not_found") for s in specs)
 
 
 def _judge(question: str, inputs: dict, run: ProbeRun) -> QuestionResult:
@@ -124,7 +143,11 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
             execution, runs = _not_run(error, started, execution_config.isolation)
         inputs = prepared.result()
     questions = tuple(_judge(q, inputs[q], runs[q]) for q in QUESTIONS)
-    return GradingResults(path.name, questions, execution, __version__)
+    environment = fingerprint(
+        grader=__version__, seed=config.seed, isolation=execution_config.isolation
+    )
+    answers = written_answers(nb)
+    return GradingResults(path.name, questions, execution, __version__, answers, environment)
 
 
 def _prepare(seed: int, probe_timeout: float) -> dict[str, dict]:

@@ -41,6 +41,34 @@ RUBRIC: tuple[Item, ...] = (
 QUESTIONS: tuple[str, ...] = ("Q2", "Q4", "Q5", "Q6")
 
 
+@dataclass(frozen=True)
+class WrittenItem:
+    """A written question, scored by hand by a TA (manual-scores.csv): never part of the automatic
+    score. `id` is its answer cell's id in the solution notebook (cell metadata `lab.answer`)."""
+
+    id: str
+    points: float  # the most a TA may give it by hand; 0: read, commented, not scored
+
+
+# Written answers earn no automatic points (the automatic total stays max_score()); a TA scores them
+# by hand up to these points, and the gradebook adds those scores beside the automatic total. The
+# optional extensions' questions are read and commented, not scored. A course changes them here.
+WRITTEN: tuple[WrittenItem, ...] = (
+    WrittenItem("Q5.believable", 1.0),
+    WrittenItem("Q5.p_random", 1.0),
+    WrittenItem("Q5.uses", 1.0),
+    WrittenItem("Q6.best_loss", 1.0),
+    WrittenItem("Ext.untrained", 0.0),
+    WrittenItem("Ext.beyond_end", 0.0),
+    WrittenItem("Ext.retrained", 0.0),
+)
+
+
+def written_points(answer_id: str) -> float:
+    """The points a TA may give the written answer `answer_id` (0 for one the rubric lacks)."""
+    return next((w.points for w in WRITTEN if w.id == answer_id), 0.0)
+
+
 def items_of(question: str) -> tuple[Item, ...]:
     return tuple(item for item in RUBRIC if item.question == question)
 

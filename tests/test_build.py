@@ -113,7 +113,7 @@ def test_no_solution_line_leaks(
     solution: nbformat.NotebookNode, student: nbformat.NotebookNode
 ) -> None:
     inside, outside = regions(solution)
-    assert len(inside) == 12  # 7 code and 5 markdown regions
+    assert len(inside) == 14  # 7 code and 7 markdown regions (the written answers)
     student_lines = {line.strip() for cell in student.cells for line in cell.source.splitlines()}
     # A line is trivial if it is short or also appears outside the regions (e.g. `done = False`).
     leaks = [
@@ -148,13 +148,23 @@ def test_notebooks_are_valid_and_only_regions_and_outputs_change(
 ) -> None:
     nbformat.validate(solution)
     nbformat.validate(student)
-    assert student.metadata == solution.metadata
+    # the student notebook's metadata also lists its written questions, for the self-check
+    assert {k: v for k, v in student.metadata.items() if k != "lab"} == solution.metadata
+    assert [a["id"] for a in student.metadata["lab"]["answers"]] == [
+        c.metadata["lab"]["answer"] for c in solution.cells if "lab" in c.metadata
+    ]
     assert [cell.id for cell in student.cells] == [cell.id for cell in solution.cells]
     for before, after in zip(solution.cells, student.cells, strict=True):
         if "BEGIN SOLUTION" not in before.source:
             assert after.source == before.source
         if after.cell_type == "code":
             assert after.outputs == [] and after.execution_count is None
+        # of a written answer's metadata, its id stays; the marking notes do not
+        if "lab" in before.metadata:
+            assert before.metadata["lab"]["notes"]
+            assert after.metadata["lab"] == {
+                k: v for k, v in before.metadata["lab"].items() if k != "notes"
+            }
 
 
 def test_stub_format_indentation_and_surroundings() -> None:

@@ -3,7 +3,10 @@
 Answers in the solution notebook sit between nbgrader's markers: lines `### BEGIN SOLUTION` and
 `### END SOLUTION` in code cells, `<!-- BEGIN SOLUTION -->` and `<!-- END SOLUTION -->` in markdown
 cells. The student notebook is the same notebook with every such region replaced by a stub and with
-no outputs; everything outside the regions, the cell ids and the metadata stay as they are.
+no outputs; everything outside the regions, the cell ids and the metadata stay as they are, but for
+the written answers' marking notes (cell metadata `lab.notes`), which stay in the solution. The
+notebook's metadata `lab` lists the written questions and the notebook's own cells, for the
+self-check (`grader.answers.declared.index_of`).
 """
 
 from __future__ import annotations
@@ -13,6 +16,8 @@ import re
 from pathlib import Path
 
 import nbformat
+
+from grader.answers.declared import index_of
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_SOLUTION = REPO_ROOT / "solutions" / "lab3_solution.ipynb"
@@ -124,6 +129,11 @@ def build_student_notebook(solution: nbformat.NotebookNode) -> nbformat.Notebook
         if cell.cell_type == "code":
             cell.outputs = []
             cell.execution_count = None
+        # 3. The marking notes of a written answer are for TAs only.
+        lab = cell.get("metadata", {}).get("lab")
+        if isinstance(lab, dict):
+            lab.pop("notes", None)
+    student.metadata["lab"] = index_of(student)
     if hidden == 0:
         raise MarkerError(
             "the solution notebook has no ### BEGIN SOLUTION or <!-- BEGIN SOLUTION --> region: "

@@ -85,6 +85,26 @@ class ExecutionError:
         return {"cell": self.cell, "kind": self.kind, "message": self.message}
 
 
+AnswerStatus = Literal["answered", "unanswered", "not_found"]
+
+
+@dataclass(frozen=True)
+class WrittenAnswer:
+    """A written question and the student's answer to it, as found in the submission."""
+
+    id: str  # e.g. "Q5.believable"
+    question: str
+    text: str  # the student's words, placeholder removed ("" unless answered)
+    status: AnswerStatus
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"id": self.id, "question": self.question, "text": self.text, "status": self.status}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> WrittenAnswer:
+        return cls(data["id"], data.get("question", ""), data.get("text", ""), data["status"])
+
+
 @dataclass(frozen=True)
 class SkippedCell:
     """A cell that killed the kernel, and that the notebook's next run left out (`cell` from 1)."""
@@ -129,6 +149,8 @@ class GradingResults:
     questions: tuple[QuestionResult, ...]
     execution: ExecutionResult
     grader_version: str = field(default="")
+    answers: tuple[WrittenAnswer, ...] = ()
+    environment: dict[str, Any] = field(default_factory=dict, compare=False)
 
     @property
     def score(self) -> float:
@@ -152,7 +174,9 @@ class GradingResults:
             "score": self.score,
             "max_score": self.max_score,
             "questions": [q.to_dict() for q in self.questions],
+            "answers": [a.to_dict() for a in self.answers],
             "execution": self.execution.to_dict(),
+            "environment": dict(self.environment),
         }
         if self.grader_version:
             out["grader_version"] = self.grader_version
@@ -189,7 +213,15 @@ class GradingResults:
             ex.get("isolation", "none"),
             skipped,
         )
-        return cls(data["submission"], questions, execution, data.get("grader_version", ""))
+        answers = tuple(WrittenAnswer.from_dict(a) for a in data.get("answers", []))
+        return cls(
+            data["submission"],
+            questions,
+            execution,
+            data.get("grader_version", ""),
+            answers,
+            dict(data.get("environment", {})),
+        )
 
     def to_gradescope_dict(self) -> dict[str, Any]:
         """Gradescope's results.json: hidden tests become visible only after grades are published."""

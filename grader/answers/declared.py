@@ -1,0 +1,106 @@
+"""The written questions a notebook declares: each answer cell's id, its question, and (in the
+solution notebook only) its model answer and marking notes."""
+
+from __future__ import annotations
+
+import functools
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import nbformat
+
+BEGIN, END = "<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->"
+INDEX_KEY = "answers"  # notebook metadata lab.answers: the declarations, for the self-check
+
+
+@dataclass(frozen=True)
+class AnswerSpec:
+    id: str  # e.g. "Q5.believable"
+    question: str  # Markdown, as the student sees it
+    cell_id: str  # the answer cell's id (kept by build)
+    model_answer: str = ""  # solution only
+    notes: str = ""  # marking notes, solution only
+    after_code: bool = False  # a code cell stands between the question and the answer cell
+
+    def public(self) -> dict[str, Any]:
+        """What the student notebook may carry of it (no model answer, no notes)."""
+        return {
+            "id": self.id,
+            "question": self.question,
+            "cell_id": self.cell_id,
+            "after_code": self.after_code,
+        }
+
+
+def _meta(cell: nbformat.NotebookNode) -> dict[str, Any]:
+    lab = cell.get("metadata", {}).get("lab", {})
+    return lab if isinstance(lab, dict) else {}
+
+
+def model_answer_of(source: str) -> str:
+    """The text between the solution markers of an answer cell ("" when there is none)."""
+    match = re.search(re.escape(BEGIN) + r"\n?(.*?)\n?" + re.escape(END), source, re.S)
+    return match.group(1).strip() if match else ""
+
+
+def declared_answers(nb: nbformat.NotebookNode) -> tuple[AnswerSpec, ...]:
+    """Every answer cell of `nb` (a solution or student notebook), in notebook order."""
+    specs = []
+    for index, cell in enumerate(nb.cells):
+        meta = _meta(cell)
+        if not isinstance(meta.get("answer"), str):
+            continue
+        before = nb.cells[index - 1] if index else None
+        question = meta.get("prompt") or (
+            before.source.strip() if before is not None and before.cell_type == "markdown" else ""
+        )
+        specs.append(
+            AnswerSpec(
+                id=meta["answer"],
+                question=str(question),
+                cell_id=str(cell.get("id", "")),
+                model_answer=model_answer_of(cell.source),
+                notes=str(meta.get("notes", "")),
+                after_code=before is not None and before.cell_type == "code",
+            )
+        )
+    return tuple(specs)
+
+
+def index_of(nb: nbformat.NotebookNode) -> dict[str, Any]:
+    """The notebook metadata `build` writes into the student notebook: the public declarations and
+    the ids of the notebook's own cells, so the self-check can find answers without the solution."""
+    return {
+        INDEX_KEY: [spec.public() for spec in declared_answers(nb)],
+        "cell_ids": [str(cell.get("id", "")) for cell in nb.cells],
+    }
+
+
+def specs_from_index(metadata: dict[str, Any]) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
+    """The declarations and original cell ids that `index_of` wrote (empty when absent)."""
+    lab = metadata.get("lab", {}) if isinstance(metadata, dict) else {}
+    entries = lab.get(INDEX_KEY, []) if isinstance(lab, dict) else []
+    specs = tuple(
+        AnswerSpec(
+            str(e["id"]),
+            str(e["question"]),
+            str(e["cell_id"]),
+            after_code=bool(e.get("after_code")),
+        )
+        for e in entries
+        if isinstance(e, dict) and {"id", "question", "cell_id"} <= e.keys()
+    )
+    return specs, frozenset(str(i) for i in lab.get("cell_ids", []) if isinstance(lab, dict))
+
+
+@functools.cache
+def _solution_answers(path: str, mtime: float) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
+    nb = nbformat.read(path, as_version=4)
+    return declared_answers(nb), frozenset(str(c.get("id", "")) for c in nb.cells)
+
+
+def solution_answers(path: Path) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
+    """The solution notebook's declarations and the ids of its cells (read once per version)."""
+    return _solution_answers(str(path), path.stat().st_mtime)
