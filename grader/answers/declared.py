@@ -74,7 +74,14 @@ def index_of(nb: nbformat.NotebookNode) -> dict[str, Any]:
     the ids of the notebook's own cells, so the self-check can find answers without the solution."""
     return {
         INDEX_KEY: [spec.public() for spec in declared_answers(nb)],
-        "cell_ids": [str(cell.get("id", "")) for cell in nb.cells],
+        "cell_ids": [
+            str(cell.get("id", ""))
+            for cell in nb.cells
+            if not (
+                isinstance(cell.get("metadata", {}).get("lab"), dict)
+                and "answer" in cell.metadata["lab"]
+            )
+        ],
     }
 
 
@@ -97,10 +104,13 @@ def specs_from_index(metadata: dict[str, Any]) -> tuple[tuple[AnswerSpec, ...], 
 
 @functools.cache
 def _solution_answers(path: str, mtime: float) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
+    from grader.answers.extract import own_marks
+
     nb = nbformat.read(path, as_version=4)
-    return declared_answers(nb), frozenset(str(c.get("id", "")) for c in nb.cells)
+    return declared_answers(nb), own_marks(nb)
 
 
 def solution_answers(path: Path) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
-    """The solution notebook's declarations and the ids of its cells (read once per version)."""
+    """The solution notebook's declarations and the marks of its own cells (`extract.own_marks`:
+    ids and texts), read once per version of the file."""
     return _solution_answers(str(path), path.stat().st_mtime)

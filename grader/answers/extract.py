@@ -56,48 +56,80 @@ def _is_question_of(cell: nbformat.NotebookNode, spec: AnswerSpec) -> bool:
     return difflib.SequenceMatcher(None, asked, head).ratio() >= MATCH_RATIO
 
 
+def own_marks(nb: nbformat.NotebookNode) -> frozenset[str]:
+    """How the notebook's own cells are recognised in a submission: their ids, and the text of its
+    own markdown cells (for a submission saved without cell ids). Answer cells are not included."""
+    marks = set()
+    for cell in nb.cells:
+        if cell.get("metadata", {}).get("lab", {}).get("answer"):
+            continue
+        marks.add(str(cell.get("id", "")))
+        if cell.cell_type == "markdown" and cell.source.strip():
+            marks.add("text:" + _normal(cell.source))
+    return frozenset(marks - {""})
+
+
+def _is_own(cell: nbformat.NotebookNode, own: frozenset[str]) -> bool:
+    return str(cell.get("id", "")) in own or (
+        cell.cell_type == "markdown" and "text:" + _normal(cell.source) in own
+    )
+
+
 def _answer_after(
-    cells: list[nbformat.NotebookNode], start: int, own: frozenset[str], answer_id: str
+    cells: list[nbformat.NotebookNode],
+    start: int,
+    own: frozenset[str],
+    specs: tuple[AnswerSpec, ...],
 ) -> list[nbformat.NotebookNode]:
     """The cell at `start` and the student's own cells after it that can hold text."""
     found = [cells[start]]
     for cell in cells[start + 1 :]:
-        if str(cell.get("id", "")) in own or cell.get("metadata", {}).get("lab", {}).get("answer"):
+        if _is_own(cell, own) or cell.get("metadata", {}).get("lab", {}).get("answer"):
             break
-        if _text_of(cell) is None or cell.source.lstrip().startswith("#" * 2 + " "):
+        if _text_of(cell) is None or any(_is_question_of(cell, spec) for spec in specs):
             break
         found.append(cell)
     return found
 
 
+def _beyond_question(source: str, spec: AnswerSpec) -> str:
+    """What a question cell says after its question: an answer typed into it."""
+    paragraphs = re.split(r"\n\s*\n", source.strip())
+    asked = _normal(spec.question)
+    last = -1
+    for index, paragraph in enumerate(paragraphs):
+        text = _normal(paragraph)
+        if asked in text or difflib.SequenceMatcher(None, asked, text).ratio() >= MATCH_RATIO:
+            last = index
+    return "\n\n".join(paragraphs[last + 1 :]).strip() if last >= 0 else ""
+
+
 def _locate(
-    cells: list[nbformat.NotebookNode], spec: AnswerSpec, own: frozenset[str]
+    cells: list[nbformat.NotebookNode],
+    spec: AnswerSpec,
+    own: frozenset[str],
+    specs: tuple[AnswerSpec, ...],
 ) -> tuple[list[nbformat.NotebookNode], str] | None:
     """The answer's cells and any text of the question cell beyond the question; None if absent."""
     for index, cell in enumerate(cells):  # 1. by cell id
         if spec.cell_id and str(cell.get("id", "")) == spec.cell_id:
-            return _answer_after(cells, index, own - {spec.cell_id}, spec.id), ""
+            return _answer_after(cells, index, own, specs), ""
     for index, cell in enumerate(cells):  # 2. by its metadata
         if cell.get("metadata", {}).get("lab", {}).get("answer") == spec.id:
-            return _answer_after(cells, index, own | {str(cell.get("id", ""))}, spec.id), ""
+            return _answer_after(cells, index, own, specs), ""
     for index, cell in enumerate(cells):  # 3. after its question
         if not _is_question_of(cell, spec):
             continue
-        extra = cell.source
-        for line in spec.question.strip().splitlines():  # an answer typed into the question cell
-            extra = extra.replace(line.strip(), "", 1)
-        extra = extra.strip() if _normal(cell.source) != _normal(spec.question) else ""
+        extra = _beyond_question(cell.source, spec)
         nxt = index + 1
         while spec.after_code and nxt < len(cells) and cells[nxt].cell_type == "code":
             if _comment_text(cells[nxt].source) is not None:
                 break
             nxt += 1  # the notebook's own code between the question and its answer
-        if nxt < len(cells) and str(cells[nxt].get("id", "")) not in own - {spec.cell_id}:
-            if _text_of(cells[nxt]) is not None:
-                return _answer_after(cells, nxt, own, spec.id), extra
-        if extra:
-            return [], extra
-        return None
+        if nxt < len(cells) and not _is_own(cells[nxt], own) and _text_of(cells[nxt]) is not None:
+            if not any(_is_question_of(cells[nxt], other) for other in specs):
+                return _answer_after(cells, nxt, own, specs), extra
+        return ([], extra) if extra else None
     return None
 
 
@@ -111,12 +143,13 @@ def _clean(text: str) -> str:
 def extract_answers(
     nb: nbformat.NotebookNode, specs: tuple[AnswerSpec, ...], own_cells: frozenset[str]
 ) -> tuple[WrittenAnswer, ...]:
-    """Every declared answer as the submission has it. `own_cells` are the ids of the notebook's
-    own cells (the solution's), which end an answer that runs on over the student's cells."""
+    """Every declared answer as the submission has it. `own_cells` (`own_marks` of the solution,
+    or the ids the student notebook lists) recognise the notebook's own cells, which end an answer
+    that runs on over the student's cells."""
     cells = list(nb.cells)
     answers = []
     for spec in specs:
-        located = _locate(cells, spec, own_cells)
+        located = _locate(cells, spec, own_cells, specs)
         if located is None:
             answers.append(WrittenAnswer(spec.id, spec.question, "", "not_found"))
             continue
