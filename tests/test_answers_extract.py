@@ -157,3 +157,14 @@ def test_the_student_notebook_carries_the_declarations_without_answers_or_notes(
     # the self-check's way (no solution) finds what the grader's way finds
     nb.cells[index(nb, "Q5.believable")].source = "Yes."
     assert extract_answers(nb, specs, own) == extract_answers(nb, SPECS, OWN)
+
+
+def test_every_report_lists_every_written_question(tmp_path, nb):
+    from grader.pipeline import not_graded, written_answers
+
+    nb.cells[index(nb, "Q5.believable")].source = "Yes."
+    found = written_answers(nb)
+    assert [a.id for a in found] == IDS and found[0].status == "answered"
+    unreadable = not_graded("broken.ipynb", "invalid_notebook", "not JSON", 0.0)
+    assert [(a.id, a.status) for a in unreadable.answers] == [(i, "not_found") for i in IDS]
+    assert unreadable.to_dict()["answers"][0]["question"].startswith("**Question.**")
