@@ -9,8 +9,16 @@ from html import escape
 
 import numpy as np
 
-from grader.reports.render import NO_ISOLATION
-from grader.reports.results import GradingResults, QuestionResult, Rollout, TestResult
+from grader.reports.markdown import render_markdown
+from grader.reports.render import NO_ISOLATION, answers_count, environment_text
+from grader.reports.results import (
+    ANSWER_FLAGS,
+    GradingResults,
+    QuestionResult,
+    Rollout,
+    TestResult,
+    WrittenAnswer,
+)
 
 STATE_NAMES = (
     "cart position x (m)",
@@ -32,6 +40,13 @@ li { margin: .3rem 0; }
 figure { margin: 1rem 0; } figure svg { max-width: 100%; height: auto; }
 figcaption { color: #444; font-size: .9rem; }
 .warning { border: 2px solid #a1260d; padding: .5rem .7rem; font-weight: bold; }
+.answer { margin: 1rem 0 1.5rem; }
+.question { color: #333; }
+.answer-text { border-left: 4px solid #1f77b4; padding: .1rem .8rem; background: #f8fafc; }
+.flag { color: #a1260d; font-weight: bold; }
+.math { font-family: ui-monospace, monospace; }
+.environment { color: #555; font-size: .85rem; margin-top: 2rem; border-top: 1px solid #ccc;
+               padding-top: .5rem; }
 """
 
 
@@ -140,6 +155,32 @@ def _question_section(question: QuestionResult) -> str:
     )
 
 
+def _answer_item(answer: WrittenAnswer) -> str:
+    """One written answer: its question, then the student's text rendered inert (raw HTML shown
+    as text, unsafe links dropped), or a flag saying why there is none."""
+    question = render_markdown(answer.question)
+    if answer.status == "answered":
+        body = f'<div class="answer-text">{render_markdown(answer.text)}</div>'
+    else:
+        body = f'<p class="flag">{_text(ANSWER_FLAGS.get(answer.status, answer.status))}</p>'
+    return (
+        f'<div class="answer {_text(answer.status)}" id="answer-{_text(answer.id)}">\n'
+        f"<h3>{_text(answer.id)}</h3>\n"
+        f'<div class="question">{question}</div>\n{body}\n</div>'
+    )
+
+
+def _answers_section(answers: tuple[WrittenAnswer, ...]) -> str:
+    if not answers:
+        return ""
+    items = "\n".join(_answer_item(a) for a in answers)
+    return (
+        f'<section id="written-answers">\n<h2>Written answers</h2>\n'
+        f"<p>Your answers as the grader found them ({_text(answers_count(answers))}); "
+        f"a TA reads and scores them.</p>\n{items}\n</section>"
+    )
+
+
 def feedback_html(results: GradingResults) -> str:
     """One page per submission: the score, how the notebook ran, a question table, every test."""
     execution = results.execution
@@ -162,6 +203,12 @@ def feedback_html(results: GradingResults) -> str:
         for q in results.questions
     )
     sections = "\n".join(_question_section(q) for q in results.questions)
+    answers = _answers_section(results.answers)
+    environment = (
+        f'<p class="environment">Graded with {_text(environment_text(results.environment))}.</p>'
+        if results.environment
+        else ""
+    )
     title = f"Lab 3 feedback: {_text(results.submission)}"
     return f"""<!DOCTYPE html>
 <html lang="en">
@@ -184,6 +231,8 @@ def feedback_html(results: GradingResults) -> str:
 </tbody>
 </table>
 {sections}
+{answers}
+{environment}
 </body>
 </html>
 """

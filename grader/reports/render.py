@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from grader.reports.results import GradingResults, TestResult
+import re
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from grader.reports.results import ANSWER_FLAGS, GradingResults, TestResult, WrittenAnswer
 
 NO_ISOLATION = (
     "WARNING: graded without isolation: the submission's code ran with the grader's own rights "
@@ -10,6 +14,46 @@ NO_ISOLATION = (
 )
 
 STATUS_MARK = {"passed": "ok", "failed": "FAIL", "error": "ERROR", "timeout": "TIMEOUT"}
+
+ANSWER_STATUS_WORDS = {"answered": "answered", "unanswered": "unanswered", "not_found": "not found"}
+# The fingerprint's keys in the order a human reads them; any others follow.
+ENVIRONMENT_ORDER = (
+    "python",
+    "torch",
+    "gymnasium",
+    "numpy",
+    "nbclient",
+    "ipykernel",
+    "grader",
+    "seed",
+    "isolation",
+)
+
+
+def environment_text(environment: Mapping[str, Any]) -> str:
+    """The fingerprint as one line's worth: "Python 3.11.7, torch 2.13.0, ..., isolation bwrap"."""
+    keys = [k for k in ENVIRONMENT_ORDER if k in environment]
+    keys += sorted(k for k in environment if k not in ENVIRONMENT_ORDER)
+    return ", ".join(
+        f"Python {environment[k]}" if k == "python" else f"{k} {environment[k]}" for k in keys
+    )
+
+
+def answers_count(answers: Iterable[WrittenAnswer]) -> str:
+    """ "5 answered, 1 unanswered, 1 not found" (only the statuses that occur, in that order)."""
+    answers = list(answers)
+    counts = [
+        f"{sum(a.status == status for a in answers)} {word}"
+        for status, word in ANSWER_STATUS_WORDS.items()
+        if any(a.status == status for a in answers)
+    ]
+    return ", ".join(counts)
+
+
+def _code_block(text: str) -> str:
+    """`text` as a fenced code block: inert in every Markdown viewer, shown exactly as typed."""
+    fence = "`" * max(3, max((len(run) for run in re.findall(r"`+", text)), default=0) + 1)
+    return f"{fence}text\n{text}\n{fence}"
 
 
 def score_table(results: GradingResults) -> str:
@@ -30,6 +74,10 @@ def score_table(results: GradingResults) -> str:
             lines.append(
                 f"     {test.name:<{width}}  {test.score:>5g} / {test.max_score:<5g} {mark}"
             )
+    if results.answers:
+        missing = [a.id for a in results.answers if a.status != "answered"]
+        line = f"written answers: {answers_count(results.answers)}"
+        lines.append(line + (f" ({', '.join(missing)})" if missing else ""))
     return "\n".join(lines)
 
 
@@ -66,4 +114,20 @@ def feedback_markdown(results: GradingResults) -> str:
             line = _feedback_line(test)
             if line and (test.status != "passed" or test.hidden):
                 out.append(f"  > {line}")
+    if results.answers:
+        out += ["", "## Written answers", ""]
+        out.append(
+            f"Your answers as the grader found them ({answers_count(results.answers)}); "
+            "a TA reads and scores them."
+        )
+        for answer in results.answers:
+            out += ["", f"### {answer.id}", ""]
+            out += [f"> {line}".rstrip() for line in answer.question.strip().splitlines()]
+            out.append("")
+            if answer.status == "answered":
+                out.append(_code_block(answer.text))
+            else:
+                out.append(f"**{ANSWER_FLAGS.get(answer.status, answer.status)}**")
+    if results.environment:
+        out += ["", "---", "", f"Graded with {environment_text(results.environment)}."]
     return "\n".join(out) + "\n"

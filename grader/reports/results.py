@@ -249,3 +249,14 @@ class GradingResults:
             "stdout_visibility": "hidden",
             "tests": tests,
         }
+
+
+# How a written answer that is not there is flagged, to the student and to the TA (also in the
+# Markdown and HTML feedback).
+ANSWER_FLAGS = {
+    "unanswered": "unanswered: still the placeholder",
+    "not_found": (
+        "not found: the answer cell was deleted or moved; write your answer in the cell right "
+        "after its question (or tell your TA where it is)"
+    ),
+}
