@@ -17,9 +17,11 @@ import nbformat
 import pytest
 from nbformat.v4 import new_code_cell, new_notebook
 
+from grader.answers import solution_answers
 from grader.cli import gradescope_zip
 from grader.gradescope import autograde
 from grader.reference.solution import DEFAULT_SOLUTION
+from grader.reports import results as report
 from grader.rubric import QUESTIONS, RUBRIC, max_score
 
 SCHEMA = json.loads(
@@ -142,11 +144,20 @@ def test_the_schema_is_valid_and_not_vacuous():
 # ---- run_autograder, end to end ------------------------------------------------------------
 
 
+def written(results: dict) -> list[dict]:
+    """The written answers' entries of a results.json (the rest are the rubric's tests)."""
+    return [t for t in results["tests"] if t["name"].startswith("Written ")]
+
+
 def test_the_solution_gets_full_marks_with_hidden_tests_after_publication(root):
     shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
     results = run_autograder(root)
-    names = {t["name"]: t for t in results["tests"]}
+    names = {t["name"]: t for t in results["tests"] if t not in written(results)}
     assert len(names) == len(RUBRIC)
+    specs, _ = solution_answers(DEFAULT_SOLUTION)
+    answers = written(results)
+    assert [t["name"].split(":")[0] for t in answers] == [f"Written {s.id}" for s in specs]
+    assert all(t["status"] == "passed" and t["output"] for t in answers)
     for item in RUBRIC:
         test = names[f"{item.question}: {item.name}"]
         assert test["visibility"] == ("after_published" if item.hidden else "visible")
@@ -170,7 +181,8 @@ def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
     nbformat.write(new_notebook(cells=[cell]), root / "submission" / "lab3.ipynb")
     results = run_autograder(root, GRADER_ISOLATION="none")
     assert results["score"] == 0 and "could not be graded" in results["output"]
-    assert len(results["tests"]) == len(RUBRIC) and all(t["score"] == 0 for t in results["tests"])
+    rubric_tests = [t for t in results["tests"] if t not in written(results)]
+    assert len(rubric_tests) == len(RUBRIC) and all(t["score"] == 0 for t in results["tests"])
 
 
 def test_without_python_the_shell_still_writes_a_result(root):
@@ -211,3 +223,49 @@ def test_with_several_notebooks_lab3_is_graded_and_the_student_told(tmp_path):
     assert chosen == tmp_path / "lab3.ipynb"
     assert "3 notebooks" in note and "graded lab3.ipynb" in note
     assert autograde.find_notebook(tmp_path / "old") == (tmp_path / "old" / "lab3-v1.ipynb", "")
+
+
+# ---- written answers in results.json -------------------------------------------------------
+
+ATTACK = "Yes <script>alert(1)</script> [x](javascript:alert(1))\n\n$\\theta$ grows"
+
+
+def graded_with_answers() -> report.GradingResults:
+    tests = (report.TestResult("sensible action", 2.0, 2.0, "passed"),)
+    answers = (
+        report.WrittenAnswer(
+            "Q5.believable", "**Question.** Does it look believable?", ATTACK, "answered"
+        ),
+        report.WrittenAnswer("Q5.uses", "**Question.** Where could it be used?", "", "unanswered"),
+        report.WrittenAnswer("Q6.best_loss", "**Question.** Which loss wins?", "", "not_found"),
+    )
+    execution = report.ExecutionResult("ok", 2.0, isolation="bwrap")
+    return report.GradingResults(
+        "lab3.ipynb", (report.QuestionResult("Q2", tests),), execution, "0.1.0", answers
+    )
+
+
+def test_each_written_answer_is_a_zero_point_visible_entry_for_manual_grading():
+    results = graded_with_answers().to_gradescope_dict()
+    validate(results)
+    assert results["score"] == 2.0  # the written answers move no automatic point
+    by_name = {t["name"]: t for t in results["tests"]}
+    believable = by_name["Written Q5.believable: Does it look believable?"]
+    assert believable["output"] == ATTACK  # as typed ...
+    assert believable["output_format"] == "text"  # ... and shown as text: nothing in it renders
+    assert (believable["score"], believable["max_score"], believable["status"]) == (0, 0, "passed")
+    unanswered = by_name["Written Q5.uses: Where could it be used?"]
+    assert unanswered["status"] == "failed"
+    assert unanswered["output"] == "unanswered: still the placeholder"
+    not_found = by_name["Written Q6.best_loss: Which loss wins?"]
+    assert not_found["status"] == "failed" and not_found["output"].startswith("not found:")
+    assert all(t["visibility"] == "visible" for t in written(results))
+    assert [t["name"] for t in results["tests"]][0] == "Q2: sensible action"  # the rubric's first
+
+
+def test_a_report_without_answers_has_no_written_entries():
+    results = report.GradingResults(
+        "lab3.ipynb", (), report.ExecutionResult("invalid_notebook", 0.0)
+    ).to_gradescope_dict()
+    validate(results)
+    assert written(results) == []

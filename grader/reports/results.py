@@ -6,6 +6,7 @@ Failure is a value here, never an exception: a notebook that cannot be read stil
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -224,7 +225,9 @@ class GradingResults:
         )
 
     def to_gradescope_dict(self) -> dict[str, Any]:
-        """Gradescope's results.json: hidden tests become visible only after grades are published."""
+        """Gradescope's results.json: hidden tests become visible only after grades are published.
+        Each written answer is one more test worth 0 points, for the TA and the student to read
+        (a TA scores it by hand in Gradescope's manual grading: docs/ta-guide.md)."""
         tests = []
         for q in self.questions:
             for t in q.tests:
@@ -238,6 +241,7 @@ class GradingResults:
                         "visibility": "after_published" if t.hidden else "visible",
                     }
                 )
+        tests.extend(_gradescope_answer(a) for a in self.answers)
         output = self.execution.message or f"Notebook execution: {self.execution.status}"
         if self.execution.unisolated:
             output += "\nWARNING: graded without isolation (the student's code ran with the grader's rights)."
@@ -260,3 +264,24 @@ ANSWER_FLAGS = {
         "after its question (or tell your TA where it is)"
     ),
 }
+
+
+# Gradescope's results.json spec, "Output String Formatting": "text" (the default for tests)
+# renders no HTML, Markdown or ANSI, so a student's answer is shown exactly as typed and nothing
+# in it can run on Gradescope's pages; "md" renders "some basic markdown" without saying whether
+# HTML inside it is sanitized.
+def _gradescope_answer(answer: WrittenAnswer) -> dict[str, Any]:
+    """A written answer as a results.json test: 0 points, passed when answered, its text as typed."""
+    question = " ".join(re.sub(r"^\s*\**\s*Questions?\.\s*\**\s*", "", answer.question).split())
+    if len(question) > 100:
+        question = question[:97].rstrip() + "..."
+    answered = answer.status == "answered"
+    return {
+        "name": f"Written {answer.id}: {question}" if question else f"Written {answer.id}",
+        "score": 0.0,
+        "max_score": 0.0,
+        "status": "passed" if answered else "failed",
+        "output": answer.text if answered else ANSWER_FLAGS.get(answer.status, answer.status),
+        "output_format": "text",
+        "visibility": "visible",
+    }
