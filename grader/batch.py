@@ -10,6 +10,10 @@ A grader that crashes, hangs or is killed costs only its own submission, which s
 records the grader version, the mode and the notebook's sha256: a later batch skips submissions
 whose meta still matches, except those whose report the batch had to write itself (tried again).
 The meta is written last, so a run cut short never looks finished.
+
+After grading, the batch writes `gradebook.csv` (re-applying the TA's last merged scores of the
+written answers, `manual-scores.merged.csv`), the written answers' reading pages (`answers/`) and,
+when it is missing, `manual-scores.csv`; a TA's existing one only gains rows for new submissions.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ from typing import Any, Literal
 from tqdm import tqdm
 
 from grader import __version__
+from grader.answers import manual, pages
+from grader.answers.declared import AnswerSpec, solution_answers
 from grader.pipeline import GradingConfig, not_graded
+from grader.reference.solution import solution_path
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown
 from grader.reports.results import GradingResults, Isolation
@@ -45,7 +52,6 @@ from grader.rubric import QUESTIONS
 
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 GRADEBOOK = "gradebook.csv"
-GRADEBOOK_COLUMNS = ("file", *QUESTIONS, "total", "max", "status")
 TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 # What a forked grader would otherwise import itself, once per submission.
@@ -98,6 +104,7 @@ class BatchConfig:
     command: Command = grade_command
     progress: bool = True
     isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
+    anonymous: bool = False  # the answer pages show keys only, no file names
 
     def worker_timeout(self) -> float:
         """The notebook's budget, every question's probe time, and a margin."""
@@ -113,6 +120,7 @@ class BatchSummary:
     outcomes: dict[str, Outcome] = field(default_factory=dict)  # submission.relative -> outcome
     interrupted: bool = False
     missing: list[str] = field(default_factory=list)  # submissions left without a report
+    notes: list[str] = field(default_factory=list)  # what the TA should know (merged scores, pages)
 
     def count(self, outcome: Outcome) -> int:
         return sum(1 for o in self.outcomes.values() if o == outcome)
@@ -406,32 +414,160 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
 # ---- the gradebook -------------------------------------------------------------------------
 
 
-def gradebook_row(submission: Submission, report: dict[str, Any]) -> dict[str, str]:
-    scores = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
-    row = {"file": submission.relative, **{q: scores.get(q, "") for q in QUESTIONS}}
+def gradebook_columns() -> tuple[str, ...]:
+    """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
+    scores of the written answers and their total (empty until merged), the status, a comment."""
+    written = manual.scored_ids()
+    automatic = ("file", *QUESTIONS, "total", "max")
+    return (*automatic, *written, "written", "written_max", "status", "comment")
+
+
+GRADEBOOK_COLUMNS = gradebook_columns()
+
+
+def gradebook_row(
+    relative: str, report: dict[str, Any], scores: manual.ManualRow | None = None
+) -> dict[str, str]:
+    by_id = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
+    row = {"file": relative, **{q: by_id.get(q, "") for q in QUESTIONS}}
     row["total"] = f"{report['score']:g}"
     row["max"] = f"{report['max_score']:g}"
+    given = {} if scores is None else {q: v for q, v in scores.scores.items() if v is not None}
+    for qid in manual.scored_ids():
+        row[qid] = f"{given[qid]:g}" if qid in given else ""
+    row["written"] = f"{round(sum(given.values()), 6):g}" if given else ""
+    row["written_max"] = f"{sum(manual.points_of().values()):g}"
     row["status"] = report.get("execution", {}).get("status", "")
+    row["comment"] = scores.comment if scores is not None else ""
     return row
 
 
-def write_gradebook(submissions: Iterable[Submission], config: BatchConfig) -> list[str]:
-    """One row per submission that has a current report, sorted by file; returns the others."""
-    rows, missing = [], []
-    for sub in sorted(submissions, key=lambda s: s.relative):
-        report = _read_json(sub.output(config.out, ".json"))
-        if isinstance(report, dict) and _current_meta(sub, config.out, config.full):
-            rows.append(gradebook_row(sub, report))
-        else:
-            missing.append(sub.relative)
-    path = config.out / GRADEBOOK
+def _write_csv(path: Path, rows: Iterable[dict[str, str]], header: Iterable[str]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with tmp.open("w", newline="", encoding="utf-8") as sink:
-        writer = csv.DictWriter(sink, fieldnames=GRADEBOOK_COLUMNS)
+        writer = csv.DictWriter(sink, fieldnames=list(header))
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)
+
+
+def saved_scores(out: Path, known: Iterable[str]) -> manual.ManualScores:
+    """The TA's last merged scores (manual-scores.merged.csv), for the submissions `known`; what no
+    longer fits (a submission gone, a rubric changed) is left out and said in `problems`."""
+    path = out / manual.MERGED
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return manual.ManualScores()
+    except (OSError, UnicodeDecodeError) as error:
+        return manual.ManualScores(problems=[f"{path}: cannot be read: {error}"])
+    return manual.read(text, known, str(path))
+
+
+def write_gradebook_rows(
+    out: Path, graded: list[tuple[str, dict[str, Any]]], scores: manual.ManualScores
+) -> None:
+    """gradebook.csv for (relative path, report) pairs, with the TA's scores merged in."""
+    rows = [
+        gradebook_row(relative, report, scores.rows.get(relative))
+        for relative, report in sorted(graded, key=lambda pair: pair[0])
+    ]
+    _write_csv(out / GRADEBOOK, rows, gradebook_columns())
+
+
+def current_reports(
+    submissions: Iterable[Submission], config: BatchConfig
+) -> tuple[list[tuple[Submission, dict[str, Any]]], list[str]]:
+    """The submissions with a current report (and those reports), and the others' paths."""
+    graded, missing = [], []
+    for sub in sorted(submissions, key=lambda s: s.relative):
+        report = _read_json(sub.output(config.out, ".json"))
+        if isinstance(report, dict) and _current_meta(sub, config.out, config.full):
+            graded.append((sub, report))
+        else:
+            missing.append(sub.relative)
+    return graded, missing
+
+
+def write_gradebook(
+    submissions: Iterable[Submission], config: BatchConfig, notes: list[str] | None = None
+) -> list[str]:
+    """One row per submission that has a current report, sorted by file, with the TA's merged
+    scores re-applied; returns the others. What of the merged scores no longer fits goes to
+    `notes`."""
+    graded, missing = current_reports(submissions, config)
+    pairs = [(sub.relative, report) for sub, report in graded]
+    scores = saved_scores(config.out, [relative for relative, _ in pairs])
+    if notes is not None:
+        notes += [f"left out of the gradebook: {p}" for p in scores.problems]
+    write_gradebook_rows(config.out, pairs, scores)
     return missing
+
+
+# ---- the written answers: reading pages and manual-scores.csv -------------------------------
+
+
+def graded_answers(pairs: Iterable[tuple[str, dict[str, Any]]]) -> list[pages.Graded]:
+    """Reports read back for the answer pages; one that cannot be is left out, not fatal."""
+    out = []
+    for relative, report in pairs:
+        try:
+            out.append(pages.Graded(relative, GradingResults.from_dict(report)))
+        except (KeyError, TypeError, ValueError):
+            continue
+    return out
+
+
+def solution_specs() -> tuple[AnswerSpec, ...]:
+    """The solution's declared questions (model answers, notes); none when it cannot be read."""
+    try:
+        return solution_answers(solution_path())[0]
+    except Exception:  # noqa: BLE001 - no solution here: pages from the reports alone
+        return ()
+
+
+def write_answer_outputs(
+    graded: list[pages.Graded], out: Path, anonymous: bool, notes: list[str] | None = None
+) -> None:
+    """`answers/` (index and one page per question) and `manual-scores.csv`: written when missing;
+    an existing one (the TA's, maybe half filled) only gains rows for new submissions."""
+    folder = out / "answers"
+    folder.mkdir(exist_ok=True)
+    for name, html in pages.answer_pages(solution_specs(), graded, anonymous).items():
+        _write(folder / name, html)
+    keys = pages.keys_for(g.relative for g in graded)
+    path = out / manual.MANUAL
+    if not path.exists():
+        _write(path, manual.template(keys))
+        return
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        if notes is not None:
+            notes.append(f"{path}: left as it is, cannot be read: {error}")
+        return
+    grown = manual.with_new_rows(text, keys)
+    if grown is not None:
+        _write(path, grown)
+
+
+# ---- a graded folder, as the gradebook verb reads it ---------------------------------------
+
+
+def graded_folder(out: Path) -> list[tuple[str, dict[str, Any]]]:
+    """(relative path, report) for every report in a batch's output folder that has its meta."""
+    pairs = []
+    for meta_path in sorted(out.glob("*.meta.json")):
+        meta = _read_json(meta_path)
+        stem = meta_path.name[: -len(".meta.json")]
+        report = _read_json(out / f"{stem}.json")
+        if (
+            isinstance(meta, dict)
+            and isinstance(meta.get("source"), str)
+            and isinstance(report, dict)
+        ):
+            pairs.append((meta["source"], report))
+    return sorted(pairs, key=lambda pair: pair[0])
 
 
 # ---- the batch -----------------------------------------------------------------------------
@@ -480,6 +616,13 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     finally:
         pool.shutdown(wait=True)
         bar.close()
-    # Step 3: the gradebook, for whatever has a current report.
-    summary.missing = write_gradebook(submissions, config)
+    # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
+    # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
+    summary.missing = write_gradebook(submissions, config, summary.notes)
+    graded, _ = current_reports(submissions, config)
+    try:
+        answers = graded_answers((sub.relative, report) for sub, report in graded)
+        write_answer_outputs(answers, config.out, config.anonymous, summary.notes)
+    except OSError as error:
+        summary.notes.append(f"cannot write the written answers' pages: {error}")
     return summary

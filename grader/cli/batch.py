@@ -1,5 +1,7 @@
 """`python -m grader batch DIR_OR_GLOB --out DIR`: grade many submissions in parallel, one report,
-feedback page and HTML page each, plus `gradebook.csv`. Already graded submissions are skipped."""
+feedback page and HTML page each, plus `gradebook.csv`, the written answers' reading pages
+(`answers/index.html`) and `manual-scores.csv` for the TA's scores. Already graded submissions are
+skipped."""
 
 from __future__ import annotations
 
@@ -55,6 +57,11 @@ def parser() -> argparse.ArgumentParser:
         f"[its own time budget and probes' time + {TIMEOUT_MARGIN:g}]",
     )
     p.add_argument(
+        "--anonymous",
+        action="store_true",
+        help="the written answers' pages show each submission's key only, not its file name",
+    )
+    p.add_argument(
         "--isolation",
         choices=ISOLATION_CHOICES,
         default="auto",
@@ -87,14 +94,17 @@ def main(argv: list[str] | None = None) -> int:
         force=args.force,
         timeout=args.timeout,
         isolation=isolation,
+        anonymous=args.anonymous,
     )
     summary = run_batch(submissions, config)
     print(
         f"{len(submissions)} submissions: {summary.count('graded')} graded, "
         f"{summary.count('skipped')} already up to date, "
         f"{summary.count('fallback')} without a report from the grader (see their .log); "
-        f"gradebook: {args.out / GRADEBOOK}"
+        f"gradebook: {args.out / GRADEBOOK}; written answers: {args.out / 'answers' / 'index.html'}"
     )
+    for note in summary.notes:
+        print(f"batch: {note}", file=sys.stderr)
     if summary.interrupted:
         print(f"batch: interrupted; {len(summary.missing)} submissions not graded", file=sys.stderr)
         return EXIT_INTERRUPTED

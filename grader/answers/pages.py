@@ -1,0 +1,232 @@
+"""The TA's reading pages for written answers: `answers/index.html` and one page per question.
+
+Pure: graded submissions (their relative path and report) and the solution's declarations in,
+HTML strings out; `grader.batch` writes them. Each question's page shows the model answer and the
+marking notes, then every submission's answer, in an order shuffled per question (the same for
+the same class, whatever order the reports come in) so that no student is always read first or
+tired-last. Each answer carries its submission's key: six characters from a hash of the
+submission's relative path, stable across re-grades, and the same key `manual-scores.csv` shows
+on that submission's row. With `anonymous` the pages never name a file. Every student text goes
+through `render_markdown`: HTML escaped, unsafe links dropped, math as typed.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from html import escape
+
+from grader.answers.declared import AnswerSpec
+from grader.reports.markdown import render_markdown
+from grader.reports.results import AnswerStatus, GradingResults, WrittenAnswer
+from grader.rubric import written_points
+
+KEY_LENGTH = 6
+# No 0/o, 1/l/i: a key a TA copies by hand onto paper or into a spreadsheet.
+KEY_ALPHABET = "23456789abcdefghjkmnpqrstuvwxyz"
+STATUS_LABEL: dict[str, str] = {
+    "answered": "answered",
+    "unanswered": "unanswered",
+    "not_found": "not found",
+}
+
+STYLE = """
+body { font-family: system-ui, sans-serif; max-width: 52rem; margin: 2rem auto; padding: 0 1rem;
+       color: #1b1b1b; line-height: 1.45; }
+table { border-collapse: collapse; margin: 1rem 0; }
+th, td { border: 1px solid #ccc; padding: .3rem .7rem; text-align: left; }
+.reference { background: #eef4fb; border: 1px solid #b9cfe8; padding: .2rem 1rem .6rem; }
+article { border-top: 2px solid #ccc; padding: .4rem 0 .8rem; }
+.head { display: flex; gap: 1rem; align-items: baseline; flex-wrap: wrap; }
+.key { font-family: ui-monospace, monospace; font-size: 1.2rem; font-weight: bold;
+       background: #fff3c4; padding: 0 .4rem; }
+.file { color: #555; font-family: ui-monospace, monospace; }
+.unanswered, .not_found { color: #a1260d; font-weight: bold; }
+.math { font-family: ui-monospace, monospace; background: #f5f5f5; }
+pre { white-space: pre-wrap; background: #f5f5f5; padding: .5rem .7rem; }
+nav { margin: 1rem 0; }
+"""
+
+
+@dataclass(frozen=True)
+class Graded:
+    """One graded submission: its path relative to the batch's input folder, and its report."""
+
+    relative: str
+    results: GradingResults
+
+
+def _digest(text: str) -> int:
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest(), "big")
+
+
+def _encode(number: int, length: int) -> str:
+    chars = []
+    for _ in range(length):
+        number, digit = divmod(number, len(KEY_ALPHABET))
+        chars.append(KEY_ALPHABET[digit])
+    return "".join(chars)
+
+
+def answer_key(relative: str, length: int = KEY_LENGTH) -> str:
+    """A submission's key: the same for the same relative path, whatever else is in the class."""
+    return _encode(_digest(f"lab3-answers\0{relative}"), length)
+
+
+def keys_for(relatives: Iterable[str]) -> dict[str, str]:
+    """Every submission's key; the rare two that collide get longer keys (8, then 10, ...)."""
+    keys: dict[str, str] = {}
+    pending, length = sorted(set(relatives)), KEY_LENGTH
+    while pending:
+        by_key: dict[str, list[str]] = {}
+        for relative in pending:
+            by_key.setdefault(answer_key(relative, length), []).append(relative)
+        pending = []
+        for key, owners in by_key.items():
+            if len(owners) == 1:
+                keys[owners[0]] = key
+            else:
+                pending += owners
+        length += 2
+    return keys
+
+
+def reading_order(answer_id: str, relatives: Iterable[str]) -> list[str]:
+    """The submissions in the order one question's page shows them: shuffled, differently for each
+    question, and the same for the same class (a hash of the question and the path, not a seed
+    that depends on who else submitted, so a late submission does not reshuffle the others)."""
+    return sorted(relatives, key=lambda r: (_digest(f"order\0{answer_id}\0{r}"), r))
+
+
+def page_name(answer_id: str) -> str:
+    """The file name of a question's page inside `answers/`."""
+    return re.sub(r"[^\w.-]+", "_", answer_id).strip(".") + ".html"
+
+
+def questions_of(specs: Sequence[AnswerSpec], graded: Sequence[Graded]) -> list[AnswerSpec]:
+    """The declared questions, then any answer id the reports hold that the solution lacks."""
+    known = {s.id for s in specs}
+    out = list(specs)
+    for g in graded:
+        for a in g.results.answers:
+            if a.id not in known:
+                known.add(a.id)
+                out.append(AnswerSpec(a.id, a.question, ""))
+    return out
+
+
+def answer_of(results: GradingResults, answer_id: str) -> WrittenAnswer:
+    """The submission's answer to one question; a report without it counts as "not found"."""
+    for a in results.answers:
+        if a.id == answer_id:
+            return a
+    return WrittenAnswer(answer_id, "", "", "not_found")
+
+
+def _page(title: str, body: str) -> str:
+    return (
+        '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        '<meta name="referrer" content="no-referrer">\n'
+        f"<title>{escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+        f"{body}\n</body>\n</html>\n"
+    )
+
+
+def _points(answer_id: str) -> str:
+    points = written_points(answer_id)
+    return f"worth {points:g} point{'s' if points != 1 else ''}" if points else "not scored"
+
+
+def counts(graded: Sequence[Graded], answer_id: str) -> dict[AnswerStatus, int]:
+    out: dict[AnswerStatus, int] = {"answered": 0, "unanswered": 0, "not_found": 0}
+    for g in graded:
+        out[answer_of(g.results, answer_id).status] += 1
+    return out
+
+
+def index_page(specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool) -> str:
+    rows = []
+    for spec in questions_of(specs, graded):
+        c = counts(graded, spec.id)
+        rows.append(
+            f'<tr><td><a href="{escape(page_name(spec.id))}">{escape(spec.id)}</a></td>'
+            f"<td>{escape(_points(spec.id))}</td><td>{c['answered']}</td>"
+            f"<td>{c['unanswered']}</td><td>{c['not_found']}</td></tr>"
+        )
+    names = "names hidden (--anonymous)" if anonymous else "file names shown"
+    body = (
+        "<h1>Written answers</h1>\n"
+        f"<p>{len(graded)} submissions, {names}. Each answer carries its submission's key: "
+        "score it in <code>manual-scores.csv</code> on the row with that key.</p>\n"
+        "<table><thead><tr><th>question</th><th>points</th><th>answered</th>"
+        "<th>unanswered</th><th>not found</th></tr></thead>\n<tbody>\n"
+        + "\n".join(rows)
+        + "\n</tbody></table>"
+    )
+    return _page("Written answers", body)
+
+
+def question_page(
+    spec: AnswerSpec,
+    graded: Sequence[Graded],
+    keys: dict[str, str],
+    anonymous: bool,
+    neighbours: tuple[str | None, str | None] = (None, None),
+) -> str:
+    by_relative = {g.relative: g for g in graded}
+    links = ['<a href="index.html">all questions</a>']
+    for label, other in zip(("previous", "next"), neighbours, strict=True):
+        if other is not None:
+            links.append(f'<a href="{escape(page_name(other))}">{label}: {escape(other)}</a>')
+    nav = f"<nav>{' · '.join(links)}</nav>"
+    question = spec.question or next(
+        (a.question for g in graded for a in g.results.answers if a.id == spec.id and a.question),
+        "",
+    )
+    parts = [
+        nav,
+        f"<h1>{escape(spec.id)} <small>({escape(_points(spec.id))})</small></h1>",
+        render_markdown(question),
+        '<section class="reference">',
+        "<h2>Model answer</h2>",
+        render_markdown(spec.model_answer) if spec.model_answer else "<p><em>none given</em></p>",
+        "<h2>Marking notes</h2>",
+        render_markdown(spec.notes) if spec.notes else "<p><em>none given</em></p>",
+        "</section>",
+        f"<h2>Answers ({len(graded)})</h2>",
+    ]
+    for n, relative in enumerate(reading_order(spec.id, by_relative), start=1):
+        answer = answer_of(by_relative[relative].results, spec.id)
+        key = keys[relative]
+        head = [f"<span>#{n}</span>", f'<span class="key">{escape(key)}</span>']
+        if not anonymous:
+            head.append(f'<span class="file">{escape(relative)}</span>')
+        if answer.status != "answered":
+            head.append(f'<span class="{answer.status}">{STATUS_LABEL[answer.status]}</span>')
+        if answer.status == "answered":
+            text = render_markdown(answer.text)
+        elif answer.status == "unanswered":
+            text = "<p><em>Left empty, or only the placeholder.</em></p>"
+        else:
+            text = "<p><em>No answer cell was found in this notebook.</em></p>"
+        parts.append(
+            f'<article id="{escape(key)}"><div class="head">{"".join(head)}</div>\n{text}</article>'
+        )
+    parts.append(nav)
+    return _page(f"{spec.id}: written answers", "\n".join(parts))
+
+
+def answer_pages(
+    specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool = False
+) -> dict[str, str]:
+    """Every page, by its file name inside `answers/`: `index.html` and one per question."""
+    keys = keys_for(g.relative for g in graded)
+    questions = questions_of(specs, graded)
+    ids = [s.id for s in questions]
+    pages = {"index.html": index_page(questions, graded, anonymous)}
+    for i, spec in enumerate(questions):
+        neighbours = (ids[i - 1] if i else None, ids[i + 1] if i + 1 < len(ids) else None)
+        pages[page_name(spec.id)] = question_page(spec, graded, keys, anonymous, neighbours)
+    return pages
