@@ -6,6 +6,12 @@ It shares everything with the grader: the same inputs (`checks.make_inputs`), th
 verdicts (`checks.check`). It needs neither the solution nor the hidden tests, so it runs from the
 student kit (`python -m grader student-kit`), which has neither: the hidden tests are not asked
 for, and the student's functions call their own helpers (the grader lends correct ones).
+
+Two more checks need no function: `check("answers")` lists the written questions still unanswered
+in the notebook as last saved (found as the grader finds them, from the questions the student
+notebook lists in its metadata: no solution needed), and `check("env")` prints the versions the
+notebook runs with, in the line the grader's report ends with. Their modules are imported when
+called, so a `check("Q2")` loads no notebook reader.
 """
 
 from __future__ import annotations
@@ -25,6 +31,15 @@ from grader.kernel_side import artefact_io
 from grader.reports.results import TestResult
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading
+NOTEBOOK_NAME = "lab3.ipynb"  # where the student notebook is when Jupyter does not say
+# What check("answers") and check("env") import when called (the student kit ships them too).
+EXTRA_MODULES = (
+    "grader.answers.declared",
+    "grader.answers.extract",
+    "grader.execution.environment",
+    "grader.reports.render",
+)
+SAVE_HINT = "save the notebook first, Ctrl-S (Cmd-S on a Mac): edits not yet saved are not seen"
 
 
 def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult, ...]:
@@ -67,12 +82,89 @@ def summary(question: str, tests: tuple[TestResult, ...]) -> str:
     return "\n".join(lines)
 
 
+def notebook_path(environ: dict[str, str] | None = None) -> Path:
+    """The student's notebook file: Jupyter Server gives its path in JPY_SESSION_NAME (absolute,
+    or relative to where the server started); else `lab3.ipynb` in the current folder."""
+    environ = dict(os.environ) if environ is None else environ
+    session = environ.get("JPY_SESSION_NAME", "").strip()
+    if session and session.endswith(".ipynb"):
+        path = Path(session).expanduser()
+        for candidate in (path, Path.cwd() / path, Path.cwd() / path.name):
+            if candidate.is_file():
+                return candidate
+    return Path.cwd() / NOTEBOOK_NAME
+
+
+def answers_summary(path: Path) -> str:
+    """Which written questions of the notebook saved at `path` are still unanswered or not found."""
+    import nbformat
+
+    from grader.answers.declared import specs_from_index
+    from grader.answers.extract import extract_answers
+
+    try:
+        nb = nbformat.read(path, as_version=4)
+    except FileNotFoundError:
+        return (
+            f'answers: no notebook at {path}. Run check("answers") in the lab\'s notebook, '
+            f"saved as {NOTEBOOK_NAME} beside the grader/ folder. (In Colab the notebook is "
+            "not a file the kernel can read: check your answers by eye.)"
+        )
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the student's to mend
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        return f"answers: could not read {path} as a notebook ({reason}); {SAVE_HINT}, then retry."
+    specs, own_cells = specs_from_index(nb.metadata)
+    if not specs:
+        return (
+            f"answers: {path.name} lists no written questions (its metadata has lost them): "
+            "start from the course's lab3.ipynb, or ask a TA."
+        )
+    answers = extract_answers(nb, specs, own_cells)
+    todo = [a for a in answers if a.status != "answered"]
+    done = len(answers) - len(todo)
+    lines = [f"Written answers in {path.name} as last saved: {done} of {len(answers)} answered"]
+    for answer in answers:
+        if answer.status == "answered":
+            lines.append(f"  ok    {answer.id}")
+        elif answer.status == "unanswered":
+            lines.append(f"  TODO  {answer.id}: unanswered: still the placeholder")
+        else:
+            lines.append(
+                f"  TODO  {answer.id}: not found: the answer cell was deleted or moved; "
+                "write your answer in the cell right after its question"
+            )
+    if not todo:
+        lines.append("  Every written question has an answer.")
+    lines.append(f"  ({SAVE_HINT}.)")
+    return "\n".join(lines)
+
+
+def environment_line() -> str:
+    """The versions this kernel runs with, in the form of the line the grader's report ends with
+    (its `environment`): two of them settle a "passes here, fails in the grader" question."""
+    from grader import __version__
+    from grader.execution.environment import fingerprint
+    from grader.reports.render import environment_text
+
+    env = fingerprint(grader=__version__, isolation="self-check")
+    return f"Running with {environment_text(env)}."
+
+
 def check(question: str) -> None:
-    """Check one question (Q2, Q4, Q5 or Q6) of the notebook that calls it, and print the result."""
+    """Check one question (Q2, Q4, Q5 or Q6) of the notebook that calls it, and print the result;
+    "answers" lists the written questions still to answer, "env" prints the environment."""
     if os.environ.get("LAB_GRADING") == "1":
         return  # the grader is running this notebook: it checks everything itself
+    if question in ("answers", "env"):
+        try:
+            print(answers_summary(notebook_path()) if question == "answers" else environment_line())
+        except Exception as error:  # noqa: BLE001 - a fault of the self-check's own
+            print(
+                f"check({question!r}) could not run ({type(error).__name__}: {error}); tell a TA."
+            )
+        return
     if question not in QUESTIONS:
-        print(f"check: choose one of {', '.join(QUESTIONS)}")
+        print(f'check: choose one of {", ".join(QUESTIONS)}, "answers" or "env"')
         return
     try:
         tests = run_selfcheck(question, vars(sys.modules["__main__"]))

@@ -10,6 +10,9 @@ from typing import Any
 import nbformat
 import pytest
 
+import grader
+from grader.authoring.build import DEFAULT_STUDENT
+from grader.execution.environment import fingerprint
 from grader.reference import load_reference
 from grader.reference.solution import DEFAULT_SOLUTION
 from grader.selfcheck import check, run_selfcheck, summary
@@ -93,3 +96,121 @@ def test_the_kernel_side_loads_without_the_kernel_machinery():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[]"
+
+
+# ---- check("answers") and check("env") ----------------------------------------------------
+
+PARTLY_ANSWERED = ("Q5.believable", "Q5.p_random")
+
+
+def partly_answered_notebook() -> nbformat.NotebookNode:
+    """The student notebook with 2 answers written, Q5.uses still the placeholder and the answer
+    cell of Q6.best_loss deleted; its metadata lists those four written questions only."""
+    nb = nbformat.read(DEFAULT_STUDENT, as_version=4)
+    lab = nb.metadata["lab"]
+    lab["answers"] = [a for a in lab["answers"] if a["id"].startswith(("Q5.", "Q6."))]
+    assert [a["id"] for a in lab["answers"]] == [*PARTLY_ANSWERED, "Q5.uses", "Q6.best_loss"]
+    for cell in nb.cells:
+        if cell.get("metadata", {}).get("lab", {}).get("answer") in PARTLY_ANSWERED:
+            cell.source = "My own answer: it drifts after a while."
+    nb.cells = [c for c in nb.cells if c.get("id") != "answer-Q6-best_loss"]
+    return nb
+
+
+@pytest.fixture
+def student_folder(tmp_path, monkeypatch):
+    """A folder with the partly answered notebook saved as lab3.ipynb, as the current folder."""
+    nbformat.write(partly_answered_notebook(), tmp_path / "lab3.ipynb")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("JPY_SESSION_NAME", raising=False)
+    monkeypatch.delenv("LAB_GRADING", raising=False)
+    return tmp_path
+
+
+def test_check_answers_lists_what_is_still_unanswered(student_folder, capsys):
+    check("answers")
+    out = capsys.readouterr().out
+    assert "Written answers in lab3.ipynb as last saved: 2 of 4 answered" in out
+    assert "ok    Q5.believable" in out and "ok    Q5.p_random" in out
+    assert "TODO  Q5.uses: unanswered: still the placeholder" in out
+    assert "TODO  Q6.best_loss: not found: the answer cell was deleted or moved" in out
+    assert "Ctrl-S" in out and "not yet saved are not seen" in out
+
+
+def test_check_answers_reads_the_notebook_jupyter_names(student_folder, monkeypatch, capsys):
+    # Jupyter Server sets JPY_SESSION_NAME to the notebook's path: a copy under another name.
+    elsewhere = student_folder / "work" / "my lab (1).ipynb"
+    elsewhere.parent.mkdir()
+    nb = partly_answered_notebook()
+    for cell in nb.cells:
+        if cell.get("id") == "answer-Q5-uses":
+            cell.source = "Planning, where real interaction is costly."
+    nbformat.write(nb, elsewhere)
+    monkeypatch.setenv("JPY_SESSION_NAME", str(elsewhere))
+    check("answers")
+    out = capsys.readouterr().out
+    assert "Written answers in my lab (1).ipynb as last saved: 3 of 4 answered" in out
+    assert "ok    Q5.uses" in out
+    # a path relative to the folder the server started in works too
+    monkeypatch.setenv("JPY_SESSION_NAME", "work/my lab (1).ipynb")
+    check("answers")
+    assert "3 of 4 answered" in capsys.readouterr().out
+
+
+def test_check_answers_when_everything_is_answered(student_folder, capsys):
+    nb = nbformat.read(DEFAULT_SOLUTION, as_version=4)
+    nb.metadata["lab"] = nbformat.read(DEFAULT_STUDENT, as_version=4).metadata["lab"]
+    nbformat.write(nb, student_folder / "lab3.ipynb")
+    check("answers")
+    out = capsys.readouterr().out
+    assert "7 of 7 answered" in out and "Every written question has an answer." in out
+    assert "TODO" not in out
+
+
+@pytest.mark.parametrize(
+    ("content", "said"),
+    [
+        (None, "no notebook at"),
+        ("this is not json", "could not read"),
+        ('{"cells": 3}', "could not read"),
+        (nbformat.writes(nbformat.v4.new_notebook()), "lists no written questions"),
+    ],
+)
+def test_a_notebook_that_cannot_be_read_gets_a_message_not_a_traceback(
+    student_folder, capsys, content, said
+):
+    path = student_folder / "lab3.ipynb"
+    if content is None:
+        path.unlink()
+    else:
+        path.write_text(content)
+    check("answers")
+    captured = capsys.readouterr()
+    assert said in captured.out and "Traceback" not in captured.out + captured.err
+    assert "could not run" not in captured.out  # a message of its own, not the catch-all
+
+
+def test_check_env_prints_the_fingerprint_in_one_line(monkeypatch, capsys):
+    monkeypatch.delenv("LAB_GRADING", raising=False)
+    check("env")
+    out = capsys.readouterr().out
+    assert out.count("\n") == 1 and out.startswith("Running with Python ")
+    expected = fingerprint(grader=grader.__version__)
+    for key in ("torch", "gymnasium", "numpy", "nbclient", "ipykernel", "grader"):
+        assert f"{key} {expected[key]}" in out
+    assert f"Python {expected['python']}" in out and "isolation self-check" in out
+
+
+def test_answers_and_env_work_through_the_notebooks_own_check(student_folder, capsys):
+    check_in_notebook = notebook_check()
+    check_in_notebook("answers")
+    assert "2 of 4 answered" in capsys.readouterr().out
+    check_in_notebook("env")
+    assert capsys.readouterr().out.startswith("Running with Python ")
+
+
+def test_in_grading_mode_answers_and_env_print_nothing(student_folder, monkeypatch, capsys):
+    monkeypatch.setenv("LAB_GRADING", "1")
+    check("answers")
+    check("env")
+    assert capsys.readouterr().out == ""

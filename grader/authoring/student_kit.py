@@ -1,7 +1,8 @@
 """The student kit: what a course hands students, and nothing more.
 
 One zip with the student notebook, a README, and the part of the `grader` package that the
-self-check (`check("Q2")`) runs: the public checks and their kernel-side probes. It holds no
+self-check (`check("Q2")`) runs: the public checks and their kernel-side probes, and the answer
+finder and environment fingerprint of `check("answers")` and `check("env")`. It holds no
 solution and no hidden test: the package's files are exactly the modules the self-check imports,
 found by importing it in a fresh interpreter, and the build stops if that ever includes the
 reference (the solution's code) or the hidden tests. Unzipped beside the notebook, `grader/` is
@@ -41,11 +42,15 @@ class StudentKitError(RuntimeError):
 
 
 def self_check_modules() -> list[str]:
-    """What the self-check runs: `grader.selfcheck`, and the question modules it loads by name."""
+    """What the self-check runs: `grader.selfcheck`, the question modules it loads by name, and
+    what `check("answers")` and `check("env")` import when called (`selfcheck.EXTRA_MODULES`)."""
+    from grader.selfcheck import EXTRA_MODULES
+
     return [
         "grader.selfcheck",
         *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
         *(f"grader.kernel_side.{q.lower()}" for q in QUESTIONS),
+        *EXTRA_MODULES,
     ]
 
 
