@@ -503,4 +503,5 @@ def corpus(folder: Path) -> list[tuple[str, Path, dict]]:
     escaping = "escaping-processes.ipynb"
     path = make_submission(place(escaping), escaping, extra_cells=[ESCAPING_PROCESSES])
     out.append((escaping, path, FAST))
+    (folder / "crash").mkdir()
     return out + crash_and_hang_corpus(folder / "crash")
