@@ -8,7 +8,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    verbs = {"grade", "batch", "build", "gradescope-zip", "student-kit"}
+    verbs = {"grade", "batch", "gradebook", "build", "gradescope-zip", "student-kit"}
     if not argv or argv[0] not in verbs:
         parser = argparse.ArgumentParser(prog="python -m grader")
         parser.add_argument("verb", choices=sorted(verbs))
@@ -28,6 +28,10 @@ def main(argv: list[str] | None = None) -> int:
         from grader.cli import batch
 
         return batch.main(rest)
+    if verb == "gradebook":
+        from grader.cli import gradebook
+
+        return gradebook.main(rest)
     if verb == "student-kit":
         from grader.cli import student_kit
 

@@ -1,0 +1,241 @@
+"""manual-scores.csv and `python -m grader gradebook`: the TA's scores of written answers merged into
+gradebook.csv; every row that does not fit is a one-line error naming it, and changes nothing."""
+
+from __future__ import annotations
+
+import csv
+import io
+from pathlib import Path
+
+import pytest
+from answer_fakes import run, submission
+
+from grader.answers import manual
+from grader.answers.pages import answer_key
+from grader.batch import GRADEBOOK_COLUMNS
+from grader.cli import gradebook as gradebook_cli
+from grader.cli import main as grader_main
+from grader.rubric import max_score
+
+SCORED = ("Q5.believable", "Q5.p_random", "Q5.uses", "Q6.best_loss")
+FILES = ("alice/lab3.ipynb", "bob/lab3.ipynb", "carol.ipynb")
+
+
+@pytest.fixture
+def graded(tmp_path) -> Path:
+    folder, out = tmp_path / "in", tmp_path / "graded"
+    for name in FILES:
+        submission(folder / name, {"Q5.believable": f"{name} says yes"})
+    assert run(folder, out, jobs=2).count("graded") == 3
+    return out
+
+
+def rows_of(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8", newline="") as source:
+        return list(csv.DictReader(source))
+
+
+def snapshot(folder: Path) -> dict[str, bytes]:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in folder.rglob("*") if p.is_file()}
+
+
+def fill(path: Path, scores: dict[str, dict[str, str]]) -> None:
+    """Type scores into manual-scores.csv as a TA would: file -> {column: value}."""
+    rows = rows_of(path)
+    for row in rows:
+        row.update(scores.get(row["file"], {}))
+    sink = io.StringIO()
+    writer = csv.DictWriter(sink, fieldnames=list(rows[0]), lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    path.write_text(sink.getvalue(), encoding="utf-8")
+
+
+def gradebook(graded: Path, *args: str) -> int:
+    return gradebook_cli.main([str(graded), *args])
+
+
+def test_batch_writes_manual_scores_with_the_pages_keys(graded):
+    path = graded / manual.MANUAL
+    rows = rows_of(path)
+    assert list(rows[0]) == ["key", "file", *SCORED, "comment"]  # Ext.* are not scored
+    assert sorted(r["file"] for r in rows) == sorted(FILES)
+    assert [r["key"] for r in rows] == sorted(r["key"] for r in rows)  # found by key
+    for row in rows:
+        assert row["key"] == answer_key(row["file"])
+        assert all(row[q] == "" for q in SCORED) and row["comment"] == ""
+        page = (graded / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
+        assert f'<span class="key">{row["key"]}</span>' in page
+    book = rows_of(graded / "gradebook.csv")
+    assert list(book[0]) == list(GRADEBOOK_COLUMNS)
+    assert all(r["written"] == "" and r["written_max"] == "4" for r in book)
+
+
+def test_a_ta_s_scores_survive_a_rerun_and_new_submissions_get_rows(graded, tmp_path):
+    path = graded / manual.MANUAL
+    fill(path, {"bob/lab3.ipynb": {"Q5.believable": "1", "comment": "good"}})
+    typed = path.read_bytes()
+    submission(tmp_path / "in" / "dave.ipynb", {})
+    run(tmp_path / "in", graded, force=True)
+    after = path.read_bytes()
+    assert after.startswith(typed)  # byte for byte, then one row more
+    (new,) = [r for r in rows_of(path) if r["file"] == "dave.ipynb"]
+    assert new["key"] == answer_key("dave.ipynb") and new["Q5.believable"] == ""
+    run(tmp_path / "in", graded)
+    assert path.read_bytes() == after  # nothing new: untouched
+
+
+def test_a_merge_fills_the_gradebook_and_a_regrade_keeps_it(graded, tmp_path, capsys):
+    path = graded / manual.MANUAL
+    fill(
+        path,
+        {
+            "alice/lab3.ipynb": {s: "1" for s in SCORED} | {"comment": "all good"},
+            "bob/lab3.ipynb": {"Q5.believable": "0.5", "Q6.best_loss": "0"},
+        },
+    )
+    assert gradebook(graded, "--manual", str(path)) == 0
+    assert "merged" in capsys.readouterr().out
+    expected = {
+        "alice/lab3.ipynb": ("1", "1", "1", "1", "4", "all good"),
+        "bob/lab3.ipynb": ("0.5", "", "", "0", "0.5", ""),
+        "carol.ipynb": ("", "", "", "", "", ""),
+    }
+
+    def book() -> dict[str, tuple[str, ...]]:
+        rows = rows_of(graded / "gradebook.csv")
+        assert all(r["total"] == r["max"] == f"{max_score():g}" for r in rows)  # automatic
+        assert all(r["written_max"] == "4" for r in rows)
+        return {r["file"]: (*(r[q] for q in SCORED), r["written"], r["comment"]) for r in rows}
+
+    assert book() == expected
+    assert (graded / manual.MERGED).is_file()
+    # a re-grade rewrites gradebook.csv, with the merged scores
+    run(tmp_path / "in", graded, force=True)
+    assert book() == expected
+    # and so does the verb without --manual
+    (graded / "gradebook.csv").unlink()
+    assert gradebook(graded) == 0 and book() == expected
+    assert grader_main(["gradebook", str(graded)]) == 0 and book() == expected
+
+
+def test_a_spreadsheet_s_csv_is_read_too(graded):
+    """Semicolons, a decimal comma, a BOM and CRLF line ends, as a European spreadsheet saves."""
+    path = graded / "from-excel.csv"
+    key = answer_key("carol.ipynb")
+    text = f"\ufeffkey;file;{';'.join(SCORED)};comment\r\n{key};carol.ipynb;0,5;;;1;ok\r\n"
+    path.write_bytes(text.encode("utf-8"))
+    assert gradebook(graded, "--manual", str(path)) == 0
+    (row,) = [r for r in rows_of(graded / "gradebook.csv") if r["file"] == "carol.ipynb"]
+    assert (row["Q5.believable"], row["Q6.best_loss"], row["written"]) == ("0.5", "1", "1.5")
+
+
+def _row(file: str, **scores: str) -> str:
+    return ",".join([answer_key(file), file, *(scores.get(q, "") for q in SCORED), ""])
+
+
+HEADER = ",".join(["key", "file", *SCORED, "comment"])
+MISFITS = {
+    "unknown row": (
+        [HEADER, _row("alice/lab3.ipynb"), _row("mallory.ipynb", **{"Q5.uses": "1"})],
+        "line 3 (mallory.ipynb): no report for this file",
+    ),
+    "negative": (
+        [HEADER, _row("bob/lab3.ipynb", **{"Q5.uses": "-1"})],
+        "line 2 (bob/lab3.ipynb): Q5.uses: -1 is negative",
+    ),
+    "above the points": (
+        [HEADER, _row("alice/lab3.ipynb"), _row("bob/lab3.ipynb", **{"Q6.best_loss": "2"})],
+        "line 3 (bob/lab3.ipynb): Q6.best_loss: 2 is above its 1 point",
+    ),
+    "not a number": (
+        [HEADER, _row("carol.ipynb", **{"Q5.p_random": "half"})],
+        "line 2 (carol.ipynb): Q5.p_random: 'half' is not a number",
+    ),
+    "not a finite number": (
+        [HEADER, _row("carol.ipynb", **{"Q5.p_random": "nan"})],
+        "line 2 (carol.ipynb): Q5.p_random: 'nan' is not a number",
+    ),
+    "duplicate rows": (
+        [HEADER, _row("bob/lab3.ipynb"), _row("carol.ipynb"), _row("bob/lab3.ipynb")],
+        "line 4 (bob/lab3.ipynb): a second row for this file (the first is line 2)",
+    ),
+    "missing column": (
+        [HEADER.replace(",Q5.uses", ""), "x,bob/lab3.ipynb,1,1,1,"],
+        "line 1: missing column Q5.uses",
+    ),
+    "no file column": (
+        [HEADER.replace(",file", ",name"), _row("bob/lab3.ipynb")],
+        "line 1: missing column file",
+    ),
+    "empty file cell": (
+        [HEADER, ",".join(["abc", "", "1", "", "", "", ""])],
+        "line 2 (no file): the file column is empty",
+    ),
+    "too many cells": (
+        [HEADER, _row("carol.ipynb") + ",extra"],
+        "line 2 (carol.ipynb): 8 cells, the header has 7",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", sorted(MISFITS))
+def test_a_row_that_does_not_fit_is_named_and_changes_nothing(graded, tmp_path, capsys, case):
+    lines, message = MISFITS[case]
+    # a first, good merge: the later failed one must keep it too
+    good = tmp_path / "good.csv"
+    good.write_text(f"{HEADER}\n{_row('alice/lab3.ipynb', **{'Q5.uses': '1'})}\n")
+    assert gradebook(graded, "--manual", str(good)) == 0
+    capsys.readouterr()
+    path = tmp_path / "manual-scores.csv"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    before = snapshot(graded)
+    assert gradebook(graded, "--manual", str(path)) == 1
+    err = capsys.readouterr().err
+    assert f"{path} {message}" in err, err
+    assert "Traceback" not in err
+    assert snapshot(graded) == before
+
+
+def test_a_manual_file_inside_the_graded_folder_is_left_as_typed(graded, capsys):
+    path = graded / manual.MANUAL
+    fill(path, {"bob/lab3.ipynb": {"Q5.uses": "7"}})
+    before = snapshot(graded)
+    assert gradebook(graded, "--manual", str(path)) == 1
+    assert "(bob/lab3.ipynb): Q5.uses: 7 is above its 1 point" in capsys.readouterr().err
+    assert snapshot(graded) == before
+
+
+def test_a_file_that_is_not_utf8_is_a_clear_error(graded, tmp_path, capsys):
+    path = tmp_path / "latin1.csv"
+    path.write_bytes(f"{HEADER}\n{_row('carol.ipynb')},Zoë\n".encode("latin-1"))
+    before = snapshot(graded)
+    assert gradebook(graded, "--manual", str(path)) == 1
+    assert "not UTF-8" in capsys.readouterr().err and snapshot(graded) == before
+
+
+def test_usage_errors(graded, tmp_path, capsys):
+    assert gradebook_cli.main([str(tmp_path / "nowhere")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert gradebook(graded, "--manual", str(tmp_path / "missing.csv")) == 2
+    assert "no such file" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert gradebook_cli.main([str(tmp_path / "empty")]) == 2
+    assert "no reports" in capsys.readouterr().err
+    assert gradebook_cli.main([]) == 2
+
+
+def test_saved_scores_that_no_longer_fit_are_left_out_not_fatal(graded, tmp_path, capsys):
+    """A submission taken out of the class after its scores were merged: the batch goes on."""
+    good = tmp_path / "good.csv"
+    good.write_text(
+        f"{HEADER}\n{_row('alice/lab3.ipynb', **{'Q5.uses': '1'})}\n"
+        f"{_row('carol.ipynb', **{'Q5.uses': '0.5'})}\n"
+    )
+    assert gradebook(graded, "--manual", str(good)) == 0
+    (tmp_path / "in" / "carol.ipynb").unlink()
+    summary = run(tmp_path / "in", graded)
+    assert any("carol.ipynb" in note for note in summary.notes)
+    rows = {r["file"]: r for r in rows_of(graded / "gradebook.csv")}
+    assert set(rows) == {"alice/lab3.ipynb", "bob/lab3.ipynb"}
+    assert rows["alice/lab3.ipynb"]["written"] == "1"
