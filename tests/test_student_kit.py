@@ -13,6 +13,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
+from grader.answers import declared_answers
 from grader.authoring import student_kit
 from grader.authoring.build import DEFAULT_SOLUTION, DEFAULT_STUDENT, MARKERS
 from grader.cli import main
@@ -74,6 +75,66 @@ def test_no_answer_of_the_solution_is_in_the_kit(kit):
         assert not any(source in text for text in texts.values()), function
 
 
+MARKER_LINES = {marker for pair in MARKERS.values() for marker in pair}
+
+
+def slices(text: str, width: int = 40) -> list[str]:
+    """Distinctive 40-character slices of `text`, whitespace collapsed: its start, middle, end."""
+    flat = " ".join(text.split())
+    if len(flat) <= width:
+        return [flat]
+    middle = (len(flat) - width) // 2
+    return [flat[:width], flat[middle : middle + width], flat[-width:]]
+
+
+def test_no_model_answer_marking_note_or_marker_is_in_any_file_of_the_kit(kit, tmp_path):
+    specs = declared_answers(nbformat.read(DEFAULT_SOLUTION, as_version=4))
+    secrets = {}
+    for spec in specs:
+        assert spec.model_answer and spec.notes, spec.id  # the solution has them to look for
+        for part, text in (("model answer", spec.model_answer), ("notes", spec.notes)):
+            for piece in slices(text):
+                secrets[piece] = f"{spec.id} {part}"
+    assert len(specs) >= 7 and len(secrets) >= 3 * len(specs)
+    # Every file of the zip itself, read as bytes and as the JSON-escaped text a notebook holds.
+    out = tmp_path / "kit.zip"
+    student_kit.write_student_kit(out)
+    with zipfile.ZipFile(out) as archive:
+        files = {name: archive.read(name).decode("utf-8") for name in archive.namelist()}
+    assert {"lab3.ipynb", "README.md", "grader/selfcheck.py", "grader/answers/extract.py"} <= set(
+        files
+    )
+    leaks = []
+    for name, raw in files.items():
+        texts = [" ".join(raw.split())]
+        if name.endswith(".ipynb"):  # the notebook's cells as the student sees them, too
+            nb = nbformat.reads(raw, as_version=4)
+            texts.append(" ".join(" ".join(c.source for c in nb.cells).split()))
+            texts.append(" ".join(str(nb.metadata).split()))
+        for text in texts:
+            leaks += [(name, why) for piece, why in secrets.items() if piece in text]
+        if not name.endswith(".py") and "BEGIN SOLUTION" in raw:
+            leaks.append((name, "solution marker"))
+        # The answer modules name the markers (to strip them); none holds a marker line, the
+        # way build reads a region's start or end.
+        leaks += [
+            (name, "marker line") for line in raw.splitlines() if line.strip() in MARKER_LINES
+        ]
+    assert leaks == []
+
+
+def test_the_secret_scan_would_see_a_leak():
+    # The slices are what a leak would contain: a notebook cell holding a model answer has them.
+    (spec, *_) = declared_answers(nbformat.read(DEFAULT_SOLUTION, as_version=4))
+    leaked = " ".join(f"some words {spec.model_answer} more words".split())
+    assert all(piece in leaked for piece in slices(spec.model_answer))
+    assert all(len(piece) == 40 for piece in slices(spec.model_answer))
+    solution_cell = next(
+        c.source for c in nbformat.read(DEFAULT_SOLUTION, as_version=4).cells if "BEGIN" in c.source
+    )
+    assert any(line.strip() in MARKER_LINES for line in solution_cell.splitlines())
+
+
 def test_no_hidden_test_is_in_the_kit(kit):
     hidden_names = set()
     for module in HIDDEN_TESTS.glob("q*.py"):
@@ -109,6 +170,8 @@ for question in ("Q2", "Q4", "Q5", "Q6"):
 {mistakes}
 
 check("Q5")
+check("answers")
+check("env")
 """
 
 NO_ZERO_GRAD = """
@@ -141,8 +204,14 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
         "FAIL train_step: second step matches (gradients reset)",
         "call optimiser.zero_grad() at the start of train_step",
         "here train_model calls your own train_step",
+        # the kit's own untouched notebook, lab3.ipynb beside the script: nothing answered yet
+        "Written answers in lab3.ipynb as last saved: 0 of 7 answered",
+        "TODO  Q5.believable: unanswered: still the placeholder",
+        "Running with Python ",
+        "isolation self-check",
     ):
         assert line in out
+    assert "could not run" not in out
 
 
 def test_a_self_check_that_would_ship_hidden_tests_is_refused(monkeypatch, tmp_path):
