@@ -120,17 +120,19 @@ def answers_summary(path: Path) -> str:
             "start from the course's lab3.ipynb, or ask a TA."
         )
     answers = extract_answers(nb, specs, own_cells)
+    optional = {spec.id for spec in specs if spec.optional}
     todo = [a for a in answers if a.status != "answered"]
     done = len(answers) - len(todo)
     lines = [f"Written answers in {path.name} as last saved: {done} of {len(answers)} answered"]
     for answer in answers:
+        label = f"{answer.id} (optional)" if answer.id in optional else answer.id
         if answer.status == "answered":
-            lines.append(f"  ok    {answer.id}")
+            lines.append(f"  ok    {label}")
         elif answer.status == "unanswered":
-            lines.append(f"  TODO  {answer.id}: unanswered: still the placeholder")
+            lines.append(f"  TODO  {label}: unanswered: still the placeholder")
         else:
             lines.append(
-                f"  TODO  {answer.id}: not found: the answer cell was deleted or moved; "
+                f"  TODO  {label}: not found: the answer cell was deleted or moved; "
                 "write your answer in the cell right after its question"
             )
     if not todo:

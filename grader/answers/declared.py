@@ -23,6 +23,7 @@ class AnswerSpec:
     model_answer: str = ""  # solution only
     notes: str = ""  # marking notes, solution only
     after_code: bool = False  # a code cell stands between the question and the answer cell
+    optional: bool = False  # in an optional part of the lab (metadata lab.optional)
 
     def public(self) -> dict[str, Any]:
         """What the student notebook may carry of it (no model answer, no notes)."""
@@ -31,6 +32,7 @@ class AnswerSpec:
             "question": self.question,
             "cell_id": self.cell_id,
             "after_code": self.after_code,
+            "optional": self.optional,
         }
 
 
@@ -64,6 +66,7 @@ def declared_answers(nb: nbformat.NotebookNode) -> tuple[AnswerSpec, ...]:
                 model_answer=model_answer_of(cell.source),
                 notes=str(meta.get("notes", "")),
                 after_code=before is not None and before.cell_type == "code",
+                optional=bool(meta.get("optional", False)),
             )
         )
     return tuple(specs)

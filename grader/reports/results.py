@@ -249,6 +249,7 @@ class GradingResults:
             "score": self.score,
             "execution_time": round(self.execution.seconds, 3),
             "output": output,
+            "output_format": "text",  # the message may quote a student's text: never rendered
             "visibility": "visible",
             "stdout_visibility": "hidden",
             "tests": tests,
