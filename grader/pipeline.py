@@ -81,7 +81,9 @@ def not_graded(
     """The report of a submission that could not be graded: every question present, at 0."""
     execution = ExecutionResult(status, seconds, (), message, isolation)
     questions = tuple(_all_failed(q, f"not graded: {message}") for q in QUESTIONS)
-    return GradingResults(submission, questions, execution, __version__, written_answers(None))
+    environment = fingerprint(grader=__version__, isolation=isolation)
+    answers = written_answers(None)
+    return GradingResults(submission, questions, execution, __version__, answers, environment)
 
 
 def written_answers(nb: nbformat.NotebookNode | None) -> tuple[WrittenAnswer, ...]:

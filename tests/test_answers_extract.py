@@ -168,3 +168,4 @@ def test_every_report_lists_every_written_question(tmp_path, nb):
     unreadable = not_graded("broken.ipynb", "invalid_notebook", "not JSON", 0.0)
     assert [(a.id, a.status) for a in unreadable.answers] == [(i, "not_found") for i in IDS]
     assert unreadable.to_dict()["answers"][0]["question"].startswith("**Question.**")
+    assert unreadable.to_dict()["environment"]["python"]  # in every report, graded or not
