@@ -150,3 +150,38 @@ def lent_callee(namespace: dict[str, Any], name: str, source: str | None) -> Ite
         return
     with swapped(namespace, name, load_reference(source)[name]):
         yield
+
+
+def seed_everything(seed: int) -> None:
+    """Seed the RNGs a student's function may draw from: random, numpy's global one and torch's."""
+    import random
+
+    import numpy as np
+
+    random.seed(seed)
+    np.random.seed(seed)
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:  # a kernel without torch: nothing to seed
+        pass
+
+
+Probe = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
+
+
+def probe_each(
+    namespace: dict[str, Any], inputs: dict[str, Any], probes: dict[str, Probe]
+) -> dict[str, Any]:
+    """Run each graded function's probe from the same seed; one that cannot call its function
+    leaves its error under `errors[name]` and the others' results stand."""
+    outputs: dict[str, Any] = {"errors": {}}
+    for name, run in probes.items():
+        seed_everything(int(inputs["seed"]))
+        results = run(namespace, inputs)
+        if "error" in results:
+            outputs["errors"][name] = results["error"]
+        else:
+            outputs.update(results)
+    return outputs

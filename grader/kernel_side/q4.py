@@ -8,27 +8,15 @@ them: whether the env was used is the grader's to tell.
 
 from __future__ import annotations
 
-import random
 import warnings
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from .calls import call, lent_callee, timeout_of
+from .calls import call, lent_callee, seed_everything, timeout_of
 
 NAMES = ("states", "actions", "next_states")
-
-
-def _seed_everything(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    try:
-        import torch
-
-        torch.manual_seed(seed)
-    except ImportError:  # a kernel without torch: nothing to seed
-        pass
 
 
 def _as_array(value: Any) -> np.ndarray:
@@ -79,7 +67,7 @@ def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
             num_episodes, p_random = int(run["num_episodes"]), run["p_random"]
             env = _make_env(inputs["env_id"], int(inputs["time_limit"]), seed)
             outputs[f"{key}_state_before"] = _state_of(env)
-            _seed_everything(seed)
+            seed_everything(seed)
             with warnings.catch_warnings():
                 # gymnasium's "step() after terminated" and the like
                 warnings.simplefilter("ignore")

@@ -4,7 +4,6 @@ batch held (which rows of the grader's targets they are is the grader's to tell)
 
 from __future__ import annotations
 
-import random
 from typing import Any
 
 import numpy as np
@@ -12,15 +11,9 @@ import torch
 import torch.nn.functional as F
 
 from . import models
-from .calls import call, lent_callee, timeout_of
+from .calls import call, lent_callee, probe_each, timeout_of
 
 MAX_RECORDED_ROWS = 10**6  # unless the grader says otherwise; the batch sizes are always recorded
-
-
-def _seed(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
 
 
 def describe_value(value: Any) -> dict[str, Any]:
@@ -143,13 +136,6 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    outputs: dict[str, Any] = {"errors": {}}
-    probes = {"train_step": probe_train_step, "train_model": probe_train_model}
-    for name, run in probes.items():
-        _seed(int(inputs["seed"]))
-        results = run(namespace, inputs)
-        if "error" in results:
-            outputs["errors"][name] = results["error"]
-        else:
-            outputs.update(results)
-    return outputs
+    return probe_each(
+        namespace, inputs, {"train_step": probe_train_step, "train_model": probe_train_model}
+    )

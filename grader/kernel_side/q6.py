@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import contextlib
 import inspect
-import random
 from collections.abc import Iterator
 from typing import Any
 
@@ -15,14 +14,8 @@ import torch
 import torch.nn.functional as F
 
 from . import models
-from .calls import call, load_reference, run_timed, timeout_of
+from .calls import call, load_reference, probe_each, run_timed, seed_everything, timeout_of
 from .q5 import describe_value
-
-
-def _seed(seed: int) -> None:
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
 
 
 @contextlib.contextmanager
@@ -128,7 +121,7 @@ def train_with(loss_fn: Any, inputs: dict[str, Any]) -> dict[str, Any]:
     model = models.model_from(inputs, "model_init")
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
     x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
-    _seed(int(inputs["seed"]))
+    seed_everything(int(inputs["seed"]))
     arguments = (
         model,
         optimiser,
@@ -150,12 +143,4 @@ def train_with(loss_fn: Any, inputs: dict[str, Any]) -> dict[str, Any]:
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    outputs: dict[str, Any] = {"errors": {}}
-    for name, run in (("mse_loss", probe_mse), ("custom_loss", probe_custom)):
-        _seed(int(inputs["seed"]))
-        results = run(namespace, inputs)
-        if "error" in results:
-            outputs["errors"][name] = results["error"]
-        else:
-            outputs.update(results)
-    return outputs
+    return probe_each(namespace, inputs, {"mse_loss": probe_mse, "custom_loss": probe_custom})
