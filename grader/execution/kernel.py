@@ -227,7 +227,8 @@ class _Kernel:
         except Exception:  # noqa: BLE001 - a kernel that is already gone is closed enough
             pass
         finally:
-            kill_leftovers(self.marker)  # under bubblewrap the PID namespace has ended them all
+            if self.config.isolation != "bwrap":  # there the PID namespace has ended them all
+                kill_leftovers(self.marker)
 
     def execute(self, cell: nbformat.NotebookNode, index: int, timeout: float, **kw: Any) -> bool:
         """Execute one cell; True when it ran over `timeout` (nbclient has then interrupted it).
