@@ -110,9 +110,7 @@ class BatchConfig:
         """The notebook's budget, every question's probe time, and a margin."""
         if self.timeout is not None:
             return self.timeout
-        grading = GradingConfig(full=self.full)
-        budget = grading.budget or (1200.0 if self.full else 300.0)
-        return budget + len(QUESTIONS) * grading.probe_timeout + TIMEOUT_MARGIN
+        return GradingConfig(full=self.full).longest() + TIMEOUT_MARGIN
 
 
 @dataclass

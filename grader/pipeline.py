@@ -43,12 +43,20 @@ class GradingConfig:
     full: bool = False  # run the notebook as a student would (videos, long training)
     cell_timeout: float | None = None  # seconds per cell; None: 60 (grading mode) or 300 (full)
     probe_timeout: float = DEFAULT_PROBE_TIMEOUT  # seconds for the probes of one question
-    budget: float | None = None  # seconds for everything; None: 300 (grading mode) or 1200 (full)
+    budget: float | None = None  # seconds for the cells; None: 300 (grading mode) or 1200 (full)
     memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
     isolation: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
     hidden: tuple[Path, ...] = ()  # more folders the kernel must not see (a batch's in and out)
     seed: int = DEFAULT_SEED
+
+    def cells_budget(self) -> float:
+        """Seconds for the notebook's cells, all runs of it together."""
+        return self.budget or (1200.0 if self.full else 300.0)
+
+    def longest(self) -> float:
+        """The most a grading may take: the cells' budget and every question's probe time."""
+        return self.cells_budget() + len(QUESTIONS) * self.probe_timeout
 
     def execution(self) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
@@ -58,7 +66,7 @@ class GradingConfig:
             grading_mode=not self.full,
             cell_timeout=self.cell_timeout or (300.0 if self.full else 60.0),
             probe_timeout=self.probe_timeout,
-            budget=self.budget or (1200.0 if self.full else 300.0),
+            budget=self.cells_budget(),
             memory_limit=self.memory_limit,
             isolation=isolation,
             run_as=run_as,

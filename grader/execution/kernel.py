@@ -286,7 +286,8 @@ class _Grading:
             raise
         return kernel
 
-    def _drop_kernel(self) -> None:
+    def close(self) -> None:
+        """Stop the current kernel, if any, and forget the grader's cells it ran."""
         if self.kernel is not None:
             self.kernel.close()
             self.kernel = None
@@ -296,7 +297,7 @@ class _Grading:
         """Run the notebook's cells in a fresh kernel, skipping those that killed one, and start
         again without a cell that kills this one while restarts and the budget allow."""
         while True:
-            self._drop_kernel()
+            self.close()
             self.kernel = self._new_kernel()
             crashed = self._run_cells(self.kernel, record)
             if crashed is None:
@@ -304,7 +305,7 @@ class _Grading:
             index, why = crashed
             self.skipped[index] = why
             self.died = True
-            self._drop_kernel()
+            self.close()
             if self.restarts >= self.config.max_restarts or self._time_left() < MIN_CELL_TIME:
                 return
             self.restarts += 1
@@ -352,7 +353,7 @@ class _Grading:
         if run.status == "kernel_died":
             self.died = True
             self.probe_deaths.append(question)
-            self._drop_kernel()
+            self.close()
         return run
 
 
@@ -377,7 +378,7 @@ def run_submission(
             for request in probes():
                 runs[request.question] = grading.probe(request)
         finally:
-            grading._drop_kernel()
+            grading.close()
     if grading.died:
         status = "kernel_died"
     else:

@@ -18,7 +18,6 @@ from typing import Any
 
 from grader.batch import TIMEOUT_MARGIN
 from grader.pipeline import GradingConfig, not_graded
-from grader.rubric import QUESTIONS
 
 EXPECTED_NAME = "lab3.ipynb"
 DEFAULT_RUN_AS = "student"  # setup.sh creates this user
@@ -86,8 +85,7 @@ def autograde(root: Path) -> dict[str, Any]:
     graded = root / "results" / "graded.json"
     graded.unlink(missing_ok=True)
     argv = grade_command(notebook, graded, run_as(os.environ, os.geteuid()), isolation(os.environ))
-    grading = GradingConfig()
-    timeout = (grading.budget or 300.0) + len(QUESTIONS) * grading.probe_timeout + TIMEOUT_MARGIN
+    timeout = GradingConfig().longest() + TIMEOUT_MARGIN
     try:
         returncode: int | str = subprocess.run(argv, timeout=timeout, check=False).returncode
     except subprocess.TimeoutExpired:
