@@ -5,6 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from grader.execution.imports import skip_slow_optional_imports
+
+skip_slow_optional_imports()  # before any verb imports nbformat
+
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)

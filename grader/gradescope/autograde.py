@@ -16,8 +16,12 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from grader.batch import TIMEOUT_MARGIN
-from grader.pipeline import GradingConfig, not_graded
+from grader.execution.imports import skip_slow_optional_imports
+
+skip_slow_optional_imports()  # before grader.batch imports nbformat
+
+from grader.batch import TIMEOUT_MARGIN  # noqa: E402
+from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
 EXPECTED_NAME = "lab3.ipynb"
 DEFAULT_RUN_AS = "student"  # setup.sh creates this user
