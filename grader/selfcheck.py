@@ -29,6 +29,7 @@ from grader.checks import QUESTIONS
 from grader.execution.runs import ProbeRun
 from grader.kernel_side import artefact_io
 from grader.reports.results import TestResult
+from grader.rubric import RUBRIC
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading
 NOTEBOOK_NAME = "lab3.ipynb"  # where the student notebook is when Jupyter does not say
@@ -59,19 +60,31 @@ def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult,
     return checks.check(question, inputs, run, hidden=False)
 
 
-def summary(question: str, tests: tuple[TestResult, ...]) -> str:
+def summary(question: str, tests: tuple[TestResult, ...], callee_failing: str | None = None) -> str:
+    """What check(question) prints. `callee_failing` names the student's own helper that the
+    question's function calls (the one `LENT` names) when that helper fails its own public check:
+    each failing line then says first that the helper is the likely cause."""
     public = [t for t in tests if not t.hidden]
     passed = sum(t.status == "passed" for t in public)
     hidden = len(tests) - len(public)
+    lent = getattr(checks.module_of(question), "LENT", None)
+    caller = lent[0] if lent else None
     lines = [f"{question} self-check: {passed} of {len(public)} tests passed"]
     if hidden:
         lines[0] += f" ({hidden} more, hidden, run when you are graded)"
     for test in public:
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
-        if test.status != "passed" and test.feedback:
-            lines.extend(f"         {line}" for line in test.feedback.splitlines())
+        if test.status == "passed":
+            continue
+        if callee_failing and caller and function_of(question, test.name) == caller:
+            home = question_of(callee_failing)
+            where = "above" if home == question else f'check("{home}")'
+            lines.append(
+                f"         likely cause: your {callee_failing}, which fails its own check ({where}); "
+                f"mend it first. What {caller} gave:"
+            )
+        lines.extend(f"         {line}" for line in test.feedback.splitlines())
     # A function that calls another of the student's: here it calls theirs, the grader lends its own.
-    lent = getattr(checks.module_of(question), "LENT", None)
     if passed < len(public) and lent is not None:
         caller, callee = lent
         lines.append(
@@ -80,6 +93,43 @@ def summary(question: str, tests: tuple[TestResult, ...]) -> str:
             f"{callee} costs its own points only.)"
         )
     return "\n".join(lines)
+
+
+def function_of(question: str, test_name: str) -> str | None:
+    """The graded function that a test of `question` exercises (from the rubric)."""
+    return next(
+        (i.function for i in RUBRIC if i.question == question and i.name == test_name), None
+    )
+
+
+def question_of(function: str) -> str | None:
+    """The question whose tests exercise `function` (from the rubric)."""
+    return next((i.question for i in RUBRIC if i.function == function), None)
+
+
+def failing_callee(
+    question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any]
+) -> str | None:
+    """The student's helper that `question`'s function calls, if the caller fails a public test
+    and the helper fails its own public check (its own question's, run here too if need be)."""
+    lent = getattr(checks.module_of(question), "LENT", None)
+    if lent is None:
+        return None
+    caller, callee = lent
+    if all(
+        t.status == "passed"
+        for t in tests
+        if not t.hidden and function_of(question, t.name) == caller
+    ):
+        return None
+    home = question_of(callee)
+    if home is None:
+        return None
+    own = tests if home == question else run_selfcheck(home, namespace)
+    failing = any(
+        t.status != "passed" for t in own if not t.hidden and function_of(home, t.name) == callee
+    )
+    return callee if failing else None
 
 
 def notebook_path(environ: dict[str, str] | None = None) -> Path:
@@ -169,8 +219,10 @@ def check(question: str) -> None:
         print(f'check: choose one of {", ".join(QUESTIONS)}, "answers" or "env"')
         return
     try:
-        tests = run_selfcheck(question, vars(sys.modules["__main__"]))
+        namespace = vars(sys.modules["__main__"])
+        tests = run_selfcheck(question, namespace)
+        callee = failing_callee(question, tests, namespace)
     except Exception as error:  # noqa: BLE001 - a fault of the self-check's own, not the student's
         print(f"{question} self-check could not run ({type(error).__name__}: {error}); tell a TA.")
         return
-    print(summary(question, tests))
+    print(summary(question, tests, callee))

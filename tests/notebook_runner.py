@@ -11,13 +11,21 @@ from nbclient import NotebookClient
 
 
 def execute(
-    notebook: Path, folder: Path, grading: bool, expression: str | None = None
+    notebook: Path,
+    folder: Path,
+    grading: bool,
+    expression: str | None = None,
+    *,
+    cell_ids: list[str] | None = None,
 ) -> tuple[nbformat.NotebookNode, object]:
-    """Run every cell of `notebook` (copied into `folder`); raise on the first error.
+    """Run every cell of `notebook` (copied into `folder`), or only those of `cell_ids` in the
+    notebook's order; raise on the first error.
 
     With `expression`, evaluate it in the kernel afterwards and return its value (JSON-decoded).
     """
     nb = nbformat.read(notebook, as_version=4)
+    if cell_ids is not None:
+        nb.cells = [cell for cell in nb.cells if cell.get("id") in cell_ids]
     env = dict(os.environ, SDL_VIDEODRIVER="dummy")
     env.pop("LAB_GRADING", None)
     if grading:

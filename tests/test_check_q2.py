@@ -59,6 +59,16 @@ WRONG = {
         """,
         {"returns an action, 0 or 1": "returned float"},
     ),
+    # state[2] > 0 on a numpy state is a numpy bool: env.step rejects it, so the lab's cells fail.
+    "returns-numpy-bool.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            if random.random() < p_random:
+                return random.randint(0, 1)
+            return state[2] > 0
+        """,
+        {"returns an action, 0 or 1": "env.step rejects numpy booleans"},
+    ),
 }
 
 
@@ -88,6 +98,13 @@ RIGHT = {
                 return env.action_space.sample()
             x, x_dot, theta, theta_dot = state
             return 1 if theta > 0 else 0
+        """,
+    # True and False are the ints 1 and 0: env.step takes them, and so do the lab's own cells.
+    "returns-python-bool.ipynb": """
+        def simple_policy(state, p_random):
+            if random.random() < p_random:
+                return random.random() < 0.5
+            return bool(state[2] > 0)
         """,
     "numpy-integer.ipynb": """
         def simple_policy(state, p_random):

@@ -15,7 +15,7 @@ from grader.authoring.build import DEFAULT_STUDENT
 from grader.execution.environment import fingerprint
 from grader.reference import load_reference
 from grader.reference.solution import DEFAULT_SOLUTION
-from grader.selfcheck import check, run_selfcheck, summary
+from grader.selfcheck import check, failing_callee, run_selfcheck, summary
 
 
 def reference_namespace() -> dict:
@@ -214,3 +214,37 @@ def test_in_grading_mode_answers_and_env_print_nothing(student_folder, monkeypat
     check("answers")
     check("env")
     assert capsys.readouterr().out == ""
+
+
+def test_in_a_cascade_the_failing_line_names_the_students_own_helper_first():
+    # A simple_policy with the wrong sign makes collect_data's own policy test fail here: the
+    # line itself must say that simple_policy, failing its own check, is the likely cause.
+    namespace = reference_namespace()
+    exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
+    tests = run_selfcheck("Q4", namespace)
+    text = summary("Q4", tests, failing_callee("Q4", tests, namespace))
+    failing = text.split("FAIL actions follow simple_policy at the given p_random\n")[1]
+    first = failing.splitlines()[0]
+    assert 'likely cause: your simple_policy, which fails its own check (check("Q2"))' in first
+
+
+def test_a_correct_helper_is_not_blamed_for_the_callers_own_mistake():
+    namespace = reference_namespace()
+    exec(
+        "def collect_data(env, num_episodes, p_random):\n"
+        "    return _reference_collect(env, num_episodes, 0.0)",
+        namespace,
+    )
+    namespace["_reference_collect"] = reference_namespace()["collect_data"]
+    tests = run_selfcheck("Q4", namespace)
+    assert any(t.status != "passed" for t in tests)
+    assert failing_callee("Q4", tests, namespace) is None
+    assert "likely cause" not in summary("Q4", tests, None)
+
+
+def test_within_one_question_a_failing_train_step_is_named_on_train_models_line():
+    namespace = reference_namespace()
+    exec("def train_step(model, optimiser, loss_fn, inputs, targets):\n    return 0.0", namespace)
+    tests = run_selfcheck("Q5", namespace)
+    text = summary("Q5", tests, failing_callee("Q5", tests, namespace))
+    assert "likely cause: your train_step, which fails its own check (above)" in text

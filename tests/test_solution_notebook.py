@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import imageio.v3 as iio
+import nbformat
 import numpy as np
 import pytest
 from notebook_runner import errors_of, execute
@@ -13,6 +14,11 @@ from grader.reference.solution import DEFAULT_SOLUTION
 
 VIDEOS = ("random_episode", "true_dynamics", "predictions", "untrained", "past_termination")
 FRAME_SHAPE = (400, 600, 3)  # CartPole renders 600x400 RGB frames
+PREDICTION_VIDEOS = ("true_dynamics", "predictions", "untrained")
+MIN_SECONDS = 3.0  # a prediction video shorter than this is over before a student can follow it
+DATA_CELL = "7902cec2"  # collects the training and held-out sets
+# Cells before DATA_CELL that only show things: the Q1 episode, the self-checks, the Q2 demo.
+SHOWING_CELLS = ("327437bd", "7371ce77", "8fb60d4c", "2e8b41af")
 
 
 def frames_of(folder: Path) -> np.ndarray:
@@ -37,10 +43,15 @@ def test_full_mode_writes_videos_that_show_the_model(tmp_path):
     for name, video in frames.items():
         assert video.ndim == 4 and video.shape[1:] == FRAME_SHAPE, name
         assert len(video) > 5, name
-    # The prediction video replays the true episode's actions through the model: same start,
-    # same length, but its frames are rendered from the predicted states, not the true ones.
+    for name in PREDICTION_VIDEOS:
+        (video,) = (tmp_path / "videos" / name).glob("*.mp4")
+        seconds = len(frames[name]) / iio.immeta(video)["fps"]
+        assert seconds >= MIN_SECONDS, f"{name} lasts {seconds:.1f} s"
+    # The prediction video replays the true episode's actions through the model: the same start
+    # (up to the lossy encoder's noise, which depends on the whole video), but its frames are
+    # rendered from the predicted states, not the true ones.
     true, predicted = frames["true_dynamics"], frames["predictions"]
-    assert np.array_equal(true[0], predicted[0])
+    assert np.abs(true[0].astype(int) - predicted[0].astype(int)).mean() < 0.1
     n = min(len(true), len(predicted))
     assert any(not np.array_equal(true[i], predicted[i]) for i in range(1, n))
     # An untrained model's prediction is visibly different from the truth.
@@ -65,3 +76,19 @@ def test_full_mode_writes_videos_that_show_the_model(tmp_path):
         if o.get("output_type") == "display_data"
     )
     assert html.count("data:video/mp4;base64,") == len(VIDEOS)
+
+
+def test_the_data_do_not_depend_on_which_cells_ran(tmp_path):
+    # A student who skips the demo and the self-check cells (which draw from the same global random
+    # generators as simple_policy) collects exactly the same data as one who runs them all.
+    nb = nbformat.read(DEFAULT_SOLUTION, as_version=4)
+    ids = [cell.get("id") for cell in nb.cells]
+    upto = ids[: ids.index(DATA_CELL) + 1]
+    assert set(SHOWING_CELLS) <= set(upto)
+    data = "[len(train_states), float(np.sum(train_states)), float(np.sum(test_actions))]"
+    (tmp_path / "all").mkdir()
+    (tmp_path / "skipped").mkdir()
+    _, everything = execute(DEFAULT_SOLUTION, tmp_path / "all", False, data, cell_ids=upto)
+    needed = [i for i in upto if i not in SHOWING_CELLS]
+    _, skipped = execute(DEFAULT_SOLUTION, tmp_path / "skipped", False, data, cell_ids=needed)
+    assert everything == skipped

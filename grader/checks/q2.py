@@ -19,7 +19,10 @@ CALL_TIMEOUT = 10.0  # seconds for one call of simple_policy: a correct one take
 KEYS = ("p0", "p1", "p_half")  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
 P_RANDOM = {"p0": 0.0, "p1": 1.0, "p_half": 0.5}
 INVALID = -1  # the action of a return value that is not 0 or 1
-INTEGER_BASES = ("builtins.int", "numpy.integer")  # a Python int or numpy integer (not a bool)
+# A Python int (True and False are ints too) or a numpy integer. Not a numpy bool: env.step rejects
+# it (CartPole's action space holds integers), so the lab's own cells would fail with it.
+INTEGER_BASES = ("builtins.int", "numpy.integer")
+NUMPY_BOOL = "numpy.bool"  # numpy.bool_'s name since numpy 2 ("numpy.bool_" before)
 
 
 def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -62,10 +65,15 @@ def action_of(returned: dict[str, Any]) -> int:
     return int(value) if value in (0.0, 1.0) else INVALID
 
 
+def is_numpy_bool(returned: dict[str, Any]) -> bool:
+    return str(returned.get("value_type", "")).startswith(NUMPY_BOOL)
+
+
 def is_integer(returned: dict[str, Any]) -> bool:
-    """Whether the number returned is an integer type: a Python int or numpy integer, not a bool."""
+    """Whether the value returned is an integer that env.step takes: a Python int or bool, or a
+    numpy integer (not a numpy bool)."""
     bases = returned.get("number_bases", [])
-    return any(base in bases for base in INTEGER_BASES) and "builtins.bool" not in bases
+    return any(base in bases for base in INTEGER_BASES) and not is_numpy_bool(returned)
 
 
 def actions_of(outputs: dict[str, Any], key: str) -> np.ndarray:
@@ -76,16 +84,24 @@ def actions_of(outputs: dict[str, Any], key: str) -> np.ndarray:
 
 
 def bad_return(outputs: dict[str, Any]) -> str:
-    """How the first return value that is not an integer 0 or 1 prints ("" when there is none),
-    over the calls at every p_random that completed, in the order they were made."""
+    """What is wrong with the first return value that is not an integer 0 or 1 ("" when there is
+    none), over the calls at every p_random that completed, in the order they were made."""
     returns = outputs["returns"]
     for key in KEYS:
         if f"{key}_returns" not in outputs:
             continue
         for index in np.asarray(outputs[f"{key}_returns"], np.int64):
             returned = returns[index] if 0 <= index < len(returns) else {}
+            shown = (
+                f"simple_policy returned {returned.get('type', '?')} {returned.get('shown', '?')}"
+            )
+            if action_of(returned) != INVALID and is_numpy_bool(returned):
+                return (
+                    f"{shown}: env.step rejects numpy booleans (CartPole's actions are the "
+                    "integers 0 and 1), so the lab's own cells would fail; return int(...) of it"
+                )
             if action_of(returned) == INVALID or not is_integer(returned):
-                return f"{returned.get('type', '?')} {returned.get('shown', '?')}"
+                return f"{shown}: return 0 or 1"
     return ""
 
 
@@ -146,7 +162,7 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     if not any(f"{key}_returns" in outputs for key in KEYS):  # no call returned at all
         verdicts.append(failed_at(name, outputs, KEYS) or Verdict.failed(name, "no call returned"))
     elif problem := bad_return(outputs):
-        verdicts.append(Verdict.failed(name, f"simple_policy returned {problem}: return 0 or 1"))
+        verdicts.append(Verdict.failed(name, problem))
     else:
         verdicts.append(Verdict.passed(name))
 

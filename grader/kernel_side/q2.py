@@ -35,6 +35,7 @@ def observe(value: Any) -> dict[str, Any]:
         as_float = math.nan
     return {
         "type": type(value).__name__,
+        "value_type": _type_name(type(value)),
         "number_type": _type_name(type(number)),
         "number_bases": [_type_name(base) for base in type(number).__mro__],
         "value": None if math.isnan(as_float) else as_float,
