@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from grader.execution.imports import skip_slow_optional_imports
@@ -10,7 +11,20 @@ from grader.execution.imports import skip_slow_optional_imports
 skip_slow_optional_imports()  # before any verb imports nbformat
 
 
+def exit_now(status: int) -> None:
+    """End the process without Python's shutdown, which takes half a second once torch is imported
+    (and more with torch._dynamo): it tears down every module's objects one by one. A grading has
+    closed its kernel, removed its scratch folder and written its reports by then; only the
+    standard streams may hold output."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(status)
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run one verb. As the program itself (`argv` None: `python -m grader`, `lab3-grader`), the
+    grade verb ends the process when it is done; called with arguments, every verb returns."""
+    program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
     verbs = {"grade", "batch", "gradebook", "build", "gradescope-zip", "student-kit"}
     if not argv or argv[0] not in verbs:
@@ -27,7 +41,10 @@ def main(argv: list[str] | None = None) -> int:
     if verb == "grade":
         from grader.cli import grade
 
-        return grade.main(rest)
+        status = grade.main(rest)
+        if program:  # the whole process: nothing is left to do but Python's own slow shutdown
+            exit_now(status)
+        return status
     if verb == "batch":
         from grader.cli import batch
 
