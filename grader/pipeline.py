@@ -137,8 +137,8 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     except InvalidNotebook as error:
         return not_graded(path.name, "invalid_notebook", str(error), time.monotonic() - started)
     execution_config = config.execution()
-    # The grader's own preparation (reading the reference, choosing inputs, importing torch's
-    # optimisers, which takes a second) runs in a thread while the kernel runs the notebook.
+    # The grader's own preparation (importing torch, reading the reference, choosing inputs: two
+    # seconds) runs in a thread while the kernel starts and runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
         prepared = pool.submit(_prepare, config.seed, config.probe_timeout)
         try:
@@ -162,11 +162,12 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
 
 def _prepare(seed: int, probe_timeout: float) -> dict[str, dict]:
     """Each question's inputs (public and hidden tests', with the reference's callees to lend the
-    kernel) from one seeded generator; torch's optimisers warmed up on the way."""
-    import torch
+    kernel) from one seeded generator. Torch is imported here, in the thread; its optimisers are
+    not: no check runs one in the grader's process (the kernel does), and their first use imports
+    torch._dynamo, 1.5 CPU seconds."""
+    import torch  # noqa: F401 - the checks' inputs and judging need it: imported off the main thread
 
     reference = load_reference()
-    torch.optim.SGD([torch.zeros(1, requires_grad=True)], lr=0.1).zero_grad()
     rng = np.random.default_rng(seed)
     inputs = {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
     return {q: _fit_call_timeouts(i, probe_timeout) for q, i in inputs.items()}
