@@ -56,11 +56,11 @@ TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 # What a forked grader would otherwise import itself, once per submission.
 PRELOAD = [
+    "grader.batch",  # where the worker's function lives: each fork would import it to find it
     "grader.cli.grade",
     *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
     "grader.reports.html",
-    "torch",
-    "torch._dynamo",  # what torch's optimisers import on first use: a second of CPU
+    "torch",  # (not torch._dynamo: only optimisers need it, and the grader's process runs none)
     "gymnasium",
 ]
 
