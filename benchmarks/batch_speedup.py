@@ -3,8 +3,10 @@
 Builds N submissions (copies of the solution notebook, one folder each, as a course export has
 them), runs `python -m grader batch` on them with each -j into a fresh output folder, and prints
 submissions per minute, seconds per submission and the speedup over the first -j, and the CPU
-seconds the machine spent per submission (from /proc/stat, so it counts the forkserver's workers
-and their kernels too, and anything else running: measure on an idle machine).
+seconds spent per submission: by a cgroup of the batch's own where one can be made (every process
+the batch starts, the sandboxed kernels too), split into the kernels' CPU (sampled from /proc while
+they run) and the rest, the grader's; else the machine's, from /proc/stat (anything else running
+counts too: measure on an idle machine then).
 
 Run: .venv/bin/python benchmarks/batch_speedup.py [--submissions 10] [--jobs 1 2]
 """
@@ -23,6 +25,9 @@ from pathlib import Path
 
 from grader.reference.solution import DEFAULT_SOLUTION
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from whole_process import Cgroup, KernelSampler  # noqa: E402
+
 
 def make_class(folder: Path, count: int) -> None:
     for i in range(count):
@@ -39,20 +44,35 @@ def _machine_cpu() -> float:
     return busy / os.sysconf("SC_CLK_TCK")
 
 
-def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float]:
-    """Wall-clock and CPU seconds of one batch; fails loudly unless every submission ran ok."""
+def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float, float]:
+    """Wall-clock, CPU and kernel CPU seconds of one batch (the kernels' NaN without a cgroup);
+    fails loudly unless every submission ran ok."""
     argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+    cgroup = Cgroup.make()
+    sampler = KernelSampler(cgroup) if cgroup else None
+    if sampler:
+        sampler.start()
     started, cpu = time.perf_counter(), _machine_cpu()
-    done = subprocess.run([*argv, "-j", str(jobs)], env=env, capture_output=True, text=True)
+    done = subprocess.run(
+        [*argv, "-j", str(jobs)],
+        env=env,
+        capture_output=True,
+        text=True,
+        preexec_fn=cgroup and cgroup.enter,
+    )
     seconds, cpu = time.perf_counter() - started, _machine_cpu() - cpu
+    kernels = sampler.total() if sampler else float("nan")
+    if cgroup:
+        cpu = cgroup.cpu()
+        cgroup.remove()
     if done.returncode != 0:
         raise SystemExit(f"batch -j{jobs} exited {done.returncode}:\n{done.stderr[-2000:]}")
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
         statuses = [row["status"] for row in csv.DictReader(source)]
     if statuses.count("ok") != len(statuses):
         raise SystemExit(f"batch -j{jobs}: not every submission ran ok: {statuses}")
-    return seconds, cpu
+    return seconds, cpu, kernels
 
 
 def main() -> None:
@@ -68,12 +88,15 @@ def main() -> None:
     print(f"{args.submissions} submissions (copies of the solution), {os.cpu_count()} cores")
     print(f"load average at the end: {load:.1f} (other work on the machine slows wall-clock times)")
     base = timings[args.jobs[0]][0]
-    for jobs, (seconds, cpu) in timings.items():
+    accounting = "a cgroup" if timings and Cgroup.available() else "/proc/stat"
+    print(f"CPU by {accounting}")
+    for jobs, (seconds, cpu, kernels) in timings.items():
         per_minute = args.submissions / seconds * 60
         print(
             f"  -j{jobs}: {seconds:6.1f} s  {per_minute:5.1f} submissions/min  "
             f"{seconds / args.submissions:5.2f} s/submission  speedup {base / seconds:4.2f}x  "
-            f"machine CPU {cpu / args.submissions:5.2f} s/submission"
+            f"CPU {cpu / args.submissions:5.2f} s/submission (kernel "
+            f"{kernels / args.submissions:4.2f}, grader {(cpu - kernels) / args.submissions:4.2f})"
         )
 
 
