@@ -62,6 +62,7 @@ PRELOAD = [
     "grader.reports.html",
     "torch",  # (not torch._dynamo: only optimisers need it, and the grader's process runs none)
     "gymnasium",
+    "grader.execution.warm",  # last: the caches every grading fills alike (validator, reference)
 ]
 
 
