@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from grader.reference.solution import DEFAULT_SOLUTION
+from grader.reference.solution import solution_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from whole_process import Cgroup, KernelSampler  # noqa: E402
@@ -33,7 +33,7 @@ def make_class(folder: Path, count: int) -> None:
     for i in range(count):
         student = folder / f"student-{i:03d}"
         student.mkdir(parents=True)
-        shutil.copy(DEFAULT_SOLUTION, student / "lab3.ipynb")
+        shutil.copy(solution_path(), student / "lab3.ipynb")  # LAB_SOLUTION_NOTEBOOK, if set
 
 
 def _machine_cpu() -> float:

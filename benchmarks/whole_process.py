@@ -1,7 +1,7 @@
 """Issue 11's figures: `python -m grader grade` on the solution against a bare nbclient run, both as
 whole processes, and where one grading's time goes.
 
-1. Interleaved pairs (bare, grade, bare, grade, ...): each run is a fresh process in a cgroup of its
+1. Interleaved rounds (bare, bare without rfc3987_syntax, grade, bare, ...): each run is a fresh process in a cgroup of its
    own (cpuacct, v1 or v2), so its CPU counts every process it started, the sandboxed kernel too,
    although the kernel is killed with its sandbox and never reaches the grader's RUSAGE_CHILDREN.
    Without a writable cgroup the CPU is the machine's, from /proc/stat deltas: measure on an idle
@@ -155,9 +155,11 @@ class KernelSampler(threading.Thread):
         return sum(self.seen.values())
 
 
-def run_measured(argv: list[str], cwd: Path) -> dict[str, float]:
+def run_measured(
+    argv: list[str], cwd: Path, extra_env: dict[str, str] | None = None
+) -> dict[str, float]:
     """Wall, CPU (all of it) and kernel CPU of one whole process."""
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg", **(extra_env or {})}
     cgroup = Cgroup.make()
     sampler = KernelSampler(cgroup) if cgroup else None
     machine = _machine_cpu()
@@ -180,36 +182,48 @@ def run_measured(argv: list[str], cwd: Path) -> dict[str, float]:
 # ---- the pairs -----------------------------------------------------------------------------------
 
 
-def pairs(count: int) -> None:
+def pairs(count: int, checkout: Path) -> None:
+    """`count` rounds of: the bare script, the bare script without rfc3987_syntax (the import the
+    grader skips, 2.3 CPU-s here: a floor that does not pay it), and the grade of `checkout`."""
     with tempfile.TemporaryDirectory(prefix="whole-process-") as tmp:
-        bare_script = Path(tmp) / "bare.py"
+        bare_script, lean_script = Path(tmp) / "bare.py", Path(tmp) / "lean.py"
         bare_script.write_text(BARE)
+        lean_script.write_text('import sys\nsys.modules["rfc3987_syntax"] = None\n' + BARE)
         report = Path(tmp) / "r.json"
         grade = [sys.executable, "-m", "grader", "grade", str(SOLUTION), "--json", str(report)]
-        bare, graded = [], []
+        env = {}  # another checkout grades this notebook, with it as the reference too
+        if checkout != ROOT:
+            env = {"PYTHONPATH": str(checkout), "LAB_SOLUTION_NOTEBOOK": str(SOLUTION)}
+        runs: dict[str, list[dict[str, float]]] = {"bare": [], "lean": [], "grade": []}
         accounting = "cgroup" if Cgroup.available() else "/proc/stat (the whole machine's)"
-        print(f"CPU by {accounting}; load average before: {os.getloadavg()[0]:.2f}")
+        print(f"grading with {checkout}; CPU by {accounting}; load {os.getloadavg()[0]:.2f}")
         for i in range(count):
-            bare.append(run_measured([sys.executable, str(bare_script)], Path(tmp)))
-            graded.append(run_measured(grade, ROOT))
+            runs["bare"].append(run_measured([sys.executable, str(bare_script)], Path(tmp)))
+            runs["lean"].append(run_measured([sys.executable, str(lean_script)], Path(tmp)))
+            runs["grade"].append(run_measured(grade, checkout, env))
             score = json.loads(report.read_text())["score"]
-            b, g = bare[-1], graded[-1]
+            b, n, g = (runs[k][-1] for k in ("bare", "lean", "grade"))
             print(
-                f"pair {i + 1}: bare {b['wall']:5.2f} s wall {b['cpu']:5.2f} CPU-s | grade "
-                f"{g['wall']:5.2f} s wall {g['cpu']:5.2f} CPU-s (kernel {g['kernel']:4.2f}, grader "
+                f"round {i + 1}: bare {b['wall']:5.2f} s {b['cpu']:5.2f} CPU-s | bare without "
+                f"rfc3987 {n['wall']:5.2f} s {n['cpu']:5.2f} CPU-s | grade {g['wall']:5.2f} s "
+                f"{g['cpu']:5.2f} CPU-s (kernel {g['kernel']:4.2f}, grader "
                 f"{g['cpu'] - g['kernel']:4.2f}) score {score:g} | load {os.getloadavg()[0]:.2f}"
             )
 
-    def median(runs: list[dict[str, float]], key: str) -> float:
-        return statistics.median(r[key] for r in runs)
+    def median(name: str, key: str) -> float:
+        return statistics.median(r[key] for r in runs[name])
 
-    bw, bc, gw = median(bare, "wall"), median(bare, "cpu"), median(graded, "wall")
-    gc, gk = median(graded, "cpu"), median(graded, "kernel")
+    gw, gc, gk = median("grade", "wall"), median("grade", "cpu"), median("grade", "kernel")
     print(
-        f"median of {count}: bare {bw:.2f} s wall, {bc:.2f} CPU-s; grade {gw:.2f} s wall, "
-        f"{gc:.2f} CPU-s (kernel {gk:.2f}, grader {gc - gk:.2f})"
+        f"median of {count}: grade {gw:.2f} s wall, {gc:.2f} CPU-s (kernel {gk:.2f}, grader "
+        f"{gc - gk:.2f})"
     )
-    print(f"ratio grade/bare: wall {gw / bw:.2f}x (target <= 1.5x), CPU {gc / bc:.2f}x")
+    for name, label in (("bare", "bare"), ("lean", "bare without rfc3987")):
+        w, c = median(name, "wall"), median(name, "cpu")
+        print(
+            f"  {label}: {w:.2f} s wall, {c:.2f} CPU-s; grade/{label}: wall {gw / w:.2f}x "
+            f"(target <= 1.5x), CPU {gc / c:.2f}x"
+        )
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
@@ -380,9 +394,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=5)
     parser.add_argument("--no-phases", action="store_true")
+    parser.add_argument(
+        "--checkout", type=Path, default=ROOT, help="grade with the grader of this checkout"
+    )
     args = parser.parse_args()
     if args.pairs:
-        pairs(args.pairs)
+        pairs(args.pairs, args.checkout.resolve())
     if not args.no_phases:
         phase_table()
 
