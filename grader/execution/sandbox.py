@@ -21,21 +21,25 @@ raises MemoryError in the student's cell, or kills the kernel, instead of making
 from __future__ import annotations
 
 import functools
+import math
 import os
 import pwd
+import queue
 import resource
 import shutil
 import signal
 import site
 import subprocess
 import sys
+import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
+from jupyter_client.asynchronous import AsyncKernelClient
 from jupyter_client.manager import AsyncKernelManager
-from traitlets import Bool, Integer, List, Unicode
+from traitlets import Bool, DottedObjectName, Integer, List, Type, Unicode
 
 from grader.reports.results import Isolation
 
@@ -299,6 +303,41 @@ def default_hidden() -> list[Path]:
     return hidden
 
 
+class PromptKernelClient(AsyncKernelClient):
+    """jupyter_client's client, but ready as soon as the kernel has answered.
+
+    jupyter_client's `wait_for_ready` ends by reading IOPub until it has been silent for 0.2 s: a
+    fifth of a second of idle kernel in every grading's start. Here what IOPub already holds is
+    drained, without waiting for more: nbclient reads only the messages of its own requests.
+    """
+
+    async def wait_for_ready(self, timeout: float | None = None) -> None:  # type: ignore[override]
+        deadline = time.monotonic() + (math.inf if timeout is None else timeout)
+        while True:
+            self.kernel_info()
+            try:
+                reply = await self.shell_channel.get_msg(timeout=1)
+            except queue.Empty:
+                reply = None
+            if reply is not None and reply["msg_type"] == "kernel_info_reply":
+                try:  # IOPub connected too? (its status messages of this request arrive)
+                    await self.iopub_channel.get_msg(timeout=0.2)
+                except queue.Empty:
+                    pass
+                else:
+                    self._handle_kernel_info_reply(reply)
+                    break
+            if not await self._async_is_alive():
+                raise RuntimeError("Kernel died before replying to kernel_info")
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"Kernel didn't respond in {timeout:g} seconds")
+        while True:
+            try:
+                await self.iopub_channel.get_msg(timeout=0)
+            except queue.Empty:
+                return
+
+
 class SandboxedKernelManager(AsyncKernelManager):
     """A kernel manager that starts the kernel inside the grading's sandbox.
 
@@ -315,6 +354,13 @@ class SandboxedKernelManager(AsyncKernelManager):
     )
     kernel_uid = Integer(-1, help="uid the kernel runs as (-1: the grader's own)").tag(config=True)
     kernel_gid = Integer(-1, help="gid the kernel runs as").tag(config=True)
+    client_class = DottedObjectName("grader.execution.sandbox.PromptKernelClient")
+    client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
+
+    async def _async_wait(self, pollinterval: float = 0.1) -> None:
+        """After a kill, jupyter_client looks every 0.1 s whether the kernel is gone: at least a
+        tenth of a second at the end of every grading. A killed kernel is gone within milliseconds."""
+        await super()._async_wait(pollinterval=min(pollinterval, 0.01))
 
     async def _async_pre_start_kernel(self, **kw: Any) -> tuple[list[str], dict[str, Any]]:
         cmd, kw = await super()._async_pre_start_kernel(**kw)
