@@ -47,3 +47,14 @@ def test_a_kernel_that_never_starts_is_given_up_on(monkeypatch, tmp_path):
     with pytest.raises(RuntimeError, match="died"):  # the pipeline reports it as kernel_died
         run_submission(notebook(), tmp_path, lambda: [], ExecutionConfig())
     assert len(starts) == KERNEL_START_ATTEMPTS
+
+
+def test_a_kernel_ready_at_its_first_answer_attributes_every_output_to_its_cell(tmp_path):
+    # The client does not wait for IOPub to go quiet after kernel_info (sandbox.PromptKernelClient):
+    # the first cells' errors still land on the right cells, and only there.
+    nb = nbformat.v4.new_notebook(
+        cells=[nbformat.v4.new_code_cell(s) for s in ("print('first')", "1 / 0", "x = 1")]
+    )
+    result, _ = run_submission(nb, tmp_path, lambda: [], ExecutionConfig())
+    assert result.status == "cell_errors"
+    assert [(e.cell, e.kind) for e in result.errors] == [(2, "ZeroDivisionError")]
