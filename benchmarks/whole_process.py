@@ -135,15 +135,12 @@ class KernelSampler(threading.Thread):
         super().__init__(daemon=True)
         self.cgroup, self.done = cgroup, threading.Event()
         self.seen: dict[int, float] = {}
-        self.others: set[int] = set()
 
     def run(self) -> None:
         while not self.done.wait(SAMPLE_EVERY):
             for pid in self.cgroup.pids():
-                if pid in self.others:
-                    continue
+                # (looked at again each time: a kernel is bwrap's fork until it has exec'd python)
                 if pid not in self.seen and not _is_kernel(pid):
-                    self.others.add(pid)  # a grader, bwrap, the bwrap check: looked at once
                     continue
                 cpu = _cpu_of(pid)
                 if cpu is not None:
