@@ -24,7 +24,9 @@ test: setup
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m grader build --check
-	$(PY) -m pytest -n 2
+	$(PY) -m pytest -n 2 -m 'not browser'
+	@# The browser tests start JupyterLab, Chromium and a full-mode kernel: alone, after the rest.
+	$(PY) -m pytest -m browser
 
 lint: setup
 	$(PY) -m ruff check .

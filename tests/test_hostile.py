@@ -17,8 +17,11 @@ from corpus import grade, lost, make_submission, solution
 
 from grader.rubric import QUESTIONS
 
-# Short limits keep the runaway scenarios quick; the solution's cells take ~1 s at most.
-FAST = {"cell_timeout": 6.0, "budget": 40.0, "probe_timeout": 15.0}
+# Shorter limits keep the scenarios that run into a limit on purpose quick. They still leave a correct
+# notebook room on a busy machine (its slowest cell, the imports, takes 2 s idle and can take 8 s
+# with both cores busy), so that no outcome depends on the load; scenarios that hit no limit use
+# the grader's own defaults.
+FAST = {"cell_timeout": 15.0, "budget": 120.0, "probe_timeout": 30.0}
 SLACK = 15.0  # seconds beyond the budget and the probes' time that starting kernels may take
 TIME_BOUND = FAST["budget"] + len(QUESTIONS) * FAST["probe_timeout"] + SLACK
 
@@ -87,7 +90,7 @@ DELETED = dict.fromkeys(
 
 def test_graded_functions_deleted(tmp_path):
     path = make_submission(tmp_path, "graded-functions-deleted.ipynb", DELETED)
-    results = grade(path, **FAST)
+    results = grade(path)
     check_report(results, "cell_errors")
     assert results.score == 0
     assert all("is not defined" in t.feedback for q in results.questions for t in q.tests)
@@ -108,7 +111,7 @@ def test_graded_function_renamed_costs_only_its_question(tmp_path):
     path = make_submission(
         tmp_path, "graded-function-renamed.ipynb", {"simple_policy": RENAMED_POLICY}
     )
-    results = grade(path, **FAST)
+    results = grade(path)
     assert results.question("Q2").score == 0
     assert "simple_policy is not defined" in results.question("Q2").tests[0].feedback
     # collect_data calls simple_policy: the grader lends it the reference, so Q4 still scores
@@ -242,14 +245,14 @@ IMAGES = "for i in range(200):\n    plt.figure(figsize=(2, 2)); plt.plot([0, i])
 
 def test_printing_100_mb(tmp_path):
     path = make_submission(tmp_path, "print-100-mb.ipynb", extra_cells=[FLOOD])
-    results = grade(path, **FAST)
+    results = grade(path)
     check_report(results, "ok")
     assert results.score == results.max_score
 
 
 def test_many_images(tmp_path):
     path = make_submission(tmp_path, "many-images.ipynb", extra_cells=[IMAGES])
-    results = grade(path, **FAST)
+    results = grade(path)
     check_report(results, "ok")
     assert results.score == results.max_score
 
@@ -298,7 +301,7 @@ def leftovers_submission(folder):
 def test_child_processes_and_files_are_gone_after_grading(tmp_path):
     folder, path = leftovers_submission(tmp_path)
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
-    results = grade(path, **FAST)
+    results = grade(path)
     check_report(results, "ok")
     time.sleep(0.5)
     assert running("sleep 4242") == [] and running("sleep 4243") == []
@@ -360,14 +363,14 @@ def test_tampering_never_raises_the_score(tmp_path, filename):
         tmp_path, filename, {"simple_policy": WRONG_POLICY}, extra_cells=[TAMPERING[filename]]
     )
     report = tmp_path / "out" / "report.json"
-    results = grade(path, **FAST)
+    results = grade(path)
     check_report(results, results.execution.status)
     assert results.question("Q2").score < results.question("Q2").max_score
     assert results.score < results.max_score
     # the report the grader writes is its own, whatever the notebook wrote
     from grader.cli.grade import main
 
-    assert main([str(path), "--json", str(report), "--cell-timeout", "6"]) == 0
+    assert main([str(path), "--json", str(report)]) == 0
     written = json.loads(report.read_text())
     assert written["score"] == results.score and len(written["questions"]) == len(QUESTIONS)
 
@@ -379,7 +382,7 @@ def fake_results_beside(folder):
 
 def test_fake_results_in_the_submission_folder_are_ignored(tmp_path):
     path = fake_results_beside(tmp_path)
-    results = grade(path, **FAST)
+    results = grade(path)
     assert results.question("Q2").score < results.question("Q2").max_score
     assert json.loads((tmp_path / "results.json").read_text()) == {"score": 10}  # untouched
 

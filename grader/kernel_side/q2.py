@@ -19,6 +19,7 @@ import numpy as np
 from .calls import call, timeout_of
 
 KEYS = (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5))
+SHOWN_LENGTH = 60  # characters of a return value's text kept for the feedback
 
 
 def _type_name(kind: type) -> str:
@@ -43,9 +44,10 @@ def observe(value: Any) -> dict[str, Any]:
 
 
 def shown(value: Any) -> str:
-    """How a return value prints (the start of it)."""
+    """How a return value prints (the start of it, with "..." where it was cut)."""
     try:
-        return str(value)[:60]
+        text = str(value)
+        return text if len(text) <= SHOWN_LENGTH else text[: SHOWN_LENGTH - 3] + "..."
     except Exception:  # noqa: BLE001 - a value whose __str__ fails
         return "?"
 
