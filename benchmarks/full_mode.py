@@ -2,7 +2,7 @@
 previous training schedule, in the same run, with the quality figures that must not get worse.
 
 The baseline is today's notebook with the schedule it had before (80 epochs at lr 3e-3, 8
-comparison epochs, 15 long-data epochs), so that the difference is the schedule alone. Targets:
+comparison epochs, 15 long-data epochs, Adam not fused), so that the difference is the schedule alone. Targets:
 at most 25 s on an idle 2-core machine, held-out MSE at most 1e-7, at least 90% of held-out
 episodes tracked open-loop. Runs alternate (notebook, baseline, notebook, ...); medians printed.
 
@@ -30,6 +30,7 @@ from grader.reference.solution import DEFAULT_SOLUTION  # noqa: E402
 PREVIOUS_SCHEDULE = (
     ("NUM_EPOCHS = 1 if GRADING else 35", "NUM_EPOCHS = 1 if GRADING else 80"),
     ("LEARNING_RATE = 8e-3", "LEARNING_RATE = 3e-3"),
+    ("lr=LEARNING_RATE, fused=True)", "lr=LEARNING_RATE)"),
     ("NUM_COMPARE_EPOCHS = 1 if GRADING else 5", "NUM_COMPARE_EPOCHS = 1 if GRADING else 8"),
     ("NUM_LONG_EPOCHS = 1 if GRADING else 8", "NUM_LONG_EPOCHS = 1 if GRADING else 15"),
 )
