@@ -31,7 +31,9 @@ from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
 from grader.rubric import QUESTIONS
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
-FAST = {"cell_timeout": 10.0, "budget": 60.0, "probe_timeout": 30.0, "isolation": "bwrap"}
+# Limits a correct notebook meets with both cores busy (its imports cell alone can take 8 s then:
+# a 10 s cell timeout once cost a scenario its score at load 7), so no outcome depends on the load.
+FAST = {"cell_timeout": 20.0, "budget": 120.0, "probe_timeout": 30.0, "isolation": "bwrap"}
 SLACK = 20.0  # seconds beyond the budget and probe time that starting kernels may take
 
 _problem = bwrap_problem()
