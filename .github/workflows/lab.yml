@@ -52,8 +52,25 @@ jobs:
       - name: The student notebook is up to date with the solution
         run: python -m grader build --check
 
+      - name: Put the runner's Chrome and chromedriver on PATH, for the browser tests
+        run: |
+          # GitHub's Ubuntu images ship Google Chrome and a matching chromedriver in $CHROMEWEBDRIVER.
+          [ -n "${CHROMEWEBDRIVER:-}" ] && echo "$CHROMEWEBDRIVER" >> "$GITHUB_PATH"
+          google-chrome --version || true
+
       - name: Tests
-        run: python -m pytest -n 2
+        run: python -m pytest -n 2 -m 'not browser'
+
+      - name: Browser tests (JupyterLab and a feedback page in headless Chrome), alone
+        run: python -m pytest -m browser
+
+      - name: Keep the browser tests' screenshots
+        if: always()
+        uses: actions/upload-artifact@v4
+        with:
+          name: browser-screenshots
+          path: tests/artifacts/browser/
+          if-no-files-found: ignore
 
       - name: The solution notebook gets full marks
         run: |
