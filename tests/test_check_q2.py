@@ -118,3 +118,5 @@ RIGHT = {
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade(make_submission(tmp_path, filename, {"simple_policy": RIGHT[filename]}))
     assert results.question("Q2").score == results.question("Q2").max_score, lost(results)
+    # and the lab's own cells work with it (a bool's actions replay through env.step as ints)
+    assert not results.execution.errors, results.execution.errors
