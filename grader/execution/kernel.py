@@ -63,10 +63,9 @@ PROBE_PACKAGE = (
 WARM_UP = f'__import__("{PROBE_PACKAGE}").warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
-RESPONSE_TIMEOUT = (
-    10  # seconds an interrupted kernel has to answer again before it counts as dead (room
-)
-# for a busy machine: a live kernel counted dead would be restarted and its cell skipped)
+# Seconds an interrupted kernel has to answer again before it counts as dead: room for a busy
+# machine, where a live kernel counted dead would be restarted and its cell skipped.
+RESPONSE_TIMEOUT = 10
 KERNEL_START_ATTEMPTS = 3  # a kernel that dies while starting is started again
 MIN_CELL_TIME = 1.0  # seconds: with less budget left, no further cell is started
 CRASHED = "crashed the kernel"
