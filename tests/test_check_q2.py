@@ -67,7 +67,7 @@ WRONG = {
                 return random.randint(0, 1)
             return state[2] > 0
         """,
-        {"returns an action, 0 or 1": "env.step rejects numpy booleans"},
+        {"returns an action, 0 or 1": "returned numpy.bool False: env.step rejects numpy booleans"},
     ),
 }
 

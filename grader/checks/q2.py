@@ -96,6 +96,7 @@ def bad_return(outputs: dict[str, Any]) -> str:
                 f"simple_policy returned {returned.get('type', '?')} {returned.get('shown', '?')}"
             )
             if action_of(returned) != INVALID and is_numpy_bool(returned):
+                shown = f"simple_policy returned {returned['value_type']} {returned.get('shown')}"
                 return (
                     f"{shown}: env.step rejects numpy booleans (CartPole's actions are the "
                     "integers 0 and 1), so the lab's own cells would fail; return int(...) of it"
