@@ -42,18 +42,16 @@ import nbformat
 import numpy as np
 import pytest
 from browser import INSTALL_HINT, JupyterLab, artifacts_dir, browser_problem, chromium
+from needs import skip_unless_available
 
 from grader.authoring.student_kit import NOTEBOOK_NAME
 from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
 from grader.rubric import QUESTIONS
 
-_problem = browser_problem()
-if _problem is not None:
-    if os.environ.get("CI"):
-        pytest.fail(f"CI must run the browser tests: {_problem}; {INSTALL_HINT}", pytrace=False)
-    pytestmark = [pytest.mark.browser, pytest.mark.skip(reason=f"{_problem}; {INSTALL_HINT}")]
-else:
-    pytestmark = [pytest.mark.browser]
+pytestmark = [
+    pytest.mark.browser,
+    *skip_unless_available(browser_problem(), "run the browser tests", INSTALL_HINT),
+]
 
 NOTEBOOK_OPEN_TIMEOUT = 180.0  # the page, its cells and an idle kernel
 RUN_ALL_TIMEOUT = 600.0  # the solution takes 35-120 s in full mode; the machine may be busy

@@ -24,6 +24,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from corpus import grade, lost, make_submission
+from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution.sandbox import bwrap_problem
@@ -36,11 +37,9 @@ STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
 FAST = {"cell_timeout": 20.0, "budget": 120.0, "probe_timeout": 30.0, "isolation": "bwrap"}
 SLACK = 20.0  # seconds beyond the budget and probe time that starting kernels may take
 
-_problem = bwrap_problem()
-if _problem is not None:
-    if os.environ.get("CI"):
-        pytest.fail(f"CI must exercise the sandbox: {_problem}", pytrace=False)
-    pytestmark = pytest.mark.skip(reason=f"{_problem}; install it: apt-get install bubblewrap")
+pytestmark = skip_unless_available(
+    bwrap_problem(), "exercise the sandbox", "install it: apt-get install bubblewrap"
+)
 
 
 def observed(results) -> dict:
