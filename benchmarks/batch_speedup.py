@@ -17,16 +17,14 @@ import argparse
 import csv
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 from grader.reference.solution import solution_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from whole_process import Cgroup, KernelSampler  # noqa: E402
+from whole_process import Cgroup, run_measured  # noqa: E402
 
 
 def make_class(folder: Path, count: int) -> None:
@@ -36,43 +34,17 @@ def make_class(folder: Path, count: int) -> None:
         shutil.copy(solution_path(), student / "lab3.ipynb")  # LAB_SOLUTION_NOTEBOOK, if set
 
 
-def _machine_cpu() -> float:
-    """CPU seconds the whole machine has spent busy (all processes: the batch, its forkserver's
-    workers, their kernels; and anything else running, so measure on an idle machine)."""
-    fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    busy = sum(fields) - fields[3] - fields[4]  # all but idle and iowait
-    return busy / os.sysconf("SC_CLK_TCK")
-
-
 def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float, float]:
-    """Wall-clock, CPU and kernel CPU seconds of one batch (the kernels' NaN without a cgroup);
-    fails loudly unless every submission ran ok."""
+    """Wall-clock, CPU and kernel CPU seconds of one batch (the kernels' NaN without a cgroup,
+    whose CPU is then the whole machine's: measure on an idle machine); fails loudly unless every
+    submission ran ok."""
     argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
-    env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
-    cgroup = Cgroup.make()
-    sampler = KernelSampler(cgroup) if cgroup else None
-    if sampler:
-        sampler.start()
-    started, cpu = time.perf_counter(), _machine_cpu()
-    done = subprocess.run(
-        [*argv, "-j", str(jobs)],
-        env=env,
-        capture_output=True,
-        text=True,
-        preexec_fn=cgroup and cgroup.enter,
-    )
-    seconds, cpu = time.perf_counter() - started, _machine_cpu() - cpu
-    kernels = sampler.total() if sampler else float("nan")
-    if cgroup:
-        cpu = cgroup.cpu()
-        cgroup.remove()
-    if done.returncode != 0:
-        raise SystemExit(f"batch -j{jobs} exited {done.returncode}:\n{done.stderr[-2000:]}")
+    measured = run_measured([*argv, "-j", str(jobs)], cwd=Path.cwd())
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
         statuses = [row["status"] for row in csv.DictReader(source)]
     if statuses.count("ok") != len(statuses):
         raise SystemExit(f"batch -j{jobs}: not every submission ran ok: {statuses}")
-    return seconds, cpu, kernels
+    return measured["wall"], measured["cpu"], measured["kernel"]
 
 
 def main() -> None:
