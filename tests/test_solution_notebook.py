@@ -21,10 +21,11 @@ DATA_CELL = "7902cec2"  # collects the training and held-out sets
 SHOWING_CELLS = ("327437bd", "7371ce77", "8fb60d4c", "2e8b41af")
 
 
-def frames_of(folder: Path) -> np.ndarray:
+def video_of(folder: Path) -> tuple[np.ndarray, float]:
+    """The frames of the folder's video and its frames per second."""
     (video,) = folder.glob("*.mp4")  # exactly one video per folder: the notebook clears old ones
     assert video.stat().st_size > 0
-    return iio.imread(video)
+    return iio.imread(video), iio.immeta(video)["fps"]
 
 
 def test_grading_mode_runs_and_writes_no_video(tmp_path):
@@ -39,13 +40,13 @@ def test_grading_mode_runs_and_writes_no_video(tmp_path):
 def test_full_mode_writes_videos_that_show_the_model(tmp_path):
     nb, quality = execute(DEFAULT_SOLUTION, tmp_path, grading=False, expression="MODEL_QUALITY")
     assert errors_of(nb) == []
-    frames = {name: frames_of(tmp_path / "videos" / name) for name in VIDEOS}
+    videos = {name: video_of(tmp_path / "videos" / name) for name in VIDEOS}
+    frames = {name: video for name, (video, _) in videos.items()}
     for name, video in frames.items():
         assert video.ndim == 4 and video.shape[1:] == FRAME_SHAPE, name
         assert len(video) > 5, name
     for name in PREDICTION_VIDEOS:
-        (video,) = (tmp_path / "videos" / name).glob("*.mp4")
-        seconds = len(frames[name]) / iio.immeta(video)["fps"]
+        seconds = len(frames[name]) / videos[name][1]
         assert seconds >= MIN_SECONDS, f"{name} lasts {seconds:.1f} s"
     # The prediction video replays the true episode's actions through the model: the same start
     # (up to the lossy encoder's noise, which depends on the whole video), but its frames are
