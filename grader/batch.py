@@ -203,7 +203,9 @@ def is_up_to_date(submission: Submission, out: Path, full: bool) -> bool:
 # ---- reports -------------------------------------------------------------------------------
 
 
-def _write(path: Path, text: str) -> None:
+def write_atomically(path: Path, text: str) -> None:
+    """Write `text` to `path` through a temporary file beside it: a reader, or a batch stopped
+    midway, sees the old file or the new one, never half of one."""
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text, encoding="utf-8")
     os.replace(tmp, path)
@@ -400,13 +402,13 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
     if results is None:
         why = _why_no_report(returncode, log, config.worker_timeout())
         results = not_graded(submission.path.name, "kernel_died", why, time.monotonic() - started)
-        _write(report, json.dumps(results.to_dict(), indent=2) + "\n")
-        _write(feedback, feedback_markdown(results))
+        write_atomically(report, json.dumps(results.to_dict(), indent=2) + "\n")
+        write_atomically(feedback, feedback_markdown(results))
         outcome = "fallback"
     if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
-        _write(page_of(report), feedback_html(results))
+        write_atomically(page_of(report), feedback_html(results))
     record = {**_meta_of(submission, config.full), "fallback": outcome == "fallback"}
-    _write(meta, json.dumps(record, indent=2) + "\n")
+    write_atomically(meta, json.dumps(record, indent=2) + "\n")
     return outcome
 
 
@@ -533,11 +535,11 @@ def write_answer_outputs(
     folder = out / "answers"
     folder.mkdir(exist_ok=True)
     for name, html in pages.answer_pages(solution_specs(), graded, anonymous).items():
-        _write(folder / name, html)
+        write_atomically(folder / name, html)
     keys = pages.keys_for(g.relative for g in graded)
     path = out / manual.MANUAL
     if not path.exists():
-        _write(path, manual.template(keys))
+        write_atomically(path, manual.template(keys))
         return
     try:
         text = path.read_text(encoding="utf-8")
@@ -547,7 +549,7 @@ def write_answer_outputs(
         return
     grown = manual.with_new_rows(text, keys)
     if grown is not None:
-        _write(path, grown)
+        write_atomically(path, grown)
 
 
 # ---- a graded folder, as the gradebook verb reads it ---------------------------------------

@@ -16,7 +16,13 @@ import sys
 from pathlib import Path
 
 from grader.answers import manual
-from grader.batch import GRADEBOOK, graded_folder, saved_scores, write_gradebook_rows
+from grader.batch import (
+    GRADEBOOK,
+    graded_folder,
+    saved_scores,
+    write_atomically,
+    write_gradebook_rows,
+)
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
 
@@ -31,12 +37,6 @@ def parser() -> argparse.ArgumentParser:
         help=f"the TA's scores of the written answers (the {manual.MANUAL} batch wrote, filled in)",
     )
     return p
-
-
-def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -83,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"gradebook: {problem}", file=sys.stderr)
         print(f"gradebook: nothing merged, {out} is unchanged", file=sys.stderr)
         return EXIT_MISFIT
-    _write(out / manual.MERGED, manual.merged_text(scores))
+    write_atomically(out / manual.MERGED, manual.merged_text(scores))
     write_gradebook_rows(out, graded, scores)
     scored = sum(1 for row in scores.rows.values() for v in row.scores.values() if v is not None)
     print(

@@ -20,7 +20,7 @@ from grader.execution.imports import skip_slow_optional_imports
 
 skip_slow_optional_imports()  # before grader.batch imports nbformat
 
-from grader.batch import TIMEOUT_MARGIN  # noqa: E402
+from grader.batch import TIMEOUT_MARGIN, write_atomically  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
 EXPECTED_NAME = "lab3.ipynb"
@@ -67,9 +67,7 @@ def grade_command(
 
 
 def _write(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomically(path, json.dumps(data, indent=2) + "\n")
 
 
 def _not_graded(name: str, message: str, started: float) -> dict[str, Any]:
