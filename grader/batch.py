@@ -54,6 +54,7 @@ Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 GRADEBOOK = "gradebook.csv"
 TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
+FORKSERVER_LOST = 255  # multiprocessing's exit status of a forked worker whose status it lost
 # What a forked grader would otherwise import itself, once per submission.
 PRELOAD = [
     "grader.batch",  # where the worker's function lives: each fork would import it to find it
@@ -316,11 +317,20 @@ class Workers:
     def run(self, argv: list[str], log: Path, timeout: float) -> int | None:
         """The worker's exit status; None when it ran over `timeout` (then it is killed)."""
         forkable = len(argv) >= 3 and argv[0] == sys.executable and argv[1] in ("-m", "-c")
+        fork = forkable and _main_is_safe_to_fork()
+        status = self._run_once(argv, log, timeout, fork)
+        if fork and status == FORKSERVER_LOST and log.stat().st_size == 0:
+            # multiprocessing says 255 when it cannot read a forked worker's status from the
+            # forkserver (seen once under load, its log empty): run it again, as a subprocess.
+            status = self._run_once(argv, log, timeout, fork=False)
+        return status
+
+    def _run_once(self, argv: list[str], log: Path, timeout: float, fork: bool) -> int | None:
         with self._lock, log.open("wb") as sink:
             if self.stopping.is_set():
                 return None
             try:
-                if forkable and _main_is_safe_to_fork():
+                if fork:
                     proc: subprocess.Popen[bytes] | _Forked = self._start_forked(argv[1:], log)
                 else:
                     proc = subprocess.Popen(

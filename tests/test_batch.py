@@ -413,3 +413,30 @@ def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
     )
     assert '<svg role="img" aria-label="true and predicted trajectories' in q5_section
     assert q5_section.count("<polyline ") >= 8
+
+
+class _LostByTheForkserver:
+    """A forked worker whose exit status multiprocessing could not read (it says 255)."""
+
+    pid = 2**22 + 1  # no such process: stopping it is a no-op
+
+    def poll(self) -> int:
+        return grader.batch.FORKSERVER_LOST
+
+    def wait(self, timeout: float | None = None) -> int:
+        return grader.batch.FORKSERVER_LOST
+
+    def send_signal(self, sig: int) -> None:
+        pass
+
+
+def test_a_worker_the_forkserver_lost_is_run_again_as_a_subprocess(tmp_path, monkeypatch):
+    monkeypatch.setattr(
+        grader.batch.Workers, "_start_forked", lambda self, args, log: _LostByTheForkserver()
+    )
+    monkeypatch.setattr(grader.batch, "_main_is_safe_to_fork", lambda: True)
+    workers = grader.batch.Workers(dict(os.environ))
+    log = tmp_path / "worker.log"
+    script = "import sys; print('ran as a subprocess'); sys.exit(3)"
+    assert workers.run([sys.executable, "-c", script], log, timeout=60) == 3
+    assert log.read_text().strip() == "ran as a subprocess"
