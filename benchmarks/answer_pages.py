@@ -17,9 +17,9 @@ from pathlib import Path
 from grader.answers.declared import solution_answers
 from grader.answers.pages import Graded, answer_pages
 from grader.batch import graded_answers, write_answer_outputs
+from grader.labs.lab3 import LAB
+from grader.model.results import ExecutionResult, GradingResults, WrittenAnswer
 from grader.reference.solution import solution_path
-from grader.reports.results import ExecutionResult, GradingResults, WrittenAnswer
-from grader.rubric import WRITTEN
 
 STYLES = (
     "The model **tracks** the true states for about {n} steps, then drifts: $|x - \\hat x| > 0.1$.",
@@ -36,7 +36,7 @@ def a_class(size: int) -> list[Graded]:
     out = []
     for n in range(size):
         answers = []
-        for i, item in enumerate(WRITTEN):
+        for i, item in enumerate(LAB.written):
             style = STYLES[(n + i) % len(STYLES)]
             if style is None:
                 answers.append(WrittenAnswer(item.id, "the question", "", "not_found"))

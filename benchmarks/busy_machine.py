@@ -18,7 +18,7 @@ import nbformat
 from nbclient import NotebookClient
 from nbclient.exceptions import CellTimeoutError
 
-from grader.reference.solution import DEFAULT_SOLUTION
+from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION
 
 ONE_THREAD = "torch.set_num_threads(1)"
 

@@ -19,9 +19,9 @@ from nbclient import NotebookClient
 
 from grader import checks
 from grader.checks import QUESTIONS
+from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION
 from grader.pipeline import DEFAULT_SEED, grade_notebook
 from grader.reference import load_reference
-from grader.reference.solution import DEFAULT_SOLUTION
 
 BARE = "import torch\nimport gymnasium as gym\n\nenv = gym.make('CartPole-v1')\nenv.reset(seed=0)"
 

@@ -13,7 +13,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from notebook_runner import errors_of, execute  # noqa: E402
 
-from grader.reference.solution import DEFAULT_SOLUTION  # noqa: E402
+from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION  # noqa: E402
 
 
 def main() -> None:

@@ -24,7 +24,7 @@ from pathlib import Path
 import nbformat
 
 from grader.execution.kernel import ExecutionConfig, run_submission
-from grader.reference.solution import DEFAULT_SOLUTION
+from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"
 sys.path.insert(0, str(TESTS))

@@ -43,12 +43,12 @@ from tqdm import tqdm
 from grader import __version__
 from grader.answers import manual, pages
 from grader.answers.declared import AnswerSpec, solution_answers
+from grader.model.lab import load_lab
+from grader.model.results import GradingResults, Isolation
 from grader.pipeline import GradingConfig, not_graded
 from grader.reference.solution import solution_path
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown
-from grader.reports.results import GradingResults, Isolation
-from grader.rubric import QUESTIONS
 
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 GRADEBOOK = "gradebook.csv"
@@ -59,11 +59,10 @@ FORKSERVER_LOST = 255  # multiprocessing's exit status of a forked worker whose 
 PRELOAD = [
     "grader.batch",  # where the worker's function lives: each fork would import it to find it
     "grader.cli.grade",
-    *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
     "grader.reports.html",
     "torch",  # (not torch._dynamo: only optimisers need it, and the grader's process runs none)
     "gymnasium",
-    "grader.execution.warm",  # last: the caches every grading fills alike (validator, reference)
+    "grader.execution.warm",  # last: the caches every grading fills alike (the lab's questions)
 ]
 
 
@@ -429,18 +428,15 @@ def gradebook_columns() -> tuple[str, ...]:
     """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
     scores of the written answers and their total (empty until merged), the status, a comment."""
     written = manual.scored_ids()
-    automatic = ("file", *QUESTIONS, "total", "max")
+    automatic = ("file", *load_lab().question_ids, "total", "max")
     return (*automatic, *written, "written", "written_max", "status", "comment")
-
-
-GRADEBOOK_COLUMNS = gradebook_columns()
 
 
 def gradebook_row(
     relative: str, report: dict[str, Any], scores: manual.ManualRow | None = None
 ) -> dict[str, str]:
     by_id = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
-    row = {"file": relative, **{q: by_id.get(q, "") for q in QUESTIONS}}
+    row = {"file": relative, **{q: by_id.get(q, "") for q in load_lab().question_ids}}
     row["total"] = f"{report['score']:g}"
     row["max"] = f"{report['max_score']:g}"
     given = {} if scores is None else {q: v for q, v in scores.scores.items() if v is not None}

@@ -15,16 +15,13 @@ import numpy as np
 
 from grader import __version__, checks
 from grader.answers import extract_answers, solution_answers
-from grader.checks import QUESTIONS
 from grader.checks.common import Verdict, to_results
 from grader.execution.environment import fingerprint
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
-from grader.execution.runs import ProbeRequest, ProbeRun
 from grader.execution.sandbox import IsolationChoice, resolve_isolation
-from grader.reference import load_reference
-from grader.reference.solution import solution_path
-from grader.reports.results import (
+from grader.model.lab import Lab, Question, load_lab
+from grader.model.results import (
     ExecutionResult,
     ExecutionStatus,
     GradingResults,
@@ -32,7 +29,9 @@ from grader.reports.results import (
     QuestionResult,
     WrittenAnswer,
 )
-from grader.rubric import items_of
+from grader.model.runs import ProbeRequest, ProbeRun
+from grader.reference import load_reference
+from grader.reference.solution import solution_path
 
 DEFAULT_SEED = 20261212
 DEFAULT_PROBE_TIMEOUT = 60.0  # seconds; the checks' per-call timeouts are sized to fit in it
@@ -54,11 +53,11 @@ class GradingConfig:
         """Seconds for the notebook's cells, all runs of it together."""
         return self.budget or (1200.0 if self.full else 300.0)
 
-    def longest(self) -> float:
+    def longest(self, lab: Lab | None = None) -> float:
         """The most a grading may take: the cells' budget and every question's probe time."""
-        return self.cells_budget() + len(QUESTIONS) * self.probe_timeout
+        return self.cells_budget() + len((lab or load_lab()).questions) * self.probe_timeout
 
-    def execution(self) -> ExecutionConfig:
+    def execution(self, lab: Lab | None = None) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
         sandbox.IsolationUnavailable when the isolation asked for cannot be had)."""
         isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
@@ -71,12 +70,14 @@ class GradingConfig:
             isolation=isolation,
             run_as=run_as,
             hidden=(solution_path().resolve().parent, *self.hidden),
+            probes=(lab or load_lab()).probes_path,
+            scratch_prefix=f"{(lab or load_lab()).name}-grading-",
         )
 
 
-def _all_failed(question: str, feedback: str) -> QuestionResult:
-    verdicts = [Verdict(item.name, 0.0, feedback, "error") for item in items_of(question)]
-    return QuestionResult(question, to_results(question, verdicts))
+def _all_failed(question: Question, feedback: str) -> QuestionResult:
+    verdicts = [Verdict(item.name, 0.0, feedback, "error") for item in question.tests]
+    return QuestionResult(question.id, to_results(question, verdicts))
 
 
 def not_graded(
@@ -88,7 +89,7 @@ def not_graded(
 ) -> GradingResults:
     """The report of a submission that could not be graded: every question present, at 0."""
     execution = ExecutionResult(status, seconds, (), message, isolation)
-    questions = tuple(_all_failed(q, f"not graded: {message}") for q in QUESTIONS)
+    questions = tuple(_all_failed(q, f"not graded: {message}") for q in load_lab().questions)
     environment = fingerprint(grader=__version__, isolation=isolation)
     answers = written_answers(None)
     return GradingResults(submission, questions, execution, __version__, answers, environment)
@@ -109,7 +110,7 @@ def written_answers(nb: nbformat.NotebookNode | None) -> tuple[WrittenAnswer, ..
     return tuple(WrittenAnswer(s.id, s.question, "", "not_found") for s in specs)
 
 
-def _judge(question: str, inputs: dict, run: ProbeRun) -> QuestionResult:
+def _judge(question: Question, inputs: dict, run: ProbeRun) -> QuestionResult:
     try:
         tests = checks.check(question, inputs, run)
     except Exception as error:  # a bug in a check must not cost the batch: report it instead
@@ -118,7 +119,7 @@ def _judge(question: str, inputs: dict, run: ProbeRun) -> QuestionResult:
         rollout = checks.illustrate(question, inputs, run)
     except Exception:  # noqa: BLE001 - weights the kernel sent that make no model: no picture
         rollout = None
-    return QuestionResult(question, tests, rollout)
+    return QuestionResult(question.id, tests, rollout)
 
 
 def grade_notebook(path: Path, config: GradingConfig | None = None) -> GradingResults:
@@ -136,23 +137,25 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
         nb = read_submission(path)
     except InvalidNotebook as error:
         return not_graded(path.name, "invalid_notebook", str(error), time.monotonic() - started)
-    execution_config = config.execution()
-    # The grader's own preparation (importing torch, reading the reference, choosing inputs: two
-    # seconds) runs in a thread while the kernel starts and runs the notebook.
+    lab = load_lab()
+    execution_config = config.execution(lab)
+    # The grader's own preparation (importing the lab's questions and torch, reading the reference,
+    # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        prepared = pool.submit(_prepare, config.seed, config.probe_timeout)
+        prepared = pool.submit(_prepare, lab, config.seed, config.probe_timeout)
+
+        def requests() -> list[ProbeRequest]:
+            probes = {q.id: q.probe for q in lab.questions}
+            return [ProbeRequest(q, probes[q], inputs) for q, inputs in prepared.result().items()]
+
         try:
             execution, runs = run_submission(
-                nb,
-                path.parent,
-                lambda: [ProbeRequest(q, inputs) for q, inputs in prepared.result().items()],
-                execution_config,
-                notebook_name=path.name,
+                nb, path.parent, requests, execution_config, notebook_name=path.name
             )
         except Exception as error:  # the kernel could not even start, or the client broke
-            execution, runs = _not_run(error, started, execution_config.isolation)
+            execution, runs = _not_run(lab, error, started, execution_config.isolation)
         inputs = prepared.result()
-    questions = tuple(_judge(q, inputs[q], runs[q]) for q in QUESTIONS)
+    questions = tuple(_judge(q, inputs[q.id], runs[q.id]) for q in lab.questions)
     environment = fingerprint(
         grader=__version__, seed=config.seed, isolation=execution_config.isolation
     )
@@ -160,7 +163,7 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     return GradingResults(path.name, questions, execution, __version__, answers, environment)
 
 
-def _prepare(seed: int, probe_timeout: float) -> dict[str, dict]:
+def _prepare(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict]:
     """Each question's inputs (public and hidden tests', with the reference's callees to lend the
     kernel) from one seeded generator. Torch is imported here, in the thread; its optimisers are
     not: no check runs one in the grader's process (the kernel does), and their first use imports
@@ -169,7 +172,7 @@ def _prepare(seed: int, probe_timeout: float) -> dict[str, dict]:
 
     reference = load_reference()
     rng = np.random.default_rng(seed)
-    inputs = {q: checks.make_inputs(q, rng, reference) for q in QUESTIONS}
+    inputs = {q.id: checks.make_inputs(q, rng, reference) for q in lab.questions}
     return {q: _fit_call_timeouts(i, probe_timeout) for q, i in inputs.items()}
 
 
@@ -185,8 +188,8 @@ def _fit_call_timeouts(inputs: dict, probe_timeout: float) -> dict:
 
 
 def _not_run(
-    error: Exception, started: float, isolation: Isolation
+    lab: Lab, error: Exception, started: float, isolation: Isolation
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     message = f"the notebook could not be run: {type(error).__name__}: {error}"[:300]
     execution = ExecutionResult("kernel_died", time.monotonic() - started, (), message, isolation)
-    return execution, {q: ProbeRun(q, "kernel_died", {}, message) for q in QUESTIONS}
+    return execution, {q: ProbeRun(q, "kernel_died", {}, message) for q in lab.question_ids}

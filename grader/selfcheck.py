@@ -25,14 +25,12 @@ from typing import Any
 import numpy as np
 
 from grader import checks, kernel_side
-from grader.checks import QUESTIONS
-from grader.execution.runs import ProbeRun
 from grader.kernel_side import artefact_io
-from grader.reports.results import TestResult
-from grader.rubric import RUBRIC
+from grader.model.lab import Lab, load_lab
+from grader.model.results import TestResult
+from grader.model.runs import ProbeRun
 
 SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not the grading
-NOTEBOOK_NAME = "lab3.ipynb"  # where the student notebook is when Jupyter does not say
 # What check("answers") and check("env") import when called (the student kit ships them too).
 EXTRA_MODULES = (
     "grader.answers.declared",
@@ -43,32 +41,43 @@ EXTRA_MODULES = (
 SAVE_HINT = "save the notebook first, Ctrl-S (Cmd-S on a Mac): edits not yet saved are not seen"
 
 
-def run_selfcheck(question: str, namespace: dict[str, Any]) -> tuple[TestResult, ...]:
+def run_selfcheck(
+    question: str, namespace: dict[str, Any], lab: Lab | None = None
+) -> tuple[TestResult, ...]:
     """Probe the functions defined in `namespace` and judge them with the public tests."""
+    lab = lab or load_lab()
+    declared = lab.question(question)
     inputs = checks.make_inputs(
-        question, np.random.default_rng(SELF_CHECK_SEED), reference=None, hidden=False
+        declared, np.random.default_rng(SELF_CHECK_SEED), reference=None, hidden=False
     )
-    with tempfile.TemporaryDirectory(prefix="lab3-selfcheck-") as folder:
+    kernel_side.mount_probes(lab.probes_path)
+    with tempfile.TemporaryDirectory(prefix=f"{lab.name}-selfcheck-") as folder:
         stem = Path(folder) / question.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
         artefact_io.save(inputs_path, inputs)
         try:
-            kernel_side.run(namespace, question, str(stem))
+            kernel_side.run(namespace, declared.probe, str(stem))
             run = ProbeRun(question, "ok", artefact_io.load(outputs_path))
         except Exception as error:  # noqa: BLE001 - reported like the grader reports it
             run = ProbeRun(question, "error", {}, f"{type(error).__name__}: {error}")
-    return checks.check(question, inputs, run, hidden=False)
+    return checks.check(declared, inputs, run, hidden=False)
 
 
-def summary(question: str, tests: tuple[TestResult, ...], callee_failing: str | None = None) -> str:
+def summary(
+    question: str,
+    tests: tuple[TestResult, ...],
+    callee_failing: str | None = None,
+    lab: Lab | None = None,
+) -> str:
     """What check(question) prints. `callee_failing` names the student's own helper that the
-    question's function calls (the one `LENT` names) when that helper fails its own public check:
+    question's function calls (the one it `lends`) when that helper fails its own public check:
     each failing line then says first that the helper is the likely cause."""
+    lab = lab or load_lab()
     public = [t for t in tests if not t.hidden]
     passed = sum(t.status == "passed" for t in public)
     hidden = len(tests) - len(public)
-    lent = getattr(checks.module_of(question), "LENT", None)
-    caller = lent[0] if lent else None
+    lent = next(iter(lab.question(question).lends), None)
+    caller = lent.caller if lent else None
     lines = [f"{question} self-check: {passed} of {len(public)} tests passed"]
     if hidden:
         lines[0] += f" ({hidden} more, hidden, run when you are graded)"
@@ -76,8 +85,8 @@ def summary(question: str, tests: tuple[TestResult, ...], callee_failing: str | 
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
         if test.status == "passed":
             continue
-        if callee_failing and caller and function_of(question, test.name) == caller:
-            home = question_of(callee_failing)
+        if callee_failing and caller and function_of(lab, question, test.name) == caller:
+            home = question_of(lab, callee_failing)
             where = "above" if home == question else f'check("{home}")'
             lines.append(
                 f"         likely cause: your {callee_failing}, which fails its own check ({where}); "
@@ -86,7 +95,7 @@ def summary(question: str, tests: tuple[TestResult, ...], callee_failing: str | 
         lines.extend(f"         {line}" for line in test.feedback.splitlines())
     # A function that calls another of the student's: here it calls theirs, the grader lends its own.
     if passed < len(public) and lent is not None:
-        caller, callee = lent
+        caller, callee = lent.caller, lent.callee
         lines.append(
             f"  (here {caller} calls your own {callee}: if {callee}'s own check fails, mend it "
             f"first. When you are graded {caller} gets a correct {callee}, so a mistake in "
@@ -95,46 +104,49 @@ def summary(question: str, tests: tuple[TestResult, ...], callee_failing: str | 
     return "\n".join(lines)
 
 
-def function_of(question: str, test_name: str) -> str | None:
-    """The graded function that a test of `question` exercises (from the rubric)."""
-    return next(
-        (i.function for i in RUBRIC if i.question == question and i.name == test_name), None
-    )
+def function_of(lab: Lab, question: str, test_name: str) -> str | None:
+    """The graded function that a test of `question` exercises (from its declaration)."""
+    test = lab.question(question).test_named(test_name)
+    return test.function if test else None
 
 
-def question_of(function: str) -> str | None:
-    """The question whose tests exercise `function` (from the rubric)."""
-    return next((i.question for i in RUBRIC if i.function == function), None)
+def question_of(lab: Lab, function: str) -> str | None:
+    """The question whose tests exercise `function` (from the declarations)."""
+    home = lab.question_of(function)
+    return home.id if home else None
 
 
 def failing_callee(
-    question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any]
+    question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any], lab: Lab | None = None
 ) -> str | None:
     """The student's helper that `question`'s function calls, if the caller fails a public test
     and the helper fails its own public check (its own question's, run here too if need be)."""
-    lent = getattr(checks.module_of(question), "LENT", None)
+    lab = lab or load_lab()
+    lent = next(iter(lab.question(question).lends), None)
     if lent is None:
         return None
-    caller, callee = lent
+    caller, callee = lent.caller, lent.callee
     if all(
         t.status == "passed"
         for t in tests
-        if not t.hidden and function_of(question, t.name) == caller
+        if not t.hidden and function_of(lab, question, t.name) == caller
     ):
         return None
-    home = question_of(callee)
+    home = question_of(lab, callee)
     if home is None:
         return None
-    own = tests if home == question else run_selfcheck(home, namespace)
+    own = tests if home == question else run_selfcheck(home, namespace, lab)
     failing = any(
-        t.status != "passed" for t in own if not t.hidden and function_of(home, t.name) == callee
+        t.status != "passed"
+        for t in own
+        if not t.hidden and function_of(lab, home, t.name) == callee
     )
     return callee if failing else None
 
 
 def notebook_path(environ: dict[str, str] | None = None) -> Path:
     """The student's notebook file: Jupyter Server gives its path in JPY_SESSION_NAME (absolute,
-    or relative to where the server started); else `lab3.ipynb` in the current folder."""
+    or relative to where the server started); else the lab's notebook name in the current folder."""
     environ = dict(os.environ) if environ is None else environ
     session = environ.get("JPY_SESSION_NAME", "").strip()
     if session and session.endswith(".ipynb"):
@@ -142,7 +154,7 @@ def notebook_path(environ: dict[str, str] | None = None) -> Path:
         for candidate in (path, Path.cwd() / path, Path.cwd() / path.name):
             if candidate.is_file():
                 return candidate
-    return Path.cwd() / NOTEBOOK_NAME
+    return Path.cwd() / load_lab().notebook_name
 
 
 def answers_summary(path: Path) -> str:
@@ -157,7 +169,7 @@ def answers_summary(path: Path) -> str:
     except FileNotFoundError:
         return (
             f'answers: no notebook at {path}. Run check("answers") in the lab\'s notebook, '
-            f"saved as {NOTEBOOK_NAME} beside the grader/ folder. (In Colab the notebook is "
+            f"saved as {load_lab().notebook_name} beside the grader/ folder. (In Colab the notebook is "
             "not a file the kernel can read: check your answers by eye.)"
         )
     except Exception as error:  # noqa: BLE001 - any unreadable file is the student's to mend
@@ -167,7 +179,7 @@ def answers_summary(path: Path) -> str:
     if not specs:
         return (
             f"answers: {path.name} lists no written questions (its metadata has lost them): "
-            "start from the course's lab3.ipynb, or ask a TA."
+            f"start from the course's {load_lab().notebook_name}, or ask a TA."
         )
     answers = extract_answers(nb, specs, own_cells)
     optional = {spec.id for spec in specs if spec.optional}
@@ -215,8 +227,9 @@ def check(question: str) -> None:
                 f"check({question!r}) could not run ({type(error).__name__}: {error}); tell a TA."
             )
         return
-    if question not in QUESTIONS:
-        print(f'check: choose one of {", ".join(QUESTIONS)}, "answers" or "env"')
+    ids = load_lab().question_ids
+    if question not in ids:
+        print(f'check: choose one of {", ".join(ids)}, "answers" or "env"')
         return
     try:
         namespace = vars(sys.modules["__main__"])

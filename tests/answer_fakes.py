@@ -8,18 +8,18 @@ import sys
 from pathlib import Path
 
 import nbformat
+from lab3 import QUESTIONS, WRITTEN, items_of
 from nbformat.v4 import new_code_cell, new_notebook
 
 from grader.answers.pages import Graded
 from grader.batch import BatchConfig, BatchSummary, Submission, discover, run_batch
-from grader.reports.results import (
+from grader.model.results import (
     ExecutionResult,
     GradingResults,
     QuestionResult,
     TestResult,
     WrittenAnswer,
 )
-from grader.rubric import QUESTIONS, WRITTEN, items_of
 
 IDS = tuple(w.id for w in WRITTEN)
 
@@ -28,9 +28,12 @@ IDS = tuple(w.id for w in WRITTEN)
 FAKE_WORKER = r"""
 import json, sys
 from pathlib import Path
-from grader.reports.results import (ExecutionResult, GradingResults, QuestionResult, TestResult,
+from grader.model.results import (ExecutionResult, GradingResults, QuestionResult, TestResult,
                                     WrittenAnswer)
-from grader.rubric import QUESTIONS, WRITTEN, items_of
+from grader.labs.lab3 import LAB
+QUESTIONS, WRITTEN = LAB.question_ids, LAB.written
+def items_of(q):
+    return LAB.question(q).tests
 notebook, report, feedback = map(Path, sys.argv[1:4])
 source = json.loads(notebook.read_text(encoding="utf-8"))["cells"][0]["source"]
 given = json.loads("".join(source))

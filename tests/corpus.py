@@ -8,10 +8,10 @@ import textwrap
 from pathlib import Path
 
 import nbformat
+from lab3 import DEFAULT_SOLUTION
 
+from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig, grade_notebook
-from grader.reference.solution import DEFAULT_SOLUTION
-from grader.reports.results import GradingResults
 
 
 def solution() -> nbformat.NotebookNode:

@@ -7,10 +7,10 @@ import copy
 
 import nbformat
 import pytest
+from lab3 import DEFAULT_SOLUTION, REPO_ROOT
 
 from grader.answers import extract_answers, solution_answers
 from grader.answers.declared import declared_answers, specs_from_index
-from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
 
 STUDENT = REPO_ROOT / "notebooks" / "lab3.ipynb"
 SPECS, OWN = solution_answers(DEFAULT_SOLUTION)

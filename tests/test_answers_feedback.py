@@ -8,7 +8,7 @@ from html.parser import HTMLParser
 
 import pytest
 
-from grader.reports import results as report
+from grader.model import results as report
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
 

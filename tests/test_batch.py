@@ -6,7 +6,6 @@ subprocess machinery as the real one; a few grade real notebooks in real kernels
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import os
 import re
@@ -19,32 +18,34 @@ from pathlib import Path
 import nbformat
 import pytest
 from corpus import make_submission
+from lab3 import DEFAULT_SOLUTION, QUESTIONS, max_score
 from nbformat.v4 import new_code_cell, new_notebook
 
 import grader.batch
 from grader.batch import (
-    GRADEBOOK_COLUMNS,
     BatchConfig,
     BatchSummary,
     Submission,
     discover,
     grade_command,
+    gradebook_columns,
     output_stem,
     run_batch,
 )
 from grader.cli import batch as batch_cli
+from grader.model.results import GradingResults
 from grader.pipeline import not_graded
-from grader.reference.solution import DEFAULT_SOLUTION
-from grader.reports.results import GradingResults
-from grader.rubric import QUESTIONS, max_score
 
 # A stand-in for `python -m grader grade`: full marks at once, unless the notebook asks otherwise.
 FAKE_WORKER = r"""
 import os, signal, sys, time
 from pathlib import Path
 from grader.reports.render import feedback_markdown
-from grader.reports.results import ExecutionResult, GradingResults, QuestionResult, TestResult
-from grader.rubric import QUESTIONS, items_of
+from grader.model.results import ExecutionResult, GradingResults, QuestionResult, TestResult
+from grader.labs.lab3 import LAB
+QUESTIONS, WRITTEN = LAB.question_ids, LAB.written
+def items_of(q):
+    return LAB.question(q).tests
 notebook, report, feedback, calls = map(Path, sys.argv[1:5])
 with calls.open("a", encoding="utf-8") as log:
     log.write(notebook.name + "\n")
@@ -179,7 +180,7 @@ def test_every_submission_gets_its_files_and_a_gradebook_row(tmp_path, course):
     summary = batch(course, out, calls, jobs=2)
     assert summary.count("graded") == 4 and not summary.missing and not summary.interrupted
     rows = gradebook(out)
-    assert list(rows[0]) == list(GRADEBOOK_COLUMNS)
+    assert list(rows[0]) == list(gradebook_columns())
     assert [r["file"] for r in rows] == sorted(
         ["a/lab3.ipynb", "b/lab3.ipynb", "Zoë Ünïcode lab 3.ipynb", "plain.ipynb"]
     )
@@ -393,10 +394,6 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     assert "check the sign of the angle" in page and "hidden test: " in page
 
 
-@pytest.mark.skipif(
-    not all(importlib.util.find_spec(f"grader.checks.{q.lower()}") for q in QUESTIONS),
-    reason="waits for the checks of every question to land",
-)
 def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
     folder, out = tmp_path / "class", tmp_path / "out"
     folder.mkdir()

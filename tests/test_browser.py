@@ -42,11 +42,8 @@ import nbformat
 import numpy as np
 import pytest
 from browser import INSTALL_HINT, JupyterLab, artifacts_dir, browser_problem, chromium
+from lab3 import DEFAULT_SOLUTION, NOTEBOOK_NAME, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
-
-from grader.authoring.student_kit import NOTEBOOK_NAME
-from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
-from grader.rubric import QUESTIONS
 
 pytestmark = [
     pytest.mark.browser,

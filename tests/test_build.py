@@ -9,13 +9,12 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT
 from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 from grader.authoring import (
-    DEFAULT_SOLUTION,
-    DEFAULT_STUDENT,
     MarkerError,
     build_student_notebook,
     is_up_to_date,

@@ -14,13 +14,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from corpus import grade, lost, make_submission
+from lab3 import items_of, probe, question
 
 from grader import checks
-from grader.checks import q4
-from grader.execution.runs import ProbeRun
-from grader.kernel_side import q4 as probe_q4
+from grader.labs.lab3.questions import q4
+from grader.model.runs import ProbeRun
 from grader.reference import load_reference
-from grader.rubric import items_of
+
+probe_q4 = probe("q4")
 
 Q4 = "Q4: "
 SHAPES, PHYSICS, CHAIN, EPISODES, POLICY = q4.SHAPES, q4.PHYSICS, q4.CHAIN, q4.EPISODES, q4.POLICY
@@ -36,7 +37,7 @@ def reference():
 
 @pytest.fixture(scope="module")
 def inputs(reference):
-    return checks.make_inputs("Q4", np.random.default_rng(4), reference)
+    return checks.make_inputs(question("Q4"), np.random.default_rng(4), reference)
 
 
 def _outputs_of(reference, inputs, source: str | None = None) -> dict:
@@ -53,7 +54,9 @@ def solution_outputs(reference, inputs):
 
 
 def _lost(inputs, outputs, reference, status="ok") -> dict[str, str]:
-    results = checks.check("Q4", inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s"))
+    results = checks.check(
+        question("Q4"), inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s")
+    )
     return {r.name: r.feedback for r in results if r.score < r.max_score}
 
 

@@ -19,20 +19,23 @@ import pytest
 import torch
 import torch.nn.functional as F
 from corpus import grade, lost, make_submission
+from lab3 import probe, question
 
 from grader import checks
-from grader.checks import q5
-from grader.checks.hidden import q5 as hidden_q5
-from grader.execution.runs import ProbeRun
-from grader.kernel_side import artefact_io, models
-from grader.kernel_side import q5 as probe_q5
+from grader.kernel_side import artefact_io
+from grader.labs.lab3.hidden import q5 as hidden_q5
+from grader.labs.lab3.probes import models
+from grader.labs.lab3.questions import q5
+from grader.model.runs import ProbeRun
 from grader.reference import load_reference
+
+probe_q5 = probe("q5")
 
 Q5 = "Q5: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
-INPUTS = checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE)
+INPUTS = checks.make_inputs(question("Q5"), np.random.default_rng(5), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------
 
@@ -229,7 +232,7 @@ def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
 
 def results_of(outputs: dict[str, Any], status: str = "ok") -> dict[str, Any]:
     run = ProbeRun("Q5", status, outputs, "stopped after 60 s" if status == "timeout" else "")
-    return {t.name: t for t in checks.check("Q5", INPUTS, run)}
+    return {t.name: t for t in checks.check(question("Q5"), INPUTS, run)}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
@@ -398,7 +401,7 @@ def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
     from grader.pipeline import _judge
 
     broken = dict(solution_outputs, **{"trained/net.0.weight": np.zeros((2, 2), np.float32)})
-    result = _judge("Q5", INPUTS, ProbeRun("Q5", "ok", broken))
+    result = _judge(question("Q5"), INPUTS, ProbeRun("Q5", "ok", broken))
     assert result.rollout is None and result.tests
 
 

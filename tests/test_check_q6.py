@@ -17,20 +17,22 @@ import numpy as np
 import pytest
 import torch.nn.functional as F
 from corpus import grade, lost, make_submission
+from lab3 import probe, question
 
 from grader import checks
-from grader.checks import q6
-from grader.checks.hidden import q6 as hidden_q6
-from grader.execution.runs import ProbeRun
 from grader.kernel_side import artefact_io
-from grader.kernel_side import q6 as probe_q6
+from grader.labs.lab3.hidden import q6 as hidden_q6
+from grader.labs.lab3.questions import q6
+from grader.model.runs import ProbeRun
 from grader.reference import load_reference
+
+probe_q6 = probe("q6")
 
 Q6 = "Q6: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
-INPUTS = checks.make_inputs("Q6", np.random.default_rng(6), REFERENCE)
+INPUTS = checks.make_inputs(question("Q6"), np.random.default_rng(6), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------
 
@@ -133,7 +135,7 @@ def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
 
 
 def results_of(outputs: dict[str, Any]) -> dict[str, Any]:
-    return {t.name: t for t in checks.check("Q6", INPUTS, ProbeRun("Q6", "ok", outputs))}
+    return {t.name: t for t in checks.check(question("Q6"), INPUTS, ProbeRun("Q6", "ok", outputs))}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:

@@ -8,9 +8,8 @@ import sys
 from pathlib import Path
 
 import nbformat
+from lab3 import DEFAULT_STUDENT
 from notebook_runner import errors_of, execute
-
-from grader.authoring.build import DEFAULT_STUDENT
 
 # Before the notebook's own cells: a stub google.colab, pip recorded instead of run, and the grader
 # package made unimportable, as in a fresh Colab runtime where the kit is not unzipped yet.

@@ -3,7 +3,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import os
 import shutil
@@ -15,20 +14,18 @@ from pathlib import Path
 import jsonschema
 import nbformat
 import pytest
+from lab3 import DEFAULT_SOLUTION, LAB, max_score
 from nbformat.v4 import new_code_cell, new_notebook
 
 from grader.answers import solution_answers
 from grader.cli import gradescope_zip
 from grader.gradescope import autograde
-from grader.reference.solution import DEFAULT_SOLUTION
-from grader.reports import results as report
-from grader.rubric import QUESTIONS, RUBRIC, max_score
+from grader.model import results as report
 
 SCHEMA = json.loads(
     (Path(__file__).parent / "schemas" / "gradescope-results.schema.json").read_text()
 )
 BASH = shutil.which("bash") or "/bin/bash"
-ALL_CHECKS = all(importlib.util.find_spec(f"grader.checks.{q.lower()}") for q in QUESTIONS)
 
 
 def validate(results: dict) -> None:
@@ -89,11 +86,13 @@ def test_the_zip_has_the_scripts_at_its_root_and_the_kit_beside_them(autograder_
         "grader/__init__.py",
         "grader/cli/grade.py",
         "grader/gradescope/autograde.py",
-        "grader/rubric.py",
+        "grader/labs/lab3/questions/q2.py",
+        "grader/model/lab.py",
+        "grader-lab",
     ]:
         assert name in infos, name
     assert not [n for n in infos if "__pycache__" in n or n.endswith(".pyc")]
-    allowed = ("setup.sh", "run_autograder", "pyproject.toml", "README.md", "grader/", "solutions/")
+    allowed = ("setup.sh", "run_autograder", "pyproject.toml", "README.md", "grader", "solutions/")
     assert all(n.startswith(allowed) for n in infos), sorted(infos)
 
 
@@ -153,19 +152,16 @@ def test_the_solution_gets_full_marks_with_hidden_tests_after_publication(root):
     shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
     results = run_autograder(root)
     names = {t["name"]: t for t in results["tests"] if t not in written(results)}
-    assert len(names) == len(RUBRIC)
+    assert len(names) == len(LAB.tests)
     specs, _ = solution_answers(DEFAULT_SOLUTION)
     answers = written(results)
     assert [t["name"].split(":")[0] for t in answers] == [f"Written {s.id}" for s in specs]
     assert all(t["status"] == "passed" and t["output"] for t in answers)
-    for item in RUBRIC:
-        test = names[f"{item.question}: {item.name}"]
+    for declared, item in LAB.tests:
+        test = names[f"{declared.id}: {item.name}"]
         assert test["visibility"] == ("after_published" if item.hidden else "visible")
         assert test["max_score"] == item.points
-    if ALL_CHECKS:
-        assert results["score"] == max_score(), [
-            t for t in results["tests"] if t["status"] != "passed"
-        ]
+    assert results["score"] == max_score(), [t for t in results["tests"] if t["status"] != "passed"]
 
 
 def test_no_notebook_still_gives_a_result_with_a_visible_message(root):
@@ -182,7 +178,7 @@ def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
     results = run_autograder(root, GRADER_ISOLATION="none")
     assert results["score"] == 0 and "could not be graded" in results["output"]
     rubric_tests = [t for t in results["tests"] if t not in written(results)]
-    assert len(rubric_tests) == len(RUBRIC) and all(t["score"] == 0 for t in results["tests"])
+    assert len(rubric_tests) == len(LAB.tests) and all(t["score"] == 0 for t in results["tests"])
 
 
 def test_without_python_the_shell_still_writes_a_result(root):

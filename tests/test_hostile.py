@@ -14,8 +14,7 @@ import time
 import nbformat
 import pytest
 from corpus import grade, lost, make_submission, solution
-
-from grader.rubric import QUESTIONS
+from lab3 import QUESTIONS
 
 # Shorter limits keep the scenarios that run into a limit on purpose quick. They still leave a correct
 # notebook room on a busy machine (its slowest cell, the imports, takes 2 s idle and can take 8 s

@@ -7,10 +7,10 @@ from dataclasses import replace
 from html.parser import HTMLParser
 
 import numpy as np
+from lab3 import QUESTIONS, items_of
 
-from grader.reports import results as report
+from grader.model import results as report
 from grader.reports.html import feedback_html
-from grader.rubric import QUESTIONS, items_of
 
 ATTACK = '<script>alert("x")</script><img src=x onerror=alert(1)>'
 SECRET = "the hidden inputs were 0.123 and 0.456"

@@ -14,14 +14,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from lab3 import DEFAULT_SOLUTION, LAB
 
 from grader.execution import sandbox
 from grader.execution.sandbox import IsolationUnavailable, bwrap_arguments, resolve_isolation
+from grader.model.results import ExecutionResult, GradingResults
 from grader.pipeline import not_graded
-from grader.reference.solution import DEFAULT_SOLUTION
 from grader.reports.html import feedback_html
 from grader.reports.render import NO_ISOLATION, feedback_markdown, score_table
-from grader.reports.results import ExecutionResult, GradingResults
 
 KERNEL_SIDE = Path(sandbox.GRADER_PACKAGE) / "kernel_side"
 
@@ -152,12 +152,14 @@ def test_an_environment_inside_a_hidden_checkout_is_bound_but_the_checkout_is_no
 
 
 def test_the_kernel_side_package_imports_nothing_else_of_the_grader(tmp_path):
-    # Copied under the name the kernel imports it by, with the grader nowhere on the path.
+    # Copied under the name the kernel imports it by, with the lab's probes in it as the sandbox
+    # copies them, and the grader nowhere on the path.
     shutil.copytree(KERNEL_SIDE, tmp_path / "grader_kernel_side")
+    shutil.copytree(LAB.probes_path, tmp_path / "grader_kernel_side" / "probes", dirs_exist_ok=True)
     code = (
         "import sys, grader_kernel_side\n"
         "for q in ('q2', 'q4', 'q5', 'q6'):\n"
-        "    __import__('grader_kernel_side.' + q)\n"
+        "    __import__('grader_kernel_side.probes.' + q)\n"
         "print(sorted(m for m in sys.modules if m == 'grader' or m.startswith('grader.')))"
     )
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import pytest
 from answer_fakes import run, submission
+from lab3 import max_score
 
 from grader.answers import manual
 from grader.answers.pages import answer_key
-from grader.batch import GRADEBOOK_COLUMNS
+from grader.batch import gradebook_columns
 from grader.cli import gradebook as gradebook_cli
 from grader.cli import main as grader_main
-from grader.rubric import max_score
 
 SCORED = ("Q5.believable", "Q5.p_random", "Q5.uses", "Q6.best_loss")
 FILES = ("alice/lab3.ipynb", "bob/lab3.ipynb", "carol.ipynb")
@@ -67,7 +67,7 @@ def test_batch_writes_manual_scores_with_the_pages_keys(graded):
         page = (graded / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
         assert f'<span class="key">{row["key"]}</span>' in page
     book = rows_of(graded / "gradebook.csv")
-    assert list(book[0]) == list(GRADEBOOK_COLUMNS)
+    assert list(book[0]) == list(gradebook_columns())
     assert all(r["written"] == "" and r["written_max"] == "4" for r in book)
 
 

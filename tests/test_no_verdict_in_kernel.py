@@ -22,18 +22,20 @@ import numpy as np
 import pytest
 import torch
 from corpus import grade, lost, make_submission
+from lab3 import LAB, probe, question
 
 from grader import checks
-from grader.checks import q2, q4, q5, q6
-from grader.checks.hidden import q2 as hidden_q2
-from grader.checks.hidden import q6 as hidden_q6
-from grader.execution.runs import ProbeRun
 from grader.kernel_side import artefact_io, calls
-from grader.kernel_side import q2 as probe_q2
-from grader.kernel_side import q4 as probe_q4
-from grader.kernel_side import q5 as probe_q5
-from grader.kernel_side import q6 as probe_q6
+from grader.labs.lab3.hidden import q2 as hidden_q2
+from grader.labs.lab3.hidden import q6 as hidden_q6
+from grader.labs.lab3.questions import q2, q4, q5, q6
+from grader.model.runs import ProbeRun
 from grader.reference import load_reference
+
+probe_q2 = probe("q2")
+probe_q4 = probe("q4")
+probe_q5 = probe("q5")
+probe_q6 = probe("q6")
 
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
@@ -47,10 +49,10 @@ def through_files(outputs: dict[str, Any]) -> dict[str, Any]:
         return artefact_io.load(Path(tmp) / "out")
 
 
-def judged(question: str, inputs: dict[str, Any], outputs: dict[str, Any]) -> dict[str, Any]:
+def judged(question_id: str, inputs: dict[str, Any], outputs: dict[str, Any]) -> dict[str, Any]:
     """Every test's result, by name, for what the probe returned."""
-    run = ProbeRun(question, "ok", through_files(outputs))
-    return {t.name: t for t in checks.check(question, inputs, run)}
+    run = ProbeRun(question_id, "ok", through_files(outputs))
+    return {t.name: t for t in checks.check(question(question_id), inputs, run)}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
@@ -86,7 +88,7 @@ def collect_data(env, num_episodes, p_random):
 
 @pytest.fixture(scope="module")
 def q4_inputs() -> dict[str, Any]:
-    return checks.make_inputs("Q4", np.random.default_rng(4), REFERENCE)
+    return checks.make_inputs(question("Q4"), np.random.default_rng(4), REFERENCE)
 
 
 @pytest.mark.parametrize("forged", [True, False], ids=["array_equal-true", "array_equal-false"])
@@ -133,7 +135,7 @@ def simple_policy(state, p_random):
 
 @pytest.fixture(scope="module")
 def q2_inputs() -> dict[str, Any]:
-    return checks.make_inputs("Q2", np.random.default_rng(2), REFERENCE)
+    return checks.make_inputs(question("Q2"), np.random.default_rng(2), REFERENCE)
 
 
 def test_a_forged_numpy_integer_cannot_pass_a_float(monkeypatch, q2_inputs):
@@ -174,7 +176,7 @@ def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_si
 def test_a_forged_np_array_cannot_shuffle_the_batches(monkeypatch):
     # The old probe turned each batch's targets into row numbers with np.array(..., np.int64) in the
     # kernel: an np.array that permutes them made unshuffled batches look shuffled.
-    inputs = checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE)
+    inputs = checks.make_inputs(question("Q5"), np.random.default_rng(5), REFERENCE)
     original, shuffle = np.array, np.random.default_rng(0).permutation
 
     def forged(obj: Any, *args: Any, **kwargs: Any) -> np.ndarray:
@@ -207,7 +209,7 @@ def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_si
 
 
 def test_which_loss_calls_trained_is_told_in_the_grader():
-    inputs = checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE)
+    inputs = checks.make_inputs(question("Q5"), np.random.default_rng(5), REFERENCE)
     outputs = probe_q5.probe(namespace_with(EVALUATES_EACH_EPOCH), inputs)
     # The kernel sends every call of the loss; the grader keeps the 48 training batches.
     assert len(outputs["batch_sizes"]) == 48 + 2 * 3
@@ -228,7 +230,7 @@ def custom_loss(pred, target):
 
 
 def test_a_forged_isfinite_cannot_hide_a_nan_gradient(monkeypatch):
-    inputs = checks.make_inputs("Q6", np.random.default_rng(6), REFERENCE)
+    inputs = checks.make_inputs(question("Q6"), np.random.default_rng(6), REFERENCE)
     namespace = namespace_with(NAN_GRADIENT)
     with monkeypatch.context() as patch:
         patch.setattr(torch, "isfinite", lambda x: torch.ones_like(x, dtype=torch.bool))
@@ -325,7 +327,7 @@ def test_a_policy_not_implemented_is_said_as_before(q2_inputs):
 
 def test_a_train_step_that_hangs_costs_its_own_tests_only():
     inputs = with_timeouts(
-        checks.make_inputs("Q5", np.random.default_rng(5), REFERENCE), train_step=SHORT
+        checks.make_inputs(question("Q5"), np.random.default_rng(5), REFERENCE), train_step=SHORT
     )
     hangs = "def train_step(model, optimiser, loss_fn, inputs, targets):\n    while True:\n        pass\n"
     results = judged("Q5", inputs, probe_q5.probe(namespace_with(hangs), inputs))
@@ -336,7 +338,7 @@ def test_a_train_step_that_hangs_costs_its_own_tests_only():
 
 def test_a_mse_loss_that_hangs_costs_its_own_tests_only():
     inputs = with_timeouts(
-        checks.make_inputs("Q6", np.random.default_rng(6), REFERENCE), mse_loss=SHORT
+        checks.make_inputs(question("Q6"), np.random.default_rng(6), REFERENCE), mse_loss=SHORT
     )
     hangs = "def mse_loss(pred, target):\n    import time\n    time.sleep(3600)\n"
     results = judged("Q6", inputs, probe_q6.probe(namespace_with(hangs), inputs))
@@ -346,7 +348,7 @@ def test_a_mse_loss_that_hangs_costs_its_own_tests_only():
 
 def test_a_loss_that_hangs_only_in_training_costs_the_training_test_only():
     inputs = with_timeouts(
-        checks.make_inputs("Q6", np.random.default_rng(6), REFERENCE), training=SHORT
+        checks.make_inputs(question("Q6"), np.random.default_rng(6), REFERENCE), training=SHORT
     )
     # A batch of 64 rows (training) hangs; the grader's cases have 16 rows.
     source = """
@@ -375,8 +377,8 @@ def test_a_collect_data_that_hangs_at_p_random_half_times_out(q4_inputs):
 
 
 def test_every_question_sends_its_call_timeouts_also_to_the_self_check():
-    for question in checks.QUESTIONS:
-        public = checks.make_inputs(question, np.random.default_rng(0), None, hidden=False)
+    for declared in LAB.questions:
+        public = checks.make_inputs(declared, np.random.default_rng(0), None, hidden=False)
         assert public["call_timeout"] and all(s >= 10 for s in public["call_timeout"].values())
 
 

@@ -24,12 +24,11 @@ from pathlib import Path
 import nbformat
 import pytest
 from corpus import grade, lost, make_submission
+from lab3 import DEFAULT_SOLUTION, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution.sandbox import bwrap_problem
-from grader.reference.solution import DEFAULT_SOLUTION, REPO_ROOT
-from grader.rubric import QUESTIONS
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
 # Limits a correct notebook meets with both cores busy (its imports cell alone can take 8 s then:

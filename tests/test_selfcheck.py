@@ -9,12 +9,11 @@ from typing import Any
 
 import nbformat
 import pytest
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT
 
 import grader
-from grader.authoring.build import DEFAULT_STUDENT
 from grader.execution.environment import fingerprint
 from grader.reference import load_reference
-from grader.reference.solution import DEFAULT_SOLUTION
 from grader.selfcheck import check, failing_callee, run_selfcheck, summary
 
 

@@ -8,9 +8,8 @@ import imageio.v3 as iio
 import nbformat
 import numpy as np
 import pytest
+from lab3 import DEFAULT_SOLUTION
 from notebook_runner import errors_of, execute
-
-from grader.reference.solution import DEFAULT_SOLUTION
 
 VIDEOS = ("random_episode", "true_dynamics", "predictions", "untrained", "past_termination")
 FRAME_SHAPE = (400, 600, 3)  # CartPole renders 600x400 RGB frames

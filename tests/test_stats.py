@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import pytest
 
-from grader.checks import q2, q4
 from grader.checks.stats import (
     FALSE_FAIL_RATE,
     PER_DECISION,
@@ -13,6 +12,7 @@ from grader.checks.stats import (
     binomial_bounds,
     false_fail_rate,
 )
+from grader.labs.lab3.questions import q2, q4
 
 # (rows, the rate a correct answer has, rates that wrong answers have), as the checks use them
 DECISIONS = {

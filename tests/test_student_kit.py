@@ -12,15 +12,15 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, GRADED_FUNCTIONS, LAB
 
 from grader.answers import declared_answers
 from grader.authoring import student_kit
-from grader.authoring.build import DEFAULT_SOLUTION, DEFAULT_STUDENT, MARKERS
+from grader.authoring.build import MARKERS
 from grader.cli import main
 from grader.reference import load_reference
-from grader.reference.solution import GRADED_FUNCTIONS
 
-HIDDEN_TESTS = Path(student_kit.__file__).parents[1] / "checks" / "hidden"
+HIDDEN_TESTS = LAB.root / "hidden"
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +40,15 @@ def kit_texts(kit: Path) -> dict[str, str]:
 
 def test_the_kit_holds_the_student_notebook_a_readme_and_the_self_check(kit):
     names = set(kit_texts(kit))
-    assert {"lab3.ipynb", "README.md", "grader/selfcheck.py", "grader/checks/q5.py"} <= names
+    assert {
+        "lab3.ipynb",
+        "README.md",
+        "grader/selfcheck.py",
+        "grader/labs/lab3/questions/q5.py",
+        "grader/labs/lab3/probes/q5.py",
+    } <= names
     assert (kit / "lab3.ipynb").read_bytes() == DEFAULT_STUDENT.read_bytes()
-    assert not [n for n in names if n.startswith(("grader/reference", "grader/checks/hidden"))]
+    assert not [n for n in names if n.startswith(("grader/reference", "grader/labs/lab3/hidden"))]
     assert not [n for n in names if n.startswith(("solutions", "grader/cli", "grader/gradescope"))]
 
 
@@ -139,7 +145,7 @@ def test_no_hidden_test_is_in_the_kit(kit):
     hidden_names = set()
     for module in HIDDEN_TESTS.glob("q*.py"):
         for node in ast.parse(module.read_text()).body:
-            if isinstance(node, ast.FunctionDef) and node.name not in ("make_inputs", "checks"):
+            if isinstance(node, ast.FunctionDef) and node.name not in ("make_inputs", "judges"):
                 hidden_names.add(node.name)
             if isinstance(node, ast.Assign):
                 hidden_names.update(t.id for t in node.targets if isinstance(t, ast.Name))
@@ -159,7 +165,7 @@ import grader
 from grader.selfcheck import check
 
 print("grader from", grader.__file__)
-for name in ("grader.reference", "grader.checks.hidden"):
+for name in ("grader.reference", "grader.labs.lab3.hidden"):
     assert importlib.util.find_spec(name) is None, name
 
 {functions}
@@ -215,9 +221,9 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
 
 
 def test_a_self_check_that_would_ship_hidden_tests_is_refused(monkeypatch, tmp_path):
-    leaky = [*student_kit.self_check_modules(), "grader.checks.hidden.q5"]
-    monkeypatch.setattr(student_kit, "self_check_modules", lambda: leaky)
-    with pytest.raises(student_kit.StudentKitError, match="grader.checks.hidden"):
+    leaky = [*student_kit.self_check_modules(LAB), "grader.labs.lab3.hidden.q5"]
+    monkeypatch.setattr(student_kit, "self_check_modules", lambda lab: leaky)
+    with pytest.raises(student_kit.StudentKitError, match="grader.labs.lab3.hidden"):
         student_kit.write_student_kit(tmp_path / "kit.zip")
     assert not (tmp_path / "kit.zip").exists()
 

@@ -16,7 +16,7 @@ import re
 import nbformat
 
 from grader.answers.declared import AnswerSpec
-from grader.reports.results import WrittenAnswer
+from grader.model.results import WrittenAnswer
 
 PLACEHOLDER = re.compile(
     r"\**\s*\[Action required\]\s*\**\s*\**\s*Write your answer here\.?\s*\**", re.IGNORECASE

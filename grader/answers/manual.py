@@ -1,7 +1,7 @@
 """`manual-scores.csv`: the TA's scores of the written answers, typed by hand, and how they are read.
 
 One row per submission, sorted by key (the key the answer pages show beside each answer, so a TA
-finds the row by it), one column per scored written question (`rubric.WRITTEN` with points above
+finds the row by it), one column per scored written question (the lab's `written` with points above
 0), and a comment:
 
     key,file,Q5.believable,Q5.p_random,Q5.uses,Q6.best_loss,comment
@@ -21,7 +21,7 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from grader.rubric import WRITTEN
+from grader.model.lab import load_lab
 
 MANUAL = "manual-scores.csv"
 MERGED = "manual-scores.merged.csv"  # the last merged scores, kept in the graded folder
@@ -31,11 +31,11 @@ _DECIMAL_COMMA = re.compile(r"^\s*[+-]?\d+,\d+\s*$")
 
 def scored_ids() -> tuple[str, ...]:
     """The written questions a TA scores (the rest are read and commented, not scored)."""
-    return tuple(w.id for w in WRITTEN if w.points > 0)
+    return tuple(w.id for w in load_lab().written if w.points > 0)
 
 
 def points_of() -> dict[str, float]:
-    return {w.id: w.points for w in WRITTEN if w.points > 0}
+    return {w.id: w.points for w in load_lab().written if w.points > 0}
 
 
 def columns() -> tuple[str, ...]:

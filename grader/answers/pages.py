@@ -19,9 +19,9 @@ from dataclasses import dataclass
 from html import escape
 
 from grader.answers.declared import AnswerSpec
+from grader.model.lab import load_lab
+from grader.model.results import AnswerStatus, GradingResults, WrittenAnswer
 from grader.reports.markdown import render_markdown
-from grader.reports.results import AnswerStatus, GradingResults, WrittenAnswer
-from grader.rubric import written_points
 
 KEY_LENGTH = 6
 # No 0/o, 1/l/i: a key a TA copies by hand onto paper or into a spreadsheet.
@@ -72,7 +72,7 @@ def _encode(number: int, length: int) -> str:
 
 def answer_key(relative: str, length: int = KEY_LENGTH) -> str:
     """A submission's key: the same for the same relative path, whatever else is in the class."""
-    return _encode(_digest(f"lab3-answers\0{relative}"), length)
+    return _encode(_digest(f"{load_lab().name}-answers\0{relative}"), length)
 
 
 def keys_for(relatives: Iterable[str]) -> dict[str, str]:
@@ -135,7 +135,7 @@ def _page(title: str, body: str) -> str:
 
 
 def _points(answer_id: str) -> str:
-    points = written_points(answer_id)
+    points = load_lab().written_points(answer_id)
     return f"worth {points:g} point{'s' if points != 1 else ''}" if points else "not scored"
 
 

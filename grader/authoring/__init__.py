@@ -2,8 +2,6 @@
 student kit that carries it to students with the self-check (`python -m grader student-kit`)."""
 
 from grader.authoring.build import (
-    DEFAULT_SOLUTION,
-    DEFAULT_STUDENT,
     MarkerError,
     build_student_notebook,
     is_up_to_date,
@@ -13,8 +11,6 @@ from grader.authoring.build import (
 )
 
 __all__ = [
-    "DEFAULT_SOLUTION",
-    "DEFAULT_STUDENT",
     "MarkerError",
     "build_student_notebook",
     "is_up_to_date",

@@ -19,10 +19,6 @@ import nbformat
 
 from grader.answers.declared import index_of
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_SOLUTION = REPO_ROOT / "solutions" / "lab3_solution.ipynb"
-DEFAULT_STUDENT = REPO_ROOT / "notebooks" / "lab3.ipynb"
-
 # (begin, end) marker lines per cell type, compared after stripping the surrounding whitespace.
 MARKERS = {
     "code": ("### BEGIN SOLUTION", "### END SOLUTION"),

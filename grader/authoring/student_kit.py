@@ -1,12 +1,13 @@
 """The student kit: what a course hands students, and nothing more.
 
-One zip with the student notebook, a README, and the part of the `grader` package that the
-self-check (`check("Q2")`) runs: the public checks and their kernel-side probes, and the answer
-finder and environment fingerprint of `check("answers")` and `check("env")`. It holds no
-solution and no hidden test: the package's files are exactly the modules the self-check imports,
-found by importing it in a fresh interpreter, and the build stops if that ever includes the
-reference (the solution's code) or the hidden tests. Unzipped beside the notebook, `grader/` is
-imported from the notebook's own folder, so students install nothing beyond what the lab needs.
+One zip with the lab's student notebook, its README, and the part of the `grader` package and of
+the lab's package that the self-check (`check("Q2")`) runs: the public checks and their kernel-side
+probes, and the answer finder and environment fingerprint of `check("answers")` and
+`check("env")`. It holds no solution and no hidden test: the files are exactly the modules the
+self-check imports, found by importing it in a fresh interpreter, and the build stops if that ever
+includes the reference (the solution's code) or a hidden test module. Unzipped beside the
+notebook, `grader/` (and the lab's package) is imported from the notebook's own folder, so
+students install nothing beyond what the lab needs.
 """
 
 from __future__ import annotations
@@ -18,22 +19,25 @@ import sys
 from pathlib import Path
 
 from grader.authoring import archive
-from grader.authoring.build import DEFAULT_SOLUTION, student_notebook_text
-from grader.rubric import QUESTIONS
+from grader.authoring.build import student_notebook_text
+from grader.model.lab import Lab, load_lab
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder that holds `grader/`
-README = Path(__file__).with_name("student-kit-README.md")
-NOTEBOOK_NAME = "lab3.ipynb"
-# What must never reach students: the solution's code, and the hidden tests.
-NEVER_SHIPPED = ("grader.reference", "grader.checks.hidden")
+REFERENCE = "grader.reference"  # the solution's code: never shipped, like the hidden tests
 
-# Prints the files of every `grader` module that importing the given modules loads.
+# Prints the files of every `grader` module, and every module of the lab's package, that importing
+# the given modules loads (the lab's probes mounted first, as the self-check mounts them).
 _LIST_MODULES = """
 import importlib, json, sys
+from grader import kernel_side
+from grader.model.lab import load_lab
+lab = load_lab()
+kernel_side.mount_probes(lab.probes_path)
 for name in sys.argv[1:]:
     importlib.import_module(name)
+top = lab.package.split(".")[0]
 print(json.dumps({n: m.__file__ for n, m in sys.modules.items()
-                  if (n == "grader" or n.startswith("grader.")) and getattr(m, "__file__", None)}))
+                  if n.split(".")[0] in ("grader", top) and getattr(m, "__file__", None)}))
 """
 
 
@@ -41,17 +45,24 @@ class StudentKitError(RuntimeError):
     """The self-check would ship something students must not have, or could not be inspected."""
 
 
-def self_check_modules() -> list[str]:
-    """What the self-check runs: `grader.selfcheck`, the question modules it loads by name, and
-    what `check("answers")` and `check("env")` import when called (`selfcheck.EXTRA_MODULES`)."""
+def self_check_modules(lab: Lab) -> list[str]:
+    """What the self-check runs: `grader.selfcheck`, the lab and its questions' modules, their
+    probes, and what `check("answers")` and `check("env")` import when called
+    (`selfcheck.EXTRA_MODULES`)."""
     from grader.selfcheck import EXTRA_MODULES
 
     return [
         "grader.selfcheck",
-        *(f"grader.checks.{q.lower()}" for q in QUESTIONS),
-        *(f"grader.kernel_side.{q.lower()}" for q in QUESTIONS),
+        lab.package,
+        *(q.judges.__module__ for q in lab.questions),
+        *(f"grader.kernel_side.probes.{q.probe}" for q in lab.questions),
         *EXTRA_MODULES,
     ]
+
+
+def never_shipped(lab: Lab) -> tuple[str, ...]:
+    """The modules students must not have: the reference and every hidden test module."""
+    return (REFERENCE, *(q.hidden for q in lab.questions if q.hidden))
 
 
 def imported_files(modules: list[str]) -> dict[str, Path]:
@@ -75,25 +86,36 @@ def imported_files(modules: list[str]) -> dict[str, Path]:
     return {name: Path(file) for name, file in json.loads(done.stdout).items()}
 
 
-def kit_entries(solution: Path = DEFAULT_SOLUTION) -> dict[str, bytes]:
+def kit_entries(solution: Path | None = None, lab: Lab | None = None) -> dict[str, bytes]:
     """Name in the zip -> contents: the notebook, the README, and the self-check's modules."""
-    files = imported_files(self_check_modules())
-    leaked = sorted(n for n in files if any(n == x or n.startswith(x + ".") for x in NEVER_SHIPPED))
+    lab = lab or load_lab()
+    files = imported_files(self_check_modules(lab))
+    hidden = never_shipped(lab)
+    leaked = sorted(n for n in files if any(n == x or n.startswith(x + ".") for x in hidden))
     if leaked:
         raise StudentKitError(
             f"the self-check imports {', '.join(leaked)}, which holds answers or hidden tests: "
             "students must not get it"
         )
     entries = {
-        NOTEBOOK_NAME: student_notebook_text(solution).encode("utf-8"),
-        "README.md": README.read_bytes(),
+        lab.notebook_name: student_notebook_text(solution or lab.solution_path).encode("utf-8"),
+        "README.md": lab.path(lab.kit_readme).read_bytes(),
     }
-    for path in sorted(files.values()):
-        name = path.resolve().relative_to(PACKAGE_ROOT).as_posix()
-        entries[name] = path.read_bytes()
+    for path in sorted(set(files.values())):
+        entries[kit_name(path, lab)] = path.read_bytes()
     return entries
 
 
-def write_student_kit(out: Path, solution: Path = DEFAULT_SOLUTION) -> list[str]:
+def kit_name(path: Path, lab: Lab) -> str:
+    """Where a module's file goes in the zip: the lab's under its package's folders (the probes
+    too, which the self-check mounts from there), the engine's under `grader/`."""
+    path = path.resolve()
+    if path.is_relative_to(lab.root):
+        package = Path(*lab.package.split("."))
+        return (package / path.relative_to(lab.root)).as_posix()
+    return path.relative_to(PACKAGE_ROOT).as_posix()
+
+
+def write_student_kit(out: Path, solution: Path | None = None) -> list[str]:
     """Write the student kit's zip (no folder at its root: it unzips beside the notebook)."""
     return archive.write_zip(out, ((n, data, 0o644) for n, data in kit_entries(solution).items()))

@@ -1,75 +1,64 @@
-"""One module per question, each pure: `make_inputs(rng, reference)` chooses what the kernel is asked,
-and `checks(inputs)` says, for each graded function, how to judge what the kernel answered. A module
-may also define `illustrate(inputs, probe_run)`: a picture for the feedback page (Q5).
+"""Judging a question, from its declaration (`grader.model.lab.Question`): its inputs, its tests'
+verdicts, its picture. The judges themselves are the lab's, pure functions from what the kernel
+observed to verdicts; this package holds what every lab's judges share (`common`, `stats`).
 
-The hidden tests live apart, in `checks/hidden/` (modules with the same two functions), so that the
-student kit can leave them out: the self-check asks for the public tests only (`hidden=False`), and
-the grader for both.
+The hidden tests live in the question's `hidden` module, so that the student kit can leave them
+out: the self-check asks for the public tests only (`hidden=False`), and the grader for both.
 
-`reference` only lends the kernel correct callees, so that one mistake is not counted twice (the
-student's collect_data runs with the reference simple_policy). With `reference=None`, as in the
-self-check, the student's own callees are used; no check ever needs the reference's code.
+`reference` only lends the kernel correct callees (a question's `lends`), so that one mistake is
+not counted twice (the student's collect_data runs with the reference simple_policy). With
+`reference=None`, as in the self-check, the student's own callees are used.
 """
 
 from __future__ import annotations
 
-import importlib
-from types import ModuleType
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grader.checks.common import judge
-from grader.execution.runs import ProbeRun
-from grader.reports.results import Rollout, TestResult
-from grader.rubric import QUESTIONS, RUBRIC
+from grader.kernel_side.calls import LENT
+from grader.model.lab import Question
+from grader.model.results import Rollout, TestResult
+from grader.model.runs import ProbeRun
 
 if TYPE_CHECKING:  # the student kit has no reference package: it is only ever passed in
     from grader.reference import Reference
 
-HIDDEN_PACKAGE = "grader.checks.hidden"
-QUESTIONS_WITH_HIDDEN_TESTS = frozenset(item.question for item in RUBRIC if item.hidden)
-
-
-def module_of(question: str) -> ModuleType:
-    return importlib.import_module(f"grader.checks.{question.lower()}")
-
-
-def hidden_modules_of(question: str) -> list[ModuleType]:
-    """The hidden tests' module for `question`, if it has hidden tests (imported only when asked)."""
-    if question not in QUESTIONS_WITH_HIDDEN_TESTS:
-        return []
-    return [importlib.import_module(f"{HIDDEN_PACKAGE}.{question.lower()}")]
-
 
 def make_inputs(
-    question: str,
+    question: Question,
     rng: np.random.Generator,
     reference: Reference | None,
     *,
     hidden: bool = True,
 ) -> dict[str, Any]:
     """The question's inputs: the public tests' first, then (with `hidden`) the hidden tests' from
-    the same generator, so that the public inputs do not depend on whether hidden tests are asked."""
-    inputs = module_of(question).make_inputs(rng, reference)
-    for module in hidden_modules_of(question) if hidden else []:
+    the same generator, so that the public inputs do not depend on whether hidden tests are asked.
+    With a reference, the callees the question lends go with them."""
+    inputs = question.make_inputs(rng, reference)
+    module = question.hidden_module() if hidden else None
+    if module is not None:
         inputs.update(module.make_inputs(rng, reference, inputs))
+    if reference is not None and question.lends:
+        inputs[LENT] = {lend.callee: reference.source_of(lend.callee) for lend in question.lends}
     return inputs
 
 
 def check(
-    question: str, inputs: dict[str, Any], run: ProbeRun, *, hidden: bool = True
+    question: Question, inputs: dict[str, Any], run: ProbeRun, *, hidden: bool = True
 ) -> tuple[TestResult, ...]:
     """Scored results for every test of the question; without `hidden` the hidden tests are not run
     (they score 0 as "did not run", and the self-check does not show them)."""
-    suites = [module_of(question).checks(inputs)]
-    suites += [module.checks(inputs) for module in (hidden_modules_of(question) if hidden else [])]
+    suites = [question.judges(inputs)]
+    module = question.hidden_module() if hidden else None
+    if module is not None:
+        suites.append(module.judges(inputs))
     return judge(question, run, suites)
 
 
-def illustrate(question: str, inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
-    module = module_of(question)
-    return module.illustrate(inputs, run) if hasattr(module, "illustrate") else None
+def illustrate(question: Question, inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
+    return question.illustrate(inputs, run) if question.illustrate else None
 
 
-__all__ = ["QUESTIONS", "check", "illustrate", "make_inputs", "module_of"]
+__all__ = ["check", "illustrate", "make_inputs"]

@@ -6,9 +6,9 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from grader.execution.runs import ProbeRun
-from grader.reports.results import TestResult, TestStatus
-from grader.rubric import items_of
+from grader.model.lab import Question
+from grader.model.results import TestResult, TestStatus
+from grader.model.runs import ProbeRun
 
 
 @dataclass(frozen=True)
@@ -58,11 +58,12 @@ def failed_call(name: str, function: str, error: dict[str, str]) -> Verdict:
     return Verdict(name, 0.0, text, "timeout" if kind == "timeout" else "error")
 
 
-def to_results(question: str, verdicts: list[Verdict]) -> tuple[TestResult, ...]:
-    """Score the verdicts with the rubric; a test without a verdict scores 0 (never silently)."""
+def to_results(question: Question, verdicts: list[Verdict]) -> tuple[TestResult, ...]:
+    """Score the verdicts with the question's tests; a test without a verdict scores 0 (never
+    silently)."""
     by_name = {v.name: v for v in verdicts}
     results = []
-    for item in items_of(question):
+    for item in question.tests:
         verdict = by_name.get(item.name) or Verdict(
             item.name, 0.0, "this test did not run", "error"
         )
@@ -81,17 +82,18 @@ def to_results(question: str, verdicts: list[Verdict]) -> tuple[TestResult, ...]
     return tuple(results)
 
 
-Checks = dict[str, Callable[[dict[str, Any]], list[Verdict]]]
+Judges = dict[str, Callable[[dict[str, Any]], list[Verdict]]]
 """A graded function's name -> how to judge its probe's outputs (a list of verdicts)."""
 
 
-def judge(question: str, run: ProbeRun, suites: Iterable[Checks]) -> tuple[TestResult, ...]:
-    """Run each function's checks, from every suite (public, hidden), unless the function could not
-    run at all; then score with the rubric (a test no suite judged scores 0, "did not run")."""
+def judge(question: Question, run: ProbeRun, suites: Iterable[Judges]) -> tuple[TestResult, ...]:
+    """Run each function's judges, from every suite (public, hidden), unless the function could
+    not run at all; then score with the question's tests (a test no suite judged scores 0, "did
+    not run")."""
     suites = list(suites)
-    items = items_of(question)
+    items = question.tests
     verdicts: list[Verdict] = []
-    for function in dict.fromkeys(item.function for item in items):
+    for function in question.functions:
         reason = unavailable(run, function)
         if reason is not None:
             verdicts.extend(

@@ -1,4 +1,6 @@
-"""The command line: `python -m grader VERB ...`, one module per verb, each with a plain `main(argv)`."""
+"""The command line: `python -m grader [--lab LAB] VERB ...`, one module per verb, each with a plain
+`main(argv)`. `--lab` (a lab's module, or its package's folder; default Lab 3, or $GRADER_LAB) picks
+the lab every verb works on; it is passed on to the processes a verb starts."""
 
 from __future__ import annotations
 
@@ -7,6 +9,7 @@ import os
 import sys
 
 from grader.execution.imports import skip_slow_optional_imports
+from grader.model.lab import LabNotFound, select_lab
 
 skip_slow_optional_imports()  # before any verb imports nbformat
 
@@ -26,6 +29,13 @@ def main(argv: list[str] | None = None) -> int:
     grade verb ends the process when it is done; called with arguments, every verb returns."""
     program = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
+    lab, argv = _lab_option(argv)
+    if lab is not None:
+        try:
+            select_lab(lab)
+        except LabNotFound as error:
+            print(f"python -m grader: --lab {lab}: {error}", file=sys.stderr)
+            return 2
     verbs = {"grade", "batch", "gradebook", "build", "gradescope-zip", "student-kit"}
     if not argv or argv[0] not in verbs:
         parser = argparse.ArgumentParser(prog="python -m grader")
@@ -60,3 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     from grader.cli import gradescope_zip
 
     return gradescope_zip.main(rest)
+
+
+def _lab_option(argv: list[str]) -> tuple[str | None, list[str]]:
+    """`--lab LAB` (or `--lab=LAB`) before the verb, and the arguments without it."""
+    if argv and argv[0].startswith("--lab="):
+        return argv[0].split("=", 1)[1], argv[1:]
+    if len(argv) >= 2 and argv[0] == "--lab":
+        return argv[1], argv[2:]
+    return None, argv

@@ -6,13 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from grader.authoring.build import (
-    DEFAULT_SOLUTION,
-    DEFAULT_STUDENT,
-    MarkerError,
-    is_up_to_date,
-    write_student_notebook,
-)
+from grader.authoring.build import MarkerError, is_up_to_date, write_student_notebook
+from grader.model.lab import load_lab
 
 PROG = "python -m grader build"
 
@@ -32,9 +27,11 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="write nothing; exit 1 if the student notebook is missing or out of date",
     )
-    parser.add_argument("--solution", type=Path, default=DEFAULT_SOLUTION, metavar="PATH")
-    parser.add_argument("--student", type=Path, default=DEFAULT_STUDENT, metavar="PATH")
+    parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
+    parser.add_argument("--student", type=Path, metavar="PATH", help="[the lab's student notebook]")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args.solution = args.solution or load_lab().solution_path
+    args.student = args.student or load_lab().student_path
     student = _shown(args.student)
 
     # 1. Build (and, without --check, write); bad markers or an unreadable file end here.

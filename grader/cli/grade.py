@@ -13,10 +13,10 @@ from grader.execution.sandbox import (
     IsolationUnavailable,
     resolve_isolation,
 )
+from grader.model.results import GradingResults
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
-from grader.reports.results import GradingResults
 
 
 def parser() -> argparse.ArgumentParser:

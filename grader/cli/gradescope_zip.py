@@ -1,5 +1,7 @@
 """`python -m grader gradescope-zip OUT.zip`: the Gradescope autograder, `setup.sh` and
-`run_autograder` at the zip's root, beside the kit's source that setup.sh installs."""
+`run_autograder` at the zip's root, beside the kit's source that setup.sh installs: the grader, the
+lab's package and its solution notebook. `grader-lab` at the root names the lab for both scripts:
+a module, or a folder of the zip."""
 
 from __future__ import annotations
 
@@ -11,41 +13,76 @@ from pathlib import Path
 import grader
 from grader.authoring import archive
 from grader.gradescope import SCRIPTS, TEMPLATES
+from grader.model.lab import Lab, load_lab
 
 KIT_ROOT = Path(grader.__file__).resolve().parent.parent
-KIT_FILES = ("pyproject.toml", "solutions/lab3_solution.ipynb")  # required beside the package
+KIT_FILES = ("pyproject.toml",)  # required beside the package
 OPTIONAL_FILES = ("README.md",)
+LAB_FILE = "grader-lab"  # names the lab for setup.sh and run_autograder
+LABS_FOLDER = "labs"  # where a lab from outside the grader package goes in the zip
 SKIPPED = {"__pycache__", ".ipynb_checkpoints"}
 
 
-def entries(kit: Path) -> Iterator[tuple[str, Path]]:
+def _tree(folder: Path, under: str) -> Iterator[tuple[str, Path]]:
+    for path in sorted(folder.rglob("*")):
+        parts = path.relative_to(folder).parts
+        if path.is_file() and not SKIPPED & set(parts) and path.suffix not in {".pyc", ".tmp"}:
+            yield "/".join((under, *parts)), path
+
+
+def _lab_place(lab: Lab, kit: Path) -> str:
+    """The lab's folder in the zip: where it is in the kit, or under labs/ when outside it."""
+    package = kit / "grader"
+    if lab.root.is_relative_to(package):
+        return ""  # shipped with the grader package
+    return f"{LABS_FOLDER}/{lab.root.name}"
+
+
+def _solution_name(lab: Lab, kit: Path) -> str:
+    solution = lab.solution_path.resolve()
+    if solution.is_relative_to(lab.root) and _lab_place(lab, kit):
+        return f"{_lab_place(lab, kit)}/{solution.relative_to(lab.root).as_posix()}"
+    if solution.is_relative_to(kit):
+        return solution.relative_to(kit).as_posix()
+    raise FileNotFoundError(f"the lab's solution {solution} is neither in the kit nor in the lab")
+
+
+def entries(kit: Path, lab: Lab) -> Iterator[tuple[str, Path]]:
     """(name in the zip, file on disk), in a stable order."""
     for script in SCRIPTS:
         yield script, TEMPLATES / script
-    package = kit / "grader"
-    for path in sorted(package.rglob("*")):
-        parts = path.relative_to(kit).parts
-        if path.is_file() and not SKIPPED & set(parts) and path.suffix not in {".pyc", ".tmp"}:
-            yield "/".join(parts), path
+    yield from _tree(kit / "grader", "grader")
+    place = _lab_place(lab, kit)
+    if place:
+        yield from _tree(lab.root, place)
     for name in KIT_FILES:
         yield name, kit / name
+    solution = _solution_name(lab, kit)
+    if not solution.startswith(place + "/") or not place:
+        yield solution, lab.solution_path
     for name in OPTIONAL_FILES:
         if (kit / name).is_file():
             yield name, kit / name
 
 
-def write_zip(out: Path, kit: Path = KIT_ROOT) -> list[str]:
+def lab_spec(lab: Lab, kit: Path) -> str:
+    """What `grader-lab` holds: the lab's module, or its folder in the zip."""
+    return _lab_place(lab, kit) or lab.package
+
+
+def write_zip(out: Path, kit: Path = KIT_ROOT, lab: Lab | None = None) -> list[str]:
     """Write the autograder zip; the names it holds."""
+    lab = lab or load_lab()
     missing = [name for name in KIT_FILES if not (kit / name).is_file()]
-    if missing:
+    if missing or not lab.solution_path.is_file():
+        missing = missing or [str(lab.solution_path)]
         raise FileNotFoundError(f"not a checkout of the kit ({kit}): no {', '.join(missing)}")
-    return archive.write_zip(
-        out,
-        (
-            (name, path.read_bytes(), 0o755 if name in SCRIPTS else 0o644)
-            for name, path in entries(kit)
-        ),
-    )
+    files = [
+        (name, path.read_bytes(), 0o755 if name in SCRIPTS else 0o644)
+        for name, path in entries(kit, lab)
+    ]
+    files.append((LAB_FILE, (lab_spec(lab, kit) + "\n").encode(), 0o644))
+    return archive.write_zip(out, files)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,8 +7,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from grader.authoring.build import DEFAULT_SOLUTION, MarkerError
+from grader.authoring.build import MarkerError
 from grader.authoring.student_kit import StudentKitError, write_student_kit
+from grader.model.lab import load_lab
 
 PROG = "python -m grader student-kit"
 
@@ -16,8 +17,9 @@ PROG = "python -m grader student-kit"
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
     parser.add_argument("out", type=Path, metavar="OUT.zip", help="where to write the zip")
-    parser.add_argument("--solution", type=Path, default=DEFAULT_SOLUTION, metavar="PATH")
+    parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
+    args.solution = args.solution or load_lab().solution_path
     if args.out.suffix != ".zip":
         print(f"{PROG}: {args.out}: the kit is a zip; name it OUT.zip", file=sys.stderr)
         return 2

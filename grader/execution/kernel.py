@@ -12,8 +12,9 @@ runs past its timeout is interrupted. A crash costs only what it breaks:
   that has run the notebook again.
 
 The submission runs in a scratch copy of its folder, so its own files are never touched. The
-kernel imports only a copy of `grader.kernel_side`, put in the scratch folder as a package of its
-own, and talks to the grader over IPC sockets there (no network needed, none given).
+kernel imports only a copy of `grader.kernel_side`, with the lab's probes as its `probes`, put in
+the scratch folder as a package of its own, and talks to the grader over IPC sockets there (no
+network needed, none given).
 
 Timeouts go through nbclient's own `interrupt_on_timeout`: it interrupts the kernel and finishes the
 cell with a made-up error reply, so that cell's output is still collected. (Letting nbclient raise
@@ -40,7 +41,6 @@ from nbclient.exceptions import DeadKernelError
 from traitlets.config import Config
 
 from grader import kernel_side
-from grader.execution.runs import ProbeRequest, ProbeRun, ProbeStatus
 from grader.execution.sandbox import (
     MARKER_VARIABLE,
     Isolation,
@@ -55,7 +55,8 @@ from grader.execution.sandbox import (
     user_ids,
 )
 from grader.kernel_side import artefact_io
-from grader.reports.results import ExecutionError, ExecutionResult, SkippedCell
+from grader.model.results import ExecutionError, ExecutionResult, SkippedCell
+from grader.model.runs import ProbeRequest, ProbeRun, ProbeStatus
 
 PROBE_PACKAGE = (
     "grader_kernel_side"  # the name the kernel imports its copy of grader.kernel_side by
@@ -83,6 +84,8 @@ class ExecutionConfig:
     run_as: str | None = None  # run the kernel as this user (the grader must be root)
     hidden: tuple[Path, ...] = ()  # more folders no kernel may see (the solution's, a batch's)
     max_restarts: int = 3  # fresh kernels after cells that kill one
+    probes: Path | None = None  # the lab's probes folder, copied into the kernel-side package
+    scratch_prefix: str = "grading-"  # the scratch folder's name starts so (the lab's name)
 
 
 def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
@@ -131,7 +134,7 @@ def _copy_submission(folder: Path, notebook_name: str, into: Path) -> None:
 
 @contextlib.contextmanager
 def _scratch(folder: Path, notebook_name: str, config: ExecutionConfig) -> Iterator[Scratch]:
-    with tempfile.TemporaryDirectory(prefix="lab3-grading-") as name:
+    with tempfile.TemporaryDirectory(prefix=config.scratch_prefix) as name:
         scratch = Scratch(Path(name).resolve())
         for sub in ("work", "tmp", "home", "probes", "ipc"):
             (scratch.root / sub).mkdir()
@@ -141,6 +144,13 @@ def _scratch(folder: Path, notebook_name: str, config: ExecutionConfig) -> Itera
             scratch.package / PROBE_PACKAGE,
             ignore=shutil.ignore_patterns("__pycache__"),
         )
+        if config.probes is not None:
+            shutil.copytree(
+                config.probes,
+                scratch.package / PROBE_PACKAGE / "probes",
+                ignore=shutil.ignore_patterns("__pycache__"),
+                dirs_exist_ok=True,
+            )
         if config.run_as:
             hand_over(scratch.root, *user_ids(config.run_as))
         yield scratch
@@ -439,7 +449,7 @@ def _run_probe(kernel: _Kernel, request: ProbeRequest, probedir: Path, timeout: 
     stem = probedir / request.question.lower()
     inputs_path, out = artefact_io.probe_files(stem)
     artefact_io.save(inputs_path, request.inputs)
-    call = f'__import__("{PROBE_PACKAGE}").run(globals(), {request.question!r}, {str(stem)!r})'
+    call = f'__import__("{PROBE_PACKAGE}").run(globals(), {request.probe!r}, {str(stem)!r})'
     try:
         cell, ran_over = kernel.extra(call, timeout)
     except DeadKernelError:

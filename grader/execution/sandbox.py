@@ -41,13 +41,13 @@ from jupyter_client.asynchronous import AsyncKernelClient
 from jupyter_client.manager import AsyncKernelManager
 from traitlets import Bool, DottedObjectName, Integer, List, Type, Unicode
 
-from grader.reports.results import Isolation
+from grader.model.results import Isolation
 
 IsolationChoice = Literal["auto", "bwrap", "user", "none"]
 ISOLATION_CHOICES: tuple[IsolationChoice, ...] = ("auto", "bwrap", "user", "none")
 DEFAULT_USER = "nobody"  # whom `user` isolation runs the kernel as when no --run-as is given
 SANDBOX_UID = 65534  # the kernel's uid and gid inside bubblewrap's user namespace ("nobody")
-MARKER_VARIABLE = "LAB3_GRADING_RUN"  # how user/none isolation finds a grading's leftovers
+MARKER_VARIABLE = "GRADER_GRADING_RUN"  # how user/none isolation finds a grading's leftovers
 NO_ISOLATION_WARNING = (
     "WARNING: this grading ran without isolation: the student's code could read the grader's "
     "files (install bubblewrap, or grade as root with --run-as USER)"

@@ -1,8 +1,9 @@
 """Imported last by the batch's forkserver: fills the caches that every grading fills alike, once,
 so that each grader forked from the server starts with them (a quarter of a CPU second each).
 
-Only pure-Python, read-only state: nbformat's compiled schema validator, the reference functions'
-sources parsed from the solution notebook, and its declared written answers. Nothing here runs torch
+Only pure-Python, read-only state: nbformat's compiled schema validator, the lab's questions (their
+modules imported), the reference functions' sources parsed from the solution notebook, and its
+declared written answers. Nothing here runs torch
 (whose thread pools must not be started before a fork) or any submission's code.
 """
 
@@ -11,6 +12,7 @@ from __future__ import annotations
 import nbformat
 
 from grader.answers import solution_answers
+from grader.model.lab import load_lab
 from grader.reference import load_reference
 from grader.reference.solution import solution_path
 
@@ -20,6 +22,7 @@ def warm() -> None:
     for minor in (4, nbformat.v4.nbformat_minor):  # each minor has its own; 4.4 and 4.5 are usual
         nbformat.validator.get_validator(version=4, version_minor=minor)
     try:
+        load_lab().questions  # noqa: B018 - imports the lab's question modules, once
         load_reference()
         solution_answers(solution_path())
     except Exception:  # noqa: BLE001 - the grading reads it again and says what is wrong

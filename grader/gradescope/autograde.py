@@ -21,9 +21,9 @@ from grader.execution.imports import skip_slow_optional_imports
 skip_slow_optional_imports()  # before grader.batch imports nbformat
 
 from grader.batch import TIMEOUT_MARGIN, write_atomically  # noqa: E402
+from grader.model.lab import load_lab  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
-EXPECTED_NAME = "lab3.ipynb"
 DEFAULT_RUN_AS = "student"  # setup.sh creates this user
 
 
@@ -38,7 +38,7 @@ def find_notebook(submission: Path) -> tuple[Path | None, str]:
         return None, ""
     if len(found) == 1:
         return found[0], ""
-    chosen = next((p for p in found if p.name == EXPECTED_NAME), found[0])
+    chosen = next((p for p in found if p.name == load_lab().notebook_name), found[0])
     names = ", ".join(p.relative_to(submission).as_posix() for p in found)
     note = f"Your submission has {len(found)} notebooks ({names}); graded {chosen.name}."
     return chosen, note
@@ -81,7 +81,7 @@ def autograde(root: Path) -> dict[str, Any]:
     started = time.monotonic()
     notebook, note = find_notebook(root / "submission")
     if notebook is None:
-        message = f"No notebook (.ipynb) was found in your submission. Upload your {EXPECTED_NAME}."
+        message = f"No notebook (.ipynb) was found in your submission. Upload your {load_lab().notebook_name}."
         return _not_graded("(no notebook)", message, started)
     # The grader in its own process: whatever the notebook does to it, this one writes a result.
     graded = root / "results" / "graded.json"

@@ -1,8 +1,9 @@
 """The code that runs inside the student's kernel: the one entry point the grader calls there.
 
-`run` reads the grader's inputs, lets the question's probe (`q2`, `q4`, ...) call the student's
-functions, and writes what they returned and what was observed back as plain data (`artefact_io`).
-It keeps no state in the kernel and judges nothing: every comparison happens in the grader.
+`run` reads the grader's inputs, lets the question's probe (a module of the lab's, in `probes`)
+call the student's functions, and writes what they returned and what was observed back as plain
+data (`artefact_io`). It keeps no state in the kernel and judges nothing: every comparison happens
+in the grader.
 
 This package imports nothing else of the grader (relative imports only), so the sandbox copies it
 into the kernel's world under its own name, and the student kit ships it for the self-check.
@@ -11,6 +12,7 @@ into the kernel's world under its own name, and the student kit ships it for the
 from __future__ import annotations
 
 import importlib
+import sys
 import threading
 from pathlib import Path
 from typing import Any
@@ -18,8 +20,21 @@ from typing import Any
 from . import artefact_io
 
 
-def run(namespace: dict[str, Any], question: str, stem: str) -> None:
-    probe = importlib.import_module(f".{question.lower()}", __package__).probe
+def mount_probes(folder: Path) -> None:
+    """Make `folder` (a lab's probes) the `probes` package, in the grader's own process; a lab
+    mounted before is forgotten (its probe modules are imported afresh from the new folder)."""
+    from . import probes
+
+    folder = Path(folder).resolve()
+    if list(probes.__path__) == [str(folder)]:
+        return
+    for name in [n for n in sys.modules if n.startswith(probes.__name__ + ".")]:
+        del sys.modules[name]
+    probes.__path__[:] = [str(folder)]
+
+
+def run(namespace: dict[str, Any], probe_module: str, stem: str) -> None:
+    probe = importlib.import_module(f".probes.{probe_module}", __package__).probe
     inputs_path, outputs_path = artefact_io.probe_files(Path(stem))
     inputs = artefact_io.load(inputs_path)
     outputs = probe(namespace, inputs)

@@ -121,7 +121,7 @@ def call(
 
 def load_reference(source: str) -> dict[str, Any]:
     """Define the reference functions (source from the solution notebook) in a namespace of their own."""
-    namespace: dict[str, Any] = {"__name__": "lab3_reference"}
+    namespace: dict[str, Any] = {"__name__": "reference_solution"}
     exec(compile(source, "<reference solution>", "exec"), namespace)
     return namespace
 
@@ -141,10 +141,14 @@ def swapped(namespace: dict[str, Any], name: str, replacement: Any) -> Iterator[
             namespace[name] = original
 
 
+LENT = "lent"  # the inputs' key of the reference's callees: function name -> its source
+
+
 @contextlib.contextmanager
-def lent_callee(namespace: dict[str, Any], name: str, source: str | None) -> Iterator[None]:
-    """While the block runs, `name` is the reference's (defined from `source`), when the grader
-    sent its source; without one (the self-check) the student's own `name` stays."""
+def lent_callee(namespace: dict[str, Any], inputs: dict[str, Any], name: str) -> Iterator[None]:
+    """While the block runs, `name` is the reference's, when the grader lent it (its source under
+    `inputs["lent"]`); without one (the self-check) the student's own `name` stays."""
+    source = inputs.get(LENT, {}).get(name)
     if source is None:
         yield
         return

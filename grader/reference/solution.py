@@ -11,20 +11,12 @@ from typing import Any
 
 import nbformat
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-DEFAULT_SOLUTION = REPO_ROOT / "solutions" / "lab3_solution.ipynb"
-GRADED_FUNCTIONS = (
-    "simple_policy",
-    "collect_data",
-    "train_step",
-    "train_model",
-    "mse_loss",
-    "custom_loss",
-)
+from grader.model.lab import load_lab
 
 
 def solution_path() -> Path:
-    return Path(os.environ.get("LAB_SOLUTION_NOTEBOOK", DEFAULT_SOLUTION))
+    """The lab's solution notebook ($LAB_SOLUTION_NOTEBOOK instead, where set)."""
+    return Path(os.environ.get("LAB_SOLUTION_NOTEBOOK") or load_lab().solution_path)
 
 
 def code_of(nb: nbformat.NotebookNode) -> str:
@@ -63,7 +55,7 @@ def imports_used_by(source: str, functions: list[str]) -> str:
 @dataclass(frozen=True)
 class Reference:
     imports: str
-    functions: dict[str, str]
+    functions: dict[str, str]  # every graded function's source
 
     def source_of(self, *names: str) -> str:
         """A self-contained module defining `names` (with the solution's imports)."""
@@ -71,20 +63,24 @@ class Reference:
 
     def namespace(self, *names: str) -> dict[str, Any]:
         """The reference functions, defined afresh in the grader's process."""
-        namespace: dict[str, Any] = {"__name__": "lab3_reference"}
-        exec(
-            compile(self.source_of(*(names or GRADED_FUNCTIONS)), "<reference>", "exec"), namespace
-        )
+        namespace: dict[str, Any] = {"__name__": "reference_solution"}
+        source = self.source_of(*(names or tuple(self.functions)))
+        exec(compile(source, "<reference>", "exec"), namespace)
         return namespace
 
 
-@functools.cache
 def load_reference(path: Path | None = None) -> Reference:
-    nb = nbformat.read(path or solution_path(), as_version=4)
+    """The graded functions of the lab's solution notebook (or the one at `path`)."""
+    return _load_reference(path or solution_path(), load_lab().graded_functions)
+
+
+@functools.cache
+def _load_reference(path: Path, graded_functions: tuple[str, ...]) -> Reference:
+    nb = nbformat.read(path, as_version=4)
     source = code_of(nb)
     functions = top_level_functions(source)
-    missing = [n for n in GRADED_FUNCTIONS if n not in functions]
+    missing = [n for n in graded_functions if n not in functions]
     if missing:
         raise RuntimeError(f"the solution notebook lacks {', '.join(missing)}")
-    graded = {n: functions[n] for n in GRADED_FUNCTIONS}
+    graded = {n: functions[n] for n in graded_functions}
     return Reference(imports_used_by(source, list(graded.values())), graded)

@@ -1,11 +1,3 @@
-"""Grading results as values, and the ways they render themselves (JSON, Gradescope, Markdown, table)."""
-
-from grader.reports.results import (
-    ExecutionError,
-    ExecutionResult,
-    GradingResults,
-    QuestionResult,
-    TestResult,
-)
-
-__all__ = ["ExecutionError", "ExecutionResult", "GradingResults", "QuestionResult", "TestResult"]
+"""The ways grading results render themselves for people: the score table and Markdown feedback
+(`render`), the feedback page (`html`), a CSV-safe and Markdown-safe text (`markdown`). The results
+themselves are values of the model (`grader.model.results`)."""

@@ -9,9 +9,8 @@ from html import escape
 
 import numpy as np
 
-from grader.reports.markdown import render_markdown
-from grader.reports.render import NO_ISOLATION, answers_count, environment_text
-from grader.reports.results import (
+from grader.model.lab import load_lab
+from grader.model.results import (
     ANSWER_FLAGS,
     GradingResults,
     QuestionResult,
@@ -19,6 +18,8 @@ from grader.reports.results import (
     TestResult,
     WrittenAnswer,
 )
+from grader.reports.markdown import render_markdown
+from grader.reports.render import NO_ISOLATION, answers_count, environment_text
 
 STATE_NAMES = (
     "cart position x (m)",
@@ -209,7 +210,7 @@ def feedback_html(results: GradingResults) -> str:
         if results.environment
         else ""
     )
-    title = f"Lab 3 feedback: {_text(results.submission)}"
+    title = f"{_text(load_lab().title)} feedback: {_text(results.submission)}"
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>

@@ -6,7 +6,8 @@ import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from grader.reports.results import ANSWER_FLAGS, GradingResults, TestResult, WrittenAnswer
+from grader.model.lab import load_lab
+from grader.model.results import ANSWER_FLAGS, GradingResults, TestResult, WrittenAnswer
 
 NO_ISOLATION = (
     "WARNING: graded without isolation: the submission's code ran with the grader's own rights "
@@ -89,7 +90,7 @@ def _feedback_line(test: TestResult) -> str:
 
 def feedback_markdown(results: GradingResults) -> str:
     """The student's feedback: scores, what failed and why; hidden tests show pass/fail only."""
-    out = [f"# Lab 3 feedback: {results.submission}", ""]
+    out = [f"# {load_lab().title} feedback: {results.submission}", ""]
     out.append(f"**Score: {results.score:g} / {results.max_score:g}**")
     out.append("")
     execution = results.execution

@@ -21,8 +21,9 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
+from grader.checks.common import Judges, Verdict
 from grader.checks.stats import binomial_bounds
+from grader.model.lab import Lend, Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -45,7 +46,7 @@ CHAIN = "rows chain within an episode"
 EPISODES = "runs num_episodes episodes on env, from reset to end"
 POLICY = "actions follow simple_policy at the given p_random"
 # collect_data calls simple_policy: the grader lends it the reference's (the self-check cannot).
-LENT = ("collect_data", "simple_policy")
+LENT = Lend("collect_data", "simple_policy")
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
@@ -62,8 +63,6 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         "runs": runs,
         "call_timeout": {"collect_data": CALL_TIMEOUT},
     }
-    if reference is not None:  # collect_data runs with a correct simple_policy (see the probe)
-        inputs["reference_source"] = reference.source_of(LENT[1])
     return inputs
 
 
@@ -445,5 +444,21 @@ def check_collect_data(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[
     return verdicts + [_verdict(name, _first(problems[name])) for name in others]
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {"collect_data": lambda outputs: check_collect_data(inputs, outputs)}
+
+
+QUESTION = Question(
+    id="Q4",
+    tests=(
+        Test(SHAPES, "collect_data", 0.25),
+        Test(PHYSICS, "collect_data", 0.5),
+        Test(CHAIN, "collect_data", 0.25),
+        Test(EPISODES, "collect_data", 0.5),
+        Test(POLICY, "collect_data", 0.5),
+    ),
+    make_inputs=make_inputs,
+    judges=judges,
+    probe="q4",
+    lends=(LENT,),
+)

@@ -7,14 +7,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
-from grader.checks.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
-from grader.kernel_side import models
+from grader.checks.common import Judges, Verdict
+from grader.labs.lab3.probes import models
+from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
+from grader.labs.lab3.questions.q6 import CUSTOM_TRAINS
 
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-CUSTOM_TRAINS = "custom_loss: training with it lowers the error"
 NUM_TRAIN, NUM_TEST = 1000, 500
 LOWERS_ERROR = 0.5  # training must at least halve the error of the untrained model and baseline
 
@@ -61,5 +61,5 @@ def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ve
     )
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {"custom_loss": lambda outputs: [custom_trains_verdict(inputs, outputs)]}

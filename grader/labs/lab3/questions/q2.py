@@ -6,8 +6,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict, failed_call
+from grader.checks.common import Judges, Verdict, failed_call
 from grader.checks.stats import binomial_bounds
+from grader.model.lab import Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -23,6 +24,11 @@ INVALID = -1  # the action of a return value that is not 0 or 1
 # it (CartPole's action space holds integers), so the lab's own cells would fail with it.
 INTEGER_BASES = ("builtins.int", "numpy.integer")
 NUMPY_BOOL = "numpy.bool"  # numpy.bool_'s name since numpy 2 ("numpy.bool_" before)
+
+RETURNS_ACTION = "returns an action, 0 or 1"
+SENSIBLE = "sensible action when p_random = 0"
+UNIFORM = "uniformly random when p_random = 1"
+RANDOM_WITH_P = "random with probability p_random"  # hidden
 
 
 def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
@@ -159,7 +165,7 @@ def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
 
 def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
     verdicts = []
-    name = "returns an action, 0 or 1"
+    name = RETURNS_ACTION
     if not any(f"{key}_returns" in outputs for key in KEYS):  # no call returned at all
         verdicts.append(failed_at(name, outputs, KEYS) or Verdict.failed(name, "no call returned"))
     elif problem := bad_return(outputs):
@@ -168,7 +174,7 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
         verdicts.append(Verdict.passed(name))
 
     states = inputs["p0_states"]
-    name = "sensible action when p_random = 0"
+    name = SENSIBLE
     if failed := failed_at(name, outputs, ("p0",)):
         verdicts.append(failed)
     elif np.array_equal(actions := actions_of(outputs, "p0"), sensible(states)):
@@ -176,7 +182,7 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     else:
         verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions)))
 
-    name = "uniformly random when p_random = 1"
+    name = UNIFORM
     if failed := failed_at(name, outputs, ("p0", "p1")):
         verdicts.append(failed)
         return verdicts
@@ -200,5 +206,20 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
     return verdicts
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {"simple_policy": lambda outputs: check_policy(inputs, outputs)}
+
+
+QUESTION = Question(
+    id="Q2",
+    tests=(
+        Test(RETURNS_ACTION, "simple_policy", 0.25),
+        Test(SENSIBLE, "simple_policy", 1.0),
+        Test(UNIFORM, "simple_policy", 0.5),
+        Test(RANDOM_WITH_P, "simple_policy", 0.25, hidden=True),
+    ),
+    make_inputs=make_inputs,
+    judges=judges,
+    probe="q2",
+    hidden="grader.labs.lab3.hidden.q2",
+)

@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
+from grader.checks.common import Judges, Verdict
+from grader.model.lab import Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -33,6 +34,7 @@ MSE_VALUE = "mse_loss: equals the mean squared error"
 MSE_GRADIENT = "mse_loss: its gradient is right"
 MSE_TENSOR_OPS = "mse_loss: written with tensor operations"
 CUSTOM_VALID = "custom_loss: a valid loss"
+CUSTOM_TRAINS = "custom_loss: training with it lowers the error"  # hidden
 
 
 def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -236,8 +238,24 @@ def custom_valid_verdict(outputs: dict[str, Any]) -> Verdict:
     return Verdict(CUSTOM_VALID, 1.0 - failed / 4, "; ".join(problems))
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {
         "mse_loss": lambda outputs: mse_verdicts(inputs, outputs),
         "custom_loss": lambda outputs: [custom_valid_verdict(outputs)],
     }
+
+
+QUESTION = Question(
+    id="Q6",
+    tests=(
+        Test(MSE_VALUE, "mse_loss", 0.5),
+        Test(MSE_GRADIENT, "mse_loss", 0.25),
+        Test(MSE_TENSOR_OPS, "mse_loss", 0.25),
+        Test(CUSTOM_VALID, "custom_loss", 0.5),
+        Test(CUSTOM_TRAINS, "custom_loss", 0.5, hidden=True),
+    ),
+    make_inputs=make_inputs,
+    judges=judges,
+    probe="q6",
+    hidden="grader.labs.lab3.hidden.q6",
+)

@@ -17,10 +17,11 @@ import numpy as np
 import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
-from grader.checks.common import Checks, Verdict
-from grader.execution.runs import ProbeRun
-from grader.kernel_side import models
-from grader.reports.results import Rollout
+from grader.checks.common import Judges, Verdict
+from grader.labs.lab3.probes import models
+from grader.model.lab import Lend, Question, Test
+from grader.model.results import Rollout
+from grader.model.runs import ProbeRun
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -48,9 +49,10 @@ SECOND_STEP = "train_step: second step matches (gradients reset)"
 RETURNS_LOSS = "train_step: returns the batch loss"
 EPOCH_LOSSES = "train_model: returns one mean loss per epoch"
 VISITS_ROWS = "train_model: each epoch visits every row once, shuffled"
+PREDICTS_WELL = "train_model: the trained model predicts well"  # hidden
 
 # train_model calls train_step: the grader lends it the reference's (the self-check cannot).
-LENT = ("train_model", "train_step")
+LENT = Lend("train_model", "train_step")
 
 Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact prefix
 
@@ -113,8 +115,6 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         "max_recorded_rows": MAX_RECORDED_ROWS,
         "call_timeout": dict(CALL_TIMEOUT),
     }
-    if reference is not None:  # train_model runs with a correct train_step (see the probe)
-        inputs["train_step_source"] = reference.source_of(LENT[1])
     return inputs
 
 
@@ -441,7 +441,7 @@ def check_train_model(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[V
     ]
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {
         "train_step": lambda outputs: check_train_step(inputs, outputs),
         "train_model": lambda outputs: check_train_model(inputs, outputs),
@@ -467,3 +467,22 @@ def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
         "expected; a model that has not learnt leaves the true curves within a few steps."
     )
     return Rollout(np.asarray(states), np.array(predicted), caption)
+
+
+QUESTION = Question(
+    id="Q5",
+    tests=(
+        Test(FIRST_STEP, "train_step", 1.0),
+        Test(SECOND_STEP, "train_step", 0.5),
+        Test(RETURNS_LOSS, "train_step", 0.25),
+        Test(EPOCH_LOSSES, "train_model", 0.5),
+        Test(VISITS_ROWS, "train_model", 1.0),
+        Test(PREDICTS_WELL, "train_model", 0.75, hidden=True),
+    ),
+    make_inputs=make_inputs,
+    judges=judges,
+    probe="q5",
+    lends=(LENT,),
+    hidden="grader.labs.lab3.hidden.q5",
+    illustrate=illustrate,
+)

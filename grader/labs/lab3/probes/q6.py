@@ -13,8 +13,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..calls import call, load_reference, probe_each, run_timed, seed_everything, timeout_of
 from . import models
-from .calls import call, load_reference, probe_each, run_timed, seed_everything, timeout_of
 from .q5 import describe_value
 
 

@@ -11,9 +11,10 @@ ProbeStatus = Literal["ok", "timeout", "kernel_died", "error", "skipped"]
 
 @dataclass(frozen=True)
 class ProbeRequest:
-    """Ask the kernel to run `kernel_side.<question>.probe` on these inputs."""
+    """Ask the kernel to run the probe `kernel_side.probes.<probe>` for `question` on `inputs`."""
 
     question: str
+    probe: str
     inputs: dict[str, Any]
 
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .calls import call, timeout_of
+from ..calls import call, timeout_of
 
 KEYS = (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5))
 SHOWN_LENGTH = 60  # characters of a return value's text kept for the feedback

@@ -14,7 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .calls import call, lent_callee, seed_everything, timeout_of
+from ..calls import call, lent_callee, seed_everything, timeout_of
 
 NAMES = ("states", "actions", "next_states")
 
@@ -61,7 +61,7 @@ def _state_of(env: gym.Env) -> list[float]:
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     outputs: dict[str, Any] = {"errors": {}}
     timeout = timeout_of(inputs, "collect_data")
-    with lent_callee(namespace, "simple_policy", inputs.get("reference_source")):
+    with lent_callee(namespace, inputs, "simple_policy"):
         for run in inputs["runs"]:
             key, seed = run["key"], int(run["seed"])
             num_episodes, p_random = int(run["num_episodes"]), run["p_random"]

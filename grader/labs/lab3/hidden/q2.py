@@ -6,14 +6,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
-from grader.checks.q2 import NUM_RANDOM_CALLS, actions_of, failed_at, own_choices, revisited
+from grader.checks.common import Judges, Verdict
 from grader.checks.stats import binomial_bounds
+from grader.labs.lab3.questions.q2 import (
+    NUM_RANDOM_CALLS,
+    RANDOM_WITH_P,
+    actions_of,
+    failed_at,
+    own_choices,
+    revisited,
+)
 
 if TYPE_CHECKING:
     from grader.reference import Reference
-
-RANDOM_WITH_P = "random with probability p_random"
 
 
 def make_inputs(
@@ -40,5 +45,5 @@ def random_with_p_verdict(outputs: dict[str, Any]) -> Verdict:
     )
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {"simple_policy": lambda outputs: [random_with_p_verdict(outputs)]}

@@ -6,14 +6,19 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Checks, Verdict
-from grader.checks.q5 import NUM_TEST, cartpole_transitions, close, unprefixed
-from grader.kernel_side import models
+from grader.checks.common import Judges, Verdict
+from grader.labs.lab3.probes import models
+from grader.labs.lab3.questions.q5 import (
+    NUM_TEST,
+    PREDICTS_WELL,
+    cartpole_transitions,
+    close,
+    unprefixed,
+)
 
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-PREDICTS_WELL = "train_model: the trained model predicts well"
 GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "predict no change"
 
 
@@ -40,5 +45,5 @@ def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ve
     return Verdict.failed(PREDICTS_WELL, text)
 
 
-def checks(inputs: dict[str, Any]) -> Checks:
+def judges(inputs: dict[str, Any]) -> Judges:
     return {"train_model": lambda outputs: [predicts_well_verdict(inputs, outputs)]}

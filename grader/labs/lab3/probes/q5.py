@@ -10,8 +10,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from ..calls import call, lent_callee, probe_each, timeout_of
 from . import models
-from .calls import call, lent_callee, probe_each, timeout_of
 
 MAX_RECORDED_ROWS = 10**6  # unless the grader says otherwise; the batch sizes are always recorded
 
@@ -103,7 +103,7 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
     recorder = BatchRecorder(int(inputs.get("max_recorded_rows", MAX_RECORDED_ROWS)))
     x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
-    with lent_callee(namespace, "train_step", inputs.get("train_step_source")):
+    with lent_callee(namespace, inputs, "train_step"):
         result = call(
             namespace,
             "train_model",

@@ -1,0 +1,206 @@
+"""What a lab declares: its questions (each one object: tests, points, visibility, judges, how its
+inputs are made), its written questions, and its files. The engine takes a `Lab` and derives the
+rest from it: the rubric, the graded functions, the helpers it lends, the report's questions.
+
+A lab is a Python package whose `LAB` attribute is a `Lab` (`grader.labs.lab3` is Lab 3). The
+engine loads the one `load_lab` names: `--lab` on the command line, else the environment variable
+`GRADER_LAB`, else Lab 3. Nothing here imports the rest of the grader.
+"""
+
+from __future__ import annotations
+
+import functools
+import importlib
+import importlib.util
+import os
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+DEFAULT_LAB = "grader.labs.lab3"
+LAB_VARIABLE = "GRADER_LAB"  # a lab's module name, or the path of its package's folder
+
+# A graded function's name -> how to judge what its probe observed (a list of verdicts).
+Judges = Mapping[str, Callable[[dict[str, Any]], list[Any]]]
+
+
+@dataclass(frozen=True)
+class Test:
+    """One test of a question: what the student reads, what it is worth, whether it is hidden (its
+    inputs never shown, pass/fail only), and the graded function it exercises."""
+
+    name: str
+    function: str
+    points: float
+    hidden: bool = False
+
+
+@dataclass(frozen=True)
+class Lend:
+    """While `caller` is probed, it calls the reference's `callee`, not the student's: one mistake
+    is not counted twice. The self-check has no reference and lends nothing."""
+
+    caller: str
+    callee: str
+
+
+@dataclass(frozen=True)
+class Question:
+    """One automatically graded question, declared once.
+
+    `make_inputs(rng, reference)` chooses what the kernel is asked; `judges(inputs)` says, for each
+    graded function, how to judge what the probe observed. `probe` is the kernel-side module (in
+    the lab's `probes` folder) that calls the student's functions. The hidden tests' inputs and
+    judges live in the module `hidden`, which the student kit leaves out: it has the same two
+    functions (its `make_inputs` also gets the public inputs). `illustrate(inputs, run)` may draw a
+    picture for the feedback page.
+    """
+
+    id: str
+    tests: tuple[Test, ...]
+    make_inputs: Callable[..., dict[str, Any]]
+    judges: Callable[[dict[str, Any]], Judges]
+    probe: str
+    lends: tuple[Lend, ...] = ()
+    hidden: str | None = None
+    illustrate: Callable[..., Any] | None = None
+
+    @property
+    def functions(self) -> tuple[str, ...]:
+        """The graded functions, in the order the tests name them."""
+        return tuple(dict.fromkeys(test.function for test in self.tests))
+
+    @property
+    def max_score(self) -> float:
+        return sum(test.points for test in self.tests)
+
+    def hidden_module(self) -> ModuleType | None:
+        """The hidden tests' module (imported only when asked: the student kit lacks it)."""
+        return importlib.import_module(self.hidden) if self.hidden else None
+
+    def test_named(self, name: str) -> Test | None:
+        return next((test for test in self.tests if test.name == name), None)
+
+
+@dataclass(frozen=True)
+class WrittenItem:
+    """A written question, scored by hand by a TA (manual-scores.csv), never part of the automatic
+    score. `id` is its answer cell's id in the solution notebook (cell metadata `lab.answer`)."""
+
+    id: str
+    points: float  # the most a TA may give it by hand; 0: read, commented, not scored
+
+
+@dataclass(frozen=True)
+class Lab:
+    """Everything that is one lab's; the engine holds nothing of it.
+
+    `root` is the lab package's folder; `solution`, `student`, `probes` and `kit_readme` are
+    relative to it unless absolute. `name` names the lab's files (scratch folders, the answer pages'
+    salt); `title` heads the pages students and TAs read; `notebook_name` is what students submit.
+    `load_questions` returns the questions: they are imported when first asked for, because a
+    lab's checks import its heavy libraries (torch) and the engine starts the kernel before it
+    needs them.
+    """
+
+    name: str
+    title: str
+    root: Path
+    notebook_name: str
+    solution: Path
+    student: Path
+    load_questions: Callable[[], tuple[Question, ...]]
+    written: tuple[WrittenItem, ...] = ()
+    probes: Path = Path("probes")
+    kit_readme: Path = Path("student-kit-README.md")
+    package: str = field(default="")  # the lab's importable package (set by load_lab)
+
+    def path(self, relative: Path) -> Path:
+        return relative if relative.is_absolute() else self.root / relative
+
+    @property
+    def solution_path(self) -> Path:
+        return self.path(self.solution)
+
+    @property
+    def student_path(self) -> Path:
+        return self.path(self.student)
+
+    @property
+    def probes_path(self) -> Path:
+        return self.path(self.probes)
+
+    @functools.cached_property
+    def questions(self) -> tuple[Question, ...]:
+        return tuple(self.load_questions())
+
+    @property
+    def question_ids(self) -> tuple[str, ...]:
+        return tuple(q.id for q in self.questions)
+
+    def question(self, question_id: str) -> Question:
+        for question in self.questions:
+            if question.id == question_id:
+                return question
+        raise KeyError(f"{self.title} has no question {question_id!r}")
+
+    @property
+    def tests(self) -> tuple[tuple[Question, Test], ...]:
+        return tuple((q, t) for q in self.questions for t in q.tests)
+
+    @property
+    def graded_functions(self) -> tuple[str, ...]:
+        return tuple(dict.fromkeys(f for q in self.questions for f in q.functions))
+
+    @property
+    def max_score(self) -> float:
+        return sum(q.max_score for q in self.questions)
+
+    def written_points(self, answer_id: str) -> float:
+        """The points a TA may give the written answer `answer_id` (0 for one not declared)."""
+        return next((w.points for w in self.written if w.id == answer_id), 0.0)
+
+    def question_of(self, function: str) -> Question | None:
+        """The question whose tests exercise `function`."""
+        return next((q for q in self.questions if function in q.functions), None)
+
+
+class LabNotFound(RuntimeError):
+    """The lab asked for cannot be imported, or holds no `LAB`."""
+
+
+def _import_lab_module(spec: str) -> ModuleType:
+    folder = Path(spec)
+    if folder.is_dir() and (folder / "__init__.py").is_file():  # a lab outside the grader
+        folder = folder.resolve()
+        if str(folder.parent) not in sys.path:
+            sys.path.insert(0, str(folder.parent))
+        spec = folder.name
+    try:
+        return importlib.import_module(spec)
+    except ImportError as error:
+        raise LabNotFound(f"cannot import the lab {spec!r}: {error}") from None
+
+
+def load_lab(spec: str | None = None) -> Lab:
+    """The lab `spec` names (a module, or a package's folder), else $GRADER_LAB's, else Lab 3."""
+    return _load(spec or os.environ.get(LAB_VARIABLE) or DEFAULT_LAB)
+
+
+@functools.cache
+def _load(spec: str) -> Lab:
+    module = _import_lab_module(spec)
+    lab = getattr(module, "LAB", None)
+    if not isinstance(lab, Lab):
+        raise LabNotFound(f"the lab module {module.__name__} defines no LAB = Lab(...)")
+    return lab if lab.package else replace(lab, package=module.__name__)
+
+
+def select_lab(spec: str | None) -> Lab:
+    """Make `spec` this process's lab (and its child processes'): the CLI's `--lab`."""
+    if spec:
+        os.environ[LAB_VARIABLE] = str(Path(spec).resolve()) if Path(spec).is_dir() else spec
+    return load_lab()

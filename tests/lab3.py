@@ -1,0 +1,40 @@
+"""Lab 3 as the tests see it: its declaration, its files, and its probes mounted, so that a test
+can import a probe module (`probe("q2")`) as the kernel does."""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from grader import kernel_side
+from grader.labs.lab3 import LAB, REPO_ROOT
+from grader.model.lab import Question, Test
+
+DEFAULT_SOLUTION = LAB.solution_path
+DEFAULT_STUDENT = LAB.student_path
+QUESTIONS = LAB.question_ids
+GRADED_FUNCTIONS = LAB.graded_functions
+WRITTEN = LAB.written
+NOTEBOOK_NAME = LAB.notebook_name
+
+kernel_side.mount_probes(LAB.probes_path)
+
+
+def question(question_id: str) -> Question:
+    return LAB.question(question_id)
+
+
+def items_of(question_id: str) -> tuple[Test, ...]:
+    return LAB.question(question_id).tests
+
+
+def max_score() -> float:
+    return LAB.max_score
+
+
+def probe(module: str) -> ModuleType:
+    """A probe module of Lab 3, imported as the kernel imports it."""
+    return importlib.import_module(f"grader.kernel_side.probes.{module}")
+
+
+__all__ = ["LAB", "REPO_ROOT"]
