@@ -1,0 +1,67 @@
+"""Q1 standardise(x): (x - mean) / std of a 1-D array."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from grader.checks.common import Judges, Verdict
+from grader.model.lab import Question, Test
+
+SHAPE = "returns an array of x's shape"
+VALUES = "equals (x - mean) / std"
+NUM_CASES = 5
+
+
+def make_inputs(rng: np.random.Generator, reference: Any) -> dict[str, Any]:
+    lengths = rng.integers(5, 40, size=NUM_CASES)
+    return {
+        "seed": int(rng.integers(2**31)),
+        "call_timeout": {"standardise": 10.0},
+        "cases": [(rng.normal(3.0, 2.0, size=int(n))).tolist() for n in lengths],
+    }
+
+
+def standardised(x: np.ndarray) -> np.ndarray:
+    return (x - x.mean()) / x.std()
+
+
+def check_standardise(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+    returned = outputs.get("returned", [])
+    cases = [np.asarray(c) for c in inputs["cases"]]
+    shaped = [
+        r is not None and np.shape(r) == c.shape for r, c in zip(returned, cases, strict=False)
+    ]
+    if len(returned) != len(cases) or not all(shaped):
+        wrong = next((i for i, ok in enumerate(shaped) if not ok), len(returned))
+        problem = f"for an x of length {len(cases[min(wrong, len(cases) - 1)])} it returned "
+        problem += "no array" if wrong >= len(returned) else f"shape {np.shape(returned[wrong])}"
+        return [Verdict.failed(SHAPE, problem), Verdict.failed(VALUES, "needs the right shape")]
+    verdicts = [Verdict.passed(SHAPE)]
+    off = [
+        i
+        for i, (r, c) in enumerate(zip(returned, cases, strict=True))
+        if not np.allclose(r, standardised(c), atol=1e-6)
+    ]
+    if not off:
+        return [*verdicts, Verdict.passed(VALUES)]
+    i = off[0]
+    got = np.asarray(returned[i], float)
+    hint = " (it is not centred: subtract the mean)" if abs(got.mean()) > 1e-6 else ""
+    if not hint and abs(got.std() - 1) > 1e-6:
+        hint = " (its spread is not 1: divide by the standard deviation)"
+    return [*verdicts, Verdict.failed(VALUES, f"{len(off)} of {len(cases)} arrays differ{hint}")]
+
+
+def judges(inputs: dict[str, Any]) -> Judges:
+    return {"standardise": lambda outputs: check_standardise(inputs, outputs)}
+
+
+QUESTION = Question(
+    id="Q1",
+    tests=(Test(SHAPE, "standardise", 0.5), Test(VALUES, "standardise", 1.5)),
+    make_inputs=make_inputs,
+    judges=judges,
+    probe="q1",
+)
