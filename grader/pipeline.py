@@ -16,6 +16,7 @@ import numpy as np
 from grader import __version__, checks
 from grader.answers import extract_answers, solution_answers
 from grader.checks.common import Verdict, to_results
+from grader.execution import limits
 from grader.execution.environment import fingerprint
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
@@ -34,16 +35,16 @@ from grader.reference import load_reference
 from grader.reference.solution import solution_path
 
 DEFAULT_SEED = 20261212
-DEFAULT_PROBE_TIMEOUT = 60.0  # seconds; the checks' per-call timeouts are sized to fit in it
+DEFAULT_PROBE_TIMEOUT = limits.PROBE_TIMEOUT  # the checks' per-call timeouts are sized to fit in it
 
 
 @dataclass(frozen=True)
 class GradingConfig:
     full: bool = False  # run the notebook as a student would (videos, long training)
-    cell_timeout: float | None = None  # seconds per cell; None: 60 (grading mode) or 300 (full)
+    cell_timeout: float | None = None  # seconds per cell; None: limits.cell_timeout(full)
     probe_timeout: float = DEFAULT_PROBE_TIMEOUT  # seconds for the probes of one question
-    budget: float | None = None  # seconds for the cells; None: 300 (grading mode) or 1200 (full)
-    memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel
+    budget: float | None = None  # seconds for the cells; None: limits.budget(full)
+    memory_limit: int | None = limits.MEMORY_LIMIT  # bytes of address space for the kernel
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
     isolation: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
     hidden: tuple[Path, ...] = ()  # more folders the kernel must not see (a batch's in and out)
@@ -51,7 +52,7 @@ class GradingConfig:
 
     def cells_budget(self) -> float:
         """Seconds for the notebook's cells, all runs of it together."""
-        return self.budget or (1200.0 if self.full else 300.0)
+        return self.budget or limits.budget(self.full)
 
     def longest(self, lab: Lab | None = None) -> float:
         """The most a grading may take: the cells' budget and every question's probe time."""
@@ -63,7 +64,7 @@ class GradingConfig:
         isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
         return ExecutionConfig(
             grading_mode=not self.full,
-            cell_timeout=self.cell_timeout or (300.0 if self.full else 60.0),
+            cell_timeout=self.cell_timeout or limits.cell_timeout(self.full),
             probe_timeout=self.probe_timeout,
             budget=self.cells_budget(),
             memory_limit=self.memory_limit,

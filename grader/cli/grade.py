@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from grader.execution import limits
 from grader.execution.sandbox import (
     ISOLATION_CHOICES,
     NO_ISOLATION_WARNING,
@@ -28,12 +29,24 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--html", type=Path, help="write the student's feedback page (HTML) here")
     p.add_argument("--full", action="store_true", help="run as a student would (videos, training)")
     p.add_argument("--fail-under", type=float, metavar="SCORE", help="exit 1 below this score")
-    p.add_argument("--cell-timeout", type=float, help="seconds per cell [60; 300 with --full]")
     p.add_argument(
-        "--budget", type=float, help="seconds for the whole grading [300; 1200 with --full]"
+        "--cell-timeout",
+        type=float,
+        help=f"seconds per cell [{limits.CELL_TIMEOUT:g}; {limits.FULL_CELL_TIMEOUT:g} with --full]",
     )
     p.add_argument(
-        "--memory-limit", type=float, default=4.0, metavar="GIB", help="kernel memory [4 GiB]"
+        "--budget",
+        type=float,
+        help=f"seconds for the notebook's cells [{limits.BUDGET:g}; {limits.FULL_BUDGET:g} "
+        "with --full]",
+    )
+    gib = limits.MEMORY_LIMIT / 2**30
+    p.add_argument(
+        "--memory-limit",
+        type=float,
+        default=gib,
+        metavar="GIB",
+        help=f"kernel memory [{gib:g} GiB]",
     )
     p.add_argument("--run-as", metavar="USER", help="run the student's kernel as USER (root only)")
     p.add_argument(

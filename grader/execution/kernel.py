@@ -41,6 +41,7 @@ from nbclient.exceptions import DeadKernelError
 from traitlets.config import Config
 
 from grader import kernel_side
+from grader.execution import limits
 from grader.execution.sandbox import (
     MARKER_VARIABLE,
     Isolation,
@@ -76,10 +77,10 @@ HUNG = "ran over its time and the kernel stopped answering"
 @dataclass(frozen=True)
 class ExecutionConfig:
     grading_mode: bool = True  # sets LAB_GRADING=1 in the kernel: no videos, short training
-    cell_timeout: float = 60.0  # seconds for one cell of the submission
-    probe_timeout: float = 60.0  # seconds for the probes of one question, on top of the budget
-    budget: float = 300.0  # seconds for the notebook's cells, all runs of it together
-    memory_limit: int | None = 4 * 2**30  # bytes of address space for the kernel (None: no limit)
+    cell_timeout: float = limits.CELL_TIMEOUT  # seconds for one cell of the submission
+    probe_timeout: float = limits.PROBE_TIMEOUT  # seconds for the probes of one question
+    budget: float = limits.BUDGET  # seconds for the notebook's cells, all runs of it together
+    memory_limit: int | None = limits.MEMORY_LIMIT  # bytes of address space (None: no limit)
     isolation: Isolation = "none"  # as chosen by sandbox.resolve_isolation
     run_as: str | None = None  # run the kernel as this user (the grader must be root)
     hidden: tuple[Path, ...] = ()  # more folders no kernel may see (the solution's, a batch's)
