@@ -7,6 +7,8 @@ import zipfile
 from collections.abc import Iterable
 from pathlib import Path
 
+from grader.atomic import replacing
+
 FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # no timestamps: the same files give the same bytes
 
 
@@ -14,14 +16,15 @@ def write_zip(out: Path, files: Iterable[tuple[str, bytes, int]]) -> list[str]:
     """Write `files`, (name in the zip, contents, Unix permissions) each, to `out` through a
     temporary file beside it; the names written, in order."""
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
     names = []
-    with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+    with (
+        replacing(out) as tmp,
+        zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as archive,
+    ):
         for name, data, mode in files:
             info = zipfile.ZipInfo(name, date_time=FIXED_TIME)
             info.compress_type = zipfile.ZIP_DEFLATED
             info.external_attr = (0o100000 | mode) << 16  # a regular file, with these permissions
             archive.writestr(info, data)
             names.append(name)
-    tmp.replace(out)
     return names

@@ -43,6 +43,7 @@ from tqdm import tqdm
 from grader import __version__
 from grader.answers import manual, pages
 from grader.answers.declared import AnswerSpec, solution_answers
+from grader.atomic import replacing, write_atomically
 from grader.model.lab import load_lab
 from grader.model.results import GradingResults, Isolation
 from grader.pipeline import GradingConfig, not_graded
@@ -201,14 +202,6 @@ def is_up_to_date(submission: Submission, out: Path, full: bool) -> bool:
 
 
 # ---- reports -------------------------------------------------------------------------------
-
-
-def write_atomically(path: Path, text: str) -> None:
-    """Write `text` to `path` through a temporary file beside it: a reader, or a batch stopped
-    midway, sees the old file or the new one, never half of one."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def _last_words(log: Path) -> str:
@@ -450,12 +443,10 @@ def gradebook_row(
 
 
 def _write_csv(path: Path, rows: Iterable[dict[str, str]], header: Iterable[str]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with tmp.open("w", newline="", encoding="utf-8") as sink:
+    with replacing(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as sink:
         writer = csv.DictWriter(sink, fieldnames=list(header))
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def saved_scores(out: Path, known: Iterable[str]) -> manual.ManualScores:

@@ -16,13 +16,8 @@ import sys
 from pathlib import Path
 
 from grader.answers import manual
-from grader.batch import (
-    GRADEBOOK,
-    graded_folder,
-    saved_scores,
-    write_atomically,
-    write_gradebook_rows,
-)
+from grader.atomic import write_atomically
+from grader.batch import GRADEBOOK, graded_folder, saved_scores, write_gradebook_rows
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
 

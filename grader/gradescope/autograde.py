@@ -20,7 +20,8 @@ from grader.execution.imports import skip_slow_optional_imports
 
 skip_slow_optional_imports()  # before grader.batch imports nbformat
 
-from grader.batch import TIMEOUT_MARGIN, write_atomically  # noqa: E402
+from grader.atomic import write_atomically  # noqa: E402
+from grader.batch import TIMEOUT_MARGIN  # noqa: E402
 from grader.model.lab import load_lab  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
