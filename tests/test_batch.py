@@ -22,6 +22,8 @@ from lab3 import DEFAULT_SOLUTION, QUESTIONS, max_score
 from nbformat.v4 import new_code_cell, new_notebook
 
 import grader.batch
+import grader.batch.resume
+import grader.batch.workers
 from grader.batch import (
     BatchConfig,
     BatchSummary,
@@ -216,7 +218,7 @@ def test_resume_skips_what_is_graded_unless_forced_or_changed(tmp_path, course):
 def test_a_new_grader_version_grades_again(tmp_path, course, monkeypatch):
     out, calls = tmp_path / "out", tmp_path / "calls"
     batch(course, out, calls)
-    monkeypatch.setattr(grader.batch, "__version__", "9.9.9")
+    monkeypatch.setattr(grader.batch.resume, "__version__", "9.9.9")
     assert batch(course, out, calls).count("graded") == 4
 
 
@@ -431,7 +433,7 @@ def test_a_worker_the_forkserver_lost_is_run_again_as_a_subprocess(tmp_path, mon
     monkeypatch.setattr(
         grader.batch.Workers, "_start_forked", lambda self, args, log: _LostByTheForkserver()
     )
-    monkeypatch.setattr(grader.batch, "_main_is_safe_to_fork", lambda: True)
+    monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
     workers = grader.batch.Workers(dict(os.environ))
     log = tmp_path / "worker.log"
     script = "import sys; print('ran as a subprocess'); sys.exit(3)"

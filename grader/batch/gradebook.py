@@ -1,0 +1,120 @@
+"""The gradebook: `gradebook.csv`, one row per submission with a current report (the automatic
+scores, then the TA's scores of the written answers re-applied from `manual-scores.merged.csv`);
+and a batch's output folder read back, as the `gradebook` verb reads it."""
+
+from __future__ import annotations
+
+import csv
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+from grader.answers import manual
+from grader.atomic import replacing
+from grader.batch.discovery import Submission
+from grader.batch.resume import META, current_meta, read_json
+from grader.model.lab import load_lab
+
+GRADEBOOK = "gradebook.csv"
+
+
+def gradebook_columns() -> tuple[str, ...]:
+    """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
+    scores of the written answers and their total (empty until merged), the status, a comment."""
+    written = manual.scored_ids()
+    automatic = ("file", *load_lab().question_ids, "total", "max")
+    return (*automatic, *written, "written", "written_max", "status", "comment")
+
+
+def gradebook_row(
+    relative: str, report: dict[str, Any], scores: manual.ManualRow | None = None
+) -> dict[str, str]:
+    by_id = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
+    row = {"file": relative, **{q: by_id.get(q, "") for q in load_lab().question_ids}}
+    row["total"] = f"{report['score']:g}"
+    row["max"] = f"{report['max_score']:g}"
+    given = {} if scores is None else {q: v for q, v in scores.scores.items() if v is not None}
+    for qid in manual.scored_ids():
+        row[qid] = f"{given[qid]:g}" if qid in given else ""
+    row["written"] = f"{round(sum(given.values()), 6):g}" if given else ""
+    row["written_max"] = f"{sum(manual.points_of().values()):g}"
+    row["status"] = report.get("execution", {}).get("status", "")
+    row["comment"] = scores.comment if scores is not None else ""
+    return row
+
+
+def _write_csv(path: Path, rows: Iterable[dict[str, str]], header: Iterable[str]) -> None:
+    with replacing(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as sink:
+        writer = csv.DictWriter(sink, fieldnames=list(header))
+        writer.writeheader()
+        writer.writerows(rows)
+
+
+def saved_scores(out: Path, known: Iterable[str]) -> manual.ManualScores:
+    """The TA's last merged scores (manual-scores.merged.csv), for the submissions `known`; what no
+    longer fits (a submission gone, a rubric changed) is left out and said in `problems`."""
+    path = out / manual.MERGED
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return manual.ManualScores()
+    except (OSError, UnicodeDecodeError) as error:
+        return manual.ManualScores(problems=[f"{path}: cannot be read: {error}"])
+    return manual.read(text, known, str(path))
+
+
+def write_gradebook_rows(
+    out: Path, graded: list[tuple[str, dict[str, Any]]], scores: manual.ManualScores
+) -> None:
+    """gradebook.csv for (relative path, report) pairs, with the TA's scores merged in."""
+    rows = [
+        gradebook_row(relative, report, scores.rows.get(relative))
+        for relative, report in sorted(graded, key=lambda pair: pair[0])
+    ]
+    _write_csv(out / GRADEBOOK, rows, gradebook_columns())
+
+
+def current_reports(
+    submissions: Iterable[Submission], out: Path, full: bool
+) -> tuple[list[tuple[Submission, dict[str, Any]]], list[str]]:
+    """The submissions with a current report in `out` (and those reports), and the others'
+    paths."""
+    graded, missing = [], []
+    for sub in sorted(submissions, key=lambda s: s.relative):
+        report = read_json(sub.output(out, ".json"))
+        if isinstance(report, dict) and current_meta(sub, out, full):
+            graded.append((sub, report))
+        else:
+            missing.append(sub.relative)
+    return graded, missing
+
+
+def write_gradebook(
+    submissions: Iterable[Submission], out: Path, full: bool, notes: list[str] | None = None
+) -> list[str]:
+    """One row per submission that has a current report, sorted by file, with the TA's merged
+    scores re-applied; returns the others. What of the merged scores no longer fits goes to
+    `notes`."""
+    graded, missing = current_reports(submissions, out, full)
+    pairs = [(sub.relative, report) for sub, report in graded]
+    scores = saved_scores(out, [relative for relative, _ in pairs])
+    if notes is not None:
+        notes += [f"left out of the gradebook: {p}" for p in scores.problems]
+    write_gradebook_rows(out, pairs, scores)
+    return missing
+
+
+def graded_folder(out: Path) -> list[tuple[str, dict[str, Any]]]:
+    """(relative path, report) for every report in a batch's output folder that has its meta."""
+    pairs = []
+    for meta_path in sorted(out.glob(f"*{META}")):
+        meta = read_json(meta_path)
+        stem = meta_path.name[: -len(META)]
+        report = read_json(out / f"{stem}.json")
+        if (
+            isinstance(meta, dict)
+            and isinstance(meta.get("source"), str)
+            and isinstance(report, dict)
+        ):
+            pairs.append((meta["source"], report))
+    return sorted(pairs, key=lambda pair: pair[0])

@@ -1,0 +1,146 @@
+"""The batch itself: what it is asked (`BatchConfig`), one submission graded from start to meta
+(`grade_one`), all of them `jobs` at a time with Ctrl-C stopping cleanly, then the gradebook and the
+written answers' outputs (`run_batch`), and what came of it (`BatchSummary`)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from tqdm import tqdm
+
+from grader.atomic import write_atomically
+from grader.batch.answers import graded_answers, write_answer_outputs
+from grader.batch.discovery import Submission, page_of
+from grader.batch.gradebook import current_reports, write_gradebook
+from grader.batch.resume import META, is_up_to_date, write_meta
+from grader.batch.workers import (
+    TIMEOUT_MARGIN,
+    Command,
+    Workers,
+    grade_command,
+    why_no_report,
+    worker_environment,
+    worker_report,
+    write_fallback_report,
+)
+from grader.model.results import Isolation
+from grader.pipeline import GradingConfig
+from grader.reports.html import feedback_html
+
+Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
+
+
+@dataclass(frozen=True)
+class BatchConfig:
+    out: Path
+    jobs: int = 1
+    full: bool = False
+    force: bool = False
+    timeout: float | None = None  # seconds per submission; None: the grader's budget + a margin
+    command: Command = grade_command
+    progress: bool = True
+    isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
+    anonymous: bool = False  # the answer pages show keys only, no file names
+
+    def worker_timeout(self) -> float:
+        """The notebook's budget, every question's probe time, and a margin."""
+        if self.timeout is not None:
+            return self.timeout
+        return GradingConfig(full=self.full).longest() + TIMEOUT_MARGIN
+
+
+@dataclass
+class BatchSummary:
+    outcomes: dict[str, Outcome] = field(default_factory=dict)  # submission.relative -> outcome
+    interrupted: bool = False
+    missing: list[str] = field(default_factory=list)  # submissions left without a report
+    notes: list[str] = field(default_factory=list)  # what the TA should know (merged scores, pages)
+
+    def count(self, outcome: Outcome) -> int:
+        return sum(1 for o in self.outcomes.values() if o == outcome)
+
+
+def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> Outcome:
+    """Grade one submission in a subprocess and leave its report, feedback, page and meta."""
+    out = config.out
+    report, feedback = submission.output(out, ".json"), submission.output(out, ".md")
+    log = submission.output(out, ".log")
+    submission.output(out, META).unlink(missing_ok=True)  # the old outputs no longer count
+    report.unlink(missing_ok=True)
+    page_of(report).unlink(missing_ok=True)
+    started = time.monotonic()
+    argv = config.command(submission, report, feedback, config.full, config.isolation)
+    returncode = workers.run(argv, log, config.worker_timeout())
+    if workers.stopping.is_set():
+        return "interrupted"
+    results = worker_report(report) if returncode == 0 else None
+    outcome: Outcome = "graded"
+    if results is None:
+        why = why_no_report(returncode, log, config.worker_timeout())
+        seconds = time.monotonic() - started
+        results = write_fallback_report(submission, report, feedback, why, seconds)
+        outcome = "fallback"
+    if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
+        write_atomically(page_of(report), feedback_html(results))
+    write_meta(submission, out, config.full, fallback=outcome == "fallback")
+    return outcome
+
+
+def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummary:
+    """Grade what is not up to date, `config.jobs` at a time; Ctrl-C stops cleanly."""
+    config.out.mkdir(parents=True, exist_ok=True)
+    summary = BatchSummary()
+    todo = []
+    # Step 1: skip what an earlier batch already graded (same grader, mode and notebook).
+    for sub in submissions:
+        if not config.force and is_up_to_date(sub, config.out, config.full):
+            summary.outcomes[sub.relative] = "skipped"
+        else:
+            todo.append(sub)
+    workers = Workers(worker_environment())
+    bar = tqdm(
+        total=len(submissions),
+        initial=len(submissions) - len(todo),
+        unit="nb",
+        desc="grading",
+        disable=not config.progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
+    # Step 2: the rest in parallel, one subprocess each; a KeyboardInterrupt stops the workers.
+    pool = ThreadPoolExecutor(max_workers=max(1, config.jobs), thread_name_prefix="grade")
+    try:
+        futures = {pool.submit(grade_one, sub, config, workers): sub for sub in todo}
+        for future in as_completed(futures):
+            sub = futures[future]
+            try:
+                outcome = future.result()
+            except OSError as error:  # the output folder itself failed us (full disk, rights)
+                bar.write(f"{sub.relative}: cannot write its report: {error}")
+                outcome = "failed"
+            if outcome == "fallback":
+                bar.write(f"{sub.relative}: no report from the grader; wrote one (kernel_died)")
+            summary.outcomes[sub.relative] = outcome
+            bar.update()
+    except KeyboardInterrupt:
+        summary.interrupted = True
+        workers.stop()
+        pool.shutdown(wait=True, cancel_futures=True)
+    finally:
+        pool.shutdown(wait=True)
+        bar.close()
+    # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
+    # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
+    summary.missing = write_gradebook(submissions, config.out, config.full, summary.notes)
+    graded, _ = current_reports(submissions, config.out, config.full)
+    try:
+        answers = graded_answers((sub.relative, report) for sub, report in graded)
+        write_answer_outputs(answers, config.out, config.anonymous, summary.notes)
+    except OSError as error:
+        summary.notes.append(f"cannot write the written answers' pages: {error}")
+    return summary

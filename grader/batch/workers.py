@@ -1,0 +1,260 @@
+"""Running the workers: each submission's grader in a process of its own, in its own session, N at
+a time, stopped all at once on request; and the report the batch writes itself for a worker that
+left none.
+
+Workers are forked from a `multiprocessing` forkserver that has imported the grader, torch and
+gymnasium once: the same as starting `python -m grader grade` afresh, without 1.6 CPU seconds of
+start-up per submission (a quarter of its CPU on this 2-core machine). A worker command of this
+interpreter (`-m MODULE ...` or `-c CODE ...`) is forked so; any other runs as a plain subprocess.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import runpy
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from grader.atomic import write_atomically
+from grader.batch.discovery import Submission, page_of
+from grader.batch.resume import read_json
+from grader.model.results import GradingResults, Isolation
+from grader.pipeline import not_graded
+from grader.reports.render import feedback_markdown
+
+TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
+STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
+FORKSERVER_LOST = 255  # multiprocessing's exit status of a forked worker whose status it lost
+# What a forked grader would otherwise import itself, once per submission.
+PRELOAD = [
+    "grader.batch.workers",  # the worker's function: each fork would import it to find it
+    "grader.cli.grade",
+    "grader.reports.html",
+    "torch",  # (not torch._dynamo: only optimisers need it, and the grader's process runs none)
+    "gymnasium",
+    "grader.execution.warm",  # last: the caches every grading fills alike (the lab's questions)
+]
+
+# A worker command: (submission, json report, markdown feedback, full, isolation) -> argv.
+Command = Callable[[Submission, Path, Path, bool, Isolation], list[str]]
+
+
+def grade_command(
+    submission: Submission, report: Path, feedback: Path, full: bool, isolation: Isolation
+) -> list[str]:
+    """The real worker: the `grade` verb in a fresh interpreter, isolated as the batch chose."""
+    argv = [sys.executable, "-m", "grader", "grade", str(submission.path)]
+    argv += ["--json", str(report), "--feedback", str(feedback)]
+    argv += ["--html", str(page_of(report)), "--isolation", isolation]
+    return argv + (["--full"] if full else [])
+
+
+# ---- the forkserver --------------------------------------------------------------------------
+
+
+def _forked_worker(args: list[str], log: str, env: dict[str, str]) -> None:
+    """A worker forked from the preloaded server, run as `python ARGS` would run it (ARGS is
+    `-m MODULE ...` or `-c CODE ...`): in its own session, in the worker environment, its output
+    to the log."""
+    os.setsid()  # Ctrl-C reaches the batch only; it stops workers, group and all
+    sink = os.open(log, os.O_WRONLY | os.O_APPEND)
+    os.dup2(sink, 1)
+    os.dup2(sink, 2)
+    os.close(sink)
+    os.environ.clear()
+    os.environ.update(env)  # the kernel it starts inherits it
+    option, target, *rest = args
+    if option == "-m":
+        sys.argv = [target, *rest]
+        runpy.run_module(target, run_name="__main__", alter_sys=True)
+    else:
+        sys.argv = ["-c", *rest]
+        exec(compile(target, "<string>", "exec"), {"__name__": "__main__"})
+
+
+def _main_is_safe_to_fork() -> bool:
+    """multiprocessing re-imports the parent's main script in each forked child; that is harmless
+    for `python -m PACKAGE` (skipped) and for no script at all (`-c`, a notebook), not for a TA's
+    own script, which would run again. There, workers are plain subprocesses."""
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name.endswith("__main__"):
+        return True
+    return getattr(main, "__file__", None) is None
+
+
+class _Forked:
+    """A forked worker, with the part of Popen's interface the batch uses."""
+
+    def __init__(self, process: multiprocessing.process.BaseProcess) -> None:
+        self.process = process
+        self.pid = process.pid
+
+    def poll(self) -> int | None:
+        return self.process.exitcode
+
+    def wait(self, timeout: float | None = None) -> int:
+        self.process.join(timeout)
+        if self.process.exitcode is None:
+            raise subprocess.TimeoutExpired("python -m grader", timeout or 0)
+        return self.process.exitcode
+
+    def send_signal(self, sig: int) -> None:
+        if self.process.exitcode is None:
+            os.kill(self.pid, sig)
+
+
+# ---- running workers -------------------------------------------------------------------------
+
+
+def _kill_group(proc: subprocess.Popen[bytes] | _Forked, sig: int) -> None:
+    try:
+        os.killpg(proc.pid, sig)  # the worker and whatever it started in its session
+    except (ProcessLookupError, PermissionError, AttributeError):
+        if proc.poll() is None:
+            proc.send_signal(sig)
+
+
+class Workers:
+    """Runs worker subprocesses, each in its own session, and stops them all on request."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.env = env
+        self.stopping = threading.Event()
+        self._lock = threading.Lock()
+        self._running: set[subprocess.Popen[bytes] | _Forked] = set()
+        self._server: multiprocessing.context.BaseContext | None = None
+
+    def _start_forked(self, args: list[str], log: Path) -> _Forked:
+        if self._server is None:
+            self._server = multiprocessing.get_context("forkserver")
+            self._server.set_forkserver_preload(PRELOAD)
+        process = self._server.Process(target=_forked_worker, args=(args, str(log), self.env))
+        process.start()
+        return _Forked(process)
+
+    def run(self, argv: list[str], log: Path, timeout: float) -> int | None:
+        """The worker's exit status; None when it ran over `timeout` (then it is killed)."""
+        forkable = len(argv) >= 3 and argv[0] == sys.executable and argv[1] in ("-m", "-c")
+        fork = forkable and _main_is_safe_to_fork()
+        status = self._run_once(argv, log, timeout, fork)
+        if fork and status == FORKSERVER_LOST and log.stat().st_size == 0:
+            # multiprocessing says 255 when it cannot read a forked worker's status from the
+            # forkserver (seen once under load, its log empty): run it again, as a subprocess.
+            status = self._run_once(argv, log, timeout, fork=False)
+        return status
+
+    def _run_once(self, argv: list[str], log: Path, timeout: float, fork: bool) -> int | None:
+        with self._lock, log.open("wb") as sink:
+            if self.stopping.is_set():
+                return None
+            try:
+                if fork:
+                    proc: subprocess.Popen[bytes] | _Forked = self._start_forked(argv[1:], log)
+                else:
+                    proc = subprocess.Popen(
+                        argv,
+                        stdin=subprocess.DEVNULL,
+                        stdout=sink,
+                        stderr=subprocess.STDOUT,
+                        env=self.env,
+                        start_new_session=True,  # Ctrl-C reaches the batch only
+                    )
+            except OSError as error:  # no interpreter there: the same as a worker that died
+                sink.write(f"cannot start the grader: {error}\n".encode())
+                return 127
+            self._running.add(proc)
+        try:
+            return proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            _kill_group(proc, signal.SIGKILL)
+            proc.wait()
+            return None
+        finally:
+            with self._lock:
+                self._running.discard(proc)
+
+    def stop(self) -> None:
+        """Terminate every running worker (SIGTERM, then SIGKILL after a grace period)."""
+        self.stopping.set()
+        with self._lock:
+            running = list(self._running)
+        for proc in running:
+            _kill_group(proc, signal.SIGTERM)
+        deadline = time.monotonic() + STOP_GRACE
+        for proc in running:
+            try:
+                proc.wait(max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                _kill_group(proc, signal.SIGKILL)
+                proc.wait()
+
+
+def worker_environment() -> dict[str, str]:
+    env = dict(os.environ)
+    env.setdefault("SDL_VIDEODRIVER", "dummy")
+    env.setdefault("MPLBACKEND", "Agg")
+    # The lab's networks are tiny: one torch thread per kernel does the work for less CPU than
+    # several (measured: 6.7 against 8 to 9 CPU seconds per submission), and N kernels side by side
+    # do not fight over the cores. The TA's own setting wins.
+    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.setdefault(name, "1")
+    return env
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+# ---- what a worker left, and the report for one that left none ------------------------------
+
+
+def worker_report(report: Path) -> GradingResults | None:
+    """The report a worker wrote, read back; None when there is none that reads as one."""
+    data = read_json(report)
+    try:
+        return GradingResults.from_dict(data) if isinstance(data, dict) else None
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def _last_words(log: Path) -> str:
+    try:
+        lines = [
+            ln.strip() for ln in log.read_text(encoding="utf-8", errors="replace").splitlines()
+        ]
+    except OSError:
+        return ""
+    return next((ln for ln in reversed(lines) if ln), "")[:200]
+
+
+def why_no_report(returncode: int | None, log: Path, timeout: float) -> str:
+    if returncode is None:
+        return f"The grader ran over {timeout:g} s and was stopped; a TA can read its log."
+    if returncode < 0:
+        how = f"was killed (signal {-returncode})"
+    else:
+        how = f"stopped (exit status {returncode})"
+    words = _last_words(log)
+    return f"The grader {how} without writing a report" + (f": {words}" if words else ".")
+
+
+def write_fallback_report(
+    submission: Submission, report: Path, feedback: Path, why: str, seconds: float
+) -> GradingResults:
+    """For a grader that crashed, hung or was killed: its report and feedback, every question at
+    0 and `execution.status` "kernel_died", saying `why`."""
+    results = not_graded(submission.path.name, "kernel_died", why, seconds)
+    write_atomically(report, json.dumps(results.to_dict(), indent=2) + "\n")
+    write_atomically(feedback, feedback_markdown(results))
+    return results
