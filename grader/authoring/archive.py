@@ -10,6 +10,8 @@ from pathlib import Path
 from grader.atomic import replacing
 
 FIXED_TIME = (1980, 1, 1, 0, 0, 0)  # no timestamps: the same files give the same bytes
+# The folder that holds `grader/` (a checkout, or site-packages): where the kits' files come from.
+KIT_ROOT = Path(__file__).resolve().parents[2]
 
 
 def write_zip(out: Path, files: Iterable[tuple[str, bytes, int]]) -> list[str]:

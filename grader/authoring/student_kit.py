@@ -22,7 +22,7 @@ from grader.authoring import archive
 from grader.authoring.build import student_notebook_text
 from grader.model.lab import Lab, load_lab
 
-PACKAGE_ROOT = Path(__file__).resolve().parents[2]  # the folder that holds `grader/`
+PACKAGE_ROOT = archive.KIT_ROOT  # the folder that holds `grader/`
 REFERENCE = "grader.reference"  # the solution's code: never shipped, like the hidden tests
 
 # Prints the files of every `grader` module, and every module of the lab's package, that importing

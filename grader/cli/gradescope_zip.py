@@ -10,12 +10,11 @@ import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-import grader
 from grader.authoring import archive
 from grader.gradescope import SCRIPTS, TEMPLATES
 from grader.model.lab import Lab, load_lab
 
-KIT_ROOT = Path(grader.__file__).resolve().parent.parent
+KIT_ROOT = archive.KIT_ROOT
 KIT_FILES = ("pyproject.toml",)  # required beside the package
 OPTIONAL_FILES = ("README.md",)
 LAB_FILE = "grader-lab"  # names the lab for setup.sh and run_autograder
