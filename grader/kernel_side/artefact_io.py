@@ -2,15 +2,22 @@
 
 No pickle crosses the boundary in either direction: arrays are loaded with `allow_pickle=False`
 and the rest is JSON.
+
+What a probe and its judge exchange is a typed record, a dataclass a lab defines once per question
+(for Lab 3, `grader/labs/lab3/probes/records.py`): the probe fills one and sends `as_data(record)`,
+the judge reads `as_record(Record, data)`. Its fields are the plain data the files hold.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+
+R = TypeVar("R")
 
 MAX_ARTEFACT_BYTES = 64 * 2**20  # a probe that writes more than this is treated as broken
 
@@ -41,6 +48,25 @@ def load(stem: Path) -> dict[str, Any]:
         raise ValueError(f"{js.name} does not hold an object")
     data.update(rest)
     return data
+
+
+def as_data(record: Any) -> dict[str, Any]:
+    """A record's fields as plain data (those left None are not sent)."""
+    return {
+        field.name: getattr(record, field.name)
+        for field in dataclasses.fields(record)
+        if getattr(record, field.name) is not None
+    }
+
+
+def as_record(kind: type[R], data: dict[str, Any]) -> R:
+    """The record of type `kind` that `data` holds. Keys it does not declare are ignored; a field
+    it requires that is missing raises ValueError (the artefact is broken)."""
+    names = {field.name for field in dataclasses.fields(kind)}  # type: ignore[arg-type]
+    try:
+        return kind(**{name: value for name, value in data.items() if name in names})
+    except TypeError as error:
+        raise ValueError(f"not a {kind.__name__}: {error}") from None
 
 
 def probe_files(stem: Path) -> tuple[Path, Path]:

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
 from grader.checks.stats import binomial_bounds
+from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.probes.records import Q2Inputs, Q2Outputs
 from grader.labs.lab3.questions.q2 import (
     NUM_RANDOM_CALLS,
     RANDOM_WITH_P,
@@ -24,10 +27,11 @@ if TYPE_CHECKING:
 def make_inputs(
     rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
 ) -> dict[str, Any]:
-    return {"p_half_states": revisited(public["p0_states"])}
+    asked = as_record(Q2Inputs, public)
+    return as_data(replace(asked, p_half_states=revisited(asked.p0_states)))
 
 
-def random_with_p_verdict(outputs: dict[str, Any]) -> Verdict:
+def random_with_p_verdict(outputs: Q2Outputs) -> Verdict:
     """A random action half the time differs from the policy's own p_random = 0 choice a quarter
     of the time."""
     if failed := failed_at(RANDOM_WITH_P, outputs, ("p0", "p_half")):
@@ -46,4 +50,4 @@ def random_with_p_verdict(outputs: dict[str, Any]) -> Verdict:
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"simple_policy": lambda outputs: [random_with_p_verdict(outputs)]}
+    return {"simple_policy": lambda outputs: [random_with_p_verdict(as_record(Q2Outputs, outputs))]}

@@ -16,9 +16,10 @@ from typing import Any
 
 import numpy as np
 
-from ..calls import call, timeout_of
+from ..artefact_io import as_data, as_record
+from ..calls import call
+from .records import Q2_P_RANDOM, Q2Inputs, Q2Outputs
 
-KEYS = (("p0", 0.0), ("p1", 1.0), ("p_half", 0.5))
 SHOWN_LENGTH = 60  # characters of a return value's text kept for the feedback
 
 
@@ -52,16 +53,17 @@ def shown(value: Any) -> str:
         return "?"
 
 
-def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    random.seed(int(inputs["seed"]))
-    np.random.seed(int(inputs["seed"]))
-    outputs: dict[str, Any] = {"errors": {}, "key_errors": {}, "returns": []}
+def probe(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q2Inputs, data)
+    random.seed(int(inputs.seed))
+    np.random.seed(int(inputs.seed))
+    outputs = Q2Outputs()
     seen: dict[tuple[str, str, str], int] = {}  # (type, number type, value) -> index in returns
-    timeout = timeout_of(inputs, "simple_policy")
-    for key, p_random in KEYS:
-        if f"{key}_states" not in inputs:  # the self-check asks for the public tests' calls only
+    timeout = inputs.call_timeout.get("simple_policy")
+    for key, p_random in Q2_P_RANDOM.items():
+        states = inputs.states_at(key)
+        if states is None:  # the self-check asks for the public tests' calls only
             continue
-        states = inputs[f"{key}_states"]
         indices = np.zeros(len(states), dtype=np.int64)
         for i, state in enumerate(states):
             written = f"simple_policy(state, {p_random})"
@@ -70,16 +72,16 @@ def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
             )
             if not result.ok:
                 if result.error["kind"] == "missing":  # no function at all: nothing else to ask
-                    outputs["errors"]["simple_policy"] = result.error
-                    return outputs
-                outputs["key_errors"][key] = result.error
+                    outputs.errors["simple_policy"] = result.error
+                    return as_data(outputs)
+                outputs.key_errors[key] = result.error
                 break
             observed = observe(result.value)
             signature = (observed["type"], observed["number_type"], repr(observed["value"]))
             if signature not in seen:
-                seen[signature] = len(outputs["returns"])
-                outputs["returns"].append({**observed, "shown": shown(result.value)})
+                seen[signature] = len(outputs.returns)
+                outputs.returns.append({**observed, "shown": shown(result.value)})
             indices[i] = seen[signature]
         else:
-            outputs[f"{key}_returns"] = indices
-    return outputs
+            outputs.set_returns(key, indices)
+    return as_data(outputs)

@@ -8,6 +8,8 @@ import numpy as np
 
 from grader.checks.common import Judges, Verdict, failed_call
 from grader.checks.stats import binomial_bounds
+from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.probes.records import Q2_P_RANDOM, Q2Inputs, Q2Outputs
 from grader.model.lab import Question, Test
 
 if TYPE_CHECKING:
@@ -17,8 +19,7 @@ NUM_SENSIBLE_STATES = 400
 NUM_RANDOM_CALLS = 4000
 STATE_NAMES = ("cart position", "cart velocity", "pole angle", "angular velocity")
 CALL_TIMEOUT = 10.0  # seconds for one call of simple_policy: a correct one takes microseconds
-KEYS = ("p0", "p1", "p_half")  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
-P_RANDOM = {"p0": 0.0, "p1": 1.0, "p_half": 0.5}
+KEYS = tuple(Q2_P_RANDOM)  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
 INVALID = -1  # the action of a return value that is not 0 or 1
 # A Python int (True and False are ints too) or a numpy integer. Not a numpy bool: env.step rejects
 # it (CartPole's action space holds integers), so the lab's own cells would fail with it.
@@ -42,14 +43,15 @@ def random_states(rng: np.random.Generator, n: int) -> np.ndarray:
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     sensible_states = random_states(rng, NUM_SENSIBLE_STATES)
-    return {
-        "seed": int(rng.integers(2**31)),
-        "call_timeout": {"simple_policy": CALL_TIMEOUT},
-        "p0_states": sensible_states,
+    inputs = Q2Inputs(
+        seed=int(rng.integers(2**31)),
+        call_timeout={"simple_policy": CALL_TIMEOUT},
+        p0_states=sensible_states,
         # The random checks revisit the same states, so each call can be compared with what the
         # policy itself does there at p_random = 0: a wrong rule then costs only the rule's test.
-        "p1_states": revisited(sensible_states),
-    }
+        p1_states=revisited(sensible_states),
+    )
+    return as_data(inputs)
 
 
 def revisited(states: np.ndarray) -> np.ndarray:
@@ -57,7 +59,7 @@ def revisited(states: np.ndarray) -> np.ndarray:
     return np.tile(states, (NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES, 1))
 
 
-def own_choices(outputs: dict[str, Any]) -> np.ndarray:
+def own_choices(outputs: Q2Outputs) -> np.ndarray:
     """The policy's own p_random = 0 choice for every state of the random checks."""
     return np.tile(actions_of(outputs, "p0"), NUM_RANDOM_CALLS // NUM_SENSIBLE_STATES)
 
@@ -82,21 +84,21 @@ def is_integer(returned: dict[str, Any]) -> bool:
     return any(base in bases for base in INTEGER_BASES) and not is_numpy_bool(returned)
 
 
-def actions_of(outputs: dict[str, Any], key: str) -> np.ndarray:
+def actions_of(outputs: Q2Outputs, key: str) -> np.ndarray:
     """The action of every call at `key`'s p_random (INVALID where none)."""
-    actions = np.array([action_of(r) for r in outputs["returns"]] + [INVALID], np.int64)
-    indices = np.asarray(outputs[f"{key}_returns"], np.int64)
+    actions = np.array([action_of(r) for r in outputs.returns] + [INVALID], np.int64)
+    indices = np.asarray(outputs.returns_at(key), np.int64)
     return actions[np.where((indices >= 0) & (indices < len(actions) - 1), indices, -1)]
 
 
-def bad_return(outputs: dict[str, Any]) -> str:
+def bad_return(outputs: Q2Outputs) -> str:
     """What is wrong with the first return value that is not an integer 0 or 1 ("" when there is
     none), over the calls at every p_random that completed, in the order they were made."""
-    returns = outputs["returns"]
+    returns = outputs.returns
     for key in KEYS:
-        if f"{key}_returns" not in outputs:
+        if not outputs.completed(key):
             continue
-        for index in np.asarray(outputs[f"{key}_returns"], np.int64):
+        for index in np.asarray(outputs.returns_at(key), np.int64):
             returned = returns[index] if 0 <= index < len(returns) else {}
             shown = (
                 f"simple_policy returned {returned.get('type', '?')} {returned.get('shown', '?')}"
@@ -112,15 +114,15 @@ def bad_return(outputs: dict[str, Any]) -> str:
     return ""
 
 
-def failed_at(name: str, outputs: dict[str, Any], keys: tuple[str, ...]) -> Verdict | None:
+def failed_at(name: str, outputs: Q2Outputs, keys: tuple[str, ...]) -> Verdict | None:
     """Test `name` needs the calls at `keys`: a failed verdict if one of them failed (raised or ran
     past its timeout), naming the p_random it failed at; None when all of them completed. When no
     call at any p_random completed, the function failed as a whole: the first failure is said as
     it is, like a function that cannot run."""
-    errors = outputs.get("key_errors", {})
-    whole = not any(f"{key}_returns" in outputs for key in KEYS)
+    errors = outputs.key_errors
+    whole = not any(outputs.completed(key) for key in KEYS)
     for key in keys:
-        if f"{key}_returns" in outputs:
+        if outputs.completed(key):
             continue
         error = errors.get(key) or {"kind": "error", "message": "it was not called"}
         if whole:
@@ -128,7 +130,7 @@ def failed_at(name: str, outputs: dict[str, Any], keys: tuple[str, ...]) -> Verd
             return failed_call(name, "simple_policy", error)
         verdict = failed_call(name, "simple_policy", error)
         return Verdict(
-            name, 0.0, f"with p_random={P_RANDOM[key]}: {verdict.feedback}", verdict.status
+            name, 0.0, f"with p_random={Q2_P_RANDOM[key]}: {verdict.feedback}", verdict.status
         )
     return None
 
@@ -163,17 +165,17 @@ def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
     )
 
 
-def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+def check_policy(inputs: Q2Inputs, outputs: Q2Outputs) -> list[Verdict]:
     verdicts = []
     name = RETURNS_ACTION
-    if not any(f"{key}_returns" in outputs for key in KEYS):  # no call returned at all
+    if not any(outputs.completed(key) for key in KEYS):  # no call returned at all
         verdicts.append(failed_at(name, outputs, KEYS) or Verdict.failed(name, "no call returned"))
     elif problem := bad_return(outputs):
         verdicts.append(Verdict.failed(name, problem))
     else:
         verdicts.append(Verdict.passed(name))
 
-    states = inputs["p0_states"]
+    states = inputs.p0_states
     name = SENSIBLE
     if failed := failed_at(name, outputs, ("p0",)):
         verdicts.append(failed)
@@ -207,7 +209,8 @@ def check_policy(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdic
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"simple_policy": lambda outputs: check_policy(inputs, outputs)}
+    asked = as_record(Q2Inputs, inputs)
+    return {"simple_policy": lambda outputs: check_policy(asked, as_record(Q2Outputs, outputs))}
 
 
 QUESTION = Question(
