@@ -14,9 +14,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ..calls import call, lent_callee, seed_everything, timeout_of
-
-NAMES = ("states", "actions", "next_states")
+from ..artefact_io import as_data, as_record
+from ..calls import call, lent_callee, seed_everything
+from .records import Q4_ARRAYS, Q4Inputs, Q4Outputs, Q4Result
 
 
 def _as_array(value: Any) -> np.ndarray:
@@ -33,7 +33,7 @@ def _returned_arrays(value: Any) -> tuple[dict[str, np.ndarray], str]:
         size = f" of length {len(value)}" if isinstance(value, tuple | list) else ""
         return {}, f"a {kind}{size}"
     arrays = {}
-    for name, item in zip(NAMES, value, strict=True):
+    for name, item in zip(Q4_ARRAYS, value, strict=True):
         try:
             arrays[name] = _as_array(item)
         except Exception as error:  # noqa: BLE001 - ragged lists, strings, None...
@@ -58,20 +58,21 @@ def _state_of(env: gym.Env) -> list[float]:
     return state if len(state) == 4 else []
 
 
-def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    outputs: dict[str, Any] = {"errors": {}}
-    timeout = timeout_of(inputs, "collect_data")
-    with lent_callee(namespace, inputs, "simple_policy"):
-        for run in inputs["runs"]:
-            key, seed = run["key"], int(run["seed"])
-            num_episodes, p_random = int(run["num_episodes"]), run["p_random"]
-            env = _make_env(inputs["env_id"], int(inputs["time_limit"]), seed)
-            outputs[f"{key}_state_before"] = _state_of(env)
+def probe(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q4Inputs, data)
+    outputs = Q4Outputs()
+    timeout = inputs.call_timeout.get("collect_data")
+    with lent_callee(namespace, data, "simple_policy"):
+        for run in inputs.calls():
+            seed, num_episodes, p_random = int(run.seed), int(run.num_episodes), run.p_random
+            env = _make_env(inputs.env_id, int(inputs.time_limit), seed)
+            result = Q4Result(state_before=_state_of(env))
+            outputs.set_result(run.key, result)
             seed_everything(seed)
             with warnings.catch_warnings():
                 # gymnasium's "step() after terminated" and the like
                 warnings.simplefilter("ignore")
-                result = call(
+                called = call(
                     namespace,
                     "collect_data",
                     env,
@@ -81,13 +82,15 @@ def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
                     shown=f"collect_data(env, {num_episodes}, {p_random})",
                 )
             # The env moved iff collect_data stepped or reset it (a new env leaves this one alone).
-            outputs[f"{key}_state_after"] = _state_of(env)
+            result.state_after = _state_of(env)
             env.close()
-            if not result.ok:
-                outputs["errors"]["collect_data"] = result.error
-                return outputs
-            arrays, problem = _returned_arrays(result.value)
-            outputs[f"{key}_return_problem"] = problem
-            for name, array in arrays.items():
-                outputs[f"{key}_{name}"] = array
-    return outputs
+            if not called.ok:
+                outputs.set_result(run.key, result)
+                outputs.errors["collect_data"] = called.error
+                return as_data(outputs)
+            arrays, result.return_problem = _returned_arrays(called.value)
+            result.states = arrays.get("states")
+            result.actions = arrays.get("actions")
+            result.next_states = arrays.get("next_states")
+            outputs.set_result(run.key, result)
+    return as_data(outputs)

@@ -53,3 +53,70 @@ class Q2Outputs:
             self.p1_returns = indices
         else:
             self.p_half_returns = indices
+
+
+# ---- Q4 collect_data -------------------------------------------------------------------------
+
+Q4_ARRAYS = ("states", "actions", "next_states")  # what collect_data returns, in order
+
+
+@dataclass
+class Q4Call:
+    """One call of collect_data: on a fresh env seeded with `seed`, for its batch `key`."""
+
+    key: str  # "p0" or "p_half"
+    p_random: float
+    num_episodes: int
+    seed: int
+
+
+@dataclass
+class Q4Inputs:
+    env_id: str
+    time_limit: int  # steps per episode of the env handed to collect_data
+    runs: list[dict[str, Any]]  # each a Q4Call's fields
+    call_timeout: dict[str, float]
+    lent: dict[str, str] | None = None  # the reference simple_policy's source, when lent
+
+    def calls(self) -> list[Q4Call]:
+        return [Q4Call(**run) for run in self.runs]
+
+
+@dataclass
+class Q4Result:
+    """What one call of collect_data did: the env's state before and after, and what it returned
+    (`return_problem` "" when it was three arrays; then the arrays, as float64)."""
+
+    state_before: list[float] | None = None
+    state_after: list[float] | None = None
+    return_problem: str | None = None
+    states: np.ndarray | None = None
+    actions: np.ndarray | None = None
+    next_states: np.ndarray | None = None
+
+
+@dataclass
+class Q4Outputs:
+    """The results of the calls, flat as the files hold them: `<key>_<Q4Result field>`."""
+
+    errors: dict[str, Error] = field(default_factory=dict)
+    p0_state_before: list[float] | None = None
+    p0_state_after: list[float] | None = None
+    p0_return_problem: str | None = None
+    p0_states: np.ndarray | None = None
+    p0_actions: np.ndarray | None = None
+    p0_next_states: np.ndarray | None = None
+    p_half_state_before: list[float] | None = None
+    p_half_state_after: list[float] | None = None
+    p_half_return_problem: str | None = None
+    p_half_states: np.ndarray | None = None
+    p_half_actions: np.ndarray | None = None
+    p_half_next_states: np.ndarray | None = None
+
+    def result(self, key: str) -> Q4Result:
+        names = [f.name for f in Q4Result.__dataclass_fields__.values()]
+        return Q4Result(**{name: getattr(self, f"{key}_{name}") for name in names})
+
+    def set_result(self, key: str, result: Q4Result) -> None:
+        for name in Q4Result.__dataclass_fields__:
+            setattr(self, f"{key}_{name}", getattr(result, name))

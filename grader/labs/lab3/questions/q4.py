@@ -23,6 +23,8 @@ import numpy as np
 
 from grader.checks.common import Judges, Verdict
 from grader.checks.stats import binomial_bounds
+from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.probes.records import Q4_ARRAYS, Q4Call, Q4Inputs, Q4Outputs
 from grader.model.lab import Lend, Question, Test
 
 if TYPE_CHECKING:
@@ -51,19 +53,18 @@ LENT = Lend("collect_data", "simple_policy")
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     # Two calls: p_random = 0 (few episodes) and p_random = 0.5 (enough steps for the rate).
-    runs = [
-        {"key": "p0", "p_random": 0.0, "num_episodes": int(rng.integers(6, 10))},
-        {"key": "p_half", "p_random": 0.5, "num_episodes": int(rng.integers(36, 44))},
+    episodes = {"p0": int(rng.integers(6, 10)), "p_half": int(rng.integers(36, 44))}
+    calls = [
+        Q4Call(key, p_random, episodes[key], int(rng.integers(2**31)))
+        for key, p_random in (("p0", 0.0), ("p_half", 0.5))
     ]
-    for run in runs:
-        run["seed"] = int(rng.integers(2**31))
-    inputs: dict[str, Any] = {
-        "env_id": ENV_ID,
-        "time_limit": TIME_LIMIT,
-        "runs": runs,
-        "call_timeout": {"collect_data": CALL_TIMEOUT},
-    }
-    return inputs
+    inputs = Q4Inputs(
+        env_id=ENV_ID,
+        time_limit=TIME_LIMIT,
+        runs=[as_data(call) for call in calls],
+        call_timeout={"collect_data": CALL_TIMEOUT},
+    )
+    return as_data(inputs)
 
 
 # ---------------------------------------------------------------- reading what the kernel returned
@@ -110,28 +111,26 @@ def _usable(states: np.ndarray, actions: np.ndarray, next_states: np.ndarray) ->
     return states.reshape(n, 4), actions.reshape(n), next_states.reshape(n, 4)
 
 
-def read_runs(inputs: dict[str, Any], outputs: dict[str, Any]) -> tuple[list[Run], str]:
+def read_runs(inputs: Q4Inputs, outputs: Q4Outputs) -> tuple[list[Run], str]:
     """The runs the other tests can judge, and the first shape problem (\"\" when there is none)."""
     runs, problem = [], ""
-    for spec in inputs["runs"]:
-        key = spec["key"]
-        call = f"collect_data(env, {spec['num_episodes']}, {spec['p_random']})"
-        returned = outputs.get(f"{key}_return_problem", "nothing")
+    for spec in inputs.calls():
+        result = outputs.result(spec.key)
+        call = f"collect_data(env, {spec.num_episodes}, {spec.p_random})"
+        returned = "nothing" if result.return_problem is None else result.return_problem
         if returned:
             message = (
                 f"collect_data should return three arrays (states, actions, next_states); "
                 f"it returned {returned}"
             )
             return [], problem or f"{call}: {message}"
-        arrays = [
-            np.asarray(outputs[f"{key}_{name}"]) for name in ("states", "actions", "next_states")
-        ]
+        arrays = [np.asarray(getattr(result, name)) for name in Q4_ARRAYS]
         problem = problem or (f"{call}: {p}" if (p := _shape_problem(*arrays)) else "")
         usable = _usable(*arrays)
         if usable is None:
             return [], problem
         used = env_used(inputs, spec, outputs)
-        runs.append(Run(call, float(spec["p_random"]), int(spec["num_episodes"]), used, *usable))
+        runs.append(Run(call, float(spec.p_random), int(spec.num_episodes), used, *usable))
     return runs, problem
 
 
@@ -145,17 +144,16 @@ def initial_state(env_id: str, time_limit: int, seed: int) -> tuple[float, ...]:
     return state
 
 
-def env_used(inputs: dict[str, Any], spec: dict[str, Any], outputs: dict[str, Any]) -> bool:
+def env_used(inputs: Q4Inputs, spec: Q4Call, outputs: Q4Outputs) -> bool:
     """Did collect_data step or reset the env it was given? Not if the env's state after the call is
     still the one it was handed over in: the state the grader's own env has after the same seeded
     reset, or the state the kernel saw before the call (the same, unless gymnasium differs there)."""
-    key = spec["key"]
-    after = outputs.get(f"{key}_state_after")
-    if after is None:  # not observed: give the benefit of the doubt
+    result = outputs.result(spec.key)
+    if result.state_after is None:  # not observed: give the benefit of the doubt
         return True
-    after = tuple(float(v) for v in after)
-    before = tuple(float(v) for v in outputs.get(f"{key}_state_before") or ())
-    initial = initial_state(inputs["env_id"], int(inputs["time_limit"]), int(spec["seed"]))
+    after = tuple(float(v) for v in result.state_after)
+    before = tuple(float(v) for v in result.state_before or ())
+    initial = initial_state(inputs.env_id, int(inputs.time_limit), int(spec.seed))
     return after not in (initial, before)
 
 
@@ -424,7 +422,7 @@ def _verdict(name: str, problem: str) -> Verdict:
     return Verdict.failed(name, problem) if problem else Verdict.passed(name)
 
 
-def check_collect_data(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+def check_collect_data(inputs: Q4Inputs, outputs: Q4Outputs) -> list[Verdict]:
     runs, shape_problem = read_runs(inputs, outputs)
     verdicts = [_verdict(SHAPES, shape_problem)]
     others = (PHYSICS, CHAIN, EPISODES, POLICY)
@@ -433,7 +431,7 @@ def check_collect_data(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[
             "not checked: collect_data's return value could not be read (see the shapes test)"
         )
         return verdicts + [Verdict.failed(name, unreadable) for name in others]
-    env_id, time_limit = inputs["env_id"], int(inputs["time_limit"])
+    env_id, time_limit = inputs.env_id, int(inputs.time_limit)
     readings = [(run, read(run, env_id, time_limit)) for run in runs]
     problems = {
         PHYSICS: [(run, physics_problem(run, reading)) for run, reading in readings],
@@ -445,7 +443,10 @@ def check_collect_data(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"collect_data": lambda outputs: check_collect_data(inputs, outputs)}
+    asked = as_record(Q4Inputs, inputs)
+    return {
+        "collect_data": lambda outputs: check_collect_data(asked, as_record(Q4Outputs, outputs))
+    }
 
 
 QUESTION = Question(
