@@ -1,10 +1,16 @@
 """Q2 simple_policy: the solution passes, differently written answers pass, each mistake loses
-exactly its own test's points with feedback that names it."""
+exactly its own test's points with feedback that names it.
+
+The mistakes live in the function's body: they are graded in this process (tests/in_process.py,
+shown to grade as a kernel does by tests/test_in_process.py). The differently written answers are
+graded in real kernels: their return values also go through the lab's own cells (env.step), which
+only a kernel runs."""
 
 from __future__ import annotations
 
 import pytest
 from corpus import grade, lost, make_submission
+from in_process import grade_in_process
 
 Q2 = "Q2: "
 
@@ -75,7 +81,7 @@ WRONG = {
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     source, expected = WRONG[filename]
-    results = grade(make_submission(tmp_path, filename, {"simple_policy": source}))
+    results = grade_in_process(make_submission(tmp_path, filename, {"simple_policy": source}))
     q2_lost = {k[len(Q2) :]: v for k, v in lost(results).items() if k.startswith(Q2)}
     assert set(q2_lost) == set(expected)
     for name, words in expected.items():

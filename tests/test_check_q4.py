@@ -6,7 +6,9 @@ Where each mistake lands (one test each):
   episodes and the actions are also read off next_states, so only the physics test sees it;
 - ignores truncated, one episode too few, resets only once, makes its own env -> episodes;
 - ignores its p_random (always passes 0)                -> policy.
-The unit tests at the top call `check` on hand-made probe outputs, without a kernel.
+The unit tests at the top call `check` on hand-made probe outputs, without a kernel. The whole
+notebooks below are graded in this process (tests/in_process.py, shown to grade as a kernel does
+by tests/test_in_process.py), one differently written answer in a real kernel.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from corpus import grade, lost, make_submission
+from in_process import grade_in_process
 from lab3 import items_of, probe, question
 
 from grader import checks
@@ -218,7 +221,7 @@ WRONG = {
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     source, expected = WRONG[filename]
-    results = grade(make_submission(tmp_path, filename, {"collect_data": source}))
+    results = grade_in_process(make_submission(tmp_path, filename, {"collect_data": source}))
     q4_lost = {k[len(Q4) :]: v for k, v in lost(results).items() if k.startswith(Q4)}
     assert set(q4_lost) == set(expected), q4_lost
     for name, words in expected.items():
@@ -297,7 +300,11 @@ RIGHT = {
 }
 
 
+IN_A_KERNEL = "preallocated-arrays.ipynb"  # Q4's whole grading in a real kernel
+
+
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    results = grade(make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}))
+    grading = grade if filename == IN_A_KERNEL else grade_in_process
+    results = grading(make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}))
     assert results.question("Q4").score == results.question("Q4").max_score, lost(results)

@@ -4,7 +4,9 @@ Unit tests run the kernel-side probe in this process on a namespace of functions
 with one function swapped), pass its outputs through the artefact files as the kernel would, and
 check the verdicts: each mistake quickly, without a kernel. The corpus tests then grade whole
 notebooks: each mistake loses exactly its own test's points, differently written answers get full
-marks."""
+marks. They grade in this process too (tests/in_process.py: the notebook's functions, the
+pipeline's inputs and seed, shown to grade as a kernel does by tests/test_in_process.py), one
+differently written answer in a real kernel."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 from corpus import grade, lost, make_submission
+from in_process import grade_in_process
 from lab3 import probe, question
 
 from grader import checks
@@ -447,7 +450,7 @@ def q5_lost(results) -> dict[str, str]:
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
-    results = grade(make_submission(tmp_path, filename, sources))
+    results = grade_in_process(make_submission(tmp_path, filename, sources))
     problems = q5_lost(results)
     assert set(problems) == set(expected), problems
     for name, words in expected.items():
@@ -466,7 +469,11 @@ RIGHT = {
 }
 
 
+IN_A_KERNEL = "zero-grad-last-and-dataloader.ipynb"  # Q5's whole grading in a real kernel
+
+
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    results = grade(make_submission(tmp_path, filename, RIGHT[filename]))
+    grading = grade if filename == IN_A_KERNEL else grade_in_process
+    results = grading(make_submission(tmp_path, filename, RIGHT[filename]))
     assert results.question("Q5").score == results.question("Q5").max_score, q5_lost(results)

@@ -3,7 +3,9 @@
 Unit tests run the kernel-side probe in this process on a namespace of functions (the reference
 with one function swapped) and check the verdicts on its outputs, read back through the artefact
 files. The corpus tests grade whole notebooks: each mistake loses its own points, differently
-written answers get full marks."""
+written answers get full marks. They grade in this process too (tests/in_process.py, shown to
+grade as a kernel does by tests/test_in_process.py), one differently written answer in a real
+kernel."""
 
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import numpy as np
 import pytest
 import torch.nn.functional as F
 from corpus import grade, lost, make_submission
+from in_process import grade_in_process
 from lab3 import probe, question
 
 from grader import checks
@@ -271,7 +274,7 @@ def q6_lost(results) -> dict[str, str]:
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
-    problems = q6_lost(grade(make_submission(tmp_path, filename, sources)))
+    problems = q6_lost(grade_in_process(make_submission(tmp_path, filename, sources)))
     assert set(problems) == set(expected), problems
     for name, words in expected.items():
         if words != "hidden":
@@ -287,7 +290,11 @@ RIGHT = {
 }
 
 
+IN_A_KERNEL = "mse-sum-over-numel-and-log-cosh.ipynb"  # Q6's whole grading in a real kernel
+
+
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    results = grade(make_submission(tmp_path, filename, RIGHT[filename]))
+    grading = grade if filename == IN_A_KERNEL else grade_in_process
+    results = grading(make_submission(tmp_path, filename, RIGHT[filename]))
     assert results.question("Q6").score == results.question("Q6").max_score, q6_lost(results)
