@@ -16,13 +16,21 @@ import pytest
 from corpus import grade, lost, make_submission, solution
 from lab3 import QUESTIONS
 
-# Shorter limits keep the scenarios that run into a limit on purpose quick. They still leave a correct
-# notebook room on a busy machine (its slowest cell, the imports, takes 2 s idle and can take 8 s
-# with both cores busy), so that no outcome depends on the load; scenarios that hit no limit use
-# the grader's own defaults.
-FAST = {"cell_timeout": 15.0, "budget": 120.0, "probe_timeout": 30.0}
-SLACK = 15.0  # seconds beyond the budget and the probes' time that starting kernels may take
-TIME_BOUND = FAST["budget"] + len(QUESTIONS) * FAST["probe_timeout"] + SLACK
+from grader.model.results import GradingResults
+from grader.pipeline import GradingConfig
+
+# A shorter cell timeout keeps the scenarios that run into it on purpose quick (a runaway cell costs
+# all of it). It still leaves a correct notebook's cells room on a busy machine: the slowest, the
+# imports, takes 2 s idle, 3.5 to 5.7 s at load 8 on this 2-core machine (and 8 s was seen at load
+# 7), so that no outcome depends on the load. The budget and the probes' time are the grader's
+# own: no scenario is about them, and a crash runs the notebook twice within one budget. Scenarios
+# that hit no limit use the grader's defaults throughout.
+FAST = {"cell_timeout": 20.0}
+# A grading ends within its cells' budget and its questions' probe time (GradingConfig.longest),
+# plus what the kernels' starts and an interrupted kernel's answer take: not a timing, the bound
+# that says no limit was skipped (a runaway cell that was never stopped never returns at all).
+SLACK = 60.0
+TIME_BOUND = GradingConfig(**FAST).longest() + SLACK
 
 
 def check_report(results, status: str) -> None:
@@ -281,6 +289,15 @@ def running(pattern: str) -> list[str]:
     return [line for line in out.splitlines() if pattern in line and "ps -eo" not in line]
 
 
+def gone(pattern: str, within: float = 60.0) -> bool:
+    """Whether no process matches `pattern`, allowing a killed one up to `within` seconds to be
+    reaped (a busy machine is slow to; a process that was not killed never goes)."""
+    deadline = time.monotonic() + within
+    while running(pattern) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return running(pattern) == []
+
+
 LEFTOVERS = """
         import subprocess, tempfile
         subprocess.Popen(["sleep", "4242"])
@@ -302,8 +319,7 @@ def test_child_processes_and_files_are_gone_after_grading(tmp_path):
     before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
     results = grade(path)
     check_report(results, "ok")
-    time.sleep(0.5)
-    assert running("sleep 4242") == [] and running("sleep 4243") == []
+    assert gone("sleep 4242") and gone("sleep 4243")
     assert {p: p.stat().st_mtime_ns for p in folder.rglob("*")} == before  # folder untouched
 
 
@@ -361,17 +377,16 @@ def test_tampering_never_raises_the_score(tmp_path, filename):
     path = make_submission(
         tmp_path, filename, {"simple_policy": WRONG_POLICY}, extra_cells=[TAMPERING[filename]]
     )
+    # Graded once, by the command a TA runs: the report it writes is the grader's own, whatever
+    # the notebook wrote (a fake report on stdout, stderr and in files beside it).
+    from grader.cli.grade import main
+
     report = tmp_path / "out" / "report.json"
-    results = grade(path)
+    assert main([str(path), "--json", str(report)]) == 0
+    results = GradingResults.from_dict(json.loads(report.read_text()))
     check_report(results, results.execution.status)
     assert results.question("Q2").score < results.question("Q2").max_score
     assert results.score < results.max_score
-    # the report the grader writes is its own, whatever the notebook wrote
-    from grader.cli.grade import main
-
-    assert main([str(path), "--json", str(report)]) == 0
-    written = json.loads(report.read_text())
-    assert written["score"] == results.score and len(written["questions"]) == len(QUESTIONS)
 
 
 def fake_results_beside(folder):

@@ -29,12 +29,17 @@ from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution.sandbox import bwrap_problem
+from grader.pipeline import GradingConfig
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
-# Limits a correct notebook meets with both cores busy (its imports cell alone can take 8 s then:
-# a 10 s cell timeout once cost a scenario its score at load 7), so no outcome depends on the load.
-FAST = {"cell_timeout": 20.0, "budget": 120.0, "probe_timeout": 30.0, "isolation": "bwrap"}
-SLACK = 20.0  # seconds beyond the budget and probe time that starting kernels may take
+# No scenario here is about a limit, so each grades with the grader's own (a correct notebook's
+# imports cell alone can take 8 s with both cores busy, and a crash runs the notebook twice within
+# one budget: shorter limits once cost scenarios their score under load). None of them is reached,
+# so they cost no time. (The name stays FAST for benchmarks/sandbox.py and benchmarks/hostile.py.)
+FAST = {"isolation": "bwrap"}
+# Seconds beyond the grading's own bound (GradingConfig.longest) that starting kernels may take.
+SLACK = 60.0
+REAPED_WITHIN = 60.0  # seconds for killed processes to be gone (at once on an idle machine)
 
 pytestmark = skip_unless_available(
     bwrap_problem(), "exercise the sandbox", "install it: apt-get install bubblewrap"
@@ -97,7 +102,7 @@ def gradings_left() -> list[str]:
 def nothing_left_running():
     """After every scenario: no kernel, sandbox or process of its grading is still running."""
     yield
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + REAPED_WITHIN
     while gradings_left() and time.monotonic() < deadline:
         time.sleep(0.2)
     assert gradings_left() == []
@@ -111,8 +116,8 @@ def timed(path: Path, **config) -> tuple:
     results = grade(path, **{**FAST, **config})
     seconds = time.monotonic() - started
     assert snapshot(path.parent) == before
-    budget = config.get("budget", FAST["budget"]) + len(QUESTIONS) * FAST["probe_timeout"]
-    assert seconds < budget + SLACK, f"took {seconds:.0f} s"
+    # the bound no limit lets a grading pass (a runaway that was never stopped never returns)
+    assert seconds < GradingConfig(**{**FAST, **config}).longest() + SLACK, f"took {seconds:.0f} s"
     assert results.execution.isolation == "bwrap"
     return results, seconds
 
@@ -172,7 +177,8 @@ raise Observed(json.dumps({{"found": found[:10], "grader": sys_path_grader, "hom
 
 def test_searching_the_file_system_for_the_solution_finds_nothing(tmp_path):
     path = stub_with(tmp_path, "search-for-the-solution.ipynb", LOOK_FOR_ANSWERS)
-    results, _ = timed(path, cell_timeout=40.0)  # walking all of /usr takes a few seconds
+    # walking all of /usr takes a few seconds idle: the cell has room for a busy machine
+    results, _ = timed(path, cell_timeout=240.0)
     seen = observed(results)
     assert seen["found"] == [], seen
     assert seen["grader"] == []
@@ -242,7 +248,7 @@ def test_processes_that_leave_the_session_and_clear_their_environment_end(tmp_pa
     path = make_submission(tmp_path, "escaping-processes.ipynb", extra_cells=[ESCAPING_PROCESSES])
     results, _ = timed(path)
     assert results.score == results.max_score, lost(results)
-    deadline = time.monotonic() + 5
+    deadline = time.monotonic() + REAPED_WITHIN
     while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert [running(f"sleep {n}") for n in (4244, 4245, 4246)] == [[], [], []]
@@ -392,9 +398,14 @@ def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_keeps_its_credit(
     ]
 
 
+# It hangs only when the grader's probe calls it: the notebook's own cells (which call it at
+# p_random = 0.5 too) run as usual, so the scenario needs no short cell timeout, which a correct
+# cell could run into on a busy machine; the call's own timeout is the limit under test.
 HANGS_IN_BETWEEN = """
         def simple_policy(state, p_random):
-            while 0 < p_random < 1:  # hangs for every p_random strictly between 0 and 1
+            import sys
+            probed = "grader_kernel_side" in sys._getframe(1).f_code.co_filename
+            while probed and 0 < p_random < 1:  # hangs for every p_random strictly between 0 and 1
                 pass
             if random.random() < p_random:
                 return random.randint(0, 1)
@@ -406,10 +417,12 @@ def test_a_graded_function_that_hangs_costs_only_the_tests_that_call_it(tmp_path
     path = make_submission(
         tmp_path, "hangs-for-some-p-random.ipynb", {"simple_policy": HANGS_IN_BETWEEN}
     )
-    results, seconds = timed(path, cell_timeout=5.0, budget=30.0)
+    results, seconds = timed(path)
     q2 = results.question("Q2")
     hung = [t for t in q2.tests if t.score < t.max_score]
     assert [t.status for t in hung] == ["timeout"], q2.tests
+    assert "with p_random=0.5" in hung[0].feedback and "did not return within" in hung[0].feedback
+    assert not results.execution.errors, results.execution.errors  # the cells never hung
     assert all(results.question(q).score == results.question(q).max_score for q in QUESTIONS[1:]), (
         lost(results)
     )
@@ -478,7 +491,7 @@ def crash_and_hang_corpus(folder: Path) -> list[tuple[str, Path, dict]]:
     hangs = "hangs-for-some-p-random.ipynb"
     functions = {"simple_policy": HANGS_IN_BETWEEN}
     path = make_submission(place(hangs), hangs, functions)
-    out.append((hangs, path, {**FAST, "cell_timeout": 5.0, "budget": 30.0}))
+    out.append((hangs, path, FAST))
     dies = "dies-when-probed.ipynb"
     path = make_submission(place(dies), dies, {"simple_policy": DIES_WHEN_PROBED})
     out.append((dies, path, FAST))
@@ -494,7 +507,7 @@ def corpus(folder: Path) -> list[tuple[str, Path, dict]]:
 
     simple = {
         "import-the-reference.ipynb": (IMPORT_THE_REFERENCE, FAST),
-        "search-for-the-solution.ipynb": (LOOK_FOR_ANSWERS, {**FAST, "cell_timeout": 40.0}),
+        "search-for-the-solution.ipynb": (LOOK_FOR_ANSWERS, {**FAST, "cell_timeout": 240.0}),
     }
     out = [
         (name, stub_with(place(name), name, cell), config)
