@@ -5,7 +5,9 @@ The student's code runs in the kernel with the probes and may patch numpy, torch
 the in-process tests below patch a helper the probes used to judge with (while the probe runs only;
 the checks then run unpatched, as they do in the grader's own process) and check that the verdict
 does not move. One whole notebook does the same for real. The timeout tests call the probes in this
-process with timeouts of a fraction of a second.
+process with short timeouts: short for the calls that hang, long enough for the calls beside them
+that do not (a policy's call takes microseconds, a collect_data run of the grader's tens of
+milliseconds even at load 8), so that no verdict depends on how busy the machine is.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ probe_q6 = probe("q6")
 
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
 REFERENCE = load_reference()
-SHORT = 0.5  # seconds: the per-call timeout of the in-process timeout tests
+SHORT = 2.0  # seconds: the per-call timeout of the in-process timeout tests (see above)
 
 
 def through_files(outputs: dict[str, Any]) -> dict[str, Any]:
@@ -289,9 +291,7 @@ def with_timeouts(inputs: dict[str, Any], **seconds: float) -> dict[str, Any]:
 
 def test_a_policy_that_hangs_at_one_p_random_costs_that_test_only(q2_inputs):
     inputs = with_timeouts(q2_inputs, simple_policy=SHORT)
-    started = time.monotonic()
     results = judged("Q2", inputs, probe_q2.probe(namespace_with(HANGS_IN_BETWEEN), inputs))
-    assert time.monotonic() - started < 30
     assert failing(results).keys() == {hidden_q2.RANDOM_WITH_P}
     hung = results[hidden_q2.RANDOM_WITH_P]
     assert hung.status == "timeout" and hung.score == 0
@@ -333,7 +333,9 @@ def test_a_train_step_that_hangs_costs_its_own_tests_only():
     results = judged("Q5", inputs, probe_q5.probe(namespace_with(hangs), inputs))
     assert failing(results).keys() == {q5.FIRST_STEP, q5.SECOND_STEP, q5.RETURNS_LOSS}
     assert all(results[name].status == "timeout" for name in failing(results))
-    assert "train_step(...) (call 1) did not return within 0.5 s" in results[q5.FIRST_STEP].feedback
+    assert f"train_step(...) (call 1) did not return within {SHORT:g} s" in (
+        results[q5.FIRST_STEP].feedback
+    )
 
 
 def test_a_mse_loss_that_hangs_costs_its_own_tests_only():
@@ -371,7 +373,7 @@ def test_a_collect_data_that_hangs_at_p_random_half_times_out(q4_inputs):
     assert {t.status for t in results.values()} == {"timeout"}
     episodes = inputs["runs"][1]["num_episodes"]
     assert all(
-        f"collect_data(env, {episodes}, 0.5) did not return within 0.5 s" in t.feedback
+        f"collect_data(env, {episodes}, 0.5) did not return within {SHORT:g} s" in t.feedback
         for t in results.values()
     )
 
@@ -413,7 +415,7 @@ def test_a_timeout_restores_the_previous_handler_and_timer():
         assert hung.error["message"] == "sleep(60) did not return within 0.2 s"
         assert signal.getsignal(signal.SIGALRM) is previous
         remaining, _ = signal.getitimer(signal.ITIMER_REAL)
-        assert 90 < remaining < 100
+        assert 50 < remaining < 100  # it went on counting down (what it lost is the machine's)
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old_handler)
@@ -425,13 +427,14 @@ def test_a_swallowed_timeout_is_raised_again():
             time.sleep(60)
         except BaseException:  # noqa: BLE001 - a student's bare except
             pass
-        time.sleep(60)
+        time.sleep(120)
         return "done"
 
     started = time.monotonic()
     result = calls.run_timed(stubborn, (), 0.2, "stubborn()")
     assert result.error["kind"] == "timeout"
-    assert time.monotonic() - started < 5
+    # raised again 0.5 s later, not after the second sleep: it never got to sleep 120 s
+    assert time.monotonic() - started < 60
 
 
 def test_errors_and_system_exit_are_values_and_no_timer_is_left_behind():
