@@ -28,8 +28,10 @@ from lab3 import LAB, probe, question
 
 from grader import checks
 from grader.kernel_side import artefact_io, calls
+from grader.kernel_side.artefact_io import as_record
 from grader.labs.lab3.hidden import q2 as hidden_q2
 from grader.labs.lab3.hidden import q6 as hidden_q6
+from grader.labs.lab3.probes.records import Q5Outputs
 from grader.labs.lab3.questions import q2, q4, q5, q6
 from grader.model.runs import ProbeRun
 from grader.reference import load_reference
@@ -217,7 +219,7 @@ def test_which_loss_calls_trained_is_told_in_the_grader():
     assert len(outputs["batch_sizes"]) == 48 + 2 * 3
     assert (~outputs["batch_grad_enabled"]).sum() == 3
     assert (~outputs["batch_requires_grad"]).sum() == 6
-    assert len(q5.training_batches(through_files(outputs)).sizes) == 48
+    assert len(q5.training_batches(as_record(Q5Outputs, through_files(outputs))).sizes) == 48
     problems = failing(judged("Q5", inputs, outputs))
     assert q5.VISITS_ROWS not in problems  # (the epoch losses are of the whole set: not the mean)
 

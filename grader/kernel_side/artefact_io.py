@@ -5,7 +5,8 @@ and the rest is JSON.
 
 What a probe and its judge exchange is a typed record, a dataclass a lab defines once per question
 (for Lab 3, `grader/labs/lab3/probes/records.py`): the probe fills one and sends `as_data(record)`,
-the judge reads `as_record(Record, data)`. Its fields are the plain data the files hold.
+the judge reads `as_record(Record, data)`. Its fields are the plain data the files hold; a field
+that maps names to arrays (a model's weights) is sent as one array per name, `<field>/<name>`.
 """
 
 from __future__ import annotations
@@ -50,21 +51,41 @@ def load(stem: Path) -> dict[str, Any]:
     return data
 
 
+def _named_arrays(value: Any) -> bool:
+    return (
+        isinstance(value, dict)
+        and bool(value)
+        and all(isinstance(v, np.ndarray) for v in value.values())
+    )
+
+
 def as_data(record: Any) -> dict[str, Any]:
-    """A record's fields as plain data (those left None are not sent)."""
-    return {
-        field.name: getattr(record, field.name)
-        for field in dataclasses.fields(record)
-        if getattr(record, field.name) is not None
-    }
+    """A record's fields as plain data (those left None are not sent; named arrays flattened)."""
+    data: dict[str, Any] = {}
+    for field in dataclasses.fields(record):
+        value = getattr(record, field.name)
+        if _named_arrays(value):
+            data.update({f"{field.name}/{name}": array for name, array in value.items()})
+        elif value is not None:
+            data[field.name] = value
+    return data
 
 
 def as_record(kind: type[R], data: dict[str, Any]) -> R:
-    """The record of type `kind` that `data` holds. Keys it does not declare are ignored; a field
-    it requires that is missing raises ValueError (the artefact is broken)."""
-    names = {field.name for field in dataclasses.fields(kind)}  # type: ignore[arg-type]
+    """The record of type `kind` that `data` holds (named arrays gathered back). Keys it does not
+    declare are ignored; a field it requires that is missing raises ValueError (the artefact is
+    broken)."""
+    values: dict[str, Any] = {}
+    for field in dataclasses.fields(kind):  # type: ignore[arg-type]
+        if field.name in data:
+            values[field.name] = data[field.name]
+            continue
+        prefix = field.name + "/"
+        named = {k[len(prefix) :]: v for k, v in data.items() if k.startswith(prefix)}
+        if named:
+            values[field.name] = named
     try:
-        return kind(**{name: value for name, value in data.items() if name in names})
+        return kind(**values)
     except TypeError as error:
         raise ValueError(f"not a {kind.__name__}: {error}") from None
 

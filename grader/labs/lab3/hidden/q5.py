@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
+from grader.labs.lab3.probes.records import Q5Inputs, Q5Outputs
 from grader.labs.lab3.questions.q5 import (
     NUM_TEST,
     PREDICTS_WELL,
     cartpole_transitions,
     close,
-    unprefixed,
 )
 
 if TYPE_CHECKING:
@@ -26,13 +28,13 @@ def make_inputs(
     rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
 ) -> dict[str, Any]:
     test_x, test_y = cartpole_transitions(rng, NUM_TEST)
-    return {"test_x": test_x, "test_y": test_y}
+    return as_data(replace(as_record(Q5Inputs, public), test_x=test_x, test_y=test_y))
 
 
-def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    test = inputs["test_x"], inputs["test_y"]
-    trained = models.mse(models.model_from(outputs, "trained"), *test)
-    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
+def predicts_well_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
+    test = inputs.test_x, inputs.test_y
+    trained = models.mse(models.model_of(outputs.trained or {}), *test)
+    untrained = models.mse(models.model_of(inputs.model_init), *test)
     baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
     if trained <= GOOD_MODEL * baseline:
         return Verdict.passed(PREDICTS_WELL)
@@ -40,10 +42,13 @@ def predicts_well_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ve
         f"after train_model the held-out MSE is {trained:.2e} (untrained {untrained:.2e}; "
         f"predicting no change {baseline:.2e}); a trained model gets below {GOOD_MODEL * baseline:.2e}"
     )
-    if close(unprefixed(outputs, "trained"), unprefixed(inputs, "model_init")):
+    if close(outputs.trained or {}, inputs.model_init):
         text += ": the model's weights did not change (train the model you are given, in place)"
     return Verdict.failed(PREDICTS_WELL, text)
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"train_model": lambda outputs: [predicts_well_verdict(inputs, outputs)]}
+    asked = as_record(Q5Inputs, inputs)
+    return {
+        "train_model": lambda outputs: [predicts_well_verdict(asked, as_record(Q5Outputs, outputs))]
+    }

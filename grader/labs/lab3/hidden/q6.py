@@ -3,12 +3,15 @@ train_model, in the kernel) lowers the held-out MSE."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
+from grader.labs.lab3.probes.records import Q6Inputs, Q6Outputs
 from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
 from grader.labs.lab3.questions.q6 import CUSTOM_TRAINS
 
@@ -25,31 +28,33 @@ def make_inputs(
     if reference is None:
         raise ValueError("the custom_loss training test needs the reference train_model")
     x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST)
-    return {
-        **models.initial_weights(int(rng.integers(2**31)), "model_init"),
-        "model_lr": MODEL_LR,
-        "num_epochs": NUM_EPOCHS,
-        "batch_size": BATCH_SIZE,
-        "train_x": x[:NUM_TRAIN],
-        "train_y": y[:NUM_TRAIN],
-        "test_x": x[NUM_TRAIN:],
-        "test_y": y[NUM_TRAIN:],
-        "train_model_source": reference.source_of("train_step", "train_model"),
-    }
+    asked = replace(
+        as_record(Q6Inputs, public),
+        model_init=models.initial_weights(int(rng.integers(2**31))),
+        model_lr=MODEL_LR,
+        num_epochs=NUM_EPOCHS,
+        batch_size=BATCH_SIZE,
+        train_x=x[:NUM_TRAIN],
+        train_y=y[:NUM_TRAIN],
+        test_x=x[NUM_TRAIN:],
+        test_y=y[NUM_TRAIN:],
+        train_model_source=reference.source_of("train_step", "train_model"),
+    )
+    return as_data(asked)
 
 
-def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
-    if "training_error" in outputs:
-        error = outputs["training_error"]
+def custom_trains_verdict(inputs: Q6Inputs, outputs: Q6Outputs) -> Verdict:
+    if outputs.training_error is not None:
+        error = outputs.training_error
         if error.get("kind") == "timeout":  # (no excerpt: it would show the reference's lines)
             return Verdict(CUSTOM_TRAINS, 0.0, error["message"], "timeout")
         return Verdict.failed(
             CUSTOM_TRAINS,
             f"training with custom_loss failed: {error['kind']}: {error['message']}",
         )
-    test = inputs["test_x"], inputs["test_y"]
-    trained = models.mse(models.model_from(outputs, "trained"), *test)
-    untrained = models.mse(models.model_from(inputs, "model_init"), *test)
+    test = inputs.test_x, inputs.test_y
+    trained = models.mse(models.model_of(outputs.trained or {}), *test)
+    untrained = models.mse(models.model_of(inputs.model_init or {}), *test)
     baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
     target = LOWERS_ERROR * min(untrained, baseline)
     if trained <= target:
@@ -62,4 +67,7 @@ def custom_trains_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ve
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"custom_loss": lambda outputs: [custom_trains_verdict(inputs, outputs)]}
+    asked = as_record(Q6Inputs, inputs)
+    return {
+        "custom_loss": lambda outputs: [custom_trains_verdict(asked, as_record(Q6Outputs, outputs))]
+    }

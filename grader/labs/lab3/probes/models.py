@@ -23,41 +23,57 @@ class ProbeModel(nn.Module):
         return x[..., :4] + self.net(x)
 
 
-def initial_weights(seed: int, prefix: str) -> dict[str, np.ndarray]:
+def initial_weights(seed: int) -> dict[str, np.ndarray]:
     """Fresh weights from `seed` (PyTorch's default initialisation), without touching global RNGs."""
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
-        return weights_of(ProbeModel(), prefix)
+        return parameters(ProbeModel())
 
 
-def weights_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
-    """The model's parameters and buffers as float32 arrays under `prefix/`."""
+def parameters(model: nn.Module) -> dict[str, np.ndarray]:
+    """The model's parameters and buffers as float32 arrays, by name."""
     return {
-        f"{prefix}/{name}": value.detach().cpu().numpy().astype(np.float32).copy()
+        name: value.detach().cpu().numpy().astype(np.float32).copy()
         for name, value in model.state_dict().items()
     }
 
 
-def model_from(arrays: dict[str, np.ndarray], prefix: str) -> ProbeModel:
-    """A ProbeModel holding the weights stored under `prefix/` in `arrays`."""
+def model_of(weights: dict[str, np.ndarray]) -> ProbeModel:
+    """A ProbeModel holding `weights` (parameter name -> array)."""
     model = ProbeModel()
-    state = {
-        name: torch.as_tensor(np.asarray(arrays[f"{prefix}/{name}"])) for name in model.state_dict()
-    }
-    model.load_state_dict(state)
+    model.load_state_dict(
+        {name: torch.as_tensor(np.asarray(weights[name])) for name in model.state_dict()}
+    )
     return model
 
 
-def gradients_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
-    """Each parameter's .grad as an array under `prefix/`; a cleared gradient (None) is all zeros."""
+def gradients(model: nn.Module) -> dict[str, np.ndarray]:
+    """Each parameter's .grad as an array, by name; a cleared gradient (None) is all zeros."""
     return {
-        f"{prefix}/{name}": (
+        name: (
             np.zeros(tuple(p.shape), np.float32)
             if p.grad is None
             else p.grad.detach().cpu().numpy().astype(np.float32).copy()
         )
         for name, p in model.named_parameters()
     }
+
+
+def weights_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
+    """`parameters(model)` under `prefix/`, as the files hold them."""
+    return {f"{prefix}/{name}": value for name, value in parameters(model).items()}
+
+
+def model_from(arrays: dict[str, np.ndarray], prefix: str) -> ProbeModel:
+    """A ProbeModel holding the weights stored under `prefix/` in `arrays`."""
+    return model_of(
+        {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
+    )
+
+
+def gradients_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
+    """`gradients(model)` under `prefix/`."""
+    return {f"{prefix}/{name}": value for name, value in gradients(model).items()}
 
 
 def mse(model: nn.Module, inputs: np.ndarray, targets: np.ndarray) -> float:

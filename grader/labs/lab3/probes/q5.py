@@ -10,10 +10,10 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..calls import call, lent_callee, probe_each, timeout_of
+from ..artefact_io import as_data, as_record
+from ..calls import call, lent_callee, probe_each
 from . import models
-
-MAX_RECORDED_ROWS = 10**6  # unless the grader says otherwise; the batch sizes are always recorded
+from .records import Q5Inputs, Q5Outputs
 
 
 def describe_value(value: Any) -> dict[str, Any]:
@@ -30,29 +30,33 @@ def describe_value(value: Any) -> dict[str, Any]:
     return described
 
 
-def probe_train_step(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+def probe_train_step(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
     """Two calls on one model and one SGD optimiser: the parameters, gradients and returned values."""
-    model = models.model_from(inputs, "step_init")
-    optimiser = torch.optim.SGD(model.parameters(), lr=float(inputs["step_lr"]))
-    outputs: dict[str, Any] = {}
-    for step in (1, 2):
-        batch = (torch.as_tensor(inputs[f"step_x{step}"]), torch.as_tensor(inputs[f"step_y{step}"]))
+    inputs = as_record(Q5Inputs, data)
+    model = models.model_of(inputs.step_init)
+    optimiser = torch.optim.SGD(model.parameters(), lr=float(inputs.step_lr))
+    outputs = Q5Outputs()
+    batches = ((inputs.step_x1, inputs.step_y1), (inputs.step_x2, inputs.step_y2))
+    for step, (x, y) in enumerate(batches, start=1):
         result = call(
             namespace,
             "train_step",
             model,
             optimiser,
             F.mse_loss,
-            *batch,
-            timeout=timeout_of(inputs, "train_step"),
+            torch.as_tensor(x),
+            torch.as_tensor(y),
+            timeout=inputs.call_timeout.get("train_step"),
             shown=f"train_step(...) (call {step})",
         )
         if not result.ok:
             return {"error": result.error}
-        outputs[f"returned{step}"] = describe_value(result.value)
-        outputs.update(models.weights_of(model, f"step{step}"))
-        outputs.update(models.gradients_of(model, f"grad{step}"))
-    return outputs
+        observed = describe_value(result.value), models.parameters(model), models.gradients(model)
+        if step == 1:
+            outputs.returned1, outputs.step1, outputs.grad1 = observed
+        else:
+            outputs.returned2, outputs.step2, outputs.grad2 = observed
+    return as_data(outputs)
 
 
 class BatchRecorder:
@@ -96,14 +100,15 @@ def _as_floats(value: Any) -> np.ndarray | None:
         return None
 
 
-def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+def probe_train_model(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
     """Train the grader's model with Adam; the reference train_step, if sent, stands in for the
     student's."""
-    model = models.model_from(inputs, "model_init")
-    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
-    recorder = BatchRecorder(int(inputs.get("max_recorded_rows", MAX_RECORDED_ROWS)))
-    x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
-    with lent_callee(namespace, inputs, "train_step"):
+    inputs = as_record(Q5Inputs, data)
+    model = models.model_of(inputs.model_init)
+    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs.model_lr))
+    recorder = BatchRecorder(int(inputs.max_recorded_rows))
+    x, y = torch.as_tensor(inputs.train_x), torch.as_tensor(inputs.train_y)
+    with lent_callee(namespace, data, "train_step"):
         result = call(
             namespace,
             "train_model",
@@ -112,27 +117,27 @@ def probe_train_model(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict
             recorder,
             x,
             y,
-            int(inputs["num_epochs"]),
-            int(inputs["batch_size"]),
-            timeout=timeout_of(inputs, "train_model"),
+            int(inputs.num_epochs),
+            int(inputs.batch_size),
+            timeout=inputs.call_timeout.get("train_model"),
             shown="train_model(...)",
         )
     if not result.ok:
         return {"error": result.error}
     losses = _as_floats(result.value)
     targets = recorder.targets
-    outputs: dict[str, Any] = {
-        "returned_type": type(result.value).__name__,
-        "losses": np.zeros(0) if losses is None else losses,
-        "losses_readable": losses is not None,
-        "batch_sizes": np.array(recorder.sizes, np.int64),
-        "batch_targets": np.concatenate(targets) if targets else np.zeros((0, 4), np.float32),
-        "batch_losses": np.array(recorder.losses, np.float64),
-        "batch_grad_enabled": np.array(recorder.grad_enabled, np.bool_),
-        "batch_requires_grad": np.array(recorder.requires_grad, np.bool_),
-    }
-    outputs.update(models.weights_of(model, "trained"))
-    return outputs
+    outputs = Q5Outputs(
+        returned_type=type(result.value).__name__,
+        losses=np.zeros(0) if losses is None else losses,
+        losses_readable=losses is not None,
+        batch_sizes=np.array(recorder.sizes, np.int64),
+        batch_targets=np.concatenate(targets) if targets else np.zeros((0, 4), np.float32),
+        batch_losses=np.array(recorder.losses, np.float64),
+        batch_grad_enabled=np.array(recorder.grad_enabled, np.bool_),
+        batch_requires_grad=np.array(recorder.requires_grad, np.bool_),
+        trained=models.parameters(model),
+    )
+    return as_data(outputs)
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:

@@ -13,9 +13,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from ..calls import call, load_reference, probe_each, run_timed, seed_everything, timeout_of
+from ..artefact_io import as_data, as_record
+from ..calls import call, load_reference, probe_each, run_timed, seed_everything
 from . import models
 from .q5 import describe_value
+from .records import Q6Inputs, Q6Outputs, in_order
 
 
 @contextlib.contextmanager
@@ -63,21 +65,25 @@ def source_of(function: Any) -> str:
         return ""
 
 
-def probe_mse(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    outputs: dict[str, Any] = {"mse_source": source_of(namespace.get("mse_loss"))}
+def probe_mse(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q6Inputs, data)
+    outputs = Q6Outputs(mse_source=source_of(namespace.get("mse_loss")), mse_returned=[])
+    grads = []
+    cases = zip(in_order(inputs.mse_preds), in_order(inputs.mse_targets), strict=True)
     with counting_library_mse() as library_calls:
-        for i in range(int(inputs["num_mse_cases"])):
-            pred = torch.tensor(inputs[f"mse_pred{i}"], requires_grad=True)
-            target = torch.as_tensor(inputs[f"mse_target{i}"])
+        for pred_values, target_values in cases:
+            pred = torch.tensor(pred_values, requires_grad=True)
+            target = torch.as_tensor(target_values)
             result = call(
-                namespace, "mse_loss", pred, target, timeout=timeout_of(inputs, "mse_loss")
+                namespace, "mse_loss", pred, target, timeout=inputs.call_timeout.get("mse_loss")
             )
             if not result.ok:
                 return {"error": result.error}
-            outputs[f"mse_returned{i}"] = describe_loss(result.value, pred)
-            outputs[f"mse_grad{i}"] = gradient_of(pred)
-    outputs["mse_library_calls"] = library_calls[0]
-    return outputs
+            outputs.mse_returned.append(describe_loss(result.value, pred))
+            grads.append(gradient_of(pred))
+    outputs.mse_grads = {str(i): grad for i, grad in enumerate(grads)}
+    outputs.mse_library_calls = library_calls[0]
+    return as_data(outputs)
 
 
 def _loss_value(value: Any) -> float:
@@ -86,60 +92,55 @@ def _loss_value(value: Any) -> float:
     return float("nan") if number is None else number
 
 
-def probe_custom(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    timeout = timeout_of(inputs, "custom_loss")
-    scales = [float(k) for k in inputs["custom_scales"]]
-    values = np.full((int(inputs["num_custom_cases"]), len(scales)), np.nan)
+def probe_custom(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q6Inputs, data)
+    timeout = inputs.call_timeout.get("custom_loss")
+    scales = [float(k) for k in inputs.custom_scales]
+    targets, errors = in_order(inputs.custom_targets), in_order(inputs.custom_errors)
+    values = np.full((len(targets), len(scales)), np.nan)
     for j in range(len(values)):
-        target = torch.as_tensor(inputs[f"custom_target{j}"])
-        error = torch.as_tensor(inputs[f"custom_error{j}"])
+        target = torch.as_tensor(targets[j])
+        error = torch.as_tensor(errors[j])
         for k, scale in enumerate(scales):
             result = call(namespace, "custom_loss", target + scale * error, target, timeout=timeout)
             if not result.ok:
                 return {"error": result.error}
             values[j, k] = _loss_value(result.value)
     # Differentiable? One call with a prediction that requires its gradient.
-    pred = torch.as_tensor(inputs["custom_target0"]) + torch.as_tensor(inputs["custom_error0"])
+    pred = torch.as_tensor(targets[0]) + torch.as_tensor(errors[0])
     pred.requires_grad_(True)
-    target = torch.as_tensor(inputs["custom_target0"])
+    target = torch.as_tensor(targets[0])
     result = call(namespace, "custom_loss", pred, target, timeout=timeout)
     if not result.ok:
         return {"error": result.error}
-    outputs = {
-        "custom_values": values,
-        "custom_returned": describe_loss(result.value, pred),
-        "custom_grad": gradient_of(pred),
-    }
-    if "train_model_source" in inputs:  # the grader's hidden test; the self-check does not ask
-        outputs.update(train_with(namespace["custom_loss"], inputs))
-    return outputs
-
-
-def train_with(loss_fn: Any, inputs: dict[str, Any]) -> dict[str, Any]:
-    """Train the grader's model with the reference train_model and `loss_fn`; its weights after."""
-    reference = load_reference(inputs["train_model_source"])
-    model = models.model_from(inputs, "model_init")
-    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs["model_lr"]))
-    x, y = torch.as_tensor(inputs["train_x"]), torch.as_tensor(inputs["train_y"])
-    seed_everything(int(inputs["seed"]))
-    arguments = (
-        model,
-        optimiser,
-        loss_fn,
-        x,
-        y,
-        int(inputs["num_epochs"]),
-        int(inputs["batch_size"]),
+    outputs = Q6Outputs(
+        custom_values=values,
+        custom_returned=describe_loss(result.value, pred),
+        custom_grad=gradient_of(pred),
     )
+    if inputs.train_model_source is not None:  # the hidden test; the self-check does not ask
+        train_with(namespace["custom_loss"], inputs, outputs)
+    return as_data(outputs)
+
+
+def train_with(loss_fn: Any, inputs: Q6Inputs, outputs: Q6Outputs) -> None:
+    """Train the grader's model with the reference train_model and `loss_fn`; its weights after."""
+    reference = load_reference(inputs.train_model_source or "")
+    model = models.model_of(inputs.model_init or {})
+    optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs.model_lr or 0.0))
+    x, y = torch.as_tensor(inputs.train_x), torch.as_tensor(inputs.train_y)
+    seed_everything(int(inputs.seed))
+    arguments = (model, optimiser, loss_fn, x, y, int(inputs.num_epochs), int(inputs.batch_size))
     result = run_timed(
         reference["train_model"],
         arguments,
-        timeout_of(inputs, "training"),
+        inputs.call_timeout.get("training"),
         "a short training with custom_loss",
     )
     if not result.ok:  # a loss that cannot be trained with
-        return {"training_error": result.error}
-    return models.weights_of(model, "trained")
+        outputs.training_error = result.error
+    else:
+        outputs.trained = models.parameters(model)
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:

@@ -120,3 +120,107 @@ class Q4Outputs:
     def set_result(self, key: str, result: Q4Result) -> None:
         for name in Q4Result.__dataclass_fields__:
             setattr(self, f"{key}_{name}", getattr(result, name))
+
+
+# ---- Q5 train_step and train_model -----------------------------------------------------------
+
+Weights = dict[str, np.ndarray]  # parameter name -> array (sent as `<field>/<name>`)
+
+
+@dataclass
+class Q5Inputs:
+    seed: int
+    call_timeout: dict[str, float]
+    # train_step: two calls with plain SGD, from step_init, on two batches
+    step_init: Weights
+    step_lr: float
+    step_x1: np.ndarray
+    step_y1: np.ndarray
+    step_x2: np.ndarray
+    step_y2: np.ndarray
+    # train_model: Adam from model_init on the training rows
+    model_init: Weights
+    model_lr: float
+    train_x: np.ndarray
+    train_y: np.ndarray
+    num_epochs: int
+    batch_size: int
+    max_recorded_rows: int  # the loss records at most this many target rows
+    rollout_states: np.ndarray  # an episode for the feedback page's picture (not sent to judge)
+    rollout_actions: np.ndarray
+    lent: dict[str, str] | None = None  # the reference train_step's source, when lent
+    test_x: np.ndarray | None = None  # held-out rows (hidden test)
+    test_y: np.ndarray | None = None
+
+
+@dataclass
+class Q5Outputs:
+    """Each function's probe fills its part; `errors` (set by probe_each) names a function that
+    could not be probed at all."""
+
+    errors: dict[str, Error] | None = None
+    # train_step: each call's return value (described), the weights after it and its gradients
+    returned1: dict[str, Any] | None = None
+    returned2: dict[str, Any] | None = None
+    step1: Weights | None = None
+    step2: Weights | None = None
+    grad1: Weights | None = None
+    grad2: Weights | None = None
+    # train_model: what it returned, what its loss function saw, the weights it left
+    returned_type: str | None = None
+    losses: np.ndarray | None = None
+    losses_readable: bool | None = None
+    batch_sizes: np.ndarray | None = None
+    batch_targets: np.ndarray | None = None
+    batch_losses: np.ndarray | None = None
+    batch_grad_enabled: np.ndarray | None = None
+    batch_requires_grad: np.ndarray | None = None
+    trained: Weights | None = None
+
+
+# ---- Q6 mse_loss and custom_loss -------------------------------------------------------------
+
+Cases = dict[str, np.ndarray]  # case number ("0", "1", ...) -> array (sent as `<field>/<number>`)
+
+
+def in_order(cases: Cases | None) -> list[np.ndarray]:
+    """The cases' arrays by their numbers, 0 first."""
+    return [cases[str(i)] for i in range(len(cases or {}))]
+
+
+@dataclass
+class Q6Inputs:
+    seed: int
+    call_timeout: dict[str, float]
+    mse_preds: Cases  # mse_loss(pred, target) on each pair, shapes of every kind
+    mse_targets: Cases
+    custom_targets: Cases  # custom_loss(target + scale * error, target) for each scale
+    custom_errors: Cases
+    custom_scales: list[float]
+    # the hidden test: a short training with the reference train_model and custom_loss
+    train_model_source: str | None = None
+    model_init: Weights | None = None
+    model_lr: float | None = None
+    num_epochs: int | None = None
+    batch_size: int | None = None
+    train_x: np.ndarray | None = None
+    train_y: np.ndarray | None = None
+    test_x: np.ndarray | None = None
+    test_y: np.ndarray | None = None
+
+
+@dataclass
+class Q6Outputs:
+    """Each function's probe fills its part; `errors` (set by probe_each) names a function that
+    could not be probed at all."""
+
+    errors: dict[str, Error] | None = None
+    mse_source: str | None = None  # mse_loss's source, read for calls of PyTorch's MSE
+    mse_returned: list[dict[str, Any]] | None = None  # each case's return value, described
+    mse_grads: Cases | None = None  # each case's gradient of pred after backward()
+    mse_library_calls: int | None = None  # calls of torch.nn.functional.mse_loss counted
+    custom_values: np.ndarray | None = None  # (case, scale) -> the loss as a number (NaN: none)
+    custom_returned: dict[str, Any] | None = None  # one return value with pred requiring grad
+    custom_grad: np.ndarray | None = None  # ... and pred's gradient after backward()
+    training_error: Error | None = None  # the hidden test's training failed so
+    trained: Weights | None = None  # ... or the weights it left

@@ -18,7 +18,9 @@ import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
+from grader.labs.lab3.probes.records import Q5Inputs, Q5Outputs
 from grader.model.lab import Lend, Question, Test
 from grader.model.results import Rollout
 from grader.model.runs import ProbeRun
@@ -96,26 +98,29 @@ def rollout_episode(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     x, y = cartpole_transitions(rng, NUM_TRAIN + 2 * STEP_BATCH)
     rollout_states, rollout_actions = rollout_episode(rng)
-    inputs = {
-        "seed": int(rng.integers(2**31)),
-        **models.initial_weights(int(rng.integers(2**31)), "step_init"),
-        "step_lr": STEP_LR,
-        "step_x1": x[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
-        "step_y1": y[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
-        "step_x2": x[NUM_TRAIN + STEP_BATCH :],
-        "step_y2": y[NUM_TRAIN + STEP_BATCH :],
-        **models.initial_weights(int(rng.integers(2**31)), "model_init"),
-        "model_lr": MODEL_LR,
-        "train_x": x[:NUM_TRAIN],
-        "train_y": y[:NUM_TRAIN],
-        "num_epochs": NUM_EPOCHS,
-        "batch_size": BATCH_SIZE,
-        "rollout_states": rollout_states,
-        "rollout_actions": rollout_actions,
-        "max_recorded_rows": MAX_RECORDED_ROWS,
-        "call_timeout": dict(CALL_TIMEOUT),
-    }
-    return inputs
+    seed = int(rng.integers(2**31))
+    step_init = models.initial_weights(int(rng.integers(2**31)))
+    model_init = models.initial_weights(int(rng.integers(2**31)))
+    inputs = Q5Inputs(
+        seed=seed,
+        call_timeout=dict(CALL_TIMEOUT),
+        step_init=step_init,
+        step_lr=STEP_LR,
+        step_x1=x[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
+        step_y1=y[NUM_TRAIN : NUM_TRAIN + STEP_BATCH],
+        step_x2=x[NUM_TRAIN + STEP_BATCH :],
+        step_y2=y[NUM_TRAIN + STEP_BATCH :],
+        model_init=model_init,
+        model_lr=MODEL_LR,
+        train_x=x[:NUM_TRAIN],
+        train_y=y[:NUM_TRAIN],
+        num_epochs=NUM_EPOCHS,
+        batch_size=BATCH_SIZE,
+        max_recorded_rows=MAX_RECORDED_ROWS,
+        rollout_states=rollout_states,
+        rollout_actions=rollout_actions,
+    )
+    return as_data(inputs)
 
 
 # ---- train_step ------------------------------------------------------------------------------
@@ -131,13 +136,14 @@ class Step:
 
 
 def unprefixed(arrays: dict[str, Any], prefix: str) -> Weights:
+    """The weights stored under `prefix/` in the plain data of the files."""
     return {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
 
 
 def expected_step(weights: Weights, x: np.ndarray, y: np.ndarray, lr: float) -> Step:
     """One plain SGD step from `weights` on the batch's mean squared error, as the contract defines
     train_step (fresh gradients, then the step): the gradients by autograd, then w - lr * grad."""
-    model = models.model_from({f"w/{k}": v for k, v in weights.items()}, "w")
+    model = models.model_of(weights)
     names = [name for name, _ in model.named_parameters()]
     loss = torch.nn.functional.mse_loss(model(torch.as_tensor(x)), torch.as_tensor(y))
     grads = torch.autograd.grad(loss, list(model.parameters()))
@@ -147,7 +153,7 @@ def expected_step(weights: Weights, x: np.ndarray, y: np.ndarray, lr: float) -> 
 
 
 def batch_loss(weights: Weights, x: np.ndarray, y: np.ndarray) -> float:
-    return models.mse(models.model_from({f"w/{k}": v for k, v in weights.items()}, "w"), x, y)
+    return models.mse(models.model_of(weights), x, y)
 
 
 def close(a: Weights, b: Weights) -> bool:
@@ -237,14 +243,14 @@ def returned_loss_feedback(returned: dict[str, Any], before: float, after: float
     return f"train_step returned {value:.6g}; the batch loss before the step was {before:.6g}"
 
 
-def check_train_step(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
-    start = unprefixed(inputs, "step_init")
-    after1, after2 = unprefixed(outputs, "step1"), unprefixed(outputs, "step2")
-    grads1, grads2 = unprefixed(outputs, "grad1"), unprefixed(outputs, "grad2")
-    batch1 = inputs["step_x1"], inputs["step_y1"]
-    batch2 = inputs["step_x2"], inputs["step_y2"]
+def check_train_step(inputs: Q5Inputs, outputs: Q5Outputs) -> list[Verdict]:
+    start = inputs.step_init
+    after1, after2 = outputs.step1 or {}, outputs.step2 or {}
+    grads1, grads2 = outputs.grad1 or {}, outputs.grad2 or {}
+    batch1 = inputs.step_x1, inputs.step_y1
+    batch2 = inputs.step_x2, inputs.step_y2
     # The first call from the grader's weights; the second from wherever the first call left them.
-    lr = float(inputs["step_lr"])
+    lr = float(inputs.step_lr)
     expected1 = expected_step(start, *batch1, lr)
     expected2 = expected_step(after1, *batch2, lr)
     verdicts = [
@@ -252,8 +258,8 @@ def check_train_step(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Ve
         second_step_verdict(after1, after2, grads1, grads2, expected2),
     ]
     problems = [
-        returned_loss_feedback(outputs["returned1"], expected1.loss, batch_loss(after1, *batch1)),
-        returned_loss_feedback(outputs["returned2"], expected2.loss, batch_loss(after2, *batch2)),
+        returned_loss_feedback(outputs.returned1, expected1.loss, batch_loss(after1, *batch1)),
+        returned_loss_feedback(outputs.returned2, expected2.loss, batch_loss(after2, *batch2)),
     ]
     problem = next((p for p in problems if p), "")
     verdicts.append(
@@ -309,15 +315,15 @@ class Batches:
     targets: np.ndarray
 
 
-def training_batches(outputs: dict[str, Any]) -> Batches:
+def training_batches(outputs: Q5Outputs) -> Batches:
     """The loss's calls that trained (gradients on, and a loss that requires one), not those that
     only evaluated."""
-    sizes = np.asarray(outputs["batch_sizes"], np.int64)
-    losses = np.asarray(outputs["batch_losses"], np.float64)
-    targets = np.asarray(outputs["batch_targets"], np.float32).reshape(-1, 4)
+    sizes = np.asarray(outputs.batch_sizes, np.int64)
+    losses = np.asarray(outputs.batch_losses, np.float64)
+    targets = np.asarray(outputs.batch_targets, np.float32).reshape(-1, 4)
     training = np.ones(len(sizes), bool)
-    for key in ("batch_grad_enabled", "batch_requires_grad"):
-        flags = np.asarray(outputs.get(key, training), bool)
+    for recorded in (outputs.batch_grad_enabled, outputs.batch_requires_grad):
+        flags = np.asarray(training if recorded is None else recorded, bool)
         training &= flags if flags.shape == training.shape else True
     starts = np.concatenate([[0], np.cumsum(sizes)])
     rows = np.concatenate(
@@ -327,16 +333,16 @@ def training_batches(outputs: dict[str, Any]) -> Batches:
     return Batches(sizes[training], losses[training], targets[rows[rows < len(targets)]])
 
 
-def epoch_losses_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+def epoch_losses_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
     batches = training_batches(outputs)
-    num_epochs, sizes = int(inputs["num_epochs"]), batches.sizes
-    if not outputs["losses_readable"]:
+    num_epochs, sizes = int(inputs.num_epochs), batches.sizes
+    if not outputs.losses_readable:
         return Verdict.failed(
             EPOCH_LOSSES,
-            f"train_model returned {outputs['returned_type']}: return a list with the mean loss of "
+            f"train_model returned {outputs.returned_type}: return a list with the mean loss of "
             "each epoch",
         )
-    losses = outputs["losses"]
+    losses = np.asarray(outputs.losses)
     if len(losses) != num_epochs:
         text = (
             f"your losses list has {count(len(losses), 'entry', 'entries')} for {num_epochs} epochs"
@@ -344,7 +350,7 @@ def epoch_losses_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Ver
         if len(losses) == len(sizes):
             text += " (one per batch)"
         return Verdict.failed(EPOCH_LOSSES, text + ": return one mean loss per epoch")
-    spans = epoch_spans(sizes, len(inputs["train_y"]), num_epochs)
+    spans = epoch_spans(sizes, len(inputs.train_y), num_epochs)
     if spans is None:
         return Verdict.passed(EPOCH_LOSSES)  # the batches are judged by the next test
     for epoch, span in enumerate(spans, start=1):
@@ -393,17 +399,17 @@ def shuffling_problem(orders: list[np.ndarray]) -> str:
     return ""
 
 
-def batch_rows(inputs: dict[str, Any], targets: np.ndarray) -> np.ndarray:
+def batch_rows(inputs: Q5Inputs, targets: np.ndarray) -> np.ndarray:
     """Which row of the grader's targets each batch row is (UNKNOWN_ROW for none)."""
-    row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(inputs["train_y"], np.float32))}
+    row_of = {row.tobytes(): i for i, row in enumerate(np.asarray(inputs.train_y, np.float32))}
     return np.array([row_of.get(row.tobytes(), UNKNOWN_ROW) for row in targets], np.int64)
 
 
-def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
+def visits_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
     batches = training_batches(outputs)
     sizes, rows = batches.sizes, batch_rows(inputs, batches.targets)
-    num_rows, num_epochs = len(inputs["train_y"]), int(inputs["num_epochs"])
-    batch_size = int(inputs["batch_size"])
+    num_rows, num_epochs = len(inputs.train_y), int(inputs.num_epochs)
+    batch_size = int(inputs.batch_size)
     if len(sizes) == 0:
         return Verdict.failed(
             VISITS_ROWS,
@@ -434,7 +440,7 @@ def visits_verdict(inputs: dict[str, Any], outputs: dict[str, Any]) -> Verdict:
     return Verdict(VISITS_ROWS, 1.0 - 0.5 * len(problems), "; ".join(problems))
 
 
-def check_train_model(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
+def check_train_model(inputs: Q5Inputs, outputs: Q5Outputs) -> list[Verdict]:
     return [
         epoch_losses_verdict(inputs, outputs),
         visits_verdict(inputs, outputs),
@@ -442,19 +448,21 @@ def check_train_model(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[V
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
+    asked = as_record(Q5Inputs, inputs)
     return {
-        "train_step": lambda outputs: check_train_step(inputs, outputs),
-        "train_model": lambda outputs: check_train_model(inputs, outputs),
+        "train_step": lambda outputs: check_train_step(asked, as_record(Q5Outputs, outputs)),
+        "train_model": lambda outputs: check_train_model(asked, as_record(Q5Outputs, outputs)),
     }
 
 
 def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
     """For the feedback page: the model the student's train_model trained, predicting the grader's
     episode open-loop (each prediction fed back as the next input); None when it did not train."""
-    if run.status != "ok" or "train_model" in run.outputs.get("errors", {}):
+    outputs, asked = as_record(Q5Outputs, run.outputs), as_record(Q5Inputs, inputs)
+    if run.status != "ok" or "train_model" in (outputs.errors or {}) or outputs.trained is None:
         return None
-    model = models.model_from(run.outputs, "trained")
-    states, actions = inputs["rollout_states"], inputs["rollout_actions"]
+    model = models.model_of(outputs.trained)
+    states, actions = asked.rollout_states, asked.rollout_actions
     predicted = [np.asarray(states[0], np.float32)]
     with torch.no_grad():
         for action in actions:

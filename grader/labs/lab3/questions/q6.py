@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.probes.records import Q6Inputs, Q6Outputs, in_order
 from grader.model.lab import Question, Test
 
 if TYPE_CHECKING:
@@ -52,19 +54,22 @@ def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
-    inputs: dict[str, Any] = {
-        "seed": int(rng.integers(2**31)),
-        "num_mse_cases": len(MSE_SHAPES),
-        "call_timeout": dict(CALL_TIMEOUT),
-    }
+    seed = int(rng.integers(2**31))
+    preds, targets = {}, {}
     for i, shape in enumerate(MSE_SHAPES):
-        inputs[f"mse_pred{i}"] = rng.normal(size=shape).astype(np.float32)
-        inputs[f"mse_target{i}"] = rng.normal(size=shape).astype(np.float32)
+        preds[str(i)] = rng.normal(size=shape).astype(np.float32)
+        targets[str(i)] = rng.normal(size=shape).astype(np.float32)
     cases = custom_cases(rng)
-    inputs["num_custom_cases"], inputs["custom_scales"] = len(cases), list(CUSTOM_SCALES)
-    for j, (target, error) in enumerate(cases):
-        inputs[f"custom_target{j}"], inputs[f"custom_error{j}"] = target, error
-    return inputs
+    inputs = Q6Inputs(
+        seed=seed,
+        call_timeout=dict(CALL_TIMEOUT),
+        mse_preds=preds,
+        mse_targets=targets,
+        custom_targets={str(j): target for j, (target, _) in enumerate(cases)},
+        custom_errors={str(j): error for j, (_, error) in enumerate(cases)},
+        custom_scales=list(CUSTOM_SCALES),
+    )
+    return as_data(inputs)
 
 
 # ---- mse_loss --------------------------------------------------------------------------------
@@ -151,22 +156,22 @@ def library_calls_in(source: str) -> list[str]:
     return found
 
 
-def mse_verdicts(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
-    cases = [
-        (
-            outputs[f"mse_returned{i}"],
-            outputs[f"mse_grad{i}"],
-            inputs[f"mse_pred{i}"],
-            inputs[f"mse_target{i}"],
+def mse_verdicts(inputs: Q6Inputs, outputs: Q6Outputs) -> list[Verdict]:
+    cases = list(
+        zip(
+            outputs.mse_returned or [],
+            in_order(outputs.mse_grads),
+            in_order(inputs.mse_preds),
+            in_order(inputs.mse_targets),
+            strict=True,
         )
-        for i in range(int(inputs["num_mse_cases"]))
-    ]
+    )
     value = next((p for r, _, x, y in cases if (p := mse_value_problem(r, x, y))), "")
     gradient = next((p for r, g, x, y in cases if (p := mse_gradient_problem(r, g, x, y))), "")
-    names = library_calls_in(outputs["mse_source"])
+    names = library_calls_in(outputs.mse_source or "")
     if names:
         library = f"mse_loss calls {names[0]}: write it yourself with tensor operations"
-    elif outputs["mse_library_calls"]:
+    elif outputs.mse_library_calls:
         library = (
             "mse_loss calls torch.nn.functional.mse_loss: write it yourself with tensor operations"
         )
@@ -201,11 +206,11 @@ def differentiable_problem(returned: dict[str, Any], grad: np.ndarray) -> str:
     return ""
 
 
-def custom_problems(outputs: dict[str, Any]) -> tuple[int, list[str]]:
+def custom_problems(outputs: Q6Outputs) -> tuple[int, list[str]]:
     """How many of the four properties of a loss custom_loss lacks, and what is wrong with it:
     a differentiable 0-dim tensor, never negative, 0 at zero error, growing with the error."""
-    values = outputs["custom_values"]
-    returned, grad = outputs["custom_returned"], outputs["custom_grad"]
+    values = np.asarray(outputs.custom_values)
+    returned, grad = outputs.custom_returned or {}, np.asarray(outputs.custom_grad)
     problems = [p for p in [differentiable_problem(returned, grad)] if p]
     if np.isnan(values).any():
         text = "custom_loss did not return a single number, so its values could not be checked"
@@ -232,16 +237,17 @@ def custom_problems(outputs: dict[str, Any]) -> tuple[int, list[str]]:
     return len(problems), problems
 
 
-def custom_valid_verdict(outputs: dict[str, Any]) -> Verdict:
+def custom_valid_verdict(outputs: Q6Outputs) -> Verdict:
     """A quarter of the points for each property of a loss that custom_loss has."""
     failed, problems = custom_problems(outputs)
     return Verdict(CUSTOM_VALID, 1.0 - failed / 4, "; ".join(problems))
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
+    asked = as_record(Q6Inputs, inputs)
     return {
-        "mse_loss": lambda outputs: mse_verdicts(inputs, outputs),
-        "custom_loss": lambda outputs: [custom_valid_verdict(outputs)],
+        "mse_loss": lambda outputs: mse_verdicts(asked, as_record(Q6Outputs, outputs)),
+        "custom_loss": lambda outputs: [custom_valid_verdict(as_record(Q6Outputs, outputs))],
     }
 
 
