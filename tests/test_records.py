@@ -1,0 +1,56 @@
+"""Typed records through the probe files: what a probe fills is what its judge reads, field by
+field, with a model's weights sent as one array per name, and a broken artefact refused."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from lab3 import LAB
+
+from grader.checks import make_inputs
+from grader.kernel_side import artefact_io
+from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.probes import records
+from grader.reference import load_reference
+
+
+@dataclasses.dataclass
+class Sample:
+    seed: int
+    weights: dict[str, np.ndarray]
+    note: str | None = None
+    counts: np.ndarray | None = None
+
+
+def through_files(tmp_path, data):
+    artefact_io.save(tmp_path / "x", data)
+    return artefact_io.load(tmp_path / "x")
+
+
+def test_a_record_comes_back_from_the_files_field_by_field(tmp_path):
+    sent = Sample(3, {"net.0.weight": np.ones((2, 2), np.float32), "net.0.bias": np.zeros(2)})
+    data = as_data(sent)
+    assert set(data) == {"seed", "weights/net.0.weight", "weights/net.0.bias"}  # None not sent
+    back = as_record(Sample, through_files(tmp_path, data))
+    assert back.seed == 3 and back.note is None and back.counts is None
+    assert set(back.weights) == {"net.0.weight", "net.0.bias"}
+    assert np.array_equal(back.weights["net.0.weight"], sent.weights["net.0.weight"])
+
+
+def test_keys_a_record_does_not_declare_are_ignored_and_a_missing_field_is_a_broken_artefact():
+    assert as_record(Sample, {"seed": 1, "weights": {}, "planted": "9/9"}).seed == 1
+    with pytest.raises(ValueError, match="not a Sample"):
+        as_record(Sample, {"weights": {}})
+
+
+@pytest.mark.parametrize("question", LAB.question_ids)
+def test_every_question_sends_exactly_its_inputs_record(question):
+    declared = LAB.question(question)
+    kind = getattr(records, f"{question}Inputs")
+    inputs = make_inputs(declared, np.random.default_rng(0), load_reference())
+    fields = {f.name for f in dataclasses.fields(kind)}
+    sent = {key.split("/", 1)[0] for key in inputs}
+    assert sent <= fields, sent - fields  # nothing the record does not declare
+    assert as_data(as_record(kind, inputs)).keys() == inputs.keys()
