@@ -29,7 +29,6 @@ from grader.model.results import GradingResults, Isolation
 from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
 
-TIMEOUT_MARGIN = 300.0  # seconds a grader gets beyond its own budget before the batch stops it
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 FORKSERVER_LOST = 255  # multiprocessing's exit status of a forked worker whose status it lost
 # What a forked grader would otherwise import itself, once per submission.

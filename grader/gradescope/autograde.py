@@ -21,7 +21,7 @@ from grader.execution.imports import skip_slow_optional_imports
 skip_slow_optional_imports()  # before grader.batch imports nbformat
 
 from grader.atomic import write_atomically  # noqa: E402
-from grader.batch import TIMEOUT_MARGIN  # noqa: E402
+from grader.execution.limits import TIMEOUT_MARGIN  # noqa: E402
 from grader.model.lab import load_lab  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
