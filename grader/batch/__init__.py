@@ -36,13 +36,13 @@ from grader.batch.workers import (
     FORKSERVER_LOST,
     PRELOAD,
     STOP_GRACE,
-    TIMEOUT_MARGIN,
     Command,
     Workers,
     available_cores,
     grade_command,
     worker_environment,
 )
+from grader.execution.limits import TIMEOUT_MARGIN
 
 __all__ = [
     "FORKSERVER_LOST",

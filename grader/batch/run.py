@@ -19,7 +19,6 @@ from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, write_gradebook
 from grader.batch.resume import META, is_up_to_date, write_meta
 from grader.batch.workers import (
-    TIMEOUT_MARGIN,
     Command,
     Workers,
     grade_command,
@@ -28,6 +27,7 @@ from grader.batch.workers import (
     worker_report,
     write_fallback_report,
 )
+from grader.execution.limits import TIMEOUT_MARGIN
 from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
 from grader.reports.html import feedback_html
