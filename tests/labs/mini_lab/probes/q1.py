@@ -6,7 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from ..calls import call, timeout_of
+from ..artefact_io import as_data, as_record
+from ..calls import call
+from .records import Q1Inputs, Returned
 
 
 def returned_values(
@@ -26,9 +28,9 @@ def returned_values(
     return values, None
 
 
-def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    calls = [(np.asarray(case),) for case in inputs["cases"]]
-    values, error = returned_values(
-        namespace, "standardise", calls, timeout_of(inputs, "standardise")
-    )
-    return {"errors": {"standardise": error} if error else {}, "returned": values}
+def probe(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q1Inputs, data)
+    calls = [(np.asarray(case),) for case in inputs.cases]
+    timeout = inputs.call_timeout.get("standardise")
+    values, error = returned_values(namespace, "standardise", calls, timeout)
+    return as_data(Returned({"standardise": error} if error else {}, values))

@@ -6,18 +6,24 @@ from typing import Any
 
 import numpy as np
 
-from ..calls import lent_callee, timeout_of
+from ..artefact_io import as_data, as_record
+from ..calls import lent_callee
 from .q1 import returned_values
+from .records import Q2Inputs, Returned
 
 
-def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    timeout = timeout_of(inputs, "moving_average")
-    outputs: dict[str, Any] = {"errors": {}}
-    with lent_callee(namespace, inputs, "standardise"):
-        for key, cases in (("returned", "cases"), ("long_returned", "long_cases")):
-            calls = [(np.asarray(x), k) for x, k in inputs.get(cases, [])]
-            outputs[key], error = returned_values(namespace, "moving_average", calls, timeout)
-            if error:
-                outputs["errors"]["moving_average"] = error
-                break
-    return outputs
+def probe(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
+    inputs = as_record(Q2Inputs, data)
+    timeout = inputs.call_timeout.get("moving_average")
+    outputs = Returned()
+    with lent_callee(namespace, data, "standardise"):
+        calls = [(np.asarray(x), k) for x, k in inputs.cases]
+        outputs.returned, error = returned_values(namespace, "moving_average", calls, timeout)
+        if not error and inputs.long_cases is not None:
+            calls = [(np.asarray(x), k) for x, k in inputs.long_cases]
+            outputs.long_returned, error = returned_values(
+                namespace, "moving_average", calls, timeout
+            )
+        if error:
+            outputs.errors["moving_average"] = error
+    return as_data(outputs)

@@ -7,7 +7,9 @@ from typing import Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
 from grader.model.lab import Question, Test
+from mini_lab.probes.records import Q1Inputs, Returned
 
 SHAPE = "returns an array of x's shape"
 VALUES = "equals (x - mean) / std"
@@ -16,20 +18,18 @@ NUM_CASES = 5
 
 def make_inputs(rng: np.random.Generator, reference: Any) -> dict[str, Any]:
     lengths = rng.integers(5, 40, size=NUM_CASES)
-    return {
-        "seed": int(rng.integers(2**31)),
-        "call_timeout": {"standardise": 10.0},
-        "cases": [(rng.normal(3.0, 2.0, size=int(n))).tolist() for n in lengths],
-    }
+    seed = int(rng.integers(2**31))
+    cases = [rng.normal(3.0, 2.0, size=int(n)).tolist() for n in lengths]
+    return as_data(Q1Inputs(seed, {"standardise": 10.0}, cases))
 
 
 def standardised(x: np.ndarray) -> np.ndarray:
     return (x - x.mean()) / x.std()
 
 
-def check_standardise(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[Verdict]:
-    returned = outputs.get("returned", [])
-    cases = [np.asarray(c) for c in inputs["cases"]]
+def check_standardise(inputs: Q1Inputs, outputs: Returned) -> list[Verdict]:
+    returned = outputs.returned
+    cases = [np.asarray(c) for c in inputs.cases]
     shaped = [
         r is not None and np.shape(r) == c.shape for r, c in zip(returned, cases, strict=False)
     ]
@@ -55,7 +55,8 @@ def check_standardise(inputs: dict[str, Any], outputs: dict[str, Any]) -> list[V
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    return {"standardise": lambda outputs: check_standardise(inputs, outputs)}
+    asked = as_record(Q1Inputs, inputs)
+    return {"standardise": lambda out: check_standardise(asked, as_record(Returned, out))}
 
 
 QUESTION = Question(

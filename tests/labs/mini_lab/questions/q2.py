@@ -8,7 +8,9 @@ from typing import Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.kernel_side.artefact_io import as_data, as_record
 from grader.model.lab import Lend, Question, Test
+from mini_lab.probes.records import Q2Inputs, Returned
 
 WINDOWS = "averages every window of k"
 LONGEST = "a window as long as x gives one value"  # hidden
@@ -16,11 +18,9 @@ LONGEST = "a window as long as x gives one value"  # hidden
 
 def make_inputs(rng: np.random.Generator, reference: Any) -> dict[str, Any]:
     series = [rng.normal(size=int(n)).tolist() for n in rng.integers(10, 30, size=4)]
-    return {
-        "seed": int(rng.integers(2**31)),
-        "call_timeout": {"moving_average": 10.0},
-        "cases": [(x, int(rng.integers(2, 5))) for x in series],
-    }
+    seed = int(rng.integers(2**31))
+    cases = [(x, int(rng.integers(2, 5))) for x in series]
+    return as_data(Q2Inputs(seed, {"moving_average": 10.0}, cases))
 
 
 def expected(x: list[float], k: int) -> np.ndarray:
@@ -48,8 +48,11 @@ def verdict(name: str, cases: list, returned: list) -> Verdict:
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
+    asked = as_record(Q2Inputs, inputs)
     return {
-        "moving_average": lambda out: [verdict(WINDOWS, inputs["cases"], out.get("returned", []))]
+        "moving_average": lambda out: [
+            verdict(WINDOWS, asked.cases, as_record(Returned, out).returned)
+        ]
     }
 
 
