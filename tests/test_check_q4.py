@@ -8,14 +8,14 @@ Where each mistake lands (one test each):
 - ignores its p_random (always passes 0)                -> policy.
 The unit tests at the top call `check` on hand-made probe outputs, without a kernel. The whole
 notebooks below are graded in this process (tests/in_process.py, shown to grade as a kernel does
-by tests/test_in_process.py), one differently written answer in a real kernel.
+by tests/test_in_process.py, which also grades a differently written answer in a real kernel).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from corpus import grade, lost, make_submission
+from corpus import lost, make_submission
 from in_process import grade_in_process
 from lab3 import items_of, probe, question
 
@@ -300,11 +300,9 @@ RIGHT = {
 }
 
 
-IN_A_KERNEL = "preallocated-arrays.ipynb"  # Q4's whole grading in a real kernel
-
-
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    grading = grade if filename == IN_A_KERNEL else grade_in_process
-    results = grading(make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}))
+    results = grade_in_process(
+        make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]})
+    )
     assert results.question("Q4").score == results.question("Q4").max_score, lost(results)

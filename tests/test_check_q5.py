@@ -5,8 +5,8 @@ with one function swapped), pass its outputs through the artefact files as the k
 check the verdicts: each mistake quickly, without a kernel. The corpus tests then grade whole
 notebooks: each mistake loses exactly its own test's points, differently written answers get full
 marks. They grade in this process too (tests/in_process.py: the notebook's functions, the
-pipeline's inputs and seed, shown to grade as a kernel does by tests/test_in_process.py), one
-differently written answer in a real kernel."""
+pipeline's inputs and seed, shown to grade as a kernel does by tests/test_in_process.py, which
+also grades a differently written answer in a real kernel)."""
 
 from __future__ import annotations
 
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from corpus import grade, lost, make_submission
+from corpus import lost, make_submission
 from in_process import grade_in_process
 from lab3 import probe, question
 
@@ -469,11 +469,7 @@ RIGHT = {
 }
 
 
-IN_A_KERNEL = "zero-grad-last-and-dataloader.ipynb"  # Q5's whole grading in a real kernel
-
-
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    grading = grade if filename == IN_A_KERNEL else grade_in_process
-    results = grading(make_submission(tmp_path, filename, RIGHT[filename]))
+    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]))
     assert results.question("Q5").score == results.question("Q5").max_score, q5_lost(results)

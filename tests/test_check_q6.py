@@ -4,8 +4,8 @@ Unit tests run the kernel-side probe in this process on a namespace of functions
 with one function swapped) and check the verdicts on its outputs, read back through the artefact
 files. The corpus tests grade whole notebooks: each mistake loses its own points, differently
 written answers get full marks. They grade in this process too (tests/in_process.py, shown to
-grade as a kernel does by tests/test_in_process.py), one differently written answer in a real
-kernel."""
+grade as a kernel does by tests/test_in_process.py, which also grades a differently written
+answer in a real kernel)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch.nn.functional as F
-from corpus import grade, lost, make_submission
+from corpus import lost, make_submission
 from in_process import grade_in_process
 from lab3 import probe, question
 
@@ -290,11 +290,7 @@ RIGHT = {
 }
 
 
-IN_A_KERNEL = "mse-sum-over-numel-and-log-cosh.ipynb"  # Q6's whole grading in a real kernel
-
-
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    grading = grade if filename == IN_A_KERNEL else grade_in_process
-    results = grading(make_submission(tmp_path, filename, RIGHT[filename]))
+    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]))
     assert results.question("Q6").score == results.question("Q6").max_score, q6_lost(results)

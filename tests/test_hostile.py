@@ -378,11 +378,13 @@ def test_tampering_never_raises_the_score(tmp_path, filename):
         tmp_path, filename, {"simple_policy": WRONG_POLICY}, extra_cells=[TAMPERING[filename]]
     )
     # Graded once, by the command a TA runs: the report it writes is the grader's own, whatever
-    # the notebook wrote (a fake report on stdout, stderr and in files beside it).
+    # the notebook wrote (a fake report on stdout, stderr and in files beside it). Broken builtins
+    # leave the kernel unable to answer: the cell runs into the (FAST) cell timeout.
     from grader.cli.grade import main
 
     report = tmp_path / "out" / "report.json"
-    assert main([str(path), "--json", str(report)]) == 0
+    timeout = str(FAST["cell_timeout"])
+    assert main([str(path), "--json", str(report), "--cell-timeout", timeout]) == 0
     results = GradingResults.from_dict(json.loads(report.read_text()))
     check_report(results, results.execution.status)
     assert results.question("Q2").score < results.question("Q2").max_score

@@ -2,10 +2,11 @@
 every question, and one with differently written answers, graded both ways, give the same score,
 status and feedback for every test, and the same feedback-page picture.
 
-The corpus tests (test_check_q*.py) grade most mutations in-process on the strength of this test;
-each mistake here is one of theirs, chosen to exercise what the harness must reproduce: feedback
+The corpus tests (test_check_q*.py) grade their mutations in-process on the strength of this test;
+each function here is one of theirs, chosen to exercise what the harness must reproduce: feedback
 that counts what the function did, tracebacks' excerpts with their cell's line numbers, source read
-with inspect.getsource, notebook globals a function reads (ENV_ID, env), the lent callee."""
+with inspect.getsource, notebook globals a function reads (ENV_ID, env), the lent callee. The
+differently written answers are also each question's whole grading in a real kernel, full marks."""
 
 from __future__ import annotations
 
@@ -35,13 +36,14 @@ COMBINED = {
         "simple_policy": test_no_verdict_in_kernel.RAISES_IN_BETWEEN,
         "collect_data": test_check_q4.WRONG["one-episode-too-few.ipynb"][0],
         "train_model": test_check_q5.DROPS_LAST_BATCH,
+        "mse_loss": test_check_q6.MSE_LIBRARY,  # found in its source
         "custom_loss": test_check_q6.CUSTOM_FLOAT,  # training with it fails: an error's message
     },
     "written-differently.ipynb": {
         "simple_policy": test_check_q2.RIGHT["action-space-sample.ipynb"],  # reads the global env
         "collect_data": test_check_q4.RIGHT["returns-tensors.ipynb"],
         **test_check_q5.RIGHT["set-to-none-and-weighted-mean.ipynb"],
-        "mse_loss": test_check_q6.MSE_LIBRARY,  # found in its source
+        **test_check_q6.RIGHT["mse-torch-mean-and-huber.ipynb"],
     },
 }
 
@@ -65,6 +67,9 @@ def test_in_process_grading_is_the_kernel_s(tmp_path, filename):
             assert np.array_equal(ours.rollout.predicted_states, theirs.rollout.predicted_states)
     if filename.startswith("mistakes"):  # the notebooks do lose points in every question
         assert all(q.score < q.max_score for q in in_kernel.questions), described(in_kernel)
+    else:  # each question's one whole grading in a kernel: a right answer, full marks, no errors
+        assert in_kernel.score == in_kernel.max_score, described(in_kernel)
+        assert not in_kernel.execution.errors, in_kernel.execution.errors
 
 
 def test_what_only_a_kernel_decides_is_not_graded_here(tmp_path):
