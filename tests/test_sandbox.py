@@ -518,3 +518,24 @@ def corpus(folder: Path) -> list[tuple[str, Path, dict]]:
     out.append((escaping, path, FAST))
     (folder / "crash").mkdir()
     return out + crash_and_hang_corpus(folder / "crash")
+
+
+def test_a_grader_started_from_inside_the_checkout_by_a_relative_path_still_grades(tmp_path):
+    # `cd tests && ../.venv/bin/python -m grader grade ...`: sys.executable then goes through
+    # tests/, which the sandbox hides; the kernel must still start (it died at once before).
+    python = Path(sys.executable)
+    if not python.is_relative_to(REPO_ROOT):
+        pytest.skip("the interpreter is not inside the checkout: no relative path through it")
+    relative = Path("..") / python.relative_to(REPO_ROOT)
+    report = tmp_path / "report.json"
+    done = subprocess.run(
+        [str(relative), "-m", "grader", "grade", str(DEFAULT_SOLUTION), "--json", str(report)],
+        cwd=REPO_ROOT / "tests",
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr
+    result = json.loads(report.read_text())
+    assert result["execution"]["status"] == "ok", result["execution"]["message"]
+    assert result["score"] == result["max_score"]

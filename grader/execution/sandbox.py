@@ -47,6 +47,10 @@ IsolationChoice = Literal["auto", "bwrap", "user", "none"]
 ISOLATION_CHOICES: tuple[IsolationChoice, ...] = ("auto", "bwrap", "user", "none")
 DEFAULT_USER = "nobody"  # whom `user` isolation runs the kernel as when no --run-as is given
 SANDBOX_UID = 65534  # the kernel's uid and gid inside bubblewrap's user namespace ("nobody")
+# The interpreter the kernel runs, its `..` resolved: started as `../.venv/bin/python` from a folder
+# of the checkout, sys.executable goes through that folder, which the sandbox hides (symlinks stay,
+# so a virtual environment remains itself).
+PYTHON = os.path.abspath(sys.executable)
 MARKER_VARIABLE = "GRADER_GRADING_RUN"  # how user/none isolation finds a grading's leftovers
 NO_ISOLATION_WARNING = (
     "WARNING: this grading ran without isolation: the student's code could read the grader's "
@@ -220,7 +224,7 @@ def kernel_environment(
     if isolation == "none":
         return {**base, **settings}
     kept = {k: v for k, v in base.items() if k in KEPT_VARIABLES or k.startswith(KEPT_PREFIXES)}
-    path = os.pathsep.join([str(Path(sys.executable).parent), "/usr/local/bin", "/usr/bin", "/bin"])
+    path = os.pathsep.join([str(Path(PYTHON).parent), "/usr/local/bin", "/usr/bin", "/bin"])
     return {**kept, "PATH": path, "LANG": base.get("LANG", "C.UTF-8"), **settings}
 
 
@@ -368,4 +372,5 @@ class SandboxedKernelManager(AsyncKernelManager):
             os.chown(self.connection_file, self.kernel_uid, self.kernel_gid)
         if self.interrupt_by_message and self.kernel_spec is not None:
             self.kernel_spec.interrupt_mode = "message"
+        cmd = [PYTHON if arg == sys.executable else arg for arg in cmd]
         return [*self.sandbox_argv, *cmd], kw
