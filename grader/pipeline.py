@@ -56,11 +56,13 @@ class GradingConfig:
 
     def longest(self, lab: Lab | None = None) -> float:
         """The most a grading may take: the cells' budget and every question's probe time."""
-        return self.cells_budget() + len((lab or load_lab()).questions) * self.probe_timeout
+        lab = lab or load_lab()
+        return self.cells_budget() + len(lab.questions) * self.probe_timeout
 
     def execution(self, lab: Lab | None = None) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
         sandbox.IsolationUnavailable when the isolation asked for cannot be had)."""
+        lab = lab or load_lab()
         isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
         return ExecutionConfig(
             grading_mode=not self.full,
@@ -71,8 +73,8 @@ class GradingConfig:
             isolation=isolation,
             run_as=run_as,
             hidden=(solution_path().resolve().parent, *self.hidden),
-            probes=(lab or load_lab()).probes_path,
-            scratch_prefix=f"{(lab or load_lab()).name}-grading-",
+            probes=lab.probes_path,
+            scratch_prefix=f"{lab.name}-grading-",
         )
 
 

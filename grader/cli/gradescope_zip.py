@@ -37,15 +37,6 @@ def _lab_place(lab: Lab, kit: Path) -> str:
     return f"{LABS_FOLDER}/{lab.root.name}"
 
 
-def _solution_name(lab: Lab, kit: Path) -> str:
-    solution = lab.solution_path.resolve()
-    if solution.is_relative_to(lab.root) and _lab_place(lab, kit):
-        return f"{_lab_place(lab, kit)}/{solution.relative_to(lab.root).as_posix()}"
-    if solution.is_relative_to(kit):
-        return solution.relative_to(kit).as_posix()
-    raise FileNotFoundError(f"the lab's solution {solution} is neither in the kit nor in the lab")
-
-
 def entries(kit: Path, lab: Lab) -> Iterator[tuple[str, Path]]:
     """(name in the zip, file on disk), in a stable order."""
     for script in SCRIPTS:
@@ -56,9 +47,17 @@ def entries(kit: Path, lab: Lab) -> Iterator[tuple[str, Path]]:
         yield from _tree(lab.root, place)
     for name in KIT_FILES:
         yield name, kit / name
-    solution = _solution_name(lab, kit)
-    if not solution.startswith(place + "/") or not place:
-        yield solution, lab.solution_path
+    # The solution, unless it is already in a folder shipped above, at its place in the kit.
+    solution = lab.solution_path.resolve()
+    shipped = solution.is_relative_to(kit / "grader") or (
+        bool(place) and solution.is_relative_to(lab.root)
+    )
+    if not shipped:
+        if not solution.is_relative_to(kit):
+            raise FileNotFoundError(
+                f"the lab's solution {solution} is neither in the kit nor in the lab"
+            )
+        yield solution.relative_to(kit).as_posix(), solution
     for name in OPTIONAL_FILES:
         if (kit / name).is_file():
             yield name, kit / name
