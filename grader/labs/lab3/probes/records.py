@@ -6,7 +6,7 @@ through the files."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -27,11 +27,13 @@ class Q2Inputs:
     p_half_states: np.ndarray | None = None  # ... at p_random = 0.5 (hidden; not in the self-check)
 
     def states_at(self, key: str) -> np.ndarray | None:
-        return {"p0": self.p0_states, "p1": self.p1_states, "p_half": self.p_half_states}[key]
+        return getattr(self, f"{key}_states")
 
 
 @dataclass
 class Q2Outputs:
+    """Flat as the files hold them: the batch at each key's p_random is `<key>_returns`."""
+
     errors: dict[str, Error] = field(default_factory=dict)  # simple_policy: missing altogether
     key_errors: dict[str, Error] = field(default_factory=dict)  # the call that ended a batch
     returns: list[dict[str, Any]] = field(default_factory=list)  # each kind of value returned
@@ -41,18 +43,13 @@ class Q2Outputs:
 
     def returns_at(self, key: str) -> np.ndarray | None:
         """The batch at `key`'s p_random (None when it did not complete)."""
-        return {"p0": self.p0_returns, "p1": self.p1_returns, "p_half": self.p_half_returns}[key]
+        return getattr(self, f"{key}_returns")
 
     def completed(self, key: str) -> bool:
         return self.returns_at(key) is not None
 
     def set_returns(self, key: str, indices: np.ndarray) -> None:
-        if key == "p0":
-            self.p0_returns = indices
-        elif key == "p1":
-            self.p1_returns = indices
-        else:
-            self.p_half_returns = indices
+        setattr(self, f"{key}_returns", indices)
 
 
 # ---- Q4 collect_data -------------------------------------------------------------------------
@@ -114,12 +111,11 @@ class Q4Outputs:
     p_half_next_states: np.ndarray | None = None
 
     def result(self, key: str) -> Q4Result:
-        names = [f.name for f in Q4Result.__dataclass_fields__.values()]
-        return Q4Result(**{name: getattr(self, f"{key}_{name}") for name in names})
+        return Q4Result(**{f.name: getattr(self, f"{key}_{f.name}") for f in fields(Q4Result)})
 
     def set_result(self, key: str, result: Q4Result) -> None:
-        for name in Q4Result.__dataclass_fields__:
-            setattr(self, f"{key}_{name}", getattr(result, name))
+        for f in fields(Q4Result):
+            setattr(self, f"{key}_{f.name}", getattr(result, f.name))
 
 
 # ---- Q5 train_step and train_model -----------------------------------------------------------
