@@ -14,6 +14,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from test_gradescope import run_autograder
 
 MINI = Path(__file__).resolve().parent / "labs" / "mini_lab"
 SOLUTION = MINI / "mini_solution.ipynb"
@@ -113,19 +114,7 @@ def test_gradescope_zip_carries_the_lab_and_its_autograder_grades_with_it(tmp_pa
     for name in ("submission", "results"):
         (root / name).mkdir()
     submission(root / "submission" / "mini.ipynb", standardise=WRONG_STANDARDISE)
-    environ = {
-        "PATH": os.environ["PATH"],
-        "HOME": os.environ.get("HOME", "/tmp"),
-        "AUTOGRADER_ROOT": str(root),
-        "GRADER_PYTHON": sys.executable,
-        "GRADER_RUN_AS": "",
-        "PYTHONPATH": str(root / "source"),
-    }
-    ran = subprocess.run(
-        ["bash", str(root / "source" / "run_autograder")], cwd=root, env=environ, timeout=600
-    )
-    assert ran.returncode == 0
-    results = json.loads((root / "results" / "results.json").read_text())
+    results = run_autograder(root)  # as test_gradescope runs it: exit 0, a valid results.json
     assert results["score"] == 2.5
     assert any(t["name"].startswith("Q1: ") for t in results["tests"])
 
