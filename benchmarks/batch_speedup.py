@@ -8,6 +8,10 @@ the batch starts, the sandboxed kernels too), split into the kernels' CPU (sampl
 they run) and the rest, the grader's; else the machine's, from /proc/stat (anything else running
 counts too: measure on an idle machine then).
 
+Each -j runs twice where the batch can have a zygote (issue 11: kernels forked from a parent that
+imported ipykernel, torch and gymnasium once): with it, and with `GRADER_ZYGOTE=off` (every kernel
+starts afresh), interleaved.
+
 Run: .venv/bin/python benchmarks/batch_speedup.py [--submissions 10] [--jobs 1 2]
 """
 
@@ -21,6 +25,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_problem
 from grader.reference.solution import solution_path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -34,12 +39,13 @@ def make_class(folder: Path, count: int) -> None:
         shutil.copy(solution_path(), student / "lab3.ipynb")  # LAB_SOLUTION_NOTEBOOK, if set
 
 
-def run_batch(submissions: Path, out: Path, jobs: int) -> tuple[float, float, float]:
+def run_batch(submissions: Path, out: Path, jobs: int, zygote: bool) -> tuple[float, float, float]:
     """Wall-clock, CPU and kernel CPU seconds of one batch (the kernels' NaN without a cgroup,
     whose CPU is then the whole machine's: measure on an idle machine); fails loudly unless every
     submission ran ok."""
     argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
-    measured = run_measured([*argv, "-j", str(jobs)], cwd=Path.cwd())
+    env = {ZYGOTE_VARIABLE: "" if zygote else OFF}
+    measured = run_measured([*argv, "-j", str(jobs)], cwd=Path.cwd(), extra_env=env)
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
         statuses = [row["status"] for row in csv.DictReader(source)]
     if statuses.count("ok") != len(statuses):
@@ -55,18 +61,25 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="batch-speedup-") as tmp:
         submissions = Path(tmp) / "class"
         make_class(submissions, args.submissions)
-        timings = {j: run_batch(submissions, Path(tmp) / f"out-j{j}", j) for j in args.jobs}
+        kinds = [True, False] if zygote_problem() is None else [False]
+        timings = {
+            (j, zygote): run_batch(submissions, Path(tmp) / f"out-j{j}-{zygote}", j, zygote)
+            for j in args.jobs
+            for zygote in kinds
+        }
     load = os.getloadavg()[0]
     print(f"{args.submissions} submissions (copies of the solution), {os.cpu_count()} cores")
     print(f"load average at the end: {load:.1f} (other work on the machine slows wall-clock times)")
-    base = timings[args.jobs[0]][0]
+    base = {zygote: timings[args.jobs[0], zygote][0] for zygote in kinds}
     accounting = "a cgroup" if timings and Cgroup.available() else "/proc/stat"
     print(f"CPU by {accounting}")
-    for jobs, (seconds, cpu, kernels) in timings.items():
+    for (jobs, zygote), (seconds, cpu, kernels) in timings.items():
         per_minute = args.submissions / seconds * 60
+        kind = "zygote" if zygote else "afresh"
         print(
-            f"  -j{jobs}: {seconds:6.1f} s  {per_minute:5.1f} submissions/min  "
-            f"{seconds / args.submissions:5.2f} s/submission  speedup {base / seconds:4.2f}x  "
+            f"  -j{jobs} {kind}: {seconds:6.1f} s  {per_minute:5.1f} submissions/min  "
+            f"{seconds / args.submissions:5.2f} s/submission  "
+            f"speedup {base[zygote] / seconds:4.2f}x  "
             f"CPU {cpu / args.submissions:5.2f} s/submission (kernel "
             f"{kernels / args.submissions:4.2f}, grader {(cpu - kernels) / args.submissions:4.2f})"
         )

@@ -121,10 +121,13 @@ def _cpu_of(pid: int) -> float | None:
 
 
 def _is_kernel(pid: int) -> bool:
+    """A kernel, or the zygote that forks them (its kernels keep its command line; its own
+    imports, made once, are the kernels' too)."""
     try:
-        return b"ipykernel_launcher" in Path(f"/proc/{pid}/cmdline").read_bytes()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return False
+    return b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline
 
 
 class KernelSampler(threading.Thread):

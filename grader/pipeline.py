@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from grader.execution.environment import fingerprint
 from grader.execution.kernel import ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.sandbox import IsolationChoice, resolve_isolation
+from grader.execution.zygote import zygote_socket
 from grader.model.lab import Lab, Question, load_lab
 from grader.model.results import (
     ExecutionResult,
@@ -75,6 +77,7 @@ class GradingConfig:
             hidden=(solution_path().resolve().parent, *self.hidden),
             probes=lab.probes_path,
             scratch_prefix=f"{lab.name}-grading-",
+            zygote=zygote_socket(os.environ) if run_as is None else None,
         )
 
 

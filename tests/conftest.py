@@ -6,3 +6,32 @@ from pathlib import Path
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 sys.path.insert(0, str(Path(__file__).parent))
+
+import pytest  # noqa: E402
+
+from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, running_zygote  # noqa: E402
+from grader.model.lab import load_lab  # noqa: E402
+
+
+@pytest.fixture(scope="session", autouse=True)
+def session_zygote():
+    """One zygote per test process, as a batch has one: every grading the tests start (in this
+    process or in a `python -m grader` it runs) forks its kernels from it, without importing torch
+    and gymnasium again each time. Where none can run (not root, no bubblewrap) kernels start
+    afresh. Tests of the fresh start use the `afresh` fixture; GRADER_ZYGOTE=off turns it off."""
+    if os.environ.get(ZYGOTE_VARIABLE) == OFF:
+        yield None
+        return
+    with running_zygote(load_lab().preload, os.environ) as zygote:
+        if zygote is not None:
+            os.environ[ZYGOTE_VARIABLE] = zygote.socket
+        try:
+            yield zygote
+        finally:
+            os.environ.pop(ZYGOTE_VARIABLE, None)
+
+
+@pytest.fixture
+def afresh(monkeypatch):
+    """Kernels start afresh in this test, as `grade` starts them (no zygote)."""
+    monkeypatch.setenv(ZYGOTE_VARIABLE, OFF)

@@ -4,6 +4,7 @@ written answers' outputs (`run_batch`), and what came of it (`BatchSummary`)."""
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -28,6 +29,8 @@ from grader.batch.workers import (
     write_fallback_report,
 )
 from grader.execution.limits import TIMEOUT_MARGIN
+from grader.execution.zygote import ZYGOTE_VARIABLE, running_zygote, zygote_socket
+from grader.model.lab import load_lab
 from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
 from grader.reports.html import feedback_html
@@ -102,7 +105,14 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
             summary.outcomes[sub.relative] = "skipped"
         else:
             todo.append(sub)
-    workers = Workers(worker_environment())
+    env = worker_environment()
+    stack = contextlib.ExitStack()
+    # Kernels forked from a preloaded zygote: the one this process has, else one of the batch's.
+    if config.isolation == "bwrap" and todo and zygote_socket(env) is None:
+        zygote = stack.enter_context(running_zygote(load_lab().preload, env))
+        if zygote is not None:
+            env[ZYGOTE_VARIABLE] = zygote.socket
+    workers = Workers(env)
     bar = tqdm(
         total=len(submissions),
         initial=len(submissions) - len(todo),
@@ -134,6 +144,7 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     finally:
         pool.shutdown(wait=True)
         bar.close()
+        stack.close()
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
     # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
     summary.missing = write_gradebook(submissions, config.out, config.full, summary.notes)

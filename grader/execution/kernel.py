@@ -43,6 +43,7 @@ from traitlets.config import Config
 from grader import kernel_side
 from grader.execution import limits
 from grader.execution.sandbox import (
+    KERNEL_SETTINGS,
     MARKER_VARIABLE,
     Isolation,
     SandboxedKernelManager,
@@ -64,6 +65,7 @@ PROBE_PACKAGE = (
 )
 WARM_UP = f'__import__("{PROBE_PACKAGE}").warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
+KERNEL_NAME = "python3"  # the kernel spec every grading's kernel is started from
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
 # Seconds an interrupted kernel has to answer again before it counts as dead: room for a busy
 # machine, where a live kernel counted dead would be restarted and its cell skipped.
@@ -87,6 +89,7 @@ class ExecutionConfig:
     max_restarts: int = 3  # fresh kernels after cells that kill one
     probes: Path | None = None  # the lab's probes folder, copied into the kernel-side package
     scratch_prefix: str = "grading-"  # the scratch folder's name starts so (the lab's name)
+    zygote: str | None = None  # a zygote's socket: bwrap kernels are forked from it (zygote.py)
 
 
 def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
@@ -172,9 +175,7 @@ class _Kernel:
             "HOME": str(scratch.root / "home"),
             "TMPDIR": str(scratch.root / "tmp"),
             "PYTHONPATH": str(scratch.package),
-            "SDL_VIDEODRIVER": "dummy",
-            "MPLBACKEND": "module://matplotlib_inline.backend_inline",
-            "PYDEVD_DISABLE_FILE_VALIDATION": "1",
+            **KERNEL_SETTINGS,
             MARKER_VARIABLE: self.marker,
             **({"LAB_GRADING": "1"} if config.grading_mode else {}),
         }
@@ -205,9 +206,14 @@ class _Kernel:
                 scratch.root, scratch.work, [scratch.package], hidden, env
             )
             settings_of.interrupt_by_message = True
+            if config.zygote and not config.run_as:
+                settings_of.zygote = config.zygote
+                settings_of.kernel_env = env
+                settings_of.kernel_cwd = str(scratch.work)
+                settings_of.memory_limit = config.memory_limit or 0
         self.client = NotebookClient(
             nb,
-            kernel_name="python3",
+            kernel_name=KERNEL_NAME,
             kernel_manager_class=SandboxedKernelManager,
             config=manager,
             allow_errors=True,

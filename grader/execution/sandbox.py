@@ -20,7 +20,9 @@ raises MemoryError in the student's cell, or kills the kernel, instead of making
 
 from __future__ import annotations
 
+import asyncio
 import functools
+import json
 import math
 import os
 import pwd
@@ -39,7 +41,7 @@ from typing import Any, Literal
 
 from jupyter_client.asynchronous import AsyncKernelClient
 from jupyter_client.manager import AsyncKernelManager
-from traitlets import Bool, DottedObjectName, Integer, List, Type, Unicode
+from traitlets import Bool, Dict, DottedObjectName, Integer, List, Type, Unicode
 
 from grader.model.results import Isolation
 
@@ -72,6 +74,12 @@ ETC_SECRETS = (
 # settings: some processors need OPENBLAS_CORETYPE, or OpenBLAS computes wrong results).
 KEPT_VARIABLES = ("LANG", "LC_ALL", "LC_CTYPE", "TZ", "SDL_VIDEODRIVER")
 KEPT_PREFIXES = ("OPENBLAS_", "OMP_", "MKL_", "GOTO_")
+# Every kernel's settings: no display, figures inline, no debugger warning about frozen modules.
+KERNEL_SETTINGS = {
+    "SDL_VIDEODRIVER": "dummy",
+    "MPLBACKEND": "module://matplotlib_inline.backend_inline",
+    "PYDEVD_DISABLE_FILE_VALIDATION": "1",
+}
 
 
 class IsolationUnavailable(RuntimeError):
@@ -358,6 +366,11 @@ class SandboxedKernelManager(AsyncKernelManager):
     )
     kernel_uid = Integer(-1, help="uid the kernel runs as (-1: the grader's own)").tag(config=True)
     kernel_gid = Integer(-1, help="gid the kernel runs as").tag(config=True)
+    zygote = Unicode("", help="a zygote's socket: the kernel is forked from it").tag(config=True)
+    kernel_env = Dict(help="the kernel's environment, for a zygote's kernel").tag(config=True)
+    kernel_cwd = Unicode("", help="the kernel's working directory, for a zygote's").tag(config=True)
+    memory_limit = Integer(0, help="bytes of address space, for a zygote's kernel").tag(config=True)
+    zygote_refused = Unicode("", help="why the zygote gave no kernel (then it started afresh)")
     client_class = DottedObjectName("grader.execution.sandbox.PromptKernelClient")
     client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
 
@@ -373,4 +386,58 @@ class SandboxedKernelManager(AsyncKernelManager):
         if self.interrupt_by_message and self.kernel_spec is not None:
             self.kernel_spec.interrupt_mode = "message"
         cmd = [PYTHON if arg == sys.executable else arg for arg in cmd]
+        if self.zygote and self.sandbox_argv:
+            return cmd, kw  # the sandbox is built around a placeholder at launch
         return [*self.sandbox_argv, *cmd], kw
+
+    async def _async_launch_kernel(self, kernel_cmd: list[str], **kw: Any) -> None:
+        """With a zygote: bubblewrap builds the sandbox around a placeholder, and the zygote forks
+        the kernel into it. When the zygote cannot, the kernel starts afresh in a new sandbox."""
+        if not (self.zygote and self.sandbox_argv):
+            await super()._async_launch_kernel(kernel_cmd, **kw)
+            return
+        try:
+            await self._launch_from_zygote(kernel_cmd, **kw)
+        except Exception as error:  # noqa: BLE001 - any failure: the fresh start below
+            self.zygote_refused = str(error)
+            if self.provisioner is not None and self.provisioner.has_process:
+                await self.provisioner.kill()
+                await self.provisioner.wait()
+            await super()._async_launch_kernel([*self.sandbox_argv, *kernel_cmd], **kw)
+
+    async def _launch_from_zygote(self, kernel_cmd: list[str], **kw: Any) -> None:
+        from grader.execution import zygote
+
+        if kernel_cmd[1:3] != ["-m", "ipykernel_launcher"]:
+            raise zygote.ZygoteError(f"not an ipykernel command: {kernel_cmd}")
+        assert self.provisioner is not None
+        read, write = os.pipe()
+        try:
+            bwrap, *rest = self.sandbox_argv
+            placeholder = [bwrap, "--info-fd", str(write), *rest, *zygote.placeholder_command()]
+            info = await self.provisioner.launch_kernel(placeholder, pass_fds=(write,), **kw)
+            os.close(write)
+            write = -1
+            init = json.loads(await asyncio.to_thread(_read_all, read))["child-pid"]
+        finally:
+            os.close(read)
+            if write >= 0:
+                os.close(write)
+        target = await asyncio.to_thread(zygote.placeholder_of, init)
+        await asyncio.to_thread(
+            zygote.spawn,
+            self.zygote,
+            target,
+            kernel_cmd[3:],
+            self.kernel_env,
+            self.kernel_cwd,
+            self.memory_limit or None,
+        )
+        self._reconcile_connection_info(info)
+
+
+def _read_all(fd: int) -> bytes:
+    data = b""
+    while chunk := os.read(fd, 4096):
+        data += chunk
+    return data

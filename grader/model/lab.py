@@ -117,6 +117,9 @@ class Lab:
     probes: Path = Path("probes")
     kit_readme: Path = Path("student-kit-README.md")
     package: str = field(default="")  # the lab's importable package (set by load_lab)
+    # Modules a batch's kernels find imported already (execution/zygote.py): the lab's heavy
+    # libraries, imported once by the batch instead of once per kernel.
+    preload: tuple[str, ...] = ()
 
     def path(self, relative: Path) -> Path:
         return relative if relative.is_absolute() else self.root / relative
