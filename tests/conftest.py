@@ -9,8 +9,12 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 import pytest  # noqa: E402
 
-from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, running_zygote  # noqa: E402
+from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, Zygote, zygote_problem  # noqa: E402
 from grader.model.lab import load_lab  # noqa: E402
+
+# Whether this test session's kernels come from a zygote (see `session_zygote`): the scenarios
+# that run into a cell's time limit on purpose size it by what a correct cell then takes.
+KERNELS_FROM_ZYGOTE = zygote_problem() is None
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -18,17 +22,20 @@ def session_zygote():
     """One zygote per test process, as a batch has one: every grading the tests start (in this
     process or in a `python -m grader` it runs) forks its kernels from it, without importing torch
     and gymnasium again each time. Where none can run (not root, no bubblewrap) kernels start
-    afresh. Tests of the fresh start use the `afresh` fixture; GRADER_ZYGOTE=off turns it off."""
-    if os.environ.get(ZYGOTE_VARIABLE) == OFF:
+    afresh. Tests of the fresh start use the `afresh` fixture; GRADER_ZYGOTE=off turns it off.
+    A zygote that fails to start where one can run fails the session: the grader would quietly
+    lose it too."""
+    if not KERNELS_FROM_ZYGOTE:
         yield None
         return
-    with running_zygote(load_lab().preload, os.environ) as zygote:
-        if zygote is not None:
-            os.environ[ZYGOTE_VARIABLE] = zygote.socket
-        try:
-            yield zygote
-        finally:
-            os.environ.pop(ZYGOTE_VARIABLE, None)
+    zygote = Zygote(load_lab().preload, os.environ)
+    try:
+        zygote.wait_ready()
+        os.environ[ZYGOTE_VARIABLE] = zygote.socket
+        yield zygote
+    finally:
+        os.environ.pop(ZYGOTE_VARIABLE, None)
+        zygote.close()
 
 
 @pytest.fixture

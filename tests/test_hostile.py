@@ -13,6 +13,7 @@ import time
 
 import nbformat
 import pytest
+from conftest import KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission, solution
 from lab3 import QUESTIONS
 
@@ -20,12 +21,14 @@ from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
 
 # A shorter cell timeout keeps the scenarios that run into it on purpose quick (a runaway cell costs
-# all of it). It still leaves a correct notebook's cells room on a busy machine: the slowest, the
-# imports, takes 2 s idle, 3.5 to 5.7 s at load 8 on this 2-core machine (and 8 s was seen at load
-# 7), so that no outcome depends on the load. The budget and the probes' time are the grader's
-# own: no scenario is about them, and a crash runs the notebook twice within one budget. Scenarios
-# that hit no limit use the grader's defaults throughout.
-FAST = {"cell_timeout": 20.0}
+# all of it). It still leaves a correct notebook's cells room on a busy machine, so that no outcome
+# depends on the load. With kernels from the session's zygote, the slowest correct cell (a figure)
+# takes 0.2 s idle and 0.55 s at load 12 on this 2-core machine: 5 s is nine times that. A fresh
+# kernel first imports torch and gymnasium: that cell takes 2 s idle, 3.5 to 5.7 s at load 8 (and
+# 8 s was seen at load 7), hence 20 s. The budget and the probes' time are the grader's own: no
+# scenario is about them, and a crash runs the notebook twice within one budget. Scenarios that hit
+# no limit use the grader's defaults throughout.
+FAST = {"cell_timeout": 5.0 if KERNELS_FROM_ZYGOTE else 20.0}
 # A grading ends within its cells' budget and its questions' probe time (GradingConfig.longest),
 # plus what the kernels' starts and an interrupted kernel's answer take: not a timing, the bound
 # that says no limit was skipped (a runaway cell that was never stopped never returns at all).
