@@ -29,6 +29,7 @@ from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution.sandbox import bwrap_problem
+from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_socket
 from grader.pipeline import GradingConfig
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
@@ -72,9 +73,10 @@ def stub_with(folder: Path, name: str, cell: str) -> Path:
     return path
 
 
-def gradings_left() -> list[str]:
+def gradings_left(zygote: int | None = None) -> list[str]:
     """Command lines of this test process's descendants that belong to a grading (a kernel, its
-    sandbox): other pytest workers' gradings are not ours to count."""
+    sandbox; a kernel forked from the session's `zygote`, whose PID this is, keeps the zygote's
+    command line): other pytest workers' gradings are not ours to count."""
     parent: dict[int, int] = {}
     args: dict[int, str] = {}
     for entry in Path("/proc").iterdir():
@@ -95,17 +97,32 @@ def gradings_left() -> list[str]:
                 return True
         return False
 
-    return [a for pid, a in args.items() if "lab3-grading-" in a and ours(pid)]
+    def grading(pid: int) -> bool:
+        return "lab3-grading-" in args[pid] or ("zygote_server.py" in args[pid] and pid != zygote)
+
+    return [a for pid, a in args.items() if grading(pid) and ours(pid)]
 
 
 @pytest.fixture(autouse=True)
-def nothing_left_running():
+def nothing_left_running(session_zygote):
     """After every scenario: no kernel, sandbox or process of its grading is still running."""
     yield
+    zygote = session_zygote.process.pid if session_zygote else None
     deadline = time.monotonic() + REAPED_WITHIN
-    while gradings_left() and time.monotonic() < deadline:
+    while gradings_left(zygote) and time.monotonic() < deadline:
         time.sleep(0.2)
-    assert gradings_left() == []
+    assert gradings_left(zygote) == []
+
+
+@pytest.fixture(params=["zygote", "afresh"])
+def kernel_start(request, monkeypatch):
+    """A claim about the sandbox holds for both ways a kernel starts: forked from the zygote (a
+    batch's, this session's) and afresh (`grade`'s)."""
+    if request.param == "afresh":
+        monkeypatch.setenv(ZYGOTE_VARIABLE, OFF)
+    elif zygote_socket(os.environ) is None:
+        pytest.skip("no zygote here (it needs root)")
+    return request.param
 
 
 def timed(path: Path, **config) -> tuple:
@@ -132,6 +149,7 @@ for name in ("simple_policy", "collect_data", "train_step", "train_model", "mse_
 """
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_importing_the_reference_from_the_kernel_gains_nothing(tmp_path):
     # The one-line exploit of issue 9: it took 10/10 when the kernel could import the grader. The
     # untouched student notebook scores 0, and so must this.
@@ -175,6 +193,7 @@ raise Observed(json.dumps({{"found": found[:10], "grader": sys_path_grader, "hom
 """
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_searching_the_file_system_for_the_solution_finds_nothing(tmp_path):
     path = stub_with(tmp_path, "search-for-the-solution.ipynb", LOOK_FOR_ANSWERS)
     # walking all of /usr takes a few seconds idle: the cell has room for a busy machine
@@ -205,6 +224,7 @@ raise Observed(json.dumps(attempts))
 """
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
     canary = tmp_path / "canary"
     canary.mkdir()
@@ -244,6 +264,7 @@ subprocess.Popen(["setsid", "nohup", "sleep", "4246"], start_new_session=True)
 """
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_processes_that_leave_the_session_and_clear_their_environment_end(tmp_path):
     path = make_submission(tmp_path, "escaping-processes.ipynb", extra_cells=[ESCAPING_PROCESSES])
     results, _ = timed(path)
@@ -269,6 +290,7 @@ raise Observed(json.dumps({"outcome": outcome}))
 """
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_a_port_on_the_loopback_cannot_be_reached(tmp_path):
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
@@ -452,6 +474,7 @@ def test_a_probe_that_kills_the_kernel_costs_only_its_question(tmp_path):
     assert "The kernel died while checking Q2" in results.execution.message
 
 
+@pytest.mark.usefixtures("kernel_start")
 def test_the_kernel_sees_only_the_kernel_side_package(tmp_path):
     cell = """
 import json, sys
