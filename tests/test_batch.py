@@ -5,13 +5,16 @@ subprocess machinery as the real one; a few grade real notebooks in real kernels
 
 from __future__ import annotations
 
+import collections
 import csv
 import json
+import multiprocessing.forkserver
 import os
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -415,7 +418,8 @@ def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
 
 
 class _LostByTheForkserver:
-    """A forked worker whose exit status multiprocessing could not read (it says 255)."""
+    """A forked worker whose exit status multiprocessing could not read (it says 255): what is
+    left when the forkserver itself dies."""
 
     pid = 2**22 + 1  # no such process: stopping it is a no-op
 
@@ -429,13 +433,50 @@ class _LostByTheForkserver:
         pass
 
 
-def test_a_worker_the_forkserver_lost_is_run_again_as_a_subprocess(tmp_path, monkeypatch):
+def test_a_worker_whose_status_is_lost_is_not_run_again(tmp_path, monkeypatch):
     monkeypatch.setattr(
         grader.batch.Workers, "_start_forked", lambda self, args, log: _LostByTheForkserver()
     )
     monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
     workers = grader.batch.Workers(dict(os.environ))
-    log = tmp_path / "worker.log"
-    script = "import sys; print('ran as a subprocess'); sys.exit(3)"
-    assert workers.run([sys.executable, "-c", script], log, timeout=60) == 3
-    assert log.read_text().strip() == "ran as a subprocess"
+    log, ran = tmp_path / "worker.log", tmp_path / "ran"
+    script = f"open({str(ran)!r}, 'a').write('ran')"
+    assert workers.run([sys.executable, "-c", script], log, timeout=60) == 255
+    assert not ran.exists()  # a worker that may have run is never run a second time
+
+
+def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, monkeypatch):
+    """The lost status that graded a submission twice under load, made to happen every time.
+
+    The forkserver sends a worker's exit status once, down a pipe. Every Process.start() polls
+    all running children, so at -j 2 one thread may start its next worker just as the other's
+    worker ends. Here, as this thread is about to read its worker's status, another thread
+    grades a second submission (its start polls the first worker) before the read goes on."""
+    monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
+    workers = grader.batch.Workers(grader.batch.worker_environment())
+    calls = tmp_path / "calls"
+
+    def argv(name: str) -> list[str]:
+        sub = notebook(tmp_path / name)
+        files = [tmp_path / f"{name}.json", tmp_path / f"{name}.md"]
+        return [sys.executable, "-c", FAKE_WORKER, str(sub), *map(str, files), str(calls)]
+
+    here, reads, others = threading.current_thread(), collections.Counter(), []
+    read_signed = multiprocessing.forkserver.read_signed
+
+    def grade_another() -> None:
+        others.append(workers.run(argv("b.ipynb"), tmp_path / "b.log", 600))
+
+    def read_after_another_start(fd: int) -> int:
+        if threading.current_thread() is here:
+            reads[fd] += 1
+            if reads[fd] == 2 and not others:  # this worker's status (the first read: its pid)
+                other = threading.Thread(target=grade_another)
+                other.start()
+                other.join()
+        return read_signed(fd)
+
+    monkeypatch.setattr(multiprocessing.forkserver, "read_signed", read_after_another_start)
+    assert workers.run(argv("a.ipynb"), tmp_path / "a.log", 600) == 0
+    assert others == [0]  # the race was staged, and the other worker ran well too
+    assert calls_of(calls) == ["a.ipynb", "b.ipynb"]  # each ran once

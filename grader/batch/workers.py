@@ -12,6 +12,9 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import multiprocessing.connection
+import multiprocessing.context
+import multiprocessing.popen_forkserver
 import os
 import runpy
 import signal
@@ -30,7 +33,9 @@ from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
 
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
-FORKSERVER_LOST = 255  # multiprocessing's exit status of a forked worker whose status it lost
+# multiprocessing's exit status of a forked worker whose status it could not read: now only when
+# the forkserver itself died (its pipe closed unwritten); before _StatusReadOnce, also a race.
+FORKSERVER_LOST = 255
 # What a forked grader would otherwise import itself, once per submission.
 PRELOAD = [
     "grader.batch.workers",  # the worker's function: each fork would import it to find it
@@ -89,6 +94,39 @@ def _main_is_safe_to_fork() -> bool:
     return getattr(main, "__file__", None) is None
 
 
+class _StatusReadOnce(multiprocessing.popen_forkserver.Popen):
+    """The forkserver's Popen, its worker's exit status read by one thread only.
+
+    The forkserver sends a worker's status once down a pipe, then closes it. The stock `poll` reads
+    it unsynchronised, and every `Process.start()` polls all running children
+    (`multiprocessing.process._cleanup`): when a batch thread started its next worker just as
+    another's ended, it read that status first, and the thread joining it read end of file and
+    stored 255 over it (CPython gh-130895, gh-140867). The batch then ran the worker again, or
+    wrote "the grader died" for a submission that graded fine. Here a poll that finds another
+    thread reading waits for it when it may block, and says "not yet" when it may not."""
+
+    def __init__(self, process_obj: multiprocessing.process.BaseProcess) -> None:
+        self._reading = threading.Lock()
+        super().__init__(process_obj)
+
+    def poll(self, flag: int = os.WNOHANG) -> int | None:
+        may_block = flag != os.WNOHANG
+        if may_block and self.returncode is None:
+            multiprocessing.connection.wait([self.sentinel])  # without the lock: it takes long
+        if not self._reading.acquire(blocking=may_block):
+            return self.returncode
+        try:
+            return super().poll(os.WNOHANG)
+        finally:
+            self._reading.release()
+
+
+class _ForkServerProcess(multiprocessing.context.ForkServerProcess):
+    @staticmethod
+    def _Popen(process_obj: multiprocessing.process.BaseProcess) -> _StatusReadOnce:
+        return _StatusReadOnce(process_obj)
+
+
 class _Forked:
     """A forked worker, with the part of Popen's interface the batch uses."""
 
@@ -135,7 +173,7 @@ class Workers:
         if self._server is None:
             self._server = multiprocessing.get_context("forkserver")
             self._server.set_forkserver_preload(PRELOAD)
-        process = self._server.Process(target=_forked_worker, args=(args, str(log), self.env))
+        process = _ForkServerProcess(target=_forked_worker, args=(args, str(log), self.env))
         process.start()
         return _Forked(process)
 
@@ -143,14 +181,6 @@ class Workers:
         """The worker's exit status; None when it ran over `timeout` (then it is killed)."""
         forkable = len(argv) >= 3 and argv[0] == sys.executable and argv[1] in ("-m", "-c")
         fork = forkable and _main_is_safe_to_fork()
-        status = self._run_once(argv, log, timeout, fork)
-        if fork and status == FORKSERVER_LOST and log.stat().st_size == 0:
-            # multiprocessing says 255 when it cannot read a forked worker's status from the
-            # forkserver (seen once under load, its log empty): run it again, as a subprocess.
-            status = self._run_once(argv, log, timeout, fork=False)
-        return status
-
-    def _run_once(self, argv: list[str], log: Path, timeout: float, fork: bool) -> int | None:
         with self._lock, log.open("wb") as sink:
             if self.stopping.is_set():
                 return None
