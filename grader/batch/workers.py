@@ -10,6 +10,7 @@ interpreter (`-m MODULE ...` or `-c CODE ...`) is forked so; any other runs as a
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import multiprocessing.connection
@@ -144,8 +145,9 @@ class _Forked:
         return self.process.exitcode
 
     def send_signal(self, sig: int) -> None:
-        if self.process.exitcode is None:
-            os.kill(self.pid, sig)
+        if self.process.exitcode is None:  # None too while another thread reads its status
+            with contextlib.suppress(ProcessLookupError):  # it ended meanwhile
+                os.kill(self.pid, sig)
 
 
 # ---- running workers -------------------------------------------------------------------------
