@@ -36,11 +36,13 @@ import json
 import os
 import resource
 import runpy
+import select
 import signal
 import socket
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -58,6 +60,7 @@ PR_SET_PDEATHSIG, PR_SET_DUMPABLE, PR_CAPBSET_DROP = 1, 4, 24
 PR_SET_NO_NEW_PRIVS, PR_SET_CHILD_SUBREAPER = 38, 36
 CAPABILITY_VERSION_3 = 0x20080522
 REQUEST_TIMEOUT = 30.0  # seconds a client has to send its request
+START_TIMEOUT = 30.0  # seconds a kernel has to be in its sandbox and ready to run ipykernel
 READY = "ready"  # the zygote's first line on stdout, once it serves
 LIBC = ctypes.CDLL(None, use_errno=True)
 
@@ -178,8 +181,15 @@ def spawn(request: dict[str, Any], listener: socket.socket, client: socket.socke
         _enter(request, write)
     os.close(write)
     lines = b""
-    while chunk := os.read(read, 4096):  # ends when the child and the kernel have closed it
+    deadline = time.monotonic() + START_TIMEOUT
+    while (left := deadline - time.monotonic()) > 0 and select.select([read], [], [], left)[0]:
+        chunk = os.read(read, 4096)  # b"" once the child and the kernel have closed it
+        if not chunk:
+            break
         lines += chunk
+    else:
+        lines += b"error the kernel did not start in time\n"
+        os.kill(child, signal.SIGKILL)
     os.close(read)
     os.waitpid(child, 0)
     pid, errors = None, []
