@@ -107,8 +107,10 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
             todo.append(sub)
     env = worker_environment()
     stack = contextlib.ExitStack()
-    # Kernels forked from a preloaded zygote: the one this process has, else one of the batch's.
-    if config.isolation == "bwrap" and todo and zygote_socket(env) is None:
+    # Kernels forked from a preloaded zygote: the one this process has, else one of the batch's
+    # (for the grader's own workers: another command may start no kernel at all).
+    graders = config.command is grade_command
+    if config.isolation == "bwrap" and todo and graders and zygote_socket(env) is None:
         zygote = stack.enter_context(running_zygote(load_lab().preload, env))
         if zygote is not None:
             env[ZYGOTE_VARIABLE] = zygote.socket
