@@ -445,6 +445,31 @@ def test_a_worker_whose_status_is_lost_is_not_run_again(tmp_path, monkeypatch):
     assert not ran.exists()  # a worker that may have run is never run a second time
 
 
+def test_a_forkserver_that_dies_while_starting_a_worker_costs_only_that_submission(
+    tmp_path, monkeypatch
+):
+    # multiprocessing raises EOFError when the forkserver is gone before it sends the worker's
+    # pid: that submission gets a fallback report, the others their grades, and the batch goes on.
+    started = []
+
+    def start_or_die(self, args, log):
+        started.append(log)
+        if len(started) == 1:
+            raise EOFError("the forkserver is gone")
+        return original(self, args, log)
+
+    original = grader.batch.Workers._start_forked
+    monkeypatch.setattr(grader.batch.Workers, "_start_forked", start_or_die)
+    monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
+    folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
+    notebook(folder / "a.ipynb")
+    notebook(folder / "b.ipynb")
+    summary = batch(folder, out, calls, jobs=1)
+    assert summary.count("fallback") == 1 and summary.count("graded") == 1
+    assert not summary.missing and len(gradebook(out)) == 2
+    assert "EOFError" in started[0].read_text()
+
+
 def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, monkeypatch):
     """The lost status that graded a submission twice under load, made to happen every time.
 

@@ -198,8 +198,9 @@ class Workers:
                         env=self.env,
                         start_new_session=True,  # Ctrl-C reaches the batch only
                     )
-            except OSError as error:  # no interpreter there: the same as a worker that died
-                sink.write(f"cannot start the grader: {error}\n".encode())
+            except (OSError, EOFError) as error:  # no interpreter there, or the forkserver died
+                # while starting it (EOFError): the same as a worker that died
+                sink.write(f"cannot start the grader: {type(error).__name__}: {error}\n".encode())
                 return 127
             self._running.add(proc)
         try:
