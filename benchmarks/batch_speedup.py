@@ -47,9 +47,14 @@ def run_batch(submissions: Path, out: Path, jobs: int, zygote: bool) -> tuple[fl
     env = {ZYGOTE_VARIABLE: "" if zygote else OFF}
     measured = run_measured([*argv, "-j", str(jobs)], cwd=Path.cwd(), extra_env=env)
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
-        statuses = [row["status"] for row in csv.DictReader(source)]
+        rows = list(csv.DictReader(source))
+    statuses = [row["status"] for row in rows]
     if statuses.count("ok") != len(statuses):
         raise SystemExit(f"batch -j{jobs}: not every submission ran ok: {statuses}")
+    # The same notebook every time: one score, or grading is not deterministic.
+    scores = sorted({row["total"] for row in rows})
+    if len(scores) != 1:
+        raise SystemExit(f"batch -j{jobs}: copies of one notebook got different scores: {scores}")
     return measured["wall"], measured["cpu"], measured["kernel"]
 
 
@@ -69,6 +74,7 @@ def main() -> None:
         }
     load = os.getloadavg()[0]
     print(f"{args.submissions} submissions (copies of the solution), {os.cpu_count()} cores")
+    print("every run: every submission ok, and all of them one score (deterministic grading)")
     print(f"load average at the end: {load:.1f} (other work on the machine slows wall-clock times)")
     base = {zygote: timings[args.jobs[0], zygote][0] for zygote in kinds}
     accounting = "a cgroup" if timings and Cgroup.available() else "/proc/stat"
