@@ -1,10 +1,11 @@
 """Kernels forked from a preloaded parent: the grader's side of `zygote_server`.
 
-A fresh kernel spends most of its start importing ipykernel, torch and gymnasium (about 3 CPU
-seconds of a grading's 7 here). A batch starts one zygote, which imports them once, and each of its
-gradings asks it for kernels: each is still a process of its own that has run no other
-submission's code, inside a bubblewrap sandbox of its own, with the same limits (see
-`zygote_server` for how, and `SandboxedKernelManager` for how a kernel's start uses it).
+A fresh kernel spends most of its start importing ipykernel, torch, gymnasium and matplotlib (about
+4 of the 6.6 CPU seconds a batch spends on a submission here; 2.5 with the zygote). A batch starts
+one zygote, which imports them once, and each of its gradings asks it for kernels: each is still a
+process of its own that has run no other submission's code, inside a bubblewrap sandbox of its own,
+with the same limits (see `zygote_server` for how, and `SandboxedKernelManager` for how a kernel's
+start uses it).
 
 The zygote needs what setns(2) needs, root; it serves kernels sandboxed by bubblewrap and run as
 the grader's user (no `--run-as`). Elsewhere, and whenever a kernel cannot be had from it, kernels
