@@ -31,14 +31,38 @@ pytestmark = skip_unless_available(
 # What a cell reports of its world. Whether gymnasium is imported before the notebook imports it
 # tells a zygote's kernel (which has it) from a fresh one.
 LOOK = r"""
-import os, sys, json, tempfile
+import os, re, sys, json, tempfile
+def open_files():  # what each open descriptor is: "socket", "pipe", "anon_inode:[eventpoll]", a path
+    kinds = []
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            kinds.append(re.sub(r":\[\d+\]$", "", os.readlink(f"/proc/self/fd/{fd}")))
+        except OSError:  # the listing's own descriptor, closed already
+            pass
+    return sorted(kinds)
+def socket_names():  # where each open Unix socket is bound, or connected to
+    import socket
+    names = set()
+    for fd in os.listdir("/proc/self/fd"):
+        try:
+            s = socket.socket(fileno=os.dup(int(fd)))
+        except OSError:  # not a socket, or gone
+            continue
+        with s:
+            for name in (s.getsockname, s.getpeername) if s.family == socket.AF_UNIX else ():
+                try:
+                    names.add(str(name()))
+                except OSError:  # not connected
+                    pass
+    return sorted(n.replace(os.path.dirname(os.getcwd()), "SCRATCH") for n in names)
 status = dict(l.split(":\t", 1) for l in open("/proc/self/status").read().splitlines() if ":\t" in l)
 seen = {
     "preloaded": "gymnasium" in sys.modules,
     "uid": os.getuid(), "gid": os.getgid(), "groups": os.getgroups(),
     "path": [p.replace(os.path.dirname(os.getcwd()), "SCRATCH") for p in sys.path],
     "variables": sorted(os.environ),
-    "files": sorted(os.listdir("/proc/self/fd")),
+    "files": open_files(),
+    "sockets": socket_names(),
     "capabilities": {k: v.strip() for k, v in status.items() if k.startswith("Cap")},
     "no_new_privs": status["NoNewPrivs"].strip(),
     "root": sorted(os.listdir("/")),
@@ -100,10 +124,25 @@ def test_a_kernel_from_the_zygote_sees_what_a_fresh_one_sees(observations):
     # A fresh kernel is bubblewrap's init's child; a zygote's has its parent outside the sandbox.
     assert (zygote.pop("parent"), fresh.pop("parent")) == (0, 1)
     zygote.pop("reachable"), fresh.pop("reachable")
+    # Open files: ipykernel's own sockets and event descriptors, alike. (A fresh kernel imports
+    # torch._dynamo in the background meanwhile, so it may be reading a module just then; its
+    # standard input is a pipe from jupyter_client, the zygote's kernel's is /dev/null.)
+    zygote_files, fresh_files = zygote.pop("files"), fresh.pop("files")
+
+    def kernel_own(files: list[str]) -> set[str]:
+        return {f for f in files if f.startswith(("socket", "anon_inode"))}
+
+    assert kernel_own(zygote_files) == kernel_own(fresh_files)
+    # (How many sockets a fresh kernel holds varies with the load: its client may have connected
+    # twice. Where they lead does not.)
     assert zygote == fresh
     assert set(zygote["capabilities"].values()) == {"0000000000000000"}
     assert zygote["no_new_privs"] == "1" and zygote["uid"] == 65534
-    assert zygote["files"] == fresh["files"]  # nothing of the zygote's open files comes along
+    # Nothing of the zygote's open files comes along: only ipykernel's own sockets, pipes and
+    # event descriptors, and /dev/null for the standard streams.
+    assert {f for f in zygote_files if not f.startswith(("socket", "pipe", "anon_inode"))} == {
+        "/dev/null"
+    }
 
 
 def test_nothing_of_the_zygote_is_within_a_kernel_s_reach(observations):
@@ -112,6 +151,7 @@ def test_nothing_of_the_zygote_is_within_a_kernel_s_reach(observations):
     # neither exists in the sandbox.
     assert "zygote_server.py" in zygote["processes"]["3"]
     assert not [path for path in zygote["reachable"] if "zygote" in path]
+    assert not [name for name in zygote["sockets"] if "zygote" in name]  # not its socket either
     assert zygote["parent"] == 0  # its parent, the zygote, has no PID in the sandbox
     assert not any("zygote" in p for p in zygote["path"])
 
@@ -126,7 +166,6 @@ def test_kernels_start_afresh_when_the_zygote_cannot_serve(tmp_path):
 
 
 REPORTS_PRELOAD = """
-import sys
 assert "gymnasium" in sys.modules, "this kernel started afresh"
 """
 
