@@ -166,6 +166,7 @@ def test_kernels_start_afresh_when_the_zygote_cannot_serve(tmp_path):
 
 
 REPORTS_PRELOAD = """
+import sys
 assert "gymnasium" in sys.modules, "this kernel started afresh"
 """
 

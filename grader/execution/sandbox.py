@@ -399,7 +399,8 @@ class SandboxedKernelManager(AsyncKernelManager):
         try:
             await self._launch_from_zygote(kernel_cmd, **kw)
         except Exception as error:  # noqa: BLE001 - any failure: the fresh start below
-            self.zygote_refused = str(error)
+            self.zygote_refused = f"{type(error).__name__}: {error}"
+            print(f"grader: a kernel starts afresh: {self.zygote_refused}", file=sys.stderr)
             if self.provisioner is not None and self.provisioner.has_process:
                 await self.provisioner.kill()
                 await self.provisioner.wait()
