@@ -77,7 +77,7 @@ class GradingConfig:
             hidden=(solution_path().resolve().parent, *self.hidden),
             probes=lab.probes_path,
             scratch_prefix=f"{lab.name}-grading-",
-            zygote=zygote_socket(os.environ) if run_as is None else None,
+            zygote=zygote_socket(os.environ),  # the kernel decides whether it can be used
         )
 
 

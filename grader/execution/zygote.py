@@ -28,7 +28,7 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from grader.execution.sandbox import KERNEL_SETTINGS, PYTHON, kernel_environment
+from grader.execution.sandbox import KERNEL_SETTINGS, PYTHON, bwrap_problem, kernel_environment
 
 ZYGOTE_VARIABLE = "GRADER_ZYGOTE"  # a running zygote's socket, for the gradings of a batch
 OFF = "off"  # GRADER_ZYGOTE=off: no zygote, every kernel starts afresh (to compare, to debug)
@@ -55,8 +55,8 @@ def zygote_problem() -> str | None:
         return f"{ZYGOTE_VARIABLE}={OFF}"
     if os.geteuid() != 0:
         return "the zygote enters the sandboxes' namespaces, which needs root"
-    if shutil.which("bwrap") is None:
-        return "bubblewrap is not installed"
+    if (problem := bwrap_problem()) is not None:
+        return problem
     return None
 
 
