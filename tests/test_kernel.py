@@ -13,7 +13,13 @@ import pytest
 from nbclient import NotebookClient
 from nbclient.util import run_sync
 
-from grader.execution.kernel import KERNEL_START_ATTEMPTS, ExecutionConfig, run_submission
+from grader.execution.kernel import (
+    HUNG,
+    KERNEL_START_ATTEMPTS,
+    ExecutionConfig,
+    run_submission,
+)
+from grader.execution.sandbox import SandboxedKernelManager
 
 
 def kernels_dying_at_start(monkeypatch, deaths: int) -> list[int]:
@@ -58,3 +64,27 @@ def test_a_kernel_ready_at_its_first_answer_attributes_every_output_to_its_cell(
     result, _ = run_submission(nb, tmp_path, lambda: [], ExecutionConfig())
     assert result.status == "cell_errors"
     assert [(e.cell, e.kind) for e in result.errors] == [(2, "ZeroDivisionError")]
+
+
+def test_a_kernel_that_ignores_its_interrupt_is_interrupted_once_and_restarted(
+    monkeypatch, tmp_path
+):
+    # nbclient interrupts a cell that runs over, then waits for its output; the grader then gives
+    # the kernel what is left of RESPONSE_TIMEOUT to answer, and does not interrupt it again (a
+    # second interrupt came with a second wait, 8 s more of a hung kernel's every grading).
+    interrupts: list[int] = []
+    original = SandboxedKernelManager.interrupt_kernel
+
+    def counted(self, *args, **kwargs):
+        interrupts.append(1)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(SandboxedKernelManager, "interrupt_kernel", counted)
+    ignores = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass"
+    nb = nbformat.v4.new_notebook(
+        cells=[nbformat.v4.new_code_cell(s) for s in (ignores, "answer = 6 * 7")]
+    )
+    result, _ = run_submission(nb, tmp_path, lambda: [], ExecutionConfig(cell_timeout=2))
+    assert interrupts == [1]
+    assert result.status == "kernel_died"
+    assert [(c.cell, c.why) for c in result.skipped_cells] == [(1, HUNG)]

@@ -25,6 +25,7 @@ the cells after it.)
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import shutil
 import subprocess
@@ -67,8 +68,9 @@ WARM_UP = f'__import__("{PROBE_PACKAGE}").warm_up()'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 KERNEL_NAME = "python3"  # the kernel spec every grading's kernel is started from
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
-# Seconds an interrupted kernel has to answer again before it counts as dead: room for a busy
-# machine, where a live kernel counted dead would be restarted and its cell skipped.
+# Seconds an interrupted kernel has to answer again, counted from the interrupt, before it counts
+# as dead: room for a busy machine, where a live kernel counted dead would be restarted and its
+# cell skipped. (A live kernel answers within milliseconds; the wait is a hung kernel's cost.)
 RESPONSE_TIMEOUT = 10
 KERNEL_START_ATTEMPTS = 3  # a kernel that dies while starting is started again
 MIN_CELL_TIME = 1.0  # seconds: with less budget left, no further cell is started
@@ -228,6 +230,7 @@ class _Kernel:
             resources={"metadata": {"path": str(scratch.work)}},
         )
         self._stack = contextlib.ExitStack()
+        self.interrupted_at: float | None = None  # when nbclient last interrupted a cell
 
     def start(self) -> None:
         """Start the kernel, again when it dies before it first answers, and prepare it."""
@@ -255,8 +258,12 @@ class _Kernel:
         self.client.timeout = max(1, int(timeout))
         replies: list[dict[str, Any]] = []
         self.client.on_cell_executed = lambda **hook: replies.append(hook["execute_reply"])
+        started = time.monotonic()
         self.client.execute_cell(cell, index, **kw)
-        return any(r.get("content", {}).get("ename") == TIMEOUT_ERROR for r in replies)
+        ran_over = any(r.get("content", {}).get("ename") == TIMEOUT_ERROR for r in replies)
+        if ran_over:  # nbclient interrupted the kernel then (and waited for its output since)
+            self.interrupted_at = started + self.client.timeout
+        return ran_over
 
     def extra(self, source: str, timeout: float) -> tuple[nbformat.NotebookNode, bool]:
         """Run grader code in the kernel as a cell appended to the (in-memory) notebook; the cell,
@@ -267,11 +274,19 @@ class _Kernel:
         return cell, ran_over
 
     def responsive(self) -> bool:
-        """After an interrupt: True when the kernel answers again within a few seconds."""
+        """After an interrupt: True when the kernel answers again within RESPONSE_TIMEOUT of it.
+        The time nbclient already waited for the interrupted cell's output counts, and a kernel
+        that does not answer is not interrupted again (a second interrupt, and nbclient's wait
+        after it, would only prolong a hung kernel's cost)."""
+        since = 0.0 if self.interrupted_at is None else time.monotonic() - self.interrupted_at
+        left = RESPONSE_TIMEOUT - since
+        self.client.interrupt_on_timeout = False  # running over now raises CellTimeoutError
         try:
-            return not self.extra("pass", timeout=RESPONSE_TIMEOUT)[1]
+            return not self.extra("pass", timeout=max(math.ceil(left), MIN_CELL_TIME))[1]
         except Exception:  # noqa: BLE001 - a kernel that cannot answer is treated as dead
             return False
+        finally:
+            self.client.interrupt_on_timeout = True
 
 
 # ---- a grading: the notebook, then the probes ----------------------------------------------------
