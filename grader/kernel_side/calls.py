@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import _signal
 import contextlib
 import signal
 import threading
@@ -11,6 +12,10 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+# signal.signal itself, without the enum conversions of the `signal` module's wrapper: those were
+# two thirds of a timed call's own cost (a probe makes thousands: Q2's took 0.34 s, 0.12 s now).
+# It takes and gives back plain ints for SIG_DFL and SIG_IGN, which is all _restore needs.
+_set_handler = _signal.signal
 MAX_EXCERPT_LINES = 4
 REARM_SECONDS = 0.5  # a timeout the function swallows (a bare except) is raised again this often
 
@@ -69,7 +74,7 @@ def run_timed(
     previous_timer = (0.0, 0.0)
     started = time.monotonic()
     if timed:
-        previous_handler = signal.signal(signal.SIGALRM, on_alarm)
+        previous_handler = _set_handler(signal.SIGALRM, on_alarm)
         previous_timer = signal.setitimer(signal.ITIMER_REAL, timeout, REARM_SECONDS)
     try:
         try:
@@ -95,7 +100,7 @@ def run_timed(
 def _restore(handler: Any, timer: tuple[float, float], elapsed: float) -> None:
     """Put back the SIGALRM handler and the timer that were there before the call."""
     signal.setitimer(signal.ITIMER_REAL, 0)
-    signal.signal(signal.SIGALRM, signal.SIG_DFL if handler is None else handler)
+    _set_handler(signal.SIGALRM, signal.SIG_DFL if handler is None else handler)
     delay, interval = timer
     if delay > 0:  # someone else's timer was running: it goes on with what it had left
         signal.setitimer(signal.ITIMER_REAL, max(delay - elapsed, 1e-3), interval)
