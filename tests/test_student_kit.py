@@ -24,12 +24,18 @@ HIDDEN_TESTS = LAB.root / "hidden"
 
 
 @pytest.fixture(scope="module")
-def kit(tmp_path_factory) -> Path:
-    """The kit as the CLI writes it, unzipped into a folder of its own."""
-    out = tmp_path_factory.mktemp("kit")
-    assert main(["student-kit", str(out / "lab3-student-kit.zip")]) == 0
-    folder = out / "unzipped"
-    with zipfile.ZipFile(out / "lab3-student-kit.zip") as archive:
+def kit_zip(tmp_path_factory) -> Path:
+    """The kit as the CLI writes it (built once: each build imports the self-check afresh)."""
+    out = tmp_path_factory.mktemp("kit") / "lab3-student-kit.zip"
+    assert main(["student-kit", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def kit(kit_zip) -> Path:
+    """The kit, unzipped into a folder of its own."""
+    folder = kit_zip.parent / "unzipped"
+    with zipfile.ZipFile(kit_zip) as archive:
         archive.extractall(folder)
     return folder
 
@@ -93,7 +99,7 @@ def slices(text: str, width: int = 40) -> list[str]:
     return [flat[:width], flat[middle : middle + width], flat[-width:]]
 
 
-def test_no_model_answer_marking_note_or_marker_is_in_any_file_of_the_kit(kit, tmp_path):
+def test_no_model_answer_marking_note_or_marker_is_in_any_file_of_the_kit(kit_zip):
     specs = declared_answers(nbformat.read(DEFAULT_SOLUTION, as_version=4))
     secrets = {}
     for spec in specs:
@@ -103,9 +109,7 @@ def test_no_model_answer_marking_note_or_marker_is_in_any_file_of_the_kit(kit, t
                 secrets[piece] = f"{spec.id} {part}"
     assert len(specs) >= 7 and len(secrets) >= 3 * len(specs)
     # Every file of the zip itself, read as bytes and as the JSON-escaped text a notebook holds.
-    out = tmp_path / "kit.zip"
-    student_kit.write_student_kit(out)
-    with zipfile.ZipFile(out) as archive:
+    with zipfile.ZipFile(kit_zip) as archive:
         files = {name: archive.read(name).decode("utf-8") for name in archive.namelist()}
     assert {"lab3.ipynb", "README.md", "grader/selfcheck.py", "grader/answers/extract.py"} <= set(
         files
@@ -228,11 +232,10 @@ def test_a_self_check_that_would_ship_hidden_tests_is_refused(monkeypatch, tmp_p
     assert not (tmp_path / "kit.zip").exists()
 
 
-def test_the_same_kit_gives_the_same_zip(tmp_path):
-    first, second = tmp_path / "a.zip", tmp_path / "b.zip"
-    student_kit.write_student_kit(first)
-    student_kit.write_student_kit(second)
-    assert first.read_bytes() == second.read_bytes()
+def test_the_same_kit_gives_the_same_zip(kit_zip, tmp_path):
+    again = tmp_path / "again.zip"
+    student_kit.write_student_kit(again)
+    assert again.read_bytes() == kit_zip.read_bytes()
 
 
 def test_the_cli_wants_a_zip_name(tmp_path, capsys):

@@ -20,20 +20,23 @@ from pathlib import Path
 
 from grader.authoring import archive
 from grader.authoring.build import student_notebook_text
+from grader.execution.imports import SKIPPED
 from grader.model.lab import Lab, load_lab
 
 PACKAGE_ROOT = archive.KIT_ROOT  # the folder that holds `grader/`
 REFERENCE = "grader.reference"  # the solution's code: never shipped, like the hidden tests
 
 # Prints the files of every `grader` module, and every module of the lab's package, that importing
-# the given modules loads (the lab's probes mounted first, as the self-check mounts them).
+# the given modules loads (the lab's probes mounted first, as the self-check mounts them). The
+# first argument names the slow optional modules to skip (none of them is the grader's).
 _LIST_MODULES = """
 import importlib, json, sys
+sys.modules.update(dict.fromkeys(json.loads(sys.argv[1])))
 from grader import kernel_side
 from grader.model.lab import load_lab
 lab = load_lab()
 kernel_side.mount_probes(lab.probes_path)
-for name in sys.argv[1:]:
+for name in sys.argv[2:]:
     importlib.import_module(name)
 top = lab.package.split(".")[0]
 print(json.dumps({n: m.__file__ for n, m in sys.modules.items()
@@ -73,7 +76,7 @@ def imported_files(modules: list[str]) -> dict[str, Path]:
         PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
     )
     done = subprocess.run(
-        [sys.executable, "-c", _LIST_MODULES, *modules],
+        [sys.executable, "-c", _LIST_MODULES, json.dumps(SKIPPED), *modules],
         capture_output=True,
         text=True,
         cwd=PACKAGE_ROOT,
