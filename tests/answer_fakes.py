@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import nbformat
-from lab3 import QUESTIONS, WRITTEN, items_of
+from lab3 import QUESTIONS, WRITTEN, items_of, rubric_json
 from nbformat.v4 import new_code_cell, new_notebook
 
 from grader.answers.pages import Graded
@@ -22,6 +22,7 @@ from grader.model.results import (
 )
 
 IDS = tuple(w.id for w in WRITTEN)
+RUBRIC = rubric_json()
 
 # The worker reads the answers from the notebook's only cell (JSON: id -> text; "" unanswered,
 # absent not found) and writes a full-marks report with them.
@@ -30,21 +31,18 @@ import json, sys
 from pathlib import Path
 from grader.model.results import (ExecutionResult, GradingResults, QuestionResult, TestResult,
                                     WrittenAnswer)
-from grader.labs.lab3 import LAB
-QUESTIONS, WRITTEN = LAB.question_ids, LAB.written
-def items_of(q):
-    return LAB.question(q).tests
 notebook, report, feedback = map(Path, sys.argv[1:4])
+RUBRIC = json.loads(sys.argv[4])  # tests/lab3.py's rubric_json()
 source = json.loads(notebook.read_text(encoding="utf-8"))["cells"][0]["source"]
 given = json.loads("".join(source))
 answers = tuple(
-    WrittenAnswer(w.id, "the question " + w.id, given.get(w.id, ""),
-                  "not_found" if w.id not in given else "answered" if given[w.id] else "unanswered")
-    for w in WRITTEN
+    WrittenAnswer(w, "the question " + w, given.get(w, ""),
+                  "not_found" if w not in given else "answered" if given[w] else "unanswered")
+    for w in RUBRIC["written"]
 )
 questions = tuple(
-    QuestionResult(q, tuple(TestResult(i.name, i.points, i.points, "passed") for i in items_of(q)))
-    for q in QUESTIONS
+    QuestionResult(q, tuple(TestResult(name, points, points, "passed") for name, points, _ in tests))
+    for q, tests in RUBRIC["tests"].items()
 )
 results = GradingResults(notebook.name, questions, ExecutionResult("ok", 0.1), "fake", answers)
 report.write_text(json.dumps(results.to_dict()), encoding="utf-8")
@@ -53,7 +51,7 @@ feedback.write_text("fake", encoding="utf-8")
 
 
 def fake_command(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
-    return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback)]
+    return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), RUBRIC]
 
 
 def submission(path: Path, answers: dict[str, str]) -> Path:

@@ -4,6 +4,7 @@ can import a probe module (`probe("q2")`) as the kernel does."""
 from __future__ import annotations
 
 import importlib
+import json
 from types import ModuleType
 
 from grader import kernel_side
@@ -26,6 +27,14 @@ def question(question_id: str) -> Question:
 
 def items_of(question_id: str) -> tuple[Test, ...]:
     return LAB.question(question_id).tests
+
+
+def rubric_json() -> str:
+    """Lab 3's rubric as JSON, `{"tests": {question: [[name, points, hidden], ...]}, "written":
+    [id, ...]}`: what a fake grader (a stand-in for `python -m grader grade` in the batch tests)
+    needs to write a report, without importing the lab's questions (and torch) itself."""
+    tests = {q: [[t.name, t.points, t.hidden] for t in items_of(q)] for q in QUESTIONS}
+    return json.dumps({"tests": tests, "written": [w.id for w in WRITTEN]})
 
 
 def max_score() -> float:

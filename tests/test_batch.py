@@ -21,7 +21,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from corpus import make_submission
-from lab3 import DEFAULT_SOLUTION, QUESTIONS, max_score
+from lab3 import DEFAULT_SOLUTION, QUESTIONS, max_score, rubric_json
 from nbformat.v4 import new_code_cell, new_notebook
 
 import grader.batch
@@ -32,7 +32,6 @@ from grader.batch import (
     BatchSummary,
     Submission,
     discover,
-    grade_command,
     gradebook_columns,
     output_stem,
     run_batch,
@@ -47,11 +46,8 @@ import os, signal, sys, time
 from pathlib import Path
 from grader.reports.render import feedback_markdown
 from grader.model.results import ExecutionResult, GradingResults, QuestionResult, TestResult
-from grader.labs.lab3 import LAB
-QUESTIONS, WRITTEN = LAB.question_ids, LAB.written
-def items_of(q):
-    return LAB.question(q).tests
 notebook, report, feedback, calls = map(Path, sys.argv[1:5])
+RUBRIC = __import__("json").loads(sys.argv[5])["tests"]  # tests/lab3.py's rubric_json()
 with calls.open("a", encoding="utf-8") as log:
     log.write(notebook.name + "\n")
 text = notebook.read_text(encoding="utf-8", errors="replace")
@@ -63,20 +59,14 @@ if "FAKE-HANG" in text:
     Path(str(calls) + ".pid").write_text(str(os.getpid()))
     time.sleep(600)
 questions = tuple(
-    QuestionResult(q, tuple(TestResult(i.name, i.points, i.points, "passed", "", i.hidden)
-                            for i in items_of(q)))
-    for q in QUESTIONS
+    QuestionResult(q, tuple(TestResult(name, points, points, "passed", "", hidden)
+                            for name, points, hidden in tests))
+    for q, tests in RUBRIC.items()
 )
 results = GradingResults(notebook.name, questions, ExecutionResult("ok", 0.1), "fake")
 report.write_text(__import__("json").dumps(results.to_dict()), encoding="utf-8")
 feedback.write_text(feedback_markdown(results), encoding="utf-8")
 """
-
-# The real grader, with Q2 only: fast, and independent of the other questions' checks.
-Q2_ONLY = (
-    "import grader.pipeline as p; p.QUESTIONS = ('Q2',); "
-    "from grader.cli import main; raise SystemExit(main())"
-)
 
 
 def fake_command(calls: Path):
@@ -89,18 +79,10 @@ def fake_command(calls: Path):
             str(report),
             str(feedback),
             str(calls),
+            rubric_json(),
         ]
 
     return command
-
-
-def q2_only(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
-    return [
-        sys.executable,
-        "-c",
-        Q2_ONLY,
-        *grade_command(sub, report, feedback, full, isolation)[3:],
-    ]
 
 
 def notebook(path: Path, *sources: str) -> Path:
@@ -267,9 +249,10 @@ import signal, sys
 from pathlib import Path
 signal.signal(signal.SIGINT, signal.default_int_handler)
 from grader.batch import BatchConfig, discover, run_batch
-FAKE_WORKER, folder, out, calls = sys.argv[1:5]
+FAKE_WORKER, folder, out, calls, rubric = sys.argv[1:6]
 def command(sub, report, feedback, full, isolation):
-    return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls]
+    return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls,
+            rubric]
 summary = run_batch(discover(folder), BatchConfig(out=Path(out), jobs=2, command=command))
 raise SystemExit(130 if summary.interrupted else 0)
 """
@@ -297,6 +280,7 @@ def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tm
     for name in ["b.ipynb", "c.ipynb", "d.ipynb"]:
         notebook(folder / name)
     argv = [sys.executable, "-c", INTERRUPTIBLE, FAKE_WORKER, str(folder), str(out), str(calls)]
+    argv.append(rubric_json())
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     pid_file = Path(str(calls) + ".pid")
     _wait_for(lambda: pid_file.exists() and len(list(out.glob("*.meta.json"))) == 3)
@@ -383,7 +367,7 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     (folder / "invalid.ipynb").write_text("{ this is not a notebook", encoding="utf-8")
     notebook(folder / "kills-its-grader.ipynb", KILLS_ITS_GRADER)
     # Only an unisolated kernel can reach its grader: kills-its-grader stands for a grader crash.
-    config = BatchConfig(out=out, jobs=2, command=q2_only, progress=False, isolation="none")
+    config = BatchConfig(out=out, jobs=2, progress=False, isolation="none")
     summary = run_batch(discover(str(folder)), config)
     assert not summary.missing and summary.count("fallback") == 1
     rows = {r["file"]: (r["Q2"], r["status"]) for r in gradebook(out)}
@@ -484,7 +468,9 @@ def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, 
     def argv(name: str) -> list[str]:
         sub = notebook(tmp_path / name)
         files = [tmp_path / f"{name}.json", tmp_path / f"{name}.md"]
-        return [sys.executable, "-c", FAKE_WORKER, str(sub), *map(str, files), str(calls)]
+        return [sys.executable, "-c", FAKE_WORKER, str(sub), *map(str, files), str(calls)] + [
+            rubric_json()
+        ]
 
     here, reads, others = threading.current_thread(), collections.Counter(), []
     read_signed = multiprocessing.forkserver.read_signed
