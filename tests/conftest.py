@@ -7,6 +7,10 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 sys.path.insert(0, str(Path(__file__).parent))
 
+from grader.execution.imports import skip_slow_optional_imports  # noqa: E402
+
+skip_slow_optional_imports()  # as the grader's command line does, before nbformat is imported
+
 import pytest  # noqa: E402
 
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, Zygote, zygote_problem  # noqa: E402
@@ -15,20 +19,30 @@ from grader.model.lab import load_lab  # noqa: E402
 # Whether this test session's kernels come from a zygote (see `session_zygote`): the scenarios
 # that run into a cell's time limit on purpose size it by what a correct cell then takes.
 KERNELS_FROM_ZYGOTE = zygote_problem() is None
+STARTED_ZYGOTE = pytest.StashKey["Zygote"]()
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Start this test process's zygote before the tests are collected, so that its imports
+    overlap the collection's (an xdist controller runs no test and starts none)."""
+    config = session.config
+    controller = getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput")
+    if KERNELS_FROM_ZYGOTE and not controller:
+        config.stash[STARTED_ZYGOTE] = Zygote(load_lab().preload, os.environ)
 
 
 @pytest.fixture(scope="session", autouse=True)
-def session_zygote():
+def session_zygote(pytestconfig):
     """One zygote per test process, as a batch has one: every grading the tests start (in this
     process or in a `python -m grader` it runs) forks its kernels from it, without importing torch
     and gymnasium again each time. Where none can run (not root, no bubblewrap) kernels start
     afresh. Tests of the fresh start use the `afresh` fixture; GRADER_ZYGOTE=off turns it off.
     A zygote that fails to start where one can run fails the session: the grader would quietly
     lose it too."""
-    if not KERNELS_FROM_ZYGOTE:
+    zygote = pytestconfig.stash.get(STARTED_ZYGOTE, None)
+    if zygote is None:
         yield None
         return
-    zygote = Zygote(load_lab().preload, os.environ)
     try:
         zygote.wait_ready()
         os.environ[ZYGOTE_VARIABLE] = zygote.socket
