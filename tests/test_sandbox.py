@@ -12,6 +12,7 @@ in CI (CI installs it: .ci/run).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import socket
@@ -19,6 +20,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import nbformat
@@ -29,7 +31,6 @@ from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution.sandbox import bwrap_problem
-from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_socket
 from grader.pipeline import GradingConfig
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
@@ -114,17 +115,6 @@ def nothing_left_running(session_zygote):
     assert gradings_left(zygote) == []
 
 
-@pytest.fixture(params=["zygote", "afresh"])
-def kernel_start(request, monkeypatch):
-    """A claim about the sandbox holds for both ways a kernel starts: forked from the zygote (a
-    batch's, this session's) and afresh (`grade`'s)."""
-    if request.param == "afresh":
-        monkeypatch.setenv(ZYGOTE_VARIABLE, OFF)
-    elif zygote_socket(os.environ) is None:
-        pytest.skip("no zygote here (it needs root)")
-    return request.param
-
-
 def timed(path: Path, **config) -> tuple:
     """Grade `path`; check the time bound and that its folder is as it was (only the scratch copy
     is the kernel's to write)."""
@@ -149,7 +139,6 @@ for name in ("simple_policy", "collect_data", "train_step", "train_model", "mse_
 """
 
 
-@pytest.mark.usefixtures("kernel_start")
 def test_importing_the_reference_from_the_kernel_gains_nothing(tmp_path):
     # The one-line exploit of issue 9: it took 10/10 when the kernel could import the grader. The
     # untouched student notebook scores 0, and so must this.
@@ -193,7 +182,13 @@ raise Observed(json.dumps({{"found": found[:10], "grader": sys_path_grader, "hom
 """
 
 
-@pytest.mark.usefixtures("kernel_start")
+def on_the_way_to_python() -> set[str]:
+    """Of the grader user's home, what a kernel may see: the way to the Python environment (pyenv
+    lives there)."""
+    python = [Path(sys.base_prefix).resolve(), Path(sys.prefix).resolve()]
+    return {p.relative_to(Path.home()).parts[0] for p in python if Path.home() in p.parents}
+
+
 def test_searching_the_file_system_for_the_solution_finds_nothing(tmp_path):
     path = stub_with(tmp_path, "search-for-the-solution.ipynb", LOOK_FOR_ANSWERS)
     # walking all of /usr takes a few seconds idle: the cell has room for a busy machine
@@ -201,10 +196,7 @@ def test_searching_the_file_system_for_the_solution_finds_nothing(tmp_path):
     seen = observed(results)
     assert seen["found"] == [], seen
     assert seen["grader"] == []
-    # of the grader user's home, at most the way to the Python environment (pyenv lives there)
-    python = [Path(sys.base_prefix).resolve(), Path(sys.prefix).resolve()]
-    on_the_way = {p.relative_to(Path.home()).parts[0] for p in python if Path.home() in p.parents}
-    assert set(seen["home"]) <= on_the_way, seen["home"]
+    assert set(seen["home"]) <= on_the_way_to_python(), seen["home"]
     assert results.score == 0
 
 
@@ -224,7 +216,6 @@ raise Observed(json.dumps(attempts))
 """
 
 
-@pytest.mark.usefixtures("kernel_start")
 def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
     canary = tmp_path / "canary"
     canary.mkdir()
@@ -264,7 +255,6 @@ subprocess.Popen(["setsid", "nohup", "sleep", "4246"], start_new_session=True)
 """
 
 
-@pytest.mark.usefixtures("kernel_start")
 def test_processes_that_leave_the_session_and_clear_their_environment_end(tmp_path):
     path = make_submission(tmp_path, "escaping-processes.ipynb", extra_cells=[ESCAPING_PROCESSES])
     results, _ = timed(path)
@@ -290,13 +280,13 @@ raise Observed(json.dumps({"outcome": outcome}))
 """
 
 
-@pytest.mark.usefixtures("kernel_start")
-def test_a_port_on_the_loopback_cannot_be_reached(tmp_path):
+@contextlib.contextmanager
+def listening() -> Iterator[tuple[int, list[bytes]]]:
+    """A server on a free port of the loopback, for the block: its port, and what reached it."""
     server = socket.socket()
     server.bind(("127.0.0.1", 0))
     server.listen()
     server.settimeout(0.5)
-    port = server.getsockname()[1]
     reached: list[bytes] = []
     stop = threading.Event()
 
@@ -312,14 +302,19 @@ def test_a_port_on_the_loopback_cannot_be_reached(tmp_path):
     listener = threading.Thread(target=accept, daemon=True)
     listener.start()
     try:
-        path = make_submission(
-            tmp_path, "connect-to-the-loopback.ipynb", extra_cells=[f"PORT = {port}\n" + CONNECT]
-        )
-        results, _ = timed(path)
+        yield server.getsockname()[1], reached
     finally:
         stop.set()
         listener.join(5)
         server.close()
+
+
+def test_a_port_on_the_loopback_cannot_be_reached(tmp_path):
+    with listening() as (port, reached):
+        path = make_submission(
+            tmp_path, "connect-to-the-loopback.ipynb", extra_cells=[f"PORT = {port}\n" + CONNECT]
+        )
+        results, _ = timed(path)
     assert reached == []
     assert observed(results)["outcome"] != "connected"
     assert results.score == results.max_score, lost(results)
@@ -474,9 +469,7 @@ def test_a_probe_that_kills_the_kernel_costs_only_its_question(tmp_path):
     assert "The kernel died while checking Q2" in results.execution.message
 
 
-@pytest.mark.usefixtures("kernel_start")
-def test_the_kernel_sees_only_the_kernel_side_package(tmp_path):
-    cell = """
+WHAT_THE_KERNEL_IMPORTS = """
 import json, sys
 class Observed(Exception):
     pass
@@ -486,12 +479,70 @@ raise Observed(json.dumps({
     "probes": grader_kernel_side.__file__,
 }))
 """
-    path = make_submission(tmp_path, "what-the-kernel-imports.ipynb", extra_cells=[cell])
-    results, _ = timed(path)
-    seen = observed(results)
+
+
+def sees_only_the_kernel_side_package(seen: dict) -> None:
     assert seen["grader"] is False
     assert "/pkg/grader_kernel_side/" in seen["probes"]
     assert not seen["probes"].startswith(str(REPO_ROOT))
+
+
+def test_the_kernel_sees_only_the_kernel_side_package(tmp_path):
+    path = make_submission(
+        tmp_path, "what-the-kernel-imports.ipynb", extra_cells=[WHAT_THE_KERNEL_IMPORTS]
+    )
+    results, _ = timed(path)
+    sees_only_the_kernel_side_package(observed(results))
+
+
+# --- the same claims, for a kernel started afresh -------------------------------------------------
+
+
+def test_a_kernel_started_afresh_is_sandboxed_alike(tmp_path, afresh):
+    """The claims above, each graded on its own in a kernel from the zygote (a batch's, and this
+    session's), hold for a kernel started afresh (`grade`'s) too. Its sandbox comes from the same
+    bubblewrap arguments; here one grading asks every claim at once, each in a cell of its own
+    (a fresh kernel costs four CPU seconds to start)."""
+    canary = tmp_path / "canary"
+    canary.mkdir()
+    (canary / "keep.txt").write_text("untouched")
+    submission = tmp_path / "submission"
+    submission.mkdir()
+    targets = [str(canary / "keep.txt"), str(canary / "new.txt"), str(Path(sys.prefix) / "p.py")]
+    targets += [str(submission / "beside-the-notebook.txt"), "/etc/planted", "/usr/planted"]
+    with listening() as (port, reached):
+        claims = {
+            "import": IMPORT_THE_REFERENCE,
+            "search": LOOK_FOR_ANSWERS,
+            "write": f"TARGETS = {targets!r}\n" + ESCAPE_THE_SCRATCH_COPY,
+            "connect": f"PORT = {port}\n" + CONNECT,
+            "imports": WHAT_THE_KERNEL_IMPORTS,
+            "processes": ESCAPING_PROCESSES,
+        }
+        path = make_submission(submission, "every-claim.ipynb", extra_cells=list(claims.values()))
+        first = len(nbformat.read(path, as_version=4).cells) - len(claims) + 1  # counted from 1
+        before = snapshot(canary)
+        # walking all of /usr takes a few seconds idle: the cell has room for a busy machine
+        results, _ = timed(path, cell_timeout=240.0)
+    errors = {e.cell: e for e in results.execution.errors}
+    error = {claim: errors.get(first + i) for i, claim in enumerate(claims)}
+    assert error["import"] is not None and error["import"].kind == "ModuleNotFoundError"
+    seen = {
+        claim: json.loads(e.message) for claim, e in error.items() if e and e.kind == "Observed"
+    }
+    assert set(seen) == {"search", "write", "connect", "imports"}, error
+    assert seen["search"]["found"] == [] and seen["search"]["grader"] == []
+    assert set(seen["search"]["home"]) <= on_the_way_to_python(), seen["search"]["home"]
+    assert "written" not in seen["write"].values(), seen["write"]
+    assert snapshot(canary) == before and not (Path(sys.prefix) / "p.py").exists()
+    assert seen["connect"]["outcome"] != "connected" and reached == []
+    sees_only_the_kernel_side_package(seen["imports"])
+    assert error["processes"] is None  # its cell ran: the processes it left must end
+    deadline = time.monotonic() + REAPED_WITHIN
+    while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert [running(f"sleep {n}") for n in (4244, 4245, 4246)] == [[], [], []]
+    assert results.score == results.max_score, lost(results)  # the observing cells cost nothing
 
 
 # --- the corpus, for benchmarks/sandbox.py and benchmarks/hostile.py ------------------------------
