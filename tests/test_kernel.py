@@ -80,7 +80,8 @@ def test_a_kernel_that_ignores_its_interrupt_is_interrupted_once_and_restarted(
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(SandboxedKernelManager, "interrupt_kernel", counted)
-    ignores = "import signal\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\nwhile True:\n    pass"
+    # (it sleeps rather than spins: the same silence, without ten seconds of a core)
+    ignores = "import signal, time\nsignal.signal(signal.SIGINT, signal.SIG_IGN)\ntime.sleep(3600)"
     nb = nbformat.v4.new_notebook(
         cells=[nbformat.v4.new_code_cell(s) for s in (ignores, "answer = 6 * 7")]
     )
