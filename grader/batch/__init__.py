@@ -15,7 +15,16 @@ beside each report), `workers` (running the graders, through a preloaded forkser
 for one that left none), `gradebook` (`gradebook.csv`, a graded folder read back), `answers` (the
 written answers' pages and `manual-scores.csv`) and `run` (`BatchConfig`, `run_batch`). What the
 rest of the grader uses is imported from here.
+
+Importing it skips the slow optional imports (`grader.execution.imports`), as the command line
+does: the workers' forkserver imports `grader.batch.workers` first, and a TA's script may import
+the batch before anything else of the grader.
 """
+
+from grader.execution.imports import skip_slow_optional_imports
+
+skip_slow_optional_imports()  # before grader.pipeline imports nbformat
+# ruff: noqa: E402 (the imports below come after that call on purpose)
 
 from grader.atomic import write_atomically
 from grader.batch.answers import graded_answers, solution_specs, write_answer_outputs
