@@ -59,7 +59,7 @@ jobs:
           google-chrome --version || true
 
       - name: Tests
-        run: python -m pytest -n 2 -m 'not browser'
+        run: python -m pytest -n 3 --dist worksteal -m 'not browser'
 
       - name: Browser tests (JupyterLab and a feedback page in headless Chrome), alone
         run: python -m pytest -m browser
