@@ -31,6 +31,13 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         config.stash[STARTED_ZYGOTE] = Zygote(load_lab().preload, os.environ)
 
 
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """Close the zygote also when no test ran (a collection error): its folder goes with it."""
+    zygote = session.config.stash.get(STARTED_ZYGOTE, None)
+    if zygote is not None:
+        zygote.close()
+
+
 @pytest.fixture(scope="session", autouse=True)
 def session_zygote(pytestconfig):
     """One zygote per test process, as a batch has one: every grading the tests start (in this

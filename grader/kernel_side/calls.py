@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from typing import Any
 
 # signal.signal itself, without the enum conversions of the `signal` module's wrapper: those were
-# two thirds of a timed call's own cost (a probe makes thousands: Q2's took 0.34 s, 0.12 s now).
+# two thirds of a timed call's own cost (a probe makes thousands: Q2's took 0.34 s, 0.14 s now).
 # It takes and gives back plain ints for SIG_DFL and SIG_IGN, which is all _restore needs.
 _set_handler = _signal.signal
 MAX_EXCERPT_LINES = 4
