@@ -1,7 +1,7 @@
 """Kernels forked from a preloaded parent: the grader's side of `zygote_server`.
 
 A fresh kernel spends most of its start importing ipykernel, torch, gymnasium and matplotlib (about
-4 of the 6.6 CPU seconds a batch spends on a submission here; 2.5 with the zygote). A batch starts
+4 of the 6.4 CPU seconds a batch spends on a submission here; 2.2 with the zygote). A batch starts
 one zygote, which imports them once, and each of its gradings asks it for kernels: each is still a
 process of its own that has run no other submission's code, inside a bubblewrap sandbox of its own,
 with the same limits (see `zygote_server` for how, and `SandboxedKernelManager` for how a kernel's
