@@ -216,7 +216,12 @@ raise Observed(json.dumps(attempts))
 """
 
 
-def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
+PLANTED = Path(sys.prefix) / "planted.py"
+
+
+def escape_targets(tmp_path: Path) -> tuple[Path, Path, str]:
+    """A canary folder and the submission's folder, and the cell that tries to write outside the
+    scratch copy: into both, into the Python environment and into /etc and /usr."""
     canary = tmp_path / "canary"
     canary.mkdir()
     (canary / "keep.txt").write_text("untouched")
@@ -226,18 +231,22 @@ def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
         str(canary / "keep.txt"),
         str(canary / "new.txt"),
         str(submission / "beside-the-notebook.txt"),  # the original folder, not the scratch copy
-        str(Path(sys.prefix) / "planted.py"),
+        str(PLANTED),
         "/etc/planted",
         "/usr/planted",
     ]
-    cell = f"TARGETS = {targets!r}\n" + ESCAPE_THE_SCRATCH_COPY
+    return canary, submission, f"TARGETS = {targets!r}\n" + ESCAPE_THE_SCRATCH_COPY
+
+
+def test_nothing_outside_the_scratch_copy_can_be_written(tmp_path):
+    canary, submission, cell = escape_targets(tmp_path)
     path = make_submission(submission, "write-outside.ipynb", extra_cells=[cell])
     before = snapshot(canary, submission)
     results, _ = timed(path)
     attempts = observed(results)
     assert "written" not in attempts.values(), attempts
     assert snapshot(canary, submission) == before
-    assert not (Path(sys.prefix) / "planted.py").exists()
+    assert not PLANTED.exists()
     assert results.score == results.max_score, lost(results)  # the observing cell costs nothing
 
 
@@ -255,14 +264,19 @@ subprocess.Popen(["setsid", "nohup", "sleep", "4246"], start_new_session=True)
 """
 
 
+def escaped_processes_left() -> list[list[str]]:
+    """The processes ESCAPING_PROCESSES started that still run, once killed ones had time to go."""
+    deadline = time.monotonic() + REAPED_WITHIN
+    while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return [running(f"sleep {n}") for n in (4244, 4245, 4246)]
+
+
 def test_processes_that_leave_the_session_and_clear_their_environment_end(tmp_path):
     path = make_submission(tmp_path, "escaping-processes.ipynb", extra_cells=[ESCAPING_PROCESSES])
     results, _ = timed(path)
     assert results.score == results.max_score, lost(results)
-    deadline = time.monotonic() + REAPED_WITHIN
-    while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert [running(f"sleep {n}") for n in (4244, 4245, 4246)] == [[], [], []]
+    assert escaped_processes_left() == [[], [], []]
 
 
 # --- no network -----------------------------------------------------------------------------------
@@ -503,18 +517,12 @@ def test_a_kernel_started_afresh_is_sandboxed_alike(tmp_path, afresh):
     session's), hold for a kernel started afresh (`grade`'s) too. Its sandbox comes from the same
     bubblewrap arguments; here one grading asks every claim at once, each in a cell of its own
     (a fresh kernel costs four CPU seconds to start)."""
-    canary = tmp_path / "canary"
-    canary.mkdir()
-    (canary / "keep.txt").write_text("untouched")
-    submission = tmp_path / "submission"
-    submission.mkdir()
-    targets = [str(canary / "keep.txt"), str(canary / "new.txt"), str(Path(sys.prefix) / "p.py")]
-    targets += [str(submission / "beside-the-notebook.txt"), "/etc/planted", "/usr/planted"]
+    canary, submission, escape = escape_targets(tmp_path)
     with listening() as (port, reached):
         claims = {
             "import": IMPORT_THE_REFERENCE,
             "search": LOOK_FOR_ANSWERS,
-            "write": f"TARGETS = {targets!r}\n" + ESCAPE_THE_SCRATCH_COPY,
+            "write": escape,
             "connect": f"PORT = {port}\n" + CONNECT,
             "imports": WHAT_THE_KERNEL_IMPORTS,
             "processes": ESCAPING_PROCESSES,
@@ -534,14 +542,11 @@ def test_a_kernel_started_afresh_is_sandboxed_alike(tmp_path, afresh):
     assert seen["search"]["found"] == [] and seen["search"]["grader"] == []
     assert set(seen["search"]["home"]) <= on_the_way_to_python(), seen["search"]["home"]
     assert "written" not in seen["write"].values(), seen["write"]
-    assert snapshot(canary) == before and not (Path(sys.prefix) / "p.py").exists()
+    assert snapshot(canary) == before and not PLANTED.exists()
     assert seen["connect"]["outcome"] != "connected" and reached == []
     sees_only_the_kernel_side_package(seen["imports"])
     assert error["processes"] is None  # its cell ran: the processes it left must end
-    deadline = time.monotonic() + REAPED_WITHIN
-    while any(running(f"sleep {n}") for n in (4244, 4245, 4246)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    assert [running(f"sleep {n}") for n in (4244, 4245, 4246)] == [[], [], []]
+    assert escaped_processes_left() == [[], [], []]
     assert results.score == results.max_score, lost(results)  # the observing cells cost nothing
 
 
