@@ -370,7 +370,6 @@ class SandboxedKernelManager(AsyncKernelManager):
     kernel_env = Dict(help="the kernel's environment, for a zygote's kernel").tag(config=True)
     kernel_cwd = Unicode("", help="the kernel's working directory, for a zygote's").tag(config=True)
     memory_limit = Integer(0, help="bytes of address space, for a zygote's kernel").tag(config=True)
-    zygote_refused = Unicode("", help="why the zygote gave no kernel (then it started afresh)")
     client_class = DottedObjectName("grader.execution.sandbox.PromptKernelClient")
     client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
 
@@ -399,8 +398,8 @@ class SandboxedKernelManager(AsyncKernelManager):
         try:
             await self._launch_from_zygote(kernel_cmd, **kw)
         except Exception as error:  # noqa: BLE001 - any failure: the fresh start below
-            self.zygote_refused = f"{type(error).__name__}: {error}"
-            print(f"grader: a kernel starts afresh: {self.zygote_refused}", file=sys.stderr)
+            why = f"{type(error).__name__}: {error}"
+            print(f"grader: a kernel starts afresh: {why}", file=sys.stderr)
             if self.provisioner is not None and self.provisioner.has_process:
                 await self.provisioner.kill()
                 await self.provisioner.wait()

@@ -264,7 +264,7 @@ def main(argv: list[str]) -> None:
     serve(path)
 
 
-BASE_PATH = [p for p in sys.path[1:]]  # the interpreter's own, without this script's folder
+BASE_PATH = sys.path[1:]  # the interpreter's own, without this script's folder
 sys.path[:] = BASE_PATH
 
 if __name__ == "__main__":
