@@ -32,7 +32,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session) -> None:
-    """Close the zygote also when no test ran (a collection error): its folder goes with it."""
+    """Close the zygote the session started, whether or not a test used it (a collection error):
+    its folder goes with it."""
     zygote = session.config.stash.get(STARTED_ZYGOTE, None)
     if zygote is not None:
         zygote.close()
@@ -50,13 +51,12 @@ def session_zygote(pytestconfig):
     if zygote is None:
         yield None
         return
+    zygote.wait_ready()
+    os.environ[ZYGOTE_VARIABLE] = zygote.socket
     try:
-        zygote.wait_ready()
-        os.environ[ZYGOTE_VARIABLE] = zygote.socket
         yield zygote
-    finally:
+    finally:  # (pytest_sessionfinish closes it)
         os.environ.pop(ZYGOTE_VARIABLE, None)
-        zygote.close()
 
 
 @pytest.fixture
