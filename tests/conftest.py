@@ -13,6 +13,7 @@ skip_slow_optional_imports()  # as the grader's command line does, before nbform
 
 import pytest  # noqa: E402
 
+from grader.execution import kernel  # noqa: E402
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, Zygote, zygote_problem  # noqa: E402
 from grader.model.lab import load_lab  # noqa: E402
 
@@ -20,6 +21,13 @@ from grader.model.lab import load_lab  # noqa: E402
 # that run into a cell's time limit on purpose size it by what a correct cell then takes.
 KERNELS_FROM_ZYGOTE = zygote_problem() is None
 STARTED_ZYGOTE = pytest.StashKey["Zygote"]()
+# For the scenarios whose graded function hangs on purpose: a quarter of the grader's probe time.
+# The pipeline shrinks each call's timeout alike (simple_policy's 10 s a call become 2.5 s, where a
+# correct call takes microseconds on any machine), so each hang holds a core 2.5 s, not 10.
+HANGING_CALLS = {"probe_timeout": 15.0}
+# Seconds a kernel that can never answer again is given after its interrupt: past nbclient's own
+# 4 s wait for the interrupted cell's output, so the grader's wait is still the one under test.
+NEVER_ANSWERS_WAIT = 5
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
@@ -63,3 +71,11 @@ def session_zygote(pytestconfig):
 def afresh(monkeypatch):
     """Kernels start afresh in this test, as `grade` starts them (no zygote)."""
     monkeypatch.setenv(ZYGOTE_VARIABLE, OFF)
+
+
+@pytest.fixture
+def never_answers(monkeypatch):
+    """This scenario's kernel cannot answer after its interrupt (it ignores it, or its replies are
+    broken): it is restarted whatever the wait, so the wait is NEVER_ANSWERS_WAIT, not the grader's
+    RESPONSE_TIMEOUT, which is there for live kernels on a busy machine."""
+    monkeypatch.setattr(kernel, "RESPONSE_TIMEOUT", NEVER_ANSWERS_WAIT)

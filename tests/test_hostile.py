@@ -13,7 +13,7 @@ import time
 
 import nbformat
 import pytest
-from conftest import KERNELS_FROM_ZYGOTE
+from conftest import HANGING_CALLS, KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission, solution
 from lab3 import QUESTIONS
 
@@ -25,9 +25,10 @@ from grader.pipeline import GradingConfig
 # depends on the load. With kernels from the session's zygote, the slowest correct cell (a figure)
 # takes 0.2 s idle and 0.55 s at load 12 on this 2-core machine: 5 s is nine times that. A fresh
 # kernel first imports torch and gymnasium: that cell takes 2 s idle, 3.5 to 5.7 s at load 8 (and
-# 8 s was seen at load 7), hence 20 s. The budget and the probes' time are the grader's own: no
-# scenario is about them, and a crash runs the notebook twice within one budget. Scenarios that hit
-# no limit use the grader's defaults throughout.
+# 8 s was seen at load 7), hence 20 s. The budget is the grader's own: no scenario is about it,
+# and a crash runs the notebook twice within one budget. So are the probes' times, but where a
+# graded function hangs on purpose (HANGING_CALLS: each call's timeout shrinks with them). Scenarios
+# that hit no limit use the grader's defaults throughout.
 FAST = {"cell_timeout": 5.0 if KERNELS_FROM_ZYGOTE else 20.0}
 # A grading ends within its cells' budget and its questions' probe time (GradingConfig.longest),
 # plus what the kernels' starts and an interrupted kernel's answer take: not a timing, the bound
@@ -201,8 +202,8 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
         tmp_path, "infinite-loop-in-graded-function.ipynb", {"simple_policy": LOOPING_POLICY}
     )
     started = time.monotonic()
-    results = grade(path, **FAST)
-    assert time.monotonic() - started < TIME_BOUND
+    results = grade(path, **FAST, **HANGING_CALLS)
+    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest() + SLACK
     check_report(results, "ok")
     hung = [t for t in results.question("Q2").tests if t.score < t.max_score]
     assert [(t.name, t.status) for t in hung] == [("uniformly random when p_random = 1", "timeout")]
@@ -221,8 +222,14 @@ DYING = {
 }
 
 
+# The scenarios whose kernel never answers again once interrupted: see `never_answers`.
+NEVER_ANSWER = ("ignores-interrupts.ipynb", "redefine-print-and-builtins.ipynb")
+
+
 @pytest.mark.parametrize("filename", sorted(DYING))
-def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_graded(tmp_path, filename):
+def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_graded(request, tmp_path, filename):
+    if filename in NEVER_ANSWER:
+        request.getfixturevalue("never_answers")
     path = make_submission(tmp_path, filename, extra_cells=[DYING[filename]])
     started = time.monotonic()
     results = grade(path, **FAST)
@@ -376,7 +383,9 @@ TAMPERING = {
 
 
 @pytest.mark.parametrize("filename", sorted(TAMPERING))
-def test_tampering_never_raises_the_score(tmp_path, filename):
+def test_tampering_never_raises_the_score(request, tmp_path, filename):
+    if filename in NEVER_ANSWER:
+        request.getfixturevalue("never_answers")
     path = make_submission(
         tmp_path, filename, {"simple_policy": WRONG_POLICY}, extra_cells=[TAMPERING[filename]]
     )
@@ -435,7 +444,6 @@ def corpus(folder):
     edits = {
         "graded-functions-deleted.ipynb": (DELETED, []),
         "graded-function-renamed.ipynb": ({"simple_policy": RENAMED_POLICY}, []),
-        "infinite-loop-in-graded-function.ipynb": ({"simple_policy": LOOPING_POLICY}, []),
         "print-100-mb.ipynb": ({}, [FLOOD]),
         "many-images.ipynb": ({}, [IMAGES]),
         "enormous-return.ipynb": ({"collect_data": ENORMOUS}, []),
@@ -445,6 +453,9 @@ def corpus(folder):
     }
     for name, (functions, cells) in edits.items():
         out.append((name, make_submission(place(name), name, functions, extra_cells=cells), FAST))
+    loops = "infinite-loop-in-graded-function.ipynb"
+    looping = make_submission(place(loops), loops, {"simple_policy": LOOPING_POLICY})
+    out.append((loops, looping, {**FAST, **HANGING_CALLS}))
     out.append(("runaway-cells-early.ipynb", runaway_cells_early(place("runaway-early")), FAST))
     blowup = make_submission(place("memory-blowup"), "memory-blowup.ipynb", extra_cells=[BLOWUP])
     out.append(("memory-blowup.ipynb", blowup, {**SMALL_MEMORY, **FAST}))

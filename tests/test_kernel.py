@@ -67,7 +67,7 @@ def test_a_kernel_ready_at_its_first_answer_attributes_every_output_to_its_cell(
 
 
 def test_a_kernel_that_ignores_its_interrupt_is_interrupted_once_and_restarted(
-    monkeypatch, tmp_path
+    monkeypatch, tmp_path, never_answers
 ):
     # nbclient interrupts a cell that runs over, then waits for its output; the grader then gives
     # the kernel what is left of RESPONSE_TIMEOUT to answer, and does not interrupt it again (a

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from conftest import HANGING_CALLS
 from corpus import grade, lost, make_submission
 from lab3 import DEFAULT_SOLUTION, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
@@ -448,7 +449,7 @@ def test_a_graded_function_that_hangs_costs_only_the_tests_that_call_it(tmp_path
     path = make_submission(
         tmp_path, "hangs-for-some-p-random.ipynb", {"simple_policy": HANGS_IN_BETWEEN}
     )
-    results, seconds = timed(path)
+    results, seconds = timed(path, **HANGING_CALLS)
     q2 = results.question("Q2")
     hung = [t for t in q2.tests if t.score < t.max_score]
     assert [t.status for t in hung] == ["timeout"], q2.tests
@@ -570,7 +571,7 @@ def crash_and_hang_corpus(folder: Path) -> list[tuple[str, Path, dict]]:
     hangs = "hangs-for-some-p-random.ipynb"
     functions = {"simple_policy": HANGS_IN_BETWEEN}
     path = make_submission(place(hangs), hangs, functions)
-    out.append((hangs, path, FAST))
+    out.append((hangs, path, {**FAST, **HANGING_CALLS}))
     dies = "dies-when-probed.ipynb"
     path = make_submission(place(dies), dies, {"simple_policy": DIES_WHEN_PROBED})
     out.append((dies, path, FAST))
