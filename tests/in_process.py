@@ -240,15 +240,20 @@ def _probe(namespace: dict[str, Any], question_id: str, probe: str, inputs: dict
             return ProbeRun(question_id, "error", {}, str(error))
 
 
-def grade_in_process(path: Path, seed: int = DEFAULT_SEED) -> InProcessResults:
-    """Grade the notebook at `path` as grader.pipeline does, its functions defined here."""
+def grade_in_process(
+    path: Path, seed: int = DEFAULT_SEED, only: str | None = None
+) -> InProcessResults:
+    """Grade the notebook at `path` as grader.pipeline does, its functions defined here: every
+    question, or `only` the one a test judges (the inputs are still made for all, from one
+    generator, so that its own are the pipeline's; the probes before it in the kernel leave it
+    nothing to see, as each seeds the generators it draws from)."""
     nb = nbformat.read(path, as_version=4)
     kernel_side.mount_probes(LAB.probes_path)
     with _as_in_the_kernel():
         namespace = define(nb, tag=path.name)
     inputs = _prepare(LAB, seed, DEFAULT_PROBE_TIMEOUT)
     questions = []
-    for question in LAB.questions:
+    for question in (q for q in LAB.questions if only in (None, q.id)):
         run = _probe(namespace, question.id, question.probe, inputs[question.id])
         questions.append(_judge(question, inputs[question.id], run))
     return InProcessResults(path.name, tuple(questions))

@@ -221,7 +221,9 @@ WRONG = {
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     source, expected = WRONG[filename]
-    results = grade_in_process(make_submission(tmp_path, filename, {"collect_data": source}))
+    results = grade_in_process(
+        make_submission(tmp_path, filename, {"collect_data": source}), only="Q4"
+    )
     q4_lost = {k[len(Q4) :]: v for k, v in lost(results).items() if k.startswith(Q4)}
     assert set(q4_lost) == set(expected), q4_lost
     for name, words in expected.items():
@@ -303,6 +305,6 @@ RIGHT = {
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade_in_process(
-        make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]})
+        make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}), only="Q4"
     )
     assert results.question("Q4").score == results.question("Q4").max_score, lost(results)

@@ -450,7 +450,7 @@ def q5_lost(results) -> dict[str, str]:
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
-    results = grade_in_process(make_submission(tmp_path, filename, sources))
+    results = grade_in_process(make_submission(tmp_path, filename, sources), only="Q5")
     problems = q5_lost(results)
     assert set(problems) == set(expected), problems
     for name, words in expected.items():
@@ -471,5 +471,5 @@ RIGHT = {
 
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]))
+    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]), only="Q5")
     assert results.question("Q5").score == results.question("Q5").max_score, q5_lost(results)

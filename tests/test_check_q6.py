@@ -274,7 +274,7 @@ def q6_lost(results) -> dict[str, str]:
 @pytest.mark.parametrize("filename", sorted(WRONG))
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
-    problems = q6_lost(grade_in_process(make_submission(tmp_path, filename, sources)))
+    problems = q6_lost(grade_in_process(make_submission(tmp_path, filename, sources), only="Q6"))
     assert set(problems) == set(expected), problems
     for name, words in expected.items():
         if words != "hidden":
@@ -292,5 +292,5 @@ RIGHT = {
 
 @pytest.mark.parametrize("filename", sorted(RIGHT))
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
-    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]))
+    results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]), only="Q6")
     assert results.question("Q6").score == results.question("Q6").max_score, q6_lost(results)
