@@ -24,11 +24,10 @@ test: setup
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
 	$(PY) -m grader build --check
-	@# Three workers on two cores: a third of the suite's time is kernels waiting out the limits
-	@# they run into on purpose; worksteal keeps the long tests from ending the run alone.
-	$(PY) -m pytest -n 3 --dist worksteal -m 'not browser'
-	@# The browser tests start JupyterLab, Chromium and a full-mode kernel: alone, after the rest.
-	$(PY) -m pytest -m browser
+	@# Three workers on two cores: many tests' kernels wait out the limits they run into on
+	@# purpose; worksteal keeps the long tests from ending the run alone. The browser tests
+	@# (JupyterLab, Chromium, a full-mode kernel) run among the rest: their waits overlap the others'.
+	$(PY) -m pytest -n 3 --dist worksteal
 
 lint: setup
 	$(PY) -m ruff check .

@@ -58,11 +58,8 @@ jobs:
           [ -n "${CHROMEWEBDRIVER:-}" ] && echo "$CHROMEWEBDRIVER" >> "$GITHUB_PATH"
           google-chrome --version || true
 
-      - name: Tests
-        run: python -m pytest -n 3 --dist worksteal -m 'not browser'
-
-      - name: Browser tests (JupyterLab and a feedback page in headless Chrome), alone
-        run: python -m pytest -m browser
+      - name: Tests (the browser tests among them, in headless Chrome)
+        run: python -m pytest -n 3 --dist worksteal
 
       - name: Keep the browser tests' screenshots
         if: always()
