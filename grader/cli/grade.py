@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -18,6 +19,24 @@ from grader.model.results import GradingResults
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
+
+UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
+
+
+def memory_bytes(text: str) -> int:
+    """`--memory-limit`'s value: bytes (the contract's unit), or a number with a binary unit
+    (`4GiB`, `512M`); 0 means no limit."""
+    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(?:([KMGT])(?:i?B)?|B)?\s*", text, re.IGNORECASE)
+    if match is None:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size: give bytes, or e.g. 4GiB")
+    number, unit = match.groups()
+    size = int(float(number) * UNITS[(unit or "").upper()])
+    if 0 < size < limits.MIN_MEMORY_LIMIT:
+        raise argparse.ArgumentTypeError(
+            f"{text} bytes is too little for a kernel: the limit is in bytes (4GiB is "
+            f"{4 * 2**30}); 0 for no limit"
+        )
+    return size
 
 
 def parser() -> argparse.ArgumentParser:
@@ -40,13 +59,13 @@ def parser() -> argparse.ArgumentParser:
         help=f"seconds for the notebook's cells [{limits.BUDGET:g}; {limits.FULL_BUDGET:g} "
         "with --full]",
     )
-    gib = limits.MEMORY_LIMIT / 2**30
     p.add_argument(
         "--memory-limit",
-        type=float,
-        default=gib,
-        metavar="GIB",
-        help=f"kernel memory [{gib:g} GiB]",
+        type=memory_bytes,
+        default=limits.MEMORY_LIMIT,
+        metavar="BYTES",
+        help="the kernel's memory, in bytes or with a unit (512MiB, 4GiB); 0 for no limit "
+        f"[{limits.MEMORY_LIMIT // 2**30}GiB]",
     )
     p.add_argument("--run-as", metavar="USER", help="run the student's kernel as USER (root only)")
     p.add_argument(
@@ -92,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
         full=args.full,
         cell_timeout=args.cell_timeout,
         budget=args.budget,
-        memory_limit=int(args.memory_limit * 2**30) if args.memory_limit > 0 else None,
+        memory_limit=args.memory_limit or None,
         run_as=args.run_as,
         seed=args.seed,
     )

@@ -7,6 +7,8 @@ BUDGET = 300.0  # seconds for all the notebook's cells in grading mode
 FULL_BUDGET = 1200.0  # ... and in full mode
 PROBE_TIMEOUT = 60.0  # seconds for the probes of one question, on top of the budget
 MEMORY_LIMIT = 4 * 2**30  # bytes of address space for the kernel
+MIN_MEMORY_LIMIT = 64 * 2**20  # bytes: no Python kernel starts in less (a smaller number
+# given is a unit mistake, such as 4 meant as GiB)
 TIMEOUT_MARGIN = 300.0  # seconds a grader process gets beyond its own longest before it is stopped
 
 
