@@ -73,15 +73,16 @@ def main() -> None:
         python = str(clone / ".venv" / "bin" / "python")
         print(f"make test on a fresh clone of {commit}, {cores} cores:")
         total_wall = total_cpu = 0.0
+        tests = [python, *SUITE]
         steps = [
             ("setup (venv, pip install)", ["make", "setup"]),
             ("ruff, format (make lint)", ["make", "lint"]),
             ("build --check", [python, "-m", "grader", "build", "--check"]),
-            ("the tests (pytest -n 3)", [python, *SUITE]),
+            ("the tests (pytest -n 3)", tests),
         ]
         workers = []
         for name, argv in steps:
-            if argv[0] == python and args.busy:
+            if argv is tests and args.busy:
                 workers = [multiprocessing.Process(target=busy, daemon=True) for _ in range(cores)]
                 for worker in workers:
                     worker.start()
@@ -90,9 +91,9 @@ def main() -> None:
             for worker in workers:
                 worker.terminate()
             total_wall, total_cpu = total_wall + wall, total_cpu + cpu
-            note = last if argv[0] == python or last.startswith("FAILED") else ""
+            note = last if argv is tests or last.startswith("FAILED") else ""
             row(name, wall, cpu, note)
-            if last.startswith("FAILED") and argv[0] != python:
+            if last.startswith("FAILED") and argv is not tests:
                 return
         row("make test", total_wall, total_cpu)
         if args.busy:
