@@ -24,24 +24,20 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from whole_process import machine_cpu  # noqa: E402
+
 REPO = Path(__file__).resolve().parent.parent
 SUITE = ["-m", "pytest", "-n", "3", "--dist", "worksteal", "-q", "-p", "no:cacheprovider"]
-
-
-def busy_seconds() -> float:
-    """CPU seconds the whole machine has spent busy since it started (every core, every process)."""
-    fields = [int(x) for x in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
-    user, nice, system, _idle, _iowait, irq, softirq, steal = fields[:8]
-    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
 
 
 def timed(argv: Sequence[str], cwd: Path) -> tuple[float, float, str]:
     """Run `argv` in `cwd`: its wall seconds, the machine's busy CPU seconds meanwhile, and the
     last line of its output."""
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", MPLBACKEND="Agg")
-    cpu, started = busy_seconds(), time.monotonic()
+    cpu, started = machine_cpu(), time.monotonic()
     done = subprocess.run(argv, cwd=cwd, env=env, capture_output=True, text=True)
-    wall, used = time.monotonic() - started, busy_seconds() - cpu
+    wall, used = time.monotonic() - started, machine_cpu() - cpu
     lines = [line for line in (done.stdout + done.stderr).splitlines() if line.strip()]
     last = lines[-1] if lines else ""
     if done.returncode != 0:
@@ -49,13 +45,13 @@ def timed(argv: Sequence[str], cwd: Path) -> tuple[float, float, str]:
     return wall, used, last
 
 
-def row(name: str, wall: float, cpu: float, note: str = "") -> None:
-    print(f"  {name:<34} {wall:7.1f} s wall {cpu:7.1f} CPU-s  {note}")
-
-
-def busy() -> None:
+def busy() -> None:  # (busy_machine.py has its twin, but importing it costs 2.7 s of nbclient)
     while True:
         pass
+
+
+def row(name: str, wall: float, cpu: float, note: str = "") -> None:
+    print(f"  {name:<34} {wall:7.1f} s wall {cpu:7.1f} CPU-s  {note}")
 
 
 def main() -> None:
@@ -80,8 +76,8 @@ def main() -> None:
             ("build --check", [python, "-m", "grader", "build", "--check"]),
             ("the tests (pytest -n 3)", tests),
         ]
-        workers = []
         for name, argv in steps:
+            workers = []
             if argv is tests and args.busy:
                 workers = [multiprocessing.Process(target=busy, daemon=True) for _ in range(cores)]
                 for worker in workers:
@@ -117,4 +113,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

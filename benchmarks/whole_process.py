@@ -53,7 +53,8 @@ SAMPLE_EVERY = 0.02  # seconds between samples of the kernel's CPU
 # ---- CPU accounting ------------------------------------------------------------------------------
 
 
-def _machine_cpu() -> float:
+def machine_cpu() -> float:
+    """CPU seconds the whole machine has spent busy since it started (every core and process)."""
     fields = [int(v) for v in Path("/proc/stat").read_text().split("\n", 1)[0].split()[1:]]
     return (sum(fields) - fields[3] - fields[4]) / TICK  # all but idle and iowait
 
@@ -162,7 +163,7 @@ def run_measured(
     env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg", **(extra_env or {})}
     cgroup = Cgroup.make()
     sampler = KernelSampler(cgroup) if cgroup else None
-    machine = _machine_cpu()
+    machine = machine_cpu()
     started = time.perf_counter()
     if sampler:
         sampler.start()
@@ -171,7 +172,7 @@ def run_measured(
     )
     wall = time.perf_counter() - started
     kernel = sampler.total() if sampler else float("nan")
-    cpu = cgroup.cpu() if cgroup else _machine_cpu() - machine
+    cpu = cgroup.cpu() if cgroup else machine_cpu() - machine
     if cgroup:
         cgroup.remove()
     if done.returncode != 0:
