@@ -69,18 +69,18 @@ feedback.write_text(feedback_markdown(results), encoding="utf-8")
 """
 
 
+RUBRIC = rubric_json()  # the fake worker's last argument
+
+
+def fake_worker(notebook: Path, report: Path, feedback: Path, calls: Path) -> list[str]:
+    """The command line of FAKE_WORKER grading `notebook` (and logging it to `calls`)."""
+    files = (notebook, report, feedback, calls)
+    return [sys.executable, "-c", FAKE_WORKER, *map(str, files), RUBRIC]
+
+
 def fake_command(calls: Path):
     def command(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
-        return [
-            sys.executable,
-            "-c",
-            FAKE_WORKER,
-            str(sub.path),
-            str(report),
-            str(feedback),
-            str(calls),
-            rubric_json(),
-        ]
+        return fake_worker(sub.path, report, feedback, calls)
 
     return command
 
@@ -280,7 +280,7 @@ def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tm
     for name in ["b.ipynb", "c.ipynb", "d.ipynb"]:
         notebook(folder / name)
     argv = [sys.executable, "-c", INTERRUPTIBLE, FAKE_WORKER, str(folder), str(out), str(calls)]
-    argv.append(rubric_json())
+    argv.append(RUBRIC)
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     pid_file = Path(str(calls) + ".pid")
     _wait_for(lambda: pid_file.exists() and len(list(out.glob("*.meta.json"))) == 3)
@@ -467,10 +467,7 @@ def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, 
 
     def argv(name: str) -> list[str]:
         sub = notebook(tmp_path / name)
-        files = [tmp_path / f"{name}.json", tmp_path / f"{name}.md"]
-        return [sys.executable, "-c", FAKE_WORKER, str(sub), *map(str, files), str(calls)] + [
-            rubric_json()
-        ]
+        return fake_worker(sub, tmp_path / f"{name}.json", tmp_path / f"{name}.md", calls)
 
     here, reads, others = threading.current_thread(), collections.Counter(), []
     read_signed = multiprocessing.forkserver.read_signed
