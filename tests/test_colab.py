@@ -18,9 +18,14 @@ import subprocess, sys, types
 sys.modules["google"] = types.ModuleType("google")
 sys.modules["google.colab"] = types.ModuleType("google.colab")
 RECORDED_COMMANDS = []
+_real_run = subprocess.run
 def _recorded_run(args, **kwargs):
+    # Only pip is recorded instead of run: other programs (matplotlib's first-use font scan runs
+    # fc-list, where fontconfig is installed and no font cache exists yet) run as they would.
+    if "pip" not in list(args):
+        return _real_run(args, **kwargs)
     RECORDED_COMMANDS.append(list(args))
-    return subprocess.CompletedProcess(args, 0)
+    return subprocess.CompletedProcess(args, 0, stdout=b"", stderr=b"")
 subprocess.run = _recorded_run
 
 class _NoGrader:
