@@ -9,6 +9,7 @@ import shutil
 import subprocess
 import sys
 import zipfile
+from importlib import metadata
 from pathlib import Path
 
 import jsonschema
@@ -89,10 +90,12 @@ def test_the_zip_has_the_scripts_at_its_root_and_the_kit_beside_them(autograder_
         "grader/labs/lab3/questions/q2.py",
         "grader/model/lab.py",
         "grader-lab",
+        "tested-versions.txt",
     ]:
         assert name in infos, name
     assert not [n for n in infos if "__pycache__" in n or n.endswith(".pyc")]
     allowed = ("setup.sh", "run_autograder", "pyproject.toml", "README.md", "grader", "solutions/")
+    allowed += ("tested-versions.txt",)
     assert all(n.startswith(allowed) for n in infos), sorted(infos)
 
 
@@ -108,13 +111,58 @@ def test_the_scripts_are_valid_bash(root):
         assert done.returncode == 0, done.stderr.decode()
 
 
-def test_setup_installs_a_cpu_torch_then_the_kit_and_the_student_user(root):
+def test_the_zip_pins_the_versions_this_environment_grades_with(root):
+    pins = (root / "source" / "tested-versions.txt").read_text().splitlines()
+    wanted = {
+        name: metadata.version(name).split("+")[0] for name in ("torch", "numpy", "gymnasium")
+    }
+    for name, version in wanted.items():
+        assert f"{name}=={version}" in pins  # torch's local label (+cpu) left to pip's match
+
+
+PIP_RECORDER = """#!/usr/bin/env bash
+# a stand-in for the venv's python: records `-m pip ...` calls, runs nothing else
+if [[ "$1" == "-m" && "$2" == "pip" ]]; then echo "${@:3}" >> "$PIP_CALLS"; exit 0; fi
+exit 0
+"""
+
+
+def test_setup_installs_the_tested_cpu_torch_then_the_kit_pinned_alike(root, tmp_path):
+    # setup.sh's install steps, run with pip recorded instead of run (and the rest of the image's
+    # steps, apt-get and the smoke test, left out).
     text = (root / "source" / "setup.sh").read_text()
-    torch = text.index("pip install torch --index-url https://download.pytorch.org/whl/cpu")
-    kit = text.index('pip install -e "$SOURCE"')
-    assert torch < kit
+    start, end = text.index("PINS="), text.index("# 3. The unprivileged user")
+    venv = tmp_path / "venv"
+    (venv / "bin").mkdir(parents=True)
+    python = venv / "bin" / "python"
+    python.write_text(PIP_RECORDER)
+    python.chmod(0o755)
+    calls = tmp_path / "pip-calls"
+    script = f"SOURCE={root / 'source'}\nVENV={venv}\n" + text[start:end]
+    done = subprocess.run(
+        [BASH, "-euo", "pipefail", "-c", script],
+        env={"PIP_CALLS": str(calls), "PATH": "/usr/bin:/bin"},
+    )
+    assert done.returncode == 0
+    torch_pin = f"torch=={metadata.version('torch').split('+')[0]}"
+    assert calls.read_text().splitlines() == [
+        f"install {torch_pin} --index-url https://download.pytorch.org/whl/cpu",
+        f"install -c {root / 'source' / 'tested-versions.txt'} -e {root / 'source'}",
+    ]
     assert "useradd" in text and "student" in text
     assert "--fail-under" in text  # the image build fails if the solution loses points
+
+
+def test_a_report_names_the_versions_that_differ_from_the_tested_ones(tmp_path):
+    from grader.execution.environment import TESTED_FILE, fingerprint
+
+    assert "untested" not in fingerprint(tmp_path)  # no record of what was tested: nothing said
+    numpy_now = metadata.version("numpy")
+    (tmp_path / TESTED_FILE).write_text(
+        f"numpy==0.0.1\ntorch=={metadata.version('torch').split('+')[0]}\n"
+    )
+    found = fingerprint(tmp_path)
+    assert found["untested"] == f"numpy {numpy_now} (tested with 0.0.1)"
 
 
 def test_outside_a_checkout_the_zip_is_refused(tmp_path):

@@ -1,7 +1,8 @@
 """`python -m grader gradescope-zip OUT.zip`: the Gradescope autograder, `setup.sh` and
 `run_autograder` at the zip's root, beside the kit's source that setup.sh installs: the grader, the
 lab's package and its solution notebook. `grader-lab` at the root names the lab for both scripts:
-a module, or a folder of the zip."""
+a module, or a folder of the zip. `tested-versions.txt` pins the versions of the environment that
+built the zip, for setup.sh to install."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from grader.authoring import archive
+from grader.execution.environment import TESTED_FILE, tested_requirements
 from grader.gradescope import SCRIPTS, TEMPLATES
 from grader.model.lab import Lab, load_lab
 
@@ -80,6 +82,9 @@ def write_zip(out: Path, kit: Path = KIT_ROOT, lab: Lab | None = None) -> list[s
         for name, path in entries(kit, lab)
     ]
     files.append((LAB_FILE, (lab_spec(lab, kit) + "\n").encode(), 0o644))
+    # The versions this environment grades with: setup.sh installs exactly these (torch's CPU
+    # build among them), and a report names any that differ.
+    files.append((TESTED_FILE, tested_requirements().encode(), 0o644))
     return archive.write_zip(out, files)
 
 

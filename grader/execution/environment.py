@@ -1,13 +1,22 @@
 """The environment a grading ran in, as one line's worth of versions: settles "passes on my
-machine, fails in the grader" by comparing two of them (the self-check prints the student's)."""
+machine, fails in the grader" by comparing two of them (the self-check prints the student's).
+
+A Gradescope zip records the versions of the environment that built it (`tested-versions.txt`,
+pip's requirement format: what setup.sh installs); where that record is present, the fingerprint
+also says which versions differ from it (`untested`)."""
 
 from __future__ import annotations
 
 import platform
 from importlib import metadata
+from pathlib import Path
 from typing import Any
 
 PACKAGES = ("torch", "gymnasium", "numpy", "nbclient", "ipykernel")
+# What a grading's results depend on, pinned by a Gradescope zip to the versions it was built with.
+PINNED = (*PACKAGES, "jupyter_client", "nbformat", "matplotlib", "moviepy", "pygame")
+TESTED_FILE = "tested-versions.txt"
+KIT_ROOT = Path(__file__).resolve().parents[2]  # the checkout (or the unpacked zip) around grader/
 
 
 def _version(package: str) -> str:
@@ -17,7 +26,40 @@ def _version(package: str) -> str:
         return "not installed"
 
 
-def fingerprint(**extra: Any) -> dict[str, Any]:
+def _public(version: str) -> str:
+    """A version without its local label (torch's `2.13.0+cpu` is `2.13.0`, as pip compares)."""
+    return version.split("+", 1)[0]
+
+
+def tested_requirements() -> str:
+    """The pinned packages' versions here, as requirements (`torch==2.13.0`), one per line."""
+    return "".join(
+        f"{name}=={_public(_version(name))}\n"
+        for name in PINNED
+        if _version(name) != "not installed"
+    )
+
+
+def tested_versions(root: Path = KIT_ROOT) -> dict[str, str]:
+    """The versions the kit at `root` was tested with ({} where it records none)."""
+    try:
+        lines = (root / TESTED_FILE).read_text(encoding="utf-8").splitlines()
+    except OSError:
+        return {}
+    pinned = (line.split("==", 1) for line in lines if "==" in line)
+    return {name.strip(): version.strip() for name, version in pinned}
+
+
+def fingerprint(root: Path = KIT_ROOT, **extra: Any) -> dict[str, Any]:
     """Python's and the lab's packages' versions (the kernel runs this same interpreter), plus
-    `extra` (the grader's version, the seed, the isolation)."""
-    return {"python": platform.python_version(), **{p: _version(p) for p in PACKAGES}, **extra}
+    `extra` (the grader's version, the seed, the isolation) and, where the kit records the versions
+    it was tested with, those that differ here."""
+    found = {"python": platform.python_version(), **{p: _version(p) for p in PACKAGES}, **extra}
+    differ = [
+        f"{name} {_public(_version(name))} (tested with {version})"
+        for name, version in tested_versions(root).items()
+        if _public(_version(name)) != version
+    ]
+    if differ:
+        found["untested"] = ", ".join(differ)
+    return found

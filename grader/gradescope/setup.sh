@@ -18,10 +18,19 @@ apt-get install -y --no-install-recommends python3 python3-venv python3-pip bubb
 python3 -m venv "$VENV"
 "$VENV/bin/python" -m pip install --upgrade pip
 
-# 2. torch from its CPU index (no CUDA: a tenth of the download), then the kit itself. Editable, so
-#    the grader finds the reference solution in $SOURCE/solutions.
-"$VENV/bin/python" -m pip install torch --index-url https://download.pytorch.org/whl/cpu
-"$VENV/bin/python" -m pip install -e "$SOURCE"
+# 2. The versions the kit was tested with (tested-versions.txt, written by gradescope-zip from the
+#    environment that built the zip): torch's CPU build first, from its own index (no CUDA: a
+#    tenth of the download, and none of the address space a CUDA build reserves), then the kit
+#    itself with the rest pinned alike. Editable, so the grader finds the reference solution in
+#    $SOURCE/solutions. A report names any version that differs (environment.untested).
+PINS="$SOURCE/tested-versions.txt"
+TORCH=$(grep -E '^torch==' "$PINS" 2>/dev/null || echo torch)
+"$VENV/bin/python" -m pip install "$TORCH" --index-url https://download.pytorch.org/whl/cpu
+if [[ -s "$PINS" ]]; then
+    "$VENV/bin/python" -m pip install -c "$PINS" -e "$SOURCE"
+else
+    "$VENV/bin/python" -m pip install -e "$SOURCE"
+fi
 
 # 3. The unprivileged user the student's notebook runs as (run_autograder passes --run-as student),
 #    inside bubblewrap where it runs, else on its own. The grader (root) reads the reference
