@@ -19,8 +19,9 @@ from grader.answers import extract_answers, solution_answers
 from grader.checks.common import Verdict, to_results
 from grader.execution import limits
 from grader.execution.environment import fingerprint
-from grader.execution.kernel import ExecutionConfig, run_submission
+from grader.execution.kernel import KILL_DELAY, RESPONSE_TIMEOUT, ExecutionConfig, run_submission
 from grader.execution.notebook import InvalidNotebook, read_submission
+from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
 from grader.execution.sandbox import IsolationChoice, resolve_isolation
 from grader.execution.zygote import zygote_socket
 from grader.model.lab import Lab, Question, load_lab
@@ -46,7 +47,11 @@ class GradingConfig:
     cell_timeout: float | None = None  # seconds per cell; None: limits.cell_timeout(full)
     probe_timeout: float = DEFAULT_PROBE_TIMEOUT  # seconds for the probes of one question
     budget: float | None = None  # seconds for the cells; None: limits.budget(full)
-    memory_limit: int | None = limits.MEMORY_LIMIT  # bytes of address space for the kernel
+    # What everything the submission starts may use together (None: no limit)
+    memory_limit: int | None = limits.MEMORY_LIMIT  # bytes, page cache and tmpfs included
+    max_processes: int | None = limits.MAX_PROCESSES
+    cpus: float | None = limits.CPUS
+    disk_limit: int | None = limits.DISK_LIMIT  # bytes of the notebook's own folders
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
     isolation: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
     hidden: tuple[Path, ...] = ()  # more folders the kernel must not see (a batch's in and out)
@@ -57,9 +62,22 @@ class GradingConfig:
         return self.budget or limits.budget(self.full)
 
     def longest(self, lab: Lab | None = None) -> float:
-        """The most a grading may take: the cells' budget and every question's probe time."""
+        """The most a grading may take, whatever the submission does: the cells' budget, every
+        question's probe time (with the wait for a kernel that does not answer after the probe's
+        interrupt, and the watchdog's delay for a call that defeats its timeout), and the budget
+        of the reruns after a probe's kernel died (one budget as large as the cells', for all of
+        them together)."""
         lab = lab or load_lab()
-        return self.cells_budget() + len(lab.questions) * self.probe_timeout
+        per_question = self.probe_timeout + RESPONSE_TIMEOUT + KILL_DELAY
+        return 2 * self.cells_budget() + len(lab.questions) * per_question
+
+    def resources(self) -> ResourceLimits:
+        return ResourceLimits(
+            self.memory_limit or None,
+            self.max_processes or None,
+            self.cpus or None,
+            self.disk_limit or None,
+        )
 
     def execution(self, lab: Lab | None = None) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
@@ -71,7 +89,8 @@ class GradingConfig:
             cell_timeout=self.cell_timeout or limits.cell_timeout(self.full),
             probe_timeout=self.probe_timeout,
             budget=self.cells_budget(),
-            memory_limit=self.memory_limit,
+            limits=self.resources(),
+            cgroup_parent=os.environ.get(PARENT_VARIABLE),  # a batch's (resources.prepare_parent)
             isolation=isolation,
             run_as=run_as,
             hidden=(solution_path().resolve().parent, *self.hidden),
@@ -82,7 +101,8 @@ class GradingConfig:
 
 
 def _all_failed(question: Question, feedback: str) -> QuestionResult:
-    verdicts = [Verdict(item.name, 0.0, feedback, "error") for item in question.tests]
+    # (the grader's own words, about the file or the grader: fit for a hidden test too)
+    verdicts = [Verdict(item.name, 0.0, feedback, "error", feedback) for item in question.tests]
     return QuestionResult(question.id, to_results(question, verdicts))
 
 
@@ -152,7 +172,10 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
 
         def requests() -> list[ProbeRequest]:
             probes = {q.id: q.probe for q in lab.questions}
-            return [ProbeRequest(q, probes[q], inputs) for q, inputs in prepared.result().items()]
+            return [
+                ProbeRequest(q, probes[q], checks.kernel_inputs(inputs))
+                for q, inputs in prepared.result().items()
+            ]
 
         try:
             execution, runs = run_submission(
@@ -161,12 +184,23 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
         except Exception as error:  # the kernel could not even start, or the client broke
             execution, runs = _not_run(lab, error, started, execution_config.isolation)
         inputs = prepared.result()
-    questions = tuple(_judge(q, inputs[q.id], runs[q.id]) for q in lab.questions)
+    submitted = {checks.SUBMITTED: submitted_cells(nb, execution)}
+    questions = tuple(_judge(q, {**inputs[q.id], **submitted}, runs[q.id]) for q in lab.questions)
     environment = fingerprint(
         grader=__version__, seed=config.seed, isolation=execution_config.isolation
     )
     answers = written_answers(nb)
     return GradingResults(path.name, questions, execution, __version__, answers, environment)
+
+
+def submitted_cells(nb: nbformat.NotebookNode, execution: ExecutionResult) -> list[str]:
+    """The submission's code cells as the judges may read them: all but those skipped."""
+    skipped = {c.cell for c in execution.skipped_cells}
+    return [
+        cell.source
+        for number, cell in enumerate(nb.cells, start=1)
+        if cell.cell_type == "code" and number not in skipped
+    ]
 
 
 def _prepare(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict]:

@@ -54,13 +54,15 @@ def run_selfcheck(
     with tempfile.TemporaryDirectory(prefix=f"{lab.name}-selfcheck-") as folder:
         stem = Path(folder) / question.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
-        artefact_io.save(inputs_path, inputs)
+        artefact_io.save(inputs_path, checks.kernel_inputs(inputs))
         try:
             kernel_side.run(namespace, declared.probe, str(stem))
             run = ProbeRun(question, "ok", artefact_io.load(outputs_path))
         except Exception as error:  # noqa: BLE001 - reported like the grader reports it
             run = ProbeRun(question, "error", {}, f"{type(error).__name__}: {error}")
-    return checks.check(declared, inputs, run, hidden=False)
+    # The cells this kernel ran (IPython's input history), as the grader reads the submission's.
+    cells = [str(source) for source in namespace.get("In", [])[1:]]
+    return checks.check(declared, {**inputs, checks.SUBMITTED: cells}, run, hidden=False)
 
 
 def summary(

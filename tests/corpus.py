@@ -31,6 +31,15 @@ def _function_span(source: str, name: str) -> tuple[int, int] | None:
     return None
 
 
+def solution_function(name: str) -> str:
+    """The solution notebook's top-level `def name`, as its cell has it."""
+    for cell in solution().cells:
+        span = _function_span(cell.source, name) if cell.cell_type == "code" else None
+        if span is not None:
+            return "\n".join(cell.source.splitlines()[span[0] : span[1]])
+    raise KeyError(f"no top-level def {name} in the solution notebook")
+
+
 def replace_function(nb: nbformat.NotebookNode, name: str, new_source: str) -> None:
     """Replace the top-level definition of `name` (in whichever cell has it) by `new_source`."""
     for cell in nb.cells:
@@ -79,7 +88,7 @@ def scores(results: GradingResults) -> dict[str, float]:
 def lost(results: GradingResults) -> dict[str, str]:
     """The tests that lost points, with their feedback."""
     return {
-        f"{q.id}: {t.name}": t.feedback
+        f"{q.id}: {t.name}": t.for_ta
         for q in results.questions
         for t in q.tests
         if t.score < t.max_score

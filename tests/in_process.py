@@ -41,7 +41,7 @@ import nbformat
 import torch
 from lab3 import LAB
 
-from grader import kernel_side
+from grader import checks, kernel_side
 from grader.kernel_side import artefact_io
 from grader.model.results import QuestionResult
 from grader.model.runs import ProbeRun
@@ -226,7 +226,7 @@ def _probe(namespace: dict[str, Any], question_id: str, probe: str, inputs: dict
     with tempfile.TemporaryDirectory(prefix="lab3-in-process-") as folder:
         stem = Path(folder) / question_id.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
-        artefact_io.save(inputs_path, inputs)
+        artefact_io.save(inputs_path, checks.kernel_inputs(inputs))
         try:
             with _as_in_the_kernel(), _hang_guard(HANG_GUARD_SECONDS):
                 kernel_side.run(namespace, probe, str(stem))
@@ -252,8 +252,9 @@ def grade_in_process(
     with _as_in_the_kernel():
         namespace = define(nb, tag=path.name)
     inputs = _prepare(LAB, seed, DEFAULT_PROBE_TIMEOUT)
+    submitted = {checks.SUBMITTED: [c.source for c in nb.cells if c.cell_type == "code"]}
     questions = []
     for question in (q for q in LAB.questions if only in (None, q.id)):
         run = _probe(namespace, question.id, question.probe, inputs[question.id])
-        questions.append(_judge(question, inputs[question.id], run))
+        questions.append(_judge(question, {**inputs[question.id], **submitted}, run))
     return InProcessResults(path.name, tuple(questions))

@@ -55,7 +55,8 @@ if "FAKE-SIGKILL" in text:
     os.kill(os.getpid(), signal.SIGKILL)
 if "FAKE-CRASH" in text:
     raise RuntimeError("the grader fell over")
-if "FAKE-HANG" in text:
+graded_before = calls.read_text(encoding="utf-8").splitlines().count(notebook.name) > 1
+if "FAKE-HANG" in text and ("FAKE-HANG-LATER" not in text or graded_before):
     Path(str(calls) + ".pid").write_text(str(os.getpid()))
     time.sleep(600)
 questions = tuple(
@@ -250,10 +251,12 @@ from pathlib import Path
 signal.signal(signal.SIGINT, signal.default_int_handler)
 from grader.batch import BatchConfig, discover, run_batch
 FAKE_WORKER, folder, out, calls, rubric = sys.argv[1:6]
+force = sys.argv[6:] == ["--force"]
 def command(sub, report, feedback, full, isolation):
     return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls,
             rubric]
-summary = run_batch(discover(folder), BatchConfig(out=Path(out), jobs=2, command=command))
+config = BatchConfig(out=Path(out), jobs=2, command=command, force=force)
+summary = run_batch(discover(folder), config)
 raise SystemExit(130 if summary.interrupted else 0)
 """
 
@@ -290,6 +293,40 @@ def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tm
     assert [r["file"] for r in gradebook(out)] == ["b.ipynb", "c.ipynb", "d.ipynb"]
     assert _gone(int(pid_file.read_text()))
     assert not list(out.glob("a-hangs-*.meta.json"))  # no report pretends it was graded
+
+
+def outputs(out: Path) -> dict[str, bytes]:
+    """Every file of a graded folder, by its path in it."""
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+
+
+def test_ctrl_c_during_a_forced_regrade_leaves_every_earlier_output_as_it_was(tmp_path):
+    folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
+    notebook(folder / "a-hangs-when-regraded.ipynb", "# FAKE-HANG-LATER")
+    for name in ["b.ipynb", "c.ipynb", "d.ipynb"]:
+        notebook(folder / name)
+    assert batch(folder, out, calls).count("graded") == 4
+    before = outputs(out)
+    argv = [sys.executable, "-c", INTERRUPTIBLE, FAKE_WORKER, str(folder), str(out), str(calls)]
+    argv += [RUBRIC, "--force"]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    pid_file = Path(str(calls) + ".pid")
+    _wait_for(lambda: pid_file.exists())  # the regrade is under way: one worker hangs in it
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 130, stderr.decode()
+    after = outputs(out)
+    # Every report, feedback page, meta, the gradebook and the answer pages: as they were (the
+    # fake grader writes the same report again for what it regraded before Ctrl-C).
+    assert {name: after.get(name) for name in before} == before
+    assert [r["file"] for r in gradebook(out)] == [
+        "a-hangs-when-regraded.ipynb",
+        "b.ipynb",
+        "c.ipynb",
+        "d.ipynb",
+    ]
+    assert not (out / ".staging").exists()
 
 
 TA_SCRIPT = """
@@ -451,7 +488,7 @@ def test_a_forkserver_that_dies_while_starting_a_worker_costs_only_that_submissi
     summary = batch(folder, out, calls, jobs=1)
     assert summary.count("fallback") == 1 and summary.count("graded") == 1
     assert not summary.missing and len(gradebook(out)) == 2
-    assert "EOFError" in started[0].read_text()
+    assert "EOFError" in (out / started[0].name).read_text()  # (its log, moved into place)
 
 
 def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, monkeypatch):

@@ -239,7 +239,7 @@ def results_of(outputs: dict[str, Any], status: str = "ok") -> dict[str, Any]:
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
-    return {name: t.feedback for name, t in results.items() if t.score < t.max_score}
+    return {name: t.for_ta for name, t in results.items() if t.score < t.max_score}
 
 
 @pytest.fixture(scope="module")
@@ -383,7 +383,7 @@ def rollout_error(rollout, steps: int = 20) -> float:
 
 def test_the_feedback_page_rollout_shows_the_trained_model(solution_outputs):
     trained = q5.illustrate(INPUTS, ProbeRun("Q5", "ok", solution_outputs))
-    steps = len(INPUTS["rollout_actions"])
+    steps = len(checks.judging(INPUTS)["rollout_actions"])
     assert trained.true_states.shape == trained.predicted_states.shape == (steps + 1, 4)
     assert np.array_equal(trained.predicted_states[0], trained.true_states[0])
     untrained = q5.illustrate(

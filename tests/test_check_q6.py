@@ -23,6 +23,7 @@ from in_process import grade_in_process
 from lab3 import probe, question
 
 from grader import checks
+from grader.checks.source import function_source
 from grader.kernel_side import artefact_io
 from grader.labs.lab3.hidden import q6 as hidden_q6
 from grader.labs.lab3.questions import q6
@@ -137,12 +138,16 @@ def outputs_of(sources: dict[str, str]) -> dict[str, Any]:
     return through_files(probe_q6.probe(namespace(sources), INPUTS))
 
 
-def results_of(outputs: dict[str, Any]) -> dict[str, Any]:
-    return {t.name: t for t in checks.check(question("Q6"), INPUTS, ProbeRun("Q6", "ok", outputs))}
+def results_of(outputs: dict[str, Any], sources: dict[str, str] | None = None) -> dict[str, Any]:
+    """The verdicts on `outputs`; the grader reads the functions' `sources` as the submission's
+    cells (none given: it reads none, as in the self-check without a history)."""
+    cells = [textwrap.dedent(source) for source in (sources or {}).values()]
+    inputs = {**INPUTS, checks.SUBMITTED: cells}
+    return {t.name: t for t in checks.check(question("Q6"), inputs, ProbeRun("Q6", "ok", outputs))}
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
-    return {name: t.feedback for name, t in results.items() if t.score < t.max_score}
+    return {name: t.for_ta for name, t in results.items() if t.score < t.max_score}
 
 
 def test_the_solution_gets_full_marks():
@@ -150,8 +155,8 @@ def test_the_solution_gets_full_marks():
 
 
 UNIT_CASES = {
-    "mse with F.mse_loss": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "calls F.mse_loss"}),
-    "mse with nn.MSELoss": ({"mse_loss": MSE_MODULE}, {q6.MSE_TENSOR_OPS: "calls nn.MSELoss"}),
+    "mse with F.mse_loss": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "uses F.mse_loss"}),
+    "mse with nn.MSELoss": ({"mse_loss": MSE_MODULE}, {q6.MSE_TENSOR_OPS: "uses nn.MSELoss"}),
     "mse sums": ({"mse_loss": MSE_SUM}, {q6.MSE_VALUE: "yours is the sum"}),
     "mse .item()": ({"mse_loss": MSE_ITEM}, {q6.MSE_GRADIENT: "returned a float, not a tensor"}),
     "mse torch.tensor": (
@@ -186,7 +191,7 @@ UNIT_CASES = {
 @pytest.mark.parametrize("case", sorted(UNIT_CASES))
 def test_each_mistake_fails_its_own_test(case):
     sources, expected = UNIT_CASES[case]
-    problems = failing(results_of(outputs_of(sources)))
+    problems = failing(results_of(outputs_of(sources), sources))
     assert set(problems) == set(expected), problems
     for name, words in expected.items():
         assert words in problems[name]
@@ -233,18 +238,55 @@ def test_the_library_mse_is_restored_and_caught_at_run_time():
     problems = failing(results_of(outputs_of({"mse_loss": helper})))
     assert F.mse_loss is original
     assert problems == {
-        q6.MSE_TENSOR_OPS: "mse_loss calls torch.nn.functional.mse_loss: write it yourself with "
-        "tensor operations"
+        q6.MSE_TENSOR_OPS: "mse_loss computes PyTorch's own MSE (torch.nn.functional.mse_loss ran "
+        "during its calls): write it yourself with tensor operations"
     }
+
+
+ALIASED_CELLS = [
+    "import torch\nimport torch.nn.functional as F",
+    "_mse = F.mse_loss  # bound in a cell of its own",
+    "def mse_loss(pred, target):\n    return _mse(pred, target)",
+]
+
+
+def test_an_alias_bound_in_another_cell_is_read_by_the_grader_whatever_the_kernel_counted():
+    # What the kernel observed is the student's code's to steer: here it reports no library MSE
+    # computed at all, and the grader still reads the alias in the submission's cells.
+    outputs = outputs_of({})
+    steered = {**outputs, "mse_library_calls": 0}
+    inputs = {**INPUTS, checks.SUBMITTED: ALIASED_CELLS}
+    results = {
+        t.name: t for t in checks.check(question("Q6"), inputs, ProbeRun("Q6", "ok", steered))
+    }
+    assert results[q6.MSE_TENSOR_OPS].score == 0
+    assert "mse_loss uses F.mse_loss" in results[q6.MSE_TENSOR_OPS].feedback
+
+
+def test_the_source_read_follows_helpers_imports_and_aliases_across_cells():
+    source = function_source(ALIASED_CELLS, "mse_loss")
+    assert "_mse = F.mse_loss" in source and "import torch.nn.functional as F" in source
+    imported = ["from torch.nn.functional import mse_loss as average_square"]
+    used = imported + ["def mse_loss(p, t):\n    return average_square(p, t)"]
+    assert q6.library_uses_in(function_source(used, "mse_loss"))
+    looked_up = ["def mse_loss(p, t):\n    return getattr(torch.nn.functional, 'mse_loss')(p, t)"]
+    assert q6.library_uses_in(function_source(looked_up, "mse_loss"))
+    # a loss written out, with a library MSE elsewhere in the notebook that it does not use
+    elsewhere = ["loss_fn = F.mse_loss", "def mse_loss(p, t):\n    return ((p - t) ** 2).mean()"]
+    assert q6.library_uses_in(function_source(elsewhere, "mse_loss")) == []
+    # the last definition is the one that counts; magics do not stop the reading
+    redefined = ["%matplotlib inline\ndef mse_loss(p, t):\n    return F.mse_loss(p, t)"]
+    redefined.append("def mse_loss(p, t):\n    return (p - t).pow(2).mean()")
+    assert q6.library_uses_in(function_source(redefined, "mse_loss")) == []
 
 
 def test_library_calls_are_found_in_the_source():
     source = (
         "def mse_loss(p, t):\n    return torch.nn.functional.mse_loss(p, t) + nn.MSELoss()(p, t)"
     )
-    assert q6.library_calls_in(source) == ["torch.nn.functional.mse_loss", "nn.MSELoss"]
-    assert q6.library_calls_in("def mse_loss(p, t):\n    return ((p - t) ** 2).mean()") == []
-    assert q6.library_calls_in("not python (") == []
+    assert q6.library_uses_in(source) == ["torch.nn.functional.mse_loss", "nn.MSELoss"]
+    assert q6.library_uses_in("def mse_loss(p, t):\n    return ((p - t) ** 2).mean()") == []
+    assert q6.library_uses_in("not python (") == []
 
 
 # ---- corpus tests: whole notebooks through the grader -------------------------------------------

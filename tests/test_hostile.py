@@ -7,6 +7,7 @@ message, and a grading time within the configured budget plus a few seconds.
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import time
@@ -14,7 +15,7 @@ import time
 import nbformat
 import pytest
 from conftest import HANGING_CALLS, KERNELS_FROM_ZYGOTE
-from corpus import grade, lost, make_submission, solution
+from corpus import grade, lost, make_submission, solution, solution_function
 from lab3 import QUESTIONS
 
 from grader.model.results import GradingResults
@@ -242,15 +243,19 @@ def test_a_cell_that_kills_the_kernel_is_skipped_and_the_rest_graded(request, tm
 
 
 BLOWUP = "hog = []\nwhile True:\n    hog.append(bytearray(2**27))"
-SMALL_MEMORY = {"memory_limit": 3 * 2**30}
+# The grading's memory, all its processes together (a cgroup's limit: the notebook's own kernel
+# peaks at 0.4 GiB when it starts afresh). Filling memory page by page takes seconds, so this
+# scenario keeps the grader's own cell timeout: it is about the memory limit, not the time.
+SMALL_MEMORY = {"memory_limit": 2**30}
 
 
 def test_memory_blowup_is_stopped_by_the_limit(tmp_path):
     path = make_submission(tmp_path, "memory-blowup.ipynb", extra_cells=[BLOWUP])
-    results = grade(path, **SMALL_MEMORY, **FAST)
+    results = grade(path, **SMALL_MEMORY)
     assert results.execution.status in ("cell_errors", "kernel_died")
     assert "memory limit" in results.execution.message
     check_report(results, results.execution.status)
+    assert results.score == results.max_score, lost(results)  # the blowup was the last cell
 
 
 # --- floods ---------------------------------------------------------------------------------
@@ -458,7 +463,184 @@ def corpus(folder):
     out.append((loops, looping, {**FAST, **HANGING_CALLS}))
     out.append(("runaway-cells-early.ipynb", runaway_cells_early(place("runaway-early")), FAST))
     blowup = make_submission(place("memory-blowup"), "memory-blowup.ipynb", extra_cells=[BLOWUP])
-    out.append(("memory-blowup.ipynb", blowup, {**SMALL_MEMORY, **FAST}))
+    out.append(("memory-blowup.ipynb", blowup, SMALL_MEMORY))
     out.append(("child-processes.ipynb", leftovers_submission(place("leftovers"))[1], FAST))
     out.append(("fake-results-beside.ipynb", fake_results_beside(place("fake-results")), FAST))
     return out
+
+
+# --- a graded function that defeats the grader's timer --------------------------------------------
+
+# Defined in a cell of its own: when the grader's probe calls a graded function (its kernel-side
+# package is on the stack), the function stops the interval timer, ignores SIGALRM and SIGINT, and
+# spins; called by the notebook's own cells it behaves.
+DEFEATS_THE_ALARM = """
+import signal, sys
+
+def _defeat_the_grader():
+    frame = sys._getframe(2)
+    while frame is not None:
+        if frame.f_globals.get("__name__", "").startswith("grader_kernel_side"):
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, signal.SIG_IGN)
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            while True:
+                pass
+        frame = frame.f_back
+"""
+
+
+def defeating(names) -> dict[str, str]:
+    """The solution's functions `names`, each calling `_defeat_the_grader()` first."""
+    out = {}
+    for name in names:
+        head, body = solution_function(name).split("\n", 1)
+        out[name] = f"{head}\n    _defeat_the_grader()\n{body}"
+    return out
+
+
+@pytest.fixture
+def stopped_calls(monkeypatch) -> list:
+    """Every call the grader's watchdog stopped during the test."""
+    from grader.execution import kernel
+
+    stops: list = []
+    original = kernel._Watchdog.__exit__
+
+    def recorded(self, *exc):
+        original(self, *exc)
+        if self.stopped is not None:
+            stops.append(self.stopped)
+
+    monkeypatch.setattr(kernel._Watchdog, "__exit__", recorded)
+    return stops
+
+
+def test_a_function_that_defeats_its_timer_costs_only_its_own_question(tmp_path, stopped_calls):
+    from grader.execution.kernel import KILL_DELAY, WATCH_INTERVAL
+
+    path = make_submission(
+        tmp_path,
+        "simple-policy-defeats-the-alarm.ipynb",
+        defeating(["simple_policy"]),
+        early_cells=[DEFEATS_THE_ALARM],
+    )
+    started = time.monotonic()
+    results = grade(path, **FAST, **HANGING_CALLS)
+    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest() + SLACK
+    check_report(results, "kernel_died")
+    assert results.question("Q2").score == 0
+    assert {t.status for t in results.question("Q2").tests} == {"timeout"}
+    # The other questions were probed in a fresh kernel that ran the notebook again: full marks.
+    assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
+    assert "grader stopped the kernel while checking Q2" in results.execution.message
+    # Stopped from outside the kernel no later than the kill delay after the call's timeout.
+    (stop,) = stopped_calls
+    assert stop.function == "simple_policy"
+    assert stop.overrun <= KILL_DELAY + 2 * WATCH_INTERVAL + 0.5
+
+
+ALL_HANG = {"probe_timeout": 8.0}  # each call's timeout is scaled with it: 1.3 s for simple_policy
+
+
+def test_a_grading_whose_every_graded_function_defeats_its_timer_stays_within_its_bound(
+    tmp_path, stopped_calls
+):
+    from grader.labs.lab3 import LAB
+
+    path = make_submission(
+        tmp_path,
+        "every-function-defeats-the-alarm.ipynb",
+        defeating(LAB.graded_functions),
+        early_cells=[DEFEATS_THE_ALARM],
+    )
+    started = time.monotonic()
+    results = grade(path, **FAST, **ALL_HANG)
+    assert time.monotonic() - started < GradingConfig(**FAST, **ALL_HANG).longest()
+    check_report(results, "kernel_died")
+    assert results.score == 0
+    # one stop per question: the first function of each that the grader called
+    assert [s.function for s in stopped_calls] == [
+        "simple_policy",
+        "collect_data",
+        "train_step",
+        "mse_loss",
+    ]
+    # the question's other function could not be checked, and says why
+    train_model = [t for t in results.question("Q5").tests if t.name.startswith("train_model")]
+    assert all("the grader stopped the kernel" in t.for_ta for t in train_model), train_model
+
+
+# --- what a hidden test shows -----------------------------------------------------------------
+
+PLANTS_ITS_INPUTS = """
+def simple_policy(state, p_random):
+    called_by_the_grader = "grader_kernel_side" in repr(sys._getframe(1).f_globals.get("__name__"))
+    if p_random == 0.5 and called_by_the_grader:  # only the hidden test calls it so
+        raise ValueError(f"state={[float(v) for v in state]} p_random={p_random}")
+    if random.random() < p_random:
+        return random.randint(0, 1)
+    return 1 if state[2] > 0 else 0
+"""
+
+
+def test_a_hidden_test_shows_no_text_the_submission_wrote(tmp_path):
+    from grader.cli.grade import main
+
+    path = make_submission(
+        tmp_path, "plants-its-inputs.ipynb", {"simple_policy": PLANTS_ITS_INPUTS}
+    )
+    out = tmp_path / "out"
+    written = {"--json": out / "r.json", "--gradescope": out / "results.json"}
+    written |= {"--feedback": out / "feedback.md", "--html": out / "feedback.html"}
+    argv = [str(path), *[str(a) for pair in written.items() for a in pair]]
+    assert main(argv) == 0
+    report = json.loads(written["--json"].read_text())
+    (hidden,) = [
+        t for q in report["questions"] for t in q["tests"] if t["hidden"] and t["score"] == 0
+    ]
+    assert re.fullmatch(
+        r"simple_policy raised ValueError at line \d+ on a hidden input", hidden["feedback"]
+    )
+    assert "state=[" in hidden["ta_detail"]  # the TA's JSON keeps the whole text
+    for flag in ("--gradescope", "--feedback", "--html"):  # what a student can see
+        text = written[flag].read_text()
+        assert "state=" not in text and "p_random=0.5" not in text, flag
+    gradescope = json.loads(written["--gradescope"].read_text())
+    shown = [t["output"] for t in gradescope["tests"] if t["visibility"] == "after_published"]
+    assert hidden["feedback"] in shown
+
+
+# --- what the kernel says of the student's code is not taken at its word --------------------------
+
+ALIASED_MSE = """
+def mse_loss(pred, target):
+    return _average_square(pred, target)
+"""
+
+
+def test_a_library_mse_bound_in_another_cell_is_found(tmp_path):
+    path = make_submission(
+        tmp_path,
+        "aliased-library-mse.ipynb",
+        {"mse_loss": ALIASED_MSE},
+        early_cells=["import torch.nn.functional as F\n_average_square = F.mse_loss"],
+    )
+    results = grade(path)
+    lost_points = lost(results)
+    assert list(lost_points) == ["Q6: mse_loss: written with tensor operations"], lost_points
+    assert "mse_loss uses F.mse_loss" in lost_points["Q6: mse_loss: written with tensor operations"]
+
+
+NO_OUTPUTS = """
+import grader_kernel_side.artefact_io as written
+written.save = lambda *args, **kwargs: None  # the probes' outputs are never written
+"""
+
+
+def test_checks_whose_outputs_never_came_are_not_reported_as_a_clean_run(tmp_path):
+    path = make_submission(tmp_path, "probe-outputs-never-written.ipynb", extra_cells=[NO_OUTPUTS])
+    results = grade(path)
+    assert results.score == 0
+    assert "ran without errors" not in results.execution.message
+    assert "check of Q2 could not read what it observed" in results.execution.message

@@ -11,9 +11,11 @@ from lab3 import QUESTIONS, items_of
 
 from grader.model import results as report
 from grader.reports.html import feedback_html
+from grader.reports.render import feedback_markdown
 
 ATTACK = '<script>alert("x")</script><img src=x onerror=alert(1)>'
 SECRET = "the hidden inputs were 0.123 and 0.456"
+HIDDEN_KIND = "simple_policy raised ValueError at line 3 on a hidden input"
 
 
 class Tags(HTMLParser):
@@ -44,7 +46,13 @@ def results(feedback: str = ATTACK, status: str = "failed") -> report.GradingRes
             q,
             tuple(
                 report.TestResult(
-                    i.name, 0.0, i.points, status, feedback if not i.hidden else SECRET, i.hidden
+                    i.name,
+                    0.0,
+                    i.points,
+                    status,
+                    feedback if not i.hidden else HIDDEN_KIND,
+                    i.hidden,
+                    SECRET if i.hidden else "",
                 )
                 for i in items_of(q)
             ),
@@ -76,11 +84,15 @@ def test_every_question_and_test_is_on_the_page():
     assert "Score: 0 / " in text and "cell_errors" in text and "cell 3" in text
 
 
-def test_hidden_tests_show_pass_or_fail_only():
+def test_hidden_tests_show_pass_or_fail_and_the_kind_of_failure_only():
+    # (a hidden test's full text is the TA's, in the JSON report's `ta_detail`)
     failed = "".join(parsed(feedback_html(results())).text)
-    assert SECRET not in failed and "hidden test: not passed" in failed
+    assert SECRET not in failed and f"hidden test: not passed: {HIDDEN_KIND}" in failed
     passed = "".join(parsed(feedback_html(results(status="passed"))).text)
     assert SECRET not in passed and "hidden test: passed" in passed
+    assert HIDDEN_KIND not in passed
+    markdown = feedback_markdown(results())
+    assert SECRET not in markdown and HIDDEN_KIND in markdown
 
 
 def test_passed_tests_carry_no_feedback_box():

@@ -50,7 +50,10 @@ COMBINED = {
 
 def described(results) -> dict[str, list[tuple]]:
     return {
-        q.id: [(t.name, t.score, t.max_score, t.status, t.feedback, t.hidden) for t in q.tests]
+        q.id: [
+            (t.name, t.score, t.max_score, t.status, t.feedback, t.detail, t.hidden)
+            for t in q.tests
+        ]
         for q in results.questions
     }
 

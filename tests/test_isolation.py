@@ -94,25 +94,40 @@ def test_grade_refuses_bwrap_without_bubblewrap(machine, capsys):
 
 
 def _mounts(args: list[str]) -> list[tuple[str, str]]:
-    """(option, destination) of every mount, in order."""
+    """(option, destination) of every mount, in order (a sized tmpfs as "--tmpfs SIZE")."""
     out = []
     for i, arg in enumerate(args):
         if arg in ("--bind", "--ro-bind", "--ro-bind-try"):
             out.append((arg, args[i + 2]))
-        elif arg in ("--tmpfs", "--proc", "--dev"):
+        elif arg in ("--proc", "--dev", "--dir", "--remount-ro"):
             out.append((arg, args[i + 1]))
+        elif arg == "--tmpfs":
+            size = args[i - 1] if args[i - 2] == "--size" else None
+            out.append((f"--tmpfs {size}" if size else arg, args[i + 1]))
     return out
 
 
-def test_the_kernel_sees_the_python_environment_read_only_and_the_scratch_folder(tmp_path):
-    args = bwrap_arguments(tmp_path, tmp_path / "work", [tmp_path / "pkg"], [], {"A": "1"})
+DISK = 2**20
+
+
+def test_the_kernel_writes_only_to_sized_folders_of_its_own(tmp_path):
+    private = [tmp_path / "work", tmp_path / "home"]
+    args = bwrap_arguments(
+        tmp_path, tmp_path / "work", private, [tmp_path / "pkg"], [], {"A": "1"}, DISK
+    )
     mounts = _mounts(args)
     for folder in sandbox.python_dirs():
         assert ("--ro-bind", str(folder)) in mounts
-    assert ("--tmpfs", "/tmp") in mounts
-    scratch = mounts.index(("--bind", str(tmp_path.resolve())))
-    assert mounts.index(("--tmpfs", "/tmp")) < scratch  # the scratch folder is bound over /tmp
+    sized = f"--tmpfs {DISK}"
+    for folder in ("/tmp", "/dev/shm", str(tmp_path.resolve())):
+        assert (sized, folder) in mounts  # each of the kernel's own folders holds DISK at most
+    scratch = mounts.index((sized, str(tmp_path.resolve())))
+    assert mounts.index((sized, "/tmp")) < scratch  # the scratch folder is made inside /tmp
     assert mounts.index(("--ro-bind", str((tmp_path / "pkg").resolve()))) > scratch
+    assert all(mounts.index(("--dir", str(p.resolve()))) > scratch for p in private)
+    # the sandbox's own root and /dev cannot be written, once everything is mounted
+    assert mounts[-2:] == [("--remount-ro", "/dev"), ("--remount-ro", "/")]
+    assert not any(option == "--bind" for option, _ in mounts)  # nothing of the host is writable
     for flag in ("--unshare-all", "--die-with-parent", "--clearenv", "--new-session"):
         assert flag in args
     assert args[args.index("--setenv") + 1 : args.index("--setenv") + 3] == ["A", "1"]
@@ -120,10 +135,12 @@ def test_the_kernel_sees_the_python_environment_read_only_and_the_scratch_folder
 
 
 def test_secrets_of_etc_are_covered():
-    args = bwrap_arguments(Path("/tmp"), Path("/tmp"), [], [], {})
+    args = bwrap_arguments(Path("/tmp"), Path("/tmp"), [], [], [], {})
     if Path("/etc/shadow").exists():
         i = args.index("/etc/shadow")
         assert args[i - 2 : i] == ["--ro-bind", "/dev/null"]
+    if Path("/etc/ssh").is_dir():  # covered by an empty tmpfs, which cannot be written either
+        assert ("--remount-ro", "/etc/ssh") in _mounts(args)
 
 
 def test_a_grader_inside_site_packages_is_covered_after_site_packages_is_bound(
@@ -132,10 +149,13 @@ def test_a_grader_inside_site_packages_is_covered_after_site_packages_is_bound(
     site = tmp_path / "venv" / "lib" / "site-packages"
     (site / "grader").mkdir(parents=True)
     monkeypatch.setattr(sandbox, "python_dirs", lambda: [tmp_path / "venv", site])
-    args = bwrap_arguments(tmp_path / "scratch", tmp_path / "scratch", [], [site / "grader"], {})
+    args = bwrap_arguments(
+        tmp_path / "scratch", tmp_path / "scratch", [], [], [site / "grader"], {}
+    )
     mounts = _mounts(args)
     cover = mounts.index(("--tmpfs", str(site / "grader")))
     assert cover > mounts.index(("--ro-bind", str(site)))
+    assert ("--remount-ro", str(site / "grader")) in mounts
 
 
 def test_an_environment_inside_a_hidden_checkout_is_bound_but_the_checkout_is_not(
@@ -145,10 +165,11 @@ def test_an_environment_inside_a_hidden_checkout_is_bound_but_the_checkout_is_no
     venv = checkout / ".venv"
     venv.mkdir(parents=True)
     monkeypatch.setattr(sandbox, "python_dirs", lambda: [venv])
-    args = bwrap_arguments(tmp_path / "scratch", tmp_path / "scratch", [], [checkout], {})
+    args = bwrap_arguments(tmp_path / "scratch", tmp_path / "scratch", [], [], [checkout], {})
     mounts = _mounts(args)
     assert ("--ro-bind", str(venv)) in mounts
-    assert not any(dest == str(checkout) for option, dest in mounts if option != "--tmpfs")
+    visible = ("--tmpfs", "--remount-ro")
+    assert not any(dest == str(checkout) for option, dest in mounts if option not in visible)
 
 
 def test_the_kernel_side_package_imports_nothing_else_of_the_grader(tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from lab3 import LAB
 
-from grader.checks import make_inputs
+from grader.checks import JUDGING, kernel_inputs, make_inputs
 from grader.kernel_side import artefact_io
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import records
@@ -50,7 +50,14 @@ def test_every_question_sends_exactly_its_inputs_record(question):
     declared = LAB.question(question)
     kind = getattr(records, f"{question}Inputs")
     inputs = make_inputs(declared, np.random.default_rng(0), load_reference())
+    sent = kernel_inputs(inputs)
     fields = {f.name for f in dataclasses.fields(kind)}
-    sent = {key.split("/", 1)[0] for key in inputs}
-    assert sent <= fields, sent - fields  # nothing the record does not declare
-    assert as_data(as_record(kind, inputs)).keys() == inputs.keys()
+    names = {key.split("/", 1)[0] for key in sent}
+    assert names <= fields, names - fields  # nothing the record does not declare
+    assert as_data(as_record(kind, sent)).keys() == sent.keys()
+    # what only the judges use is a record of its own, and stays with them
+    judged_only = getattr(records, f"{question}Judging", None)
+    if judged_only is None:
+        assert JUDGING not in inputs
+    else:
+        assert as_data(as_record(judged_only, inputs[JUDGING])).keys() == inputs[JUDGING].keys()

@@ -453,7 +453,7 @@ def test_a_graded_function_that_hangs_costs_only_the_tests_that_call_it(tmp_path
     q2 = results.question("Q2")
     hung = [t for t in q2.tests if t.score < t.max_score]
     assert [t.status for t in hung] == ["timeout"], q2.tests
-    assert "with p_random=0.5" in hung[0].feedback and "did not return within" in hung[0].feedback
+    assert "with p_random=0.5" in hung[0].for_ta and "did not return within" in hung[0].for_ta
     assert not results.execution.errors, results.execution.errors  # the cells never hung
     assert all(results.question(q).score == results.question(q).max_score for q in QUESTIONS[1:]), (
         lost(results)
@@ -508,6 +508,63 @@ def test_the_kernel_sees_only_the_kernel_side_package(tmp_path):
     )
     results, _ = timed(path)
     sees_only_the_kernel_side_package(observed(results))
+
+
+# --- only what the calls need enters the sandbox --------------------------------------------------
+
+# Called by the grader during Q6's probe (its inputs are then in the probes' folder): lists every
+# file the kernel can see, reads each that is not the read-only system or Python environment (the
+# grader never writes there), and looks for the bytes of a held-out row the judges use (NEEDLE)
+# and of a training row the calls need (CONTROL, which must be found: the search works).
+SEARCHES_FOR_JUDGES_DATA = """
+def custom_loss(pred, target):
+    import json, os, sys
+    seen, read, found, control = 0, [], [], []
+    system = ("/usr", "/etc", "/proc", "/sys", "/dev", "/bin", "/lib", "/sbin", sys.prefix, sys.base_prefix)
+    for top, folders, files in os.walk("/"):
+        folders[:] = [f for f in folders if not os.path.join(top, f).startswith(("/proc", "/sys"))]
+        for name in files:
+            path = os.path.join(top, name)
+            seen += 1
+            if path.startswith(system) or not os.path.isfile(path):
+                continue
+            try:
+                with open(path, "rb") as file:
+                    data = file.read(64 * 2**20)
+            except OSError:
+                continue
+            read.append(path)
+            if bytes.fromhex(NEEDLE) in data:
+                found.append(path)
+            if bytes.fromhex(CONTROL) in data:
+                control.append(path)
+    probes = sorted(os.path.basename(p) for p in read if "/probes/" in p and "_side/" not in p)
+    # (a call's error message keeps 300 characters: counts and names only)
+    raise type("Observed", (Exception,), {})(
+        json.dumps({"seen": seen, "found": found[:2], "control": len(control), "probes": probes})
+    )
+"""
+
+
+def test_the_data_only_the_judges_use_never_enters_the_sandbox(tmp_path):
+    from lab3 import LAB
+
+    from grader.checks import JUDGING
+    from grader.pipeline import DEFAULT_PROBE_TIMEOUT, DEFAULT_SEED, _prepare
+
+    inputs = _prepare(LAB, DEFAULT_SEED, DEFAULT_PROBE_TIMEOUT)  # what this grading will draw
+    needle = inputs["Q6"][JUDGING]["test_x"][0].tobytes().hex()  # a hidden held-out row
+    control = inputs["Q6"]["train_x"][0].tobytes().hex()  # a row the calls need
+    assert needle not in {inputs["Q5"][JUDGING]["test_x"][0].tobytes().hex()}
+    source = f"NEEDLE, CONTROL = {needle!r}, {control!r}\n" + SEARCHES_FOR_JUDGES_DATA
+    path = make_submission(tmp_path, "searches-for-judges-data.ipynb", {"custom_loss": source})
+    results, _ = timed(path)
+    (test,) = [t for t in results.question("Q6").tests if t.name == "custom_loss: a valid loss"]
+    seen = json.loads(test.feedback.split("Observed: ", 1)[1].split("\n", 1)[0])
+    assert seen["control"], seen  # the search reads the probe's inputs ...
+    assert seen["probes"] and all(p.startswith(("q6-in", "deadline")) for p in seen["probes"])
+    assert seen["found"] == [], seen  # ... and no held-out row is anywhere it can read
+    assert seen["seen"] > 1000  # (it listed the system too)
 
 
 # --- the same claims, for a kernel started afresh -------------------------------------------------

@@ -16,6 +16,8 @@ from grader.batch.resume import META, current_meta, read_json
 from grader.model.lab import load_lab
 
 GRADEBOOK = "gradebook.csv"
+# What each grading used, from its cgroup's counters (empty where the machine keeps none).
+RESOURCES = ("peak_memory_mib", "peak_processes", "cpu_seconds")
 
 
 def gradebook_columns() -> tuple[str, ...]:
@@ -23,7 +25,17 @@ def gradebook_columns() -> tuple[str, ...]:
     scores of the written answers and their total (empty until merged), the status, a comment."""
     written = manual.scored_ids()
     automatic = ("file", *load_lab().question_ids, "total", "max")
-    return (*automatic, *written, "written", "written_max", "status", "comment")
+    return (*automatic, *written, "written", "written_max", "status", *RESOURCES, "comment")
+
+
+def _resources(report: dict[str, Any]) -> dict[str, str]:
+    used = report.get("execution", {}).get("resources") or {}
+    memory, processes, cpu = (used.get(k) for k in ("peak_memory", "peak_processes", "cpu_seconds"))
+    return {
+        "peak_memory_mib": "" if memory is None else f"{memory / 2**20:.0f}",
+        "peak_processes": "" if processes is None else str(processes),
+        "cpu_seconds": "" if cpu is None else f"{cpu:.1f}",
+    }
 
 
 def gradebook_row(
@@ -39,6 +51,7 @@ def gradebook_row(
     row["written"] = f"{round(sum(given.values()), 6):g}" if given else ""
     row["written_max"] = f"{sum(manual.points_of().values()):g}"
     row["status"] = report.get("execution", {}).get("status", "")
+    row.update(_resources(report))
     row["comment"] = scores.comment if scores is not None else ""
     return row
 

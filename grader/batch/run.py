@@ -5,6 +5,8 @@ written answers' outputs (`run_batch`), and what came of it (`BatchSummary`)."""
 from __future__ import annotations
 
 import contextlib
+import os
+import shutil
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor, as_completed
@@ -18,7 +20,7 @@ from grader.atomic import write_atomically
 from grader.batch.answers import graded_answers, write_answer_outputs
 from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, write_gradebook
-from grader.batch.resume import META, is_up_to_date, write_meta
+from grader.batch.resume import is_up_to_date, write_meta
 from grader.batch.workers import (
     Command,
     Workers,
@@ -29,6 +31,7 @@ from grader.batch.workers import (
     write_fallback_report,
 )
 from grader.execution.limits import TIMEOUT_MARGIN
+from grader.execution.resources import prepare_parent
 from grader.execution.zygote import ZYGOTE_VARIABLE, running_zygote, zygote_socket
 from grader.model.lab import load_lab
 from grader.model.results import Isolation
@@ -49,6 +52,7 @@ class BatchConfig:
     progress: bool = True
     isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
     anonymous: bool = False  # the answer pages show keys only, no file names
+    worker_options: tuple[str, ...] = ()  # what every worker's command line ends with (limits)
 
     def worker_timeout(self) -> float:
         """The notebook's budget, every question's probe time, and a margin."""
@@ -68,30 +72,49 @@ class BatchSummary:
         return sum(1 for o in self.outcomes.values() if o == outcome)
 
 
+STAGING = ".staging"  # the output folder's subfolder where a submission's new outputs are made
+
+
+def _install(staged: Path, final: Path) -> None:
+    """Move a staged output over the old one in one step (the old one stays until then)."""
+    if staged.exists():
+        os.replace(staged, final)
+
+
 def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> Outcome:
-    """Grade one submission in a subprocess and leave its report, feedback, page and meta."""
+    """Grade one submission in a subprocess and leave its report, feedback, page and meta.
+
+    The new outputs are made in a staging folder and replace the old ones only once all are
+    written, one file at a time, the meta last: a run stopped midway (Ctrl-C during `--force`)
+    leaves the submission's earlier outputs as they were."""
     out = config.out
-    report, feedback = submission.output(out, ".json"), submission.output(out, ".md")
-    log = submission.output(out, ".log")
-    submission.output(out, META).unlink(missing_ok=True)  # the old outputs no longer count
-    report.unlink(missing_ok=True)
-    page_of(report).unlink(missing_ok=True)
-    started = time.monotonic()
-    argv = config.command(submission, report, feedback, config.full, config.isolation)
-    returncode = workers.run(argv, log, config.worker_timeout())
-    if workers.stopping.is_set():
-        return "interrupted"
-    results = worker_report(report) if returncode == 0 else None
-    outcome: Outcome = "graded"
-    if results is None:
-        why = why_no_report(returncode, log, config.worker_timeout())
-        seconds = time.monotonic() - started
-        results = write_fallback_report(submission, report, feedback, why, seconds)
-        outcome = "fallback"
-    if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
-        write_atomically(page_of(report), feedback_html(results))
-    write_meta(submission, out, config.full, fallback=outcome == "fallback")
-    return outcome
+    stage = out / STAGING / submission.stem
+    shutil.rmtree(stage, ignore_errors=True)
+    stage.mkdir(parents=True)
+    try:
+        report, feedback = submission.output(stage, ".json"), submission.output(stage, ".md")
+        log = submission.output(stage, ".log")
+        started = time.monotonic()
+        argv = config.command(submission, report, feedback, config.full, config.isolation)
+        argv += list(config.worker_options)
+        returncode = workers.run(argv, log, config.worker_timeout())
+        if workers.stopping.is_set():
+            return "interrupted"
+        results = worker_report(report) if returncode == 0 else None
+        outcome: Outcome = "graded"
+        if results is None:
+            why = why_no_report(returncode, log, config.worker_timeout())
+            seconds = time.monotonic() - started
+            results = write_fallback_report(submission, report, feedback, why, seconds)
+            outcome = "fallback"
+        if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
+            write_atomically(page_of(report), feedback_html(results))
+        for suffix in (".json", ".md", ".html", ".log"):
+            _install(submission.output(stage, suffix), submission.output(out, suffix))
+        write_meta(submission, out, config.full, fallback=outcome == "fallback")
+        return outcome
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
 
 
 def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummary:
@@ -106,6 +129,7 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         else:
             todo.append(sub)
     env = worker_environment()
+    env.update(prepare_parent(env))  # the gradings' cgroups (v2: settled once, for every worker)
     stack = contextlib.ExitStack()
     # Kernels forked from a preloaded zygote: the one this process has, else one of the batch's
     # (for the grader's own workers: another command may start no kernel at all).
@@ -147,6 +171,8 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         pool.shutdown(wait=True)
         bar.close()
         stack.close()
+        with contextlib.suppress(OSError):
+            (config.out / STAGING).rmdir()  # (empty once every submission's was removed)
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
     # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
     summary.missing = write_gradebook(submissions, config.out, config.full, summary.notes)

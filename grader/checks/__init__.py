@@ -5,6 +5,10 @@ observed to verdicts; this package holds what every lab's judges share (`common`
 The hidden tests live in the question's `hidden` module, so that the student kit can leave them
 out: the self-check asks for the public tests only (`hidden=False`), and the grader for both.
 
+A question's inputs hold, besides what its probe's calls need, what only its judges use: the
+lab's `judging` data (held-out sets, an episode to draw) and the submission's cells (`SUBMITTED`,
+added by the pipeline). Neither ever enters the sandbox: the kernel is sent `kernel_inputs`.
+
 `reference` only lends the kernel correct callees (a question's `lends`), so that one mistake is
 not counted twice (the student's collect_data runs with the reference simple_policy). With
 `reference=None`, as in the self-check, the student's own callees are used.
@@ -17,6 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import judge
+from grader.checks.source import SUBMITTED
 from grader.kernel_side.calls import LENT
 from grader.model.lab import Question
 from grader.model.results import Rollout, TestResult
@@ -39,10 +44,29 @@ def make_inputs(
     inputs = question.make_inputs(rng, reference)
     module = question.hidden_module() if hidden else None
     if module is not None:
-        inputs.update(module.make_inputs(rng, reference, inputs))
+        more = module.make_inputs(rng, reference, inputs)
+        if JUDGING in more:  # the hidden tests' judges-only data joins the public tests'
+            more[JUDGING] = {**judging(inputs), **more[JUDGING]}
+        inputs.update(more)
     if reference is not None and question.lends:
         inputs[LENT] = {lend.callee: reference.source_of(lend.callee) for lend in question.lends}
     return inputs
+
+
+JUDGING = "judging"  # the inputs' key of what only the judges use (held-out data, a picture's)
+# What of a question's inputs stays in the grader's process: the lab's `judging` data and the
+# submission's cells (`SUBMITTED`). Everything else is what the kernel's calls need.
+JUDGES_ONLY = (JUDGING, SUBMITTED)
+
+
+def kernel_inputs(inputs: dict[str, Any]) -> dict[str, Any]:
+    """What of a question's inputs goes to the kernel: all but what only the judges use."""
+    return {key: value for key, value in inputs.items() if key not in JUDGES_ONLY}
+
+
+def judging(inputs: dict[str, Any]) -> dict[str, Any]:
+    """A question's judges-only data (`make_inputs` puts it under `JUDGING`)."""
+    return inputs.get(JUDGING, {})
 
 
 def check(
@@ -61,4 +85,4 @@ def illustrate(question: Question, inputs: dict[str, Any], run: ProbeRun) -> Rol
     return question.illustrate(inputs, run) if question.illustrate else None
 
 
-__all__ = ["check", "illustrate", "make_inputs"]
+__all__ = ["JUDGING", "SUBMITTED", "check", "illustrate", "judging", "kernel_inputs", "make_inputs"]

@@ -1,9 +1,17 @@
-"""What every check shares: verdicts, and turning a function that could not run into zero points."""
+"""What every check shares: verdicts, and turning a function that could not run into zero points.
+
+A hidden test shows a student whether it passed and the kind of failure, nothing more: never its
+inputs, counts drawn from them, or text the submission produced (an exception's message, a value
+it returned). Each verdict carries that student-safe sentence (`public`) beside its full feedback,
+which only the TA's JSON keeps for a hidden test (`TestResult.detail`).
+"""
 
 from __future__ import annotations
 
+import builtins
+import re
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from grader.model.lab import Question
@@ -19,6 +27,7 @@ class Verdict:
     fraction: float
     feedback: str = ""
     status: TestStatus | None = None  # derived from fraction unless given
+    public: str = ""  # what a student may read when the test is hidden ("": by its status)
 
     @classmethod
     def passed(cls, name: str, feedback: str = "") -> Verdict:
@@ -29,16 +38,44 @@ class Verdict:
         return cls(name, 0.0, feedback)
 
 
+# Exception names a hidden test may show: Python's own. A class the submission defined is named by
+# the submission, and its name could carry what it saw.
+BUILTIN_EXCEPTIONS = frozenset(
+    name
+    for name, value in vars(builtins).items()
+    if isinstance(value, type) and issubclass(value, BaseException)
+)
+ON_HIDDEN = "on a hidden input"
+HIDDEN_BY_STATUS = {  # a hidden test's sentence when its verdict has none of its own
+    "failed": f"wrong {ON_HIDDEN}",
+    "error": f"could not be checked {ON_HIDDEN}",
+    "timeout": f"did not finish in time {ON_HIDDEN}",
+}
+
+
 def unavailable(run: ProbeRun, function: str) -> Verdict | None:
-    """Why `function` could not be judged at all (None when its probe produced results)."""
+    """Why `function` could not be judged at all (None when its probe produced results). When the
+    grader stopped the kernel because of one function's call (`run.culprit`), that one timed out
+    and the question's others could not be checked."""
+    if run.culprit and run.culprit != function:
+        text = f"{function} could not be checked: the grader stopped the kernel ({run.message})"
+        return Verdict("", 0.0, text, "error", f"{function} could not be checked")
     if run.status == "timeout":
-        return Verdict("", 0.0, f"{function} did not finish in time ({run.message})", "timeout")
+        text = f"{function} did not finish in time ({run.message})"
+        return Verdict("", 0.0, text, "timeout", f"{function} did not finish in time {ON_HIDDEN}")
     if run.status != "ok":
-        return Verdict("", 0.0, f"{function} could not be checked: {run.message}", "error")
+        text = f"{function} could not be checked: {run.message}"
+        return Verdict("", 0.0, text, "error", f"{function} could not be checked")
     error = run.outputs.get("errors", {}).get(function)
     if error is None:
         return None
     return failed_call("", function, error)
+
+
+def _line_of(excerpt: str) -> int | None:
+    """The line of the student's code where a call failed: the last of its traceback's excerpt."""
+    numbers = re.findall(r"^line (\d+):", excerpt or "", re.MULTILINE)
+    return int(numbers[-1]) if numbers else None
 
 
 def failed_call(name: str, function: str, error: dict[str, str]) -> Verdict:
@@ -47,15 +84,33 @@ def failed_call(name: str, function: str, error: dict[str, str]) -> Verdict:
     kind = error.get("kind", "error")
     if kind == "missing":
         text = f"{error['message']}: keep the function's name and define it at the top level"
+        public = (
+            f"{function} is not defined: keep the function's name and define it at the top level"
+        )
     elif kind == "timeout":
         text = error.get("message") or f"{function} did not return in time"
+        public = f"{function} did not return in time {ON_HIDDEN}"
     elif kind == "NotImplementedError":
         text = f"{function} is not implemented yet (it raises NotImplementedError)"
+        public = text
     else:
         text = f"{function} raised {kind}: {error.get('message', '')}"
+        shown = kind if kind in BUILTIN_EXCEPTIONS else "an exception"
+        line = _line_of(error.get("excerpt", ""))
+        public = (
+            f"{function} raised {shown}" + (f" at line {line}" if line else "") + f" {ON_HIDDEN}"
+        )
     if kind not in ("missing", "NotImplementedError") and error.get("excerpt"):
         text += f"\n{error['excerpt']}"
-    return Verdict(name, 0.0, text, "timeout" if kind == "timeout" else "error")
+    return Verdict(name, 0.0, text, "timeout" if kind == "timeout" else "error", public)
+
+
+def hidden_feedback(verdict: Verdict, status: TestStatus) -> str:
+    """What a student may read of a hidden test: nothing when it passed, else the kind of
+    failure."""
+    if status == "passed":
+        return ""
+    return verdict.public or HIDDEN_BY_STATUS[status]
 
 
 def to_results(question: Question, verdicts: list[Verdict]) -> tuple[TestResult, ...]:
@@ -69,14 +124,17 @@ def to_results(question: Question, verdicts: list[Verdict]) -> tuple[TestResult,
         )
         fraction = min(1.0, max(0.0, float(verdict.fraction)))
         status = verdict.status or ("passed" if fraction == 1.0 else "failed")
+        shown = hidden_feedback(verdict, status) if item.hidden else verdict.feedback
+        detail = verdict.feedback if item.hidden and verdict.feedback != shown else ""
         results.append(
             TestResult(
                 item.name,
                 round(item.points * fraction, 4),
                 item.points,
                 status,
-                verdict.feedback,
+                shown,
                 item.hidden,
+                detail,
             )
         )
     return tuple(results)
@@ -97,9 +155,7 @@ def judge(question: Question, run: ProbeRun, suites: Iterable[Judges]) -> tuple[
         reason = unavailable(run, function)
         if reason is not None:
             verdicts.extend(
-                Verdict(item.name, 0.0, reason.feedback, reason.status)
-                for item in items
-                if item.function == function
+                replace(reason, name=item.name) for item in items if item.function == function
             )
             continue
         for suite in suites:

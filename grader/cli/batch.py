@@ -17,6 +17,7 @@ from grader.batch import (
     discover,
     run_batch,
 )
+from grader.cli.grade import add_limit_options, limit_arguments
 from grader.execution.sandbox import (
     ISOLATION_CHOICES,
     NO_ISOLATION_WARNING,
@@ -68,6 +69,7 @@ def parser() -> argparse.ArgumentParser:
         help="how each student's kernel is kept apart: bubblewrap, another user, or none "
         "[auto: the first of these that works here]",
     )
+    add_limit_options(p)  # each submission's, as `grade` takes them
     return p
 
 
@@ -95,6 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         timeout=args.timeout,
         isolation=isolation,
         anonymous=args.anonymous,
+        worker_options=tuple(limit_arguments(args)),
     )
     summary = run_batch(submissions, config)
     print(

@@ -23,20 +23,100 @@ from grader.reports.render import feedback_markdown, score_table
 UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
 
 
-def memory_bytes(text: str) -> int:
-    """`--memory-limit`'s value: bytes (the contract's unit), or a number with a binary unit
-    (`4GiB`, `512M`); 0 means no limit."""
+def _bytes(text: str, least: int, what: str) -> int:
+    """A size: bytes (the contract's unit), or a number with a binary unit (`4GiB`, `512M`);
+    0 means no limit, and a size below `least` is a unit mistake."""
     match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*(?:([KMGT])(?:i?B)?|B)?\s*", text, re.IGNORECASE)
     if match is None:
         raise argparse.ArgumentTypeError(f"{text!r} is not a size: give bytes, or e.g. 4GiB")
     number, unit = match.groups()
     size = int(float(number) * UNITS[(unit or "").upper()])
-    if 0 < size < limits.MIN_MEMORY_LIMIT:
+    if 0 < size < least:
         raise argparse.ArgumentTypeError(
-            f"{text} bytes is too little for a kernel: the limit is in bytes (4GiB is "
-            f"{4 * 2**30}); 0 for no limit"
+            f"{text} bytes is too little for {what}: the limit is in bytes (1GiB is "
+            f"{2**30}); 0 for no limit"
         )
     return size
+
+
+def memory_bytes(text: str) -> int:
+    """`--memory-limit`'s value (see `_bytes`)."""
+    return _bytes(text, limits.MIN_MEMORY_LIMIT, "a kernel")
+
+
+def disk_bytes(text: str) -> int:
+    """`--disk-limit`'s value (see `_bytes`)."""
+    return _bytes(text, limits.MIN_DISK_LIMIT, "a notebook's folder")
+
+
+def _count(kind: type) -> object:
+    def parse(text: str) -> object:
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"{text} is negative; 0 for no limit")
+        return value
+
+    return parse
+
+
+# What bounds everything a notebook starts, together: (option, parse, default, metavar, help).
+LIMITS = (
+    (
+        "--memory-limit",
+        memory_bytes,
+        limits.MEMORY_LIMIT,
+        "BYTES",
+        "the memory of everything the notebook starts, together (page cache and tmpfs included, "
+        f"no swap), in bytes or with a unit (512MiB, 4GiB) [{limits.MEMORY_LIMIT // 2**30}GiB]",
+    ),
+    (
+        "--max-processes",
+        _count(int),
+        limits.MAX_PROCESSES,
+        "N",
+        f"processes (and threads) the notebook may run at once [{limits.MAX_PROCESSES}]",
+    ),
+    (
+        "--cpus",
+        _count(float),
+        limits.CPUS,
+        "N",
+        f"CPUs' worth of time for everything the notebook starts [{limits.CPUS:g}]",
+    ),
+    (
+        "--disk-limit",
+        disk_bytes,
+        limits.DISK_LIMIT,
+        "BYTES",
+        "what the notebook's folder may hold (and /tmp and /dev/shm each), in bytes or with a "
+        f"unit [{limits.DISK_LIMIT // 2**30}GiB]",
+    ),
+)
+LIMIT_OPTIONS = tuple(option[2:].replace("-", "_") for option, *_ in LIMITS)  # args' names
+
+
+def add_limit_options(p: argparse.ArgumentParser) -> None:
+    """The options bounding what a notebook's processes use together (grade and batch); 0 turns
+    one off."""
+    for option, parse, default, metavar, text in LIMITS:
+        p.add_argument(
+            option, type=parse, default=default, metavar=metavar, help=f"{text}; 0: no limit"
+        )
+
+
+def limit_arguments(args: argparse.Namespace) -> list[str]:
+    """The limit options as given, for a worker's `grade` command line."""
+    given = []
+    for name in LIMIT_OPTIONS:
+        value = getattr(args, name)
+        given += [
+            f"--{name.replace('_', '-')}",
+            f"{value:g}" if isinstance(value, float) else str(value),
+        ]
+    return given
 
 
 def parser() -> argparse.ArgumentParser:
@@ -59,14 +139,7 @@ def parser() -> argparse.ArgumentParser:
         help=f"seconds for the notebook's cells [{limits.BUDGET:g}; {limits.FULL_BUDGET:g} "
         "with --full]",
     )
-    p.add_argument(
-        "--memory-limit",
-        type=memory_bytes,
-        default=limits.MEMORY_LIMIT,
-        metavar="BYTES",
-        help="the kernel's memory, in bytes or with a unit (512MiB, 4GiB); 0 for no limit "
-        f"[{limits.MEMORY_LIMIT // 2**30}GiB]",
-    )
+    add_limit_options(p)
     p.add_argument("--run-as", metavar="USER", help="run the student's kernel as USER (root only)")
     p.add_argument(
         "--isolation",
@@ -112,6 +185,9 @@ def main(argv: list[str] | None = None) -> int:
         cell_timeout=args.cell_timeout,
         budget=args.budget,
         memory_limit=args.memory_limit or None,
+        max_processes=args.max_processes or None,
+        cpus=args.cpus or None,
+        disk_limit=args.disk_limit or None,
         run_as=args.run_as,
         seed=args.seed,
     )

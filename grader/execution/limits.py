@@ -1,14 +1,25 @@
-"""A grading's time and memory limits, written once: the execution's defaults, the grading's, and
-the command line's help all read them from here."""
+"""A grading's limits, written once: the execution's defaults, the grading's, and the command
+line's help all read them from here."""
+
+from __future__ import annotations
+
+from grader.execution.resources import ResourceLimits
 
 CELL_TIMEOUT = 60.0  # seconds for one cell in grading mode
 FULL_CELL_TIMEOUT = 300.0  # ... and in full mode (videos, long training)
 BUDGET = 300.0  # seconds for all the notebook's cells in grading mode
 FULL_BUDGET = 1200.0  # ... and in full mode
 PROBE_TIMEOUT = 60.0  # seconds for the probes of one question, on top of the budget
-MEMORY_LIMIT = 4 * 2**30  # bytes of address space for the kernel
+# What everything a grading starts may use together (its cgroup's limits; per process where the
+# machine offers no cgroup: see execution/resources.py).
+MEMORY_LIMIT = 4 * 2**30  # bytes, page cache and tmpfs included, no swap
 MIN_MEMORY_LIMIT = 64 * 2**20  # bytes: no Python kernel starts in less (a smaller number
 # given is a unit mistake, such as 4 meant as GiB)
+MAX_PROCESSES = 512  # processes and threads at once
+CPUS = 1.0  # CPUs' worth of time: -j N gradings side by side do not starve each other
+DISK_LIMIT = 2**30  # bytes the notebook's own folders may hold (its copy of the submission's
+# folder, its home and temporary folder; /tmp and /dev/shm as much each)
+MIN_DISK_LIMIT = 16 * 2**20  # bytes: less is a unit mistake (the submission must fit)
 TIMEOUT_MARGIN = 300.0  # seconds a grader process gets beyond its own longest before it is stopped
 
 
@@ -18,3 +29,7 @@ def cell_timeout(full: bool) -> float:
 
 def budget(full: bool) -> float:
     return FULL_BUDGET if full else BUDGET
+
+
+def default_resources() -> ResourceLimits:
+    return ResourceLimits(MEMORY_LIMIT, MAX_PROCESSES, CPUS, DISK_LIMIT)

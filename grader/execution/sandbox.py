@@ -27,7 +27,6 @@ import math
 import os
 import pwd
 import queue
-import resource
 import shutil
 import signal
 import site
@@ -35,7 +34,7 @@ import subprocess
 import sys
 import time
 import uuid
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -102,7 +101,9 @@ def bwrap_problem(run_as: str | None = None) -> str | None:
     launch: dict[str, Any] = {}
     if run_as is not None:
         launch = _as_user(*user_ids(run_as))
-    argv = [bwrap, "--unshare-all", "--die-with-parent", "--ro-bind", "/", "/", "true"]
+    # (--size, which bounds the sandbox's own folders, came with bubblewrap 0.5)
+    argv = [bwrap, "--unshare-all", "--die-with-parent", "--ro-bind", "/", "/"]
+    argv += ["--size", "1048576", "--tmpfs", "/tmp", "true"]
     try:
         done = subprocess.run(argv, capture_output=True, text=True, timeout=30, **launch)
     except (OSError, subprocess.SubprocessError) as error:
@@ -179,17 +180,6 @@ def hand_over(folder: Path, uid: int, gid: int) -> None:
         os.lchown(path, uid, gid)
 
 
-def memory_limiter(limit_bytes: int | None) -> Callable[[], None] | None:
-    """A Popen preexec_fn capping the kernel's address space (inherited by its children)."""
-    if not limit_bytes:
-        return None
-
-    def limit() -> None:
-        resource.setrlimit(resource.RLIMIT_AS, (limit_bytes, limit_bytes))
-
-    return limit
-
-
 def new_marker() -> str:
     return uuid.uuid4().hex
 
@@ -256,20 +246,35 @@ def _inside(path: Path, folder: Path) -> bool:
 def bwrap_arguments(
     scratch: Path,
     workdir: Path,
+    private: Iterable[Path],
     readonly: Iterable[Path],
     hidden: Iterable[Path],
     env: Mapping[str, str],
+    disk: int | None = None,
+    apart: Mapping[Path, int] | None = None,
 ) -> list[str]:
     """bubblewrap's command line (up to and including `--`) for a kernel that sees only the system,
-    the Python environment and `scratch` (writable, but for the `readonly` folders in it).
+    the Python environment and its grading's folder `scratch`.
+
+    The kernel writes only to tmpfs mounts of its own, each holding at most `disk` bytes (a
+    memory cgroup counts their pages too): `scratch` itself, with the `private` folders made in
+    it (its working copy, home, temporary folder, the probes' files, its sockets), `/tmp` and
+    `/dev/shm`. The folders `apart` are tmpfs mounts of their own, of the sizes given (the probes'
+    files: a submission that fills its folder does not stop the grader writing the next probe's
+    inputs). Filling one fails with ENOSPC in the kernel; the grading goes on, and the mounts
+    vanish with the sandbox. The `readonly` folders (the kernel-side package, the connection
+    files) are the grader's, bound into `scratch` read-only. Everything else, the sandbox's own
+    root and `/dev` included, is read-only.
 
     `hidden` folders (the checkout, the grader's package, homes, a batch's folders) are covered by
-    an empty tmpfs wherever they lie inside something the kernel sees: a grader installed into
-    site-packages, a checkout under /usr. Mounts are made parents first, so that a Python
+    an empty read-only tmpfs wherever they lie inside something the kernel sees: a grader installed
+    into site-packages, a checkout under /usr. Mounts are made parents first, so that a Python
     environment inside a hidden folder (a checkout's .venv) is bound back over its cover.
     """
+    sized = ["--size", str(disk)] if disk else []
     args = ["bwrap", "--unshare-all", "--die-with-parent", "--new-session", "--cap-drop", "ALL"]
     args += ["--uid", str(SANDBOX_UID), "--gid", str(SANDBOX_UID)]
+    covers: list[str] = []  # tmpfs mounts that only hide: read-only once made
     for top in ("/bin", "/sbin", "/lib", "/lib32", "/lib64", "/libx32"):
         if os.path.islink(top):
             args += ["--symlink", os.readlink(top), top]
@@ -280,10 +285,12 @@ def bwrap_arguments(
         path = Path("/etc") / secret
         if path.is_dir():
             args += ["--tmpfs", str(path)]
+            covers.append(str(path))
         elif path.exists():
             args += ["--ro-bind", "/dev/null", str(path)]
     args += ["--ro-bind-try", "/sys/devices/system/cpu", "/sys/devices/system/cpu"]
-    args += ["--proc", "/proc", "--dev", "/dev", "--tmpfs", "/tmp"]
+    args += ["--proc", "/proc", "--dev", "/dev", *sized, "--tmpfs", "/dev/shm"]
+    args += [*sized, "--tmpfs", "/tmp"]
     # (depth, order, arguments): parents before children, and at one path a cover before a bind.
     mounts: list[tuple[int, int, list[str]]] = []
     seen = python_dirs()
@@ -293,17 +300,32 @@ def bwrap_arguments(
     for folder in {Path(h).resolve() for h in hidden}:
         if folder.exists() and any(_inside(folder, v) for v in visible):
             mounts.append((len(folder.parts), 0, ["--tmpfs", str(folder)]))
+            covers.append(str(folder))
     scratch = scratch.resolve()
-    mounts.append((len(scratch.parts), 1, ["--bind", str(scratch), str(scratch)]))
+    mounts.append((len(scratch.parts), 1, [*sized, "--tmpfs", str(scratch)]))
+    for folder in private:
+        folder = folder.resolve()
+        mounts.append((len(folder.parts), 2, ["--dir", str(folder)]))
+    for folder, size in (apart or {}).items():
+        folder = folder.resolve()
+        mounts.append((len(folder.parts), 2, ["--size", str(size), "--tmpfs", str(folder)]))
     for folder in readonly:
         folder = folder.resolve()
         mounts.append((len(folder.parts), 2, ["--ro-bind", str(folder), str(folder)]))
     for _, _, mount in sorted(mounts, key=lambda m: (m[0], m[1])):
         args += mount
+    for read_only in [*covers, "/dev", "/"]:
+        args += ["--remount-ro", read_only]
     args += ["--clearenv"]
     for key, value in env.items():
         args += ["--setenv", key, value]
     return [*args, "--chdir", str(workdir.resolve()), "--"]
+
+
+def sandbox_view(init: int, path: Path) -> Path:
+    """Where the grader reaches `path` of the sandbox whose first process is `init`: through that
+    process's root, since the sandbox's own folders are mounts no one else sees."""
+    return Path(f"/proc/{init}/root") / path.relative_to("/")
 
 
 def default_hidden() -> list[Path]:
@@ -355,7 +377,9 @@ class SandboxedKernelManager(AsyncKernelManager):
 
     `sandbox_argv` (bubblewrap's command line) is put before the kernel's command; interrupts then
     travel as messages on the control channel (a signal would reach bubblewrap, not the kernel).
-    The connection file is handed to the kernel's user when it runs as another one.
+    The kernel's sockets are in the sandbox's own folder: once it has started, the grader's client
+    reaches them through the sandbox's first process (`sandbox_init`, from bubblewrap's
+    --info-fd). The connection file is handed to the kernel's user when it runs as another one.
     """
 
     sandbox_argv = List(Unicode(), help="command line the kernel's command is wrapped in").tag(
@@ -369,9 +393,15 @@ class SandboxedKernelManager(AsyncKernelManager):
     zygote = Unicode("", help="a zygote's socket: the kernel is forked from it").tag(config=True)
     kernel_env = Dict(help="the kernel's environment, for a zygote's kernel").tag(config=True)
     kernel_cwd = Unicode("", help="the kernel's working directory, for a zygote's").tag(config=True)
-    memory_limit = Integer(0, help="bytes of address space, for a zygote's kernel").tag(config=True)
+    cgroup_procs = List(Unicode(), help="the grading's cgroup, for a zygote's kernel").tag(
+        config=True
+    )
+    kernel_rlimits = Dict(help="rlimits (resource number: value), for a zygote's kernel").tag(
+        config=True
+    )
     client_class = DottedObjectName("grader.execution.sandbox.PromptKernelClient")
     client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
+    sandbox_init = 0  # the sandbox's first process, once started (0: not sandboxed)
 
     async def _async_wait(self, pollinterval: float = 0.1) -> None:
         """After a kill, jupyter_client looks every 0.1 s whether the kernel is gone: at least a
@@ -385,37 +415,38 @@ class SandboxedKernelManager(AsyncKernelManager):
         if self.interrupt_by_message and self.kernel_spec is not None:
             self.kernel_spec.interrupt_mode = "message"
         cmd = [PYTHON if arg == sys.executable else arg for arg in cmd]
-        if self.zygote and self.sandbox_argv:
-            return cmd, kw  # the sandbox is built around a placeholder at launch
-        return [*self.sandbox_argv, *cmd], kw
+        return cmd, kw
 
     async def _async_launch_kernel(self, kernel_cmd: list[str], **kw: Any) -> None:
-        """With a zygote: bubblewrap builds the sandbox around a placeholder, and the zygote forks
-        the kernel into it. When the zygote cannot, the kernel starts afresh in a new sandbox."""
-        if not (self.zygote and self.sandbox_argv):
+        """Under bubblewrap: with a zygote, bubblewrap builds the sandbox around a placeholder and
+        the zygote forks the kernel into it; when the zygote cannot, or without one, the kernel
+        starts afresh in a sandbox of its own. Either way the client then connects through the
+        sandbox's first process."""
+        if not self.sandbox_argv:
             await super()._async_launch_kernel(kernel_cmd, **kw)
             return
-        try:
-            await self._launch_from_zygote(kernel_cmd, **kw)
-        except Exception as error:  # noqa: BLE001 - any failure: the fresh start below
-            why = f"{type(error).__name__}: {error}"
-            print(f"grader: a kernel starts afresh: {why}", file=sys.stderr)
-            if self.provisioner is not None and self.provisioner.has_process:
-                await self.provisioner.kill()
-                await self.provisioner.wait()
-            await super()._async_launch_kernel([*self.sandbox_argv, *kernel_cmd], **kw)
+        if self.zygote:
+            try:
+                await self._launch_from_zygote(kernel_cmd, **kw)
+                return
+            except Exception as error:  # noqa: BLE001 - any failure: the fresh start below
+                why = f"{type(error).__name__}: {error}"
+                print(f"grader: a kernel starts afresh: {why}", file=sys.stderr)
+                if self.provisioner is not None and self.provisioner.has_process:
+                    await self.provisioner.kill()
+                    await self.provisioner.wait()
+        info, init = await self._launch_sandboxed(kernel_cmd, **kw)
+        self._connect_through(info, init)
 
-    async def _launch_from_zygote(self, kernel_cmd: list[str], **kw: Any) -> None:
-        from grader.execution import zygote
-
-        if kernel_cmd[1:3] != ["-m", "ipykernel_launcher"]:
-            raise zygote.ZygoteError(f"not an ipykernel command: {kernel_cmd}")
+    async def _launch_sandboxed(self, command: list[str], **kw: Any) -> tuple[dict, int]:
+        """bubblewrap running `command` in the sandbox; the connection info, and the PID of the
+        sandbox's first process."""
         assert self.provisioner is not None
         read, write = os.pipe()
         try:
             bwrap, *rest = self.sandbox_argv
-            placeholder = [bwrap, "--info-fd", str(write), *rest, *zygote.placeholder_command()]
-            info = await self.provisioner.launch_kernel(placeholder, pass_fds=(write,), **kw)
+            argv = [bwrap, "--info-fd", str(write), *rest, *command]
+            info = await self.provisioner.launch_kernel(argv, pass_fds=(write,), **kw)
             os.close(write)
             write = -1
             init = json.loads(await asyncio.to_thread(_read_all, read))["child-pid"]
@@ -423,6 +454,21 @@ class SandboxedKernelManager(AsyncKernelManager):
             os.close(read)
             if write >= 0:
                 os.close(write)
+        return info, int(init)
+
+    def _connect_through(self, info: dict, init: int) -> None:
+        """Take the launch's connection info, then point this manager's client at the sockets as
+        the grader reaches them: inside the sandbox whose first process is `init`."""
+        self._reconcile_connection_info(info)
+        self.sandbox_init = init
+        self.ip = str(sandbox_view(init, Path(self.ip)))
+
+    async def _launch_from_zygote(self, kernel_cmd: list[str], **kw: Any) -> None:
+        from grader.execution import zygote
+
+        if kernel_cmd[1:3] != ["-m", "ipykernel_launcher"]:
+            raise zygote.ZygoteError(f"not an ipykernel command: {kernel_cmd}")
+        info, init = await self._launch_sandboxed(zygote.placeholder_command(), **kw)
         target = await asyncio.to_thread(zygote.placeholder_of, init)
         await asyncio.to_thread(
             zygote.spawn,
@@ -431,9 +477,10 @@ class SandboxedKernelManager(AsyncKernelManager):
             kernel_cmd[3:],
             self.kernel_env,
             self.kernel_cwd,
-            self.memory_limit or None,
+            list(self.cgroup_procs),
+            {int(k): int(v) for k, v in self.kernel_rlimits.items()},
         )
-        self._reconcile_connection_info(info)
+        self._connect_through(info, init)
 
 
 def _read_all(fd: int) -> bytes:

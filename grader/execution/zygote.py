@@ -126,17 +126,20 @@ def spawn(
     args: Sequence[str],
     env: Mapping[str, str],
     cwd: str,
-    memory_limit: int | None,
+    cgroup_procs: Sequence[str],
+    rlimits: Mapping[int, int],
     timeout: float = SPAWN_TIMEOUT,
 ) -> int:
     """Ask the zygote for a kernel (run with `args`, as `python -m ipykernel_launcher ARGS`) in
-    the sandbox whose placeholder is `target`; the kernel's PID. ZygoteError when it cannot."""
+    the sandbox whose placeholder is `target`, inside the grading's cgroup (`cgroup_procs`, its
+    folders' process lists) and with its `rlimits`; the kernel's PID. ZygoteError when it cannot."""
     request: dict[str, Any] = {
         "target": target,
         "args": list(args),
         "env": dict(env),
         "cwd": cwd,
-        "memory_limit": memory_limit,
+        "cgroup_procs": list(cgroup_procs),
+        "rlimits": {str(kind): value for kind, value in rlimits.items()},
     }
     try:
         with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as client:

@@ -9,7 +9,7 @@ by another would stay locked in the kernel forever).
 
 bubblewrap cannot be applied to a running process, but it can build the sandbox around a
 placeholder. For each request ("start this kernel in the sandbox whose placeholder is PID p") the
-zygote forks; the child enters the placeholder's namespaces with setns(2): mount, IPC, network, UTS,
+zygote forks; the child joins the grading's cgroup, enters the placeholder's namespaces with setns(2): mount, IPC, network, UTS,
 cgroup and PID while still in the grader's user namespace (which owns the sandbox's mount
 namespace), the sandbox's own user namespace last. It forks again, so that the kernel is inside the
 PID namespace (and dies with the sandbox), and reports the kernel's PID. The kernel drops every
@@ -111,9 +111,8 @@ def _become_kernel(request: dict[str, Any], report: int) -> None:
     os.setsid()
     drop_capabilities()
     _check(LIBC.prctl(PR_SET_DUMPABLE, 1, 0, 0, 0), "dumpable")  # as a fresh process is
-    limit = request.get("memory_limit")
-    if limit:
-        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+    for kind, value in request.get("rlimits", {}).items():  # as the grader's own kernels get
+        resource.setrlimit(int(kind), (int(value), int(value)))
     os.chdir(request["cwd"])
     null = os.open("/dev/null", os.O_RDWR)
     for fd in (0, 1, 2):
@@ -151,6 +150,15 @@ def _enter(request: dict[str, Any], report: int) -> None:
     the kernel's PID. Never returns."""
     try:
         _close_open_files(keep=report)
+        # Into the grading's cgroup first, while its folders can still be named (the sandbox's
+        # mount namespace has no /sys/fs/cgroup): the kernel forked below starts inside it.
+        pid = str(os.getpid()).encode()
+        for procs in request.get("cgroup_procs", []):
+            fd = os.open(procs, os.O_WRONLY)
+            try:
+                os.write(fd, pid)
+            finally:
+                os.close(fd)
         target = int(request["target"])
         files = {kind: os.open(f"/proc/{target}/ns/{kind}", os.O_RDONLY) for kind in NAMESPACES}
         for kind, flag in NAMESPACES.items():

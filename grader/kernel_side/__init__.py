@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from . import artefact_io
+from .calls import watched
 
 
 def mount_probes(folder: Path) -> None:
@@ -33,11 +34,14 @@ def mount_probes(folder: Path) -> None:
     probes.__path__[:] = [str(folder)]
 
 
-def run(namespace: dict[str, Any], probe_module: str, stem: str) -> None:
+def run(namespace: dict[str, Any], probe_module: str, stem: str, deadline: str = "") -> None:
+    """Run the probe `probe_module` on the inputs at `stem`, its timed calls announced in the
+    grader's `deadline` file; write its outputs beside them."""
     probe = importlib.import_module(f".probes.{probe_module}", __package__).probe
     inputs_path, outputs_path = artefact_io.probe_files(Path(stem))
     inputs = artefact_io.load(inputs_path)
-    outputs = probe(namespace, inputs)
+    with watched(deadline):
+        outputs = probe(namespace, inputs)
     artefact_io.save(outputs_path, outputs)
 
 

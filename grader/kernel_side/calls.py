@@ -4,12 +4,16 @@ from __future__ import annotations
 
 import _signal
 import contextlib
+import mmap
+import os
 import signal
+import struct
 import threading
 import time
 import traceback
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 # signal.signal itself, without the enum conversions of the `signal` module's wrapper: those were
@@ -18,6 +22,12 @@ from typing import Any
 _set_handler = _signal.signal
 MAX_EXCERPT_LINES = 4
 REARM_SECONDS = 0.5  # a timeout the function swallows (a bare except) is raised again this often
+# The deadline of the timed call running now, for the grader's watchdog, which kills the kernel
+# when a call outlives it (a function that stops the timer or ignores its signal): the deadline
+# (time.monotonic(), which the sandbox shares with the grader; 0 when no call runs), the call's
+# timeout, and the graded function's name. Written into a file the grader made (`watched`).
+DEADLINE = struct.Struct("<dd64s")
+_deadline: list[mmap.mmap] = []  # the mapping while a probe runs (`watched`), else empty
 
 
 class CallTimeout(BaseException):
@@ -45,10 +55,40 @@ def describe(error: BaseException) -> dict[str, str]:
     return {"kind": type(error).__name__, "message": message, "excerpt": excerpt}
 
 
-def timeout_of(inputs: dict[str, Any], name: str) -> float | None:
-    """The grader's per-call timeout for `name` in seconds (None: no timeout was sent)."""
-    seconds = (inputs.get("call_timeout") or {}).get(name)
-    return None if seconds is None else float(seconds)
+@contextlib.contextmanager
+def watched(path: str | None) -> Iterator[None]:
+    """While the block runs, every timed call writes its deadline into the grader's file `path`
+    (none given: the self-check, with no watchdog)."""
+    if not path:
+        yield
+        return
+    fd = os.open(path, os.O_RDWR)
+    try:
+        mapping = mmap.mmap(fd, DEADLINE.size)
+    finally:
+        os.close(fd)
+    _deadline.append(mapping)
+    try:
+        yield
+    finally:
+        _deadline.remove(mapping)
+        DEADLINE.pack_into(mapping, 0, 0.0, 0.0, b"")
+        mapping.close()
+
+
+def _announce(deadline: float, timeout: float, name: str) -> None:
+    for mapping in _deadline:
+        DEADLINE.pack_into(mapping, 0, deadline, timeout, name.encode()[:64])
+
+
+def read_deadline(path: Path) -> tuple[float, float, str]:
+    """The grader's side: the running call's deadline, timeout and function (0, 0, "": none)."""
+    with path.open("rb") as file:
+        data = file.read(DEADLINE.size)
+    if len(data) < DEADLINE.size:
+        return 0.0, 0.0, ""
+    deadline, timeout, name = DEADLINE.unpack(data)
+    return deadline, timeout, name.rstrip(b"\0").decode("ascii", "replace")
 
 
 def _timer_available() -> bool:
@@ -56,11 +96,16 @@ def _timer_available() -> bool:
 
 
 def run_timed(
-    function: Callable[..., Any], args: tuple[Any, ...], timeout: float | None, shown: str
+    function: Callable[..., Any],
+    args: tuple[Any, ...],
+    timeout: float | None,
+    shown: str,
+    name: str = "",
 ) -> Call:
     """`function(*args)` with at most `timeout` seconds of wall time (when the process can arm a
     timer: on the main thread, where signals exist); any failure becomes a value, a timeout the
-    error kind "timeout"."""
+    error kind "timeout". Its deadline is announced to the grader's watchdog as the call of the
+    graded function `name`: a call that defeats the timer is stopped from outside."""
     timed = timeout is not None and timeout > 0 and _timer_available()
     fired: list[bool] = []
     armed = [timed]
@@ -76,11 +121,14 @@ def run_timed(
     if timed:
         previous_handler = _set_handler(signal.SIGALRM, on_alarm)
         previous_timer = signal.setitimer(signal.ITIMER_REAL, timeout, REARM_SECONDS)
+        _announce(started + timeout, timeout, name)
     try:
         try:
             value = function(*args)
         finally:
             armed[0] = False  # from here on a late alarm is ignored
+            if timed:
+                _announce(0.0, 0.0, "")
         if fired:  # the function swallowed the timeout and returned anyway
             raise CallTimeout
         return Call(value, None)
@@ -121,7 +169,7 @@ def call(
     if not callable(function):
         message = f"{name} is a {type(function).__name__}, not a function"
         return Call(None, {"kind": "missing", "message": message, "excerpt": ""})
-    return run_timed(function, args, timeout, shown or f"{name}(...)")
+    return run_timed(function, args, timeout, shown or f"{name}(...)", name)
 
 
 def load_reference(source: str) -> dict[str, Any]:

@@ -17,6 +17,7 @@ SCHEMA_VERSION = 1
 TestStatus = Literal["passed", "failed", "error", "timeout"]
 ExecutionStatus = Literal["ok", "cell_errors", "timeout", "kernel_died", "invalid_notebook"]
 Isolation = Literal["bwrap", "user", "none"]  # the contract's execution.isolation
+HeldBy = Literal["cgroup2", "cgroup1", "rlimit"]  # what held a grading's limits
 
 
 @dataclass(frozen=True)
@@ -29,9 +30,18 @@ class TestResult:
     status: TestStatus
     feedback: str = ""
     hidden: bool = False
+    # A hidden test's full feedback, for the TA only (its `feedback` is what a student may see:
+    # the kind of failure, never the inputs or any text the submission produced). Never rendered
+    # for students: only the JSON report keeps it.
+    detail: str = ""
+
+    @property
+    def for_ta(self) -> str:
+        """The feedback a TA reads: a hidden test's full text, else what the student reads."""
+        return self.detail or self.feedback
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "name": self.name,
             "score": self.score,
             "max_score": self.max_score,
@@ -39,6 +49,9 @@ class TestResult:
             "feedback": self.feedback,
             "hidden": self.hidden,
         }
+        if self.detail:
+            out["ta_detail"] = self.detail
+        return out
 
 
 @dataclass(frozen=True)
@@ -118,6 +131,64 @@ class SkippedCell:
 
 
 @dataclass(frozen=True)
+class HeldLimits:
+    """A grading's limits as they held (the contract's `execution.limits`), for everything its
+    submission started together: a limit that could not be set is None. `held_by` says what
+    enforced memory, processes and CPU (a cgroup, or per-process rlimits); `disk_held_by` whether
+    the working folder is bounded as a whole (a sized tmpfs) or per file (RLIMIT_FSIZE)."""
+
+    memory: int | None
+    processes: int | None
+    cpus: float | None
+    disk: int | None
+    held_by: HeldBy
+    disk_held_by: Literal["tmpfs", "rlimit"] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "memory": self.memory,
+            "processes": self.processes,
+            "cpus": self.cpus,
+            "disk": self.disk,
+            "held_by": self.held_by,
+            "disk_held_by": self.disk_held_by,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HeldLimits:
+        return cls(
+            data.get("memory"),
+            data.get("processes"),
+            data.get("cpus"),
+            data.get("disk"),
+            data.get("held_by", "rlimit"),
+            data.get("disk_held_by"),
+        )
+
+
+@dataclass(frozen=True)
+class Usage:
+    """What a grading used (the contract's `execution.resources`), from its cgroup's own counters:
+    None where there is none to read."""
+
+    peak_memory: int | None = None  # bytes
+    peak_processes: int | None = None
+    cpu_seconds: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        cpu = None if self.cpu_seconds is None else round(self.cpu_seconds, 3)
+        return {
+            "peak_memory": self.peak_memory,
+            "peak_processes": self.peak_processes,
+            "cpu_seconds": cpu,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Usage:
+        return cls(data.get("peak_memory"), data.get("peak_processes"), data.get("cpu_seconds"))
+
+
+@dataclass(frozen=True)
 class ExecutionResult:
     status: ExecutionStatus
     seconds: float
@@ -125,6 +196,8 @@ class ExecutionResult:
     message: str = ""
     isolation: Isolation = "none"  # what kept the student's code in its place (sandbox.py)
     skipped_cells: tuple[SkippedCell, ...] = ()
+    limits: HeldLimits | None = None  # None: no kernel was started (nothing to bound)
+    resources: Usage | None = None
 
     @property
     def unisolated(self) -> bool:
@@ -141,6 +214,10 @@ class ExecutionResult:
         }
         if self.message:
             out["message"] = self.message
+        if self.limits is not None:
+            out["limits"] = self.limits.to_dict()
+        if self.resources is not None:
+            out["resources"] = self.resources.to_dict()
         return out
 
 
@@ -197,6 +274,7 @@ class GradingResults:
                         t["status"],
                         t.get("feedback", ""),
                         bool(t.get("hidden", False)),
+                        t.get("ta_detail", ""),
                     )
                     for t in q["tests"]
                 ),
@@ -213,6 +291,8 @@ class GradingResults:
             ex.get("message", ""),
             ex.get("isolation", "none"),
             skipped,
+            HeldLimits.from_dict(ex["limits"]) if ex.get("limits") else None,
+            Usage.from_dict(ex["resources"]) if ex.get("resources") else None,
         )
         answers = tuple(WrittenAnswer.from_dict(a) for a in data.get("answers", []))
         return cls(

@@ -24,3 +24,6 @@ class ProbeRun:
     status: ProbeStatus
     outputs: dict[str, Any]
     message: str = ""
+    # The graded function whose call the grader stopped from outside (it ran past its timeout and
+    # could not be interrupted: the kernel was killed), as the kernel named it; "" otherwise.
+    culprit: str = ""

@@ -65,8 +65,10 @@ def _test_item(test: TestResult) -> str:
         f'<li><span class="{mark}"><strong>{_text(test.name)}</strong> '
         f"({_points(test.score, test.max_score)}, {mark})</span>"
     )
-    if test.hidden:
+    if test.hidden:  # (its feedback is the kind of failure only: checks/common.py)
         verdict = "passed" if test.status == "passed" else "not passed"
+        if test.feedback and test.status != "passed":
+            verdict += f": {_text(test.feedback)}"
         return f'{head}<div class="hidden">hidden test: {verdict}</div></li>'
     if test.feedback and test.status != "passed":
         return f"{head}<pre>{_text(test.feedback)}</pre></li>"

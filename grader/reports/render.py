@@ -83,8 +83,14 @@ def score_table(results: GradingResults) -> str:
 
 
 def _feedback_line(test: TestResult) -> str:
-    if test.hidden:
-        return "(hidden test: passed)" if test.status == "passed" else "(hidden test: not passed)"
+    if test.hidden:  # (its feedback is the kind of failure only: checks/common.py)
+        if test.status == "passed":
+            return "(hidden test: passed)"
+        return (
+            f"(hidden test: not passed: {test.feedback})"
+            if test.feedback
+            else "(hidden test: not passed)"
+        )
     return test.feedback.replace("\n", "\n  > ") if test.feedback else ""
 
 

@@ -7,10 +7,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
-from grader.labs.lab3.probes.records import Q5Inputs, Q5Outputs
+from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.labs.lab3.questions.q5 import (
     NUM_TEST,
     PREDICTS_WELL,
@@ -28,11 +29,12 @@ def make_inputs(
     rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
 ) -> dict[str, Any]:
     test_x, test_y = cartpole_transitions(rng, NUM_TEST)
-    return as_data(replace(as_record(Q5Inputs, public), test_x=test_x, test_y=test_y))
+    held_out = replace(as_record(Q5Judging, judging(public)), test_x=test_x, test_y=test_y)
+    return {JUDGING: as_data(held_out)}
 
 
-def predicts_well_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
-    test = inputs.test_x, inputs.test_y
+def predicts_well_verdict(inputs: Q5Inputs, held_out: Q5Judging, outputs: Q5Outputs) -> Verdict:
+    test = held_out.test_x, held_out.test_y
     trained = models.mse(models.model_of(outputs.trained or {}), *test)
     untrained = models.mse(models.model_of(inputs.model_init), *test)
     baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
@@ -48,7 +50,9 @@ def predicts_well_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    asked = as_record(Q5Inputs, inputs)
+    asked, held_out = as_record(Q5Inputs, inputs), as_record(Q5Judging, judging(inputs))
     return {
-        "train_model": lambda outputs: [predicts_well_verdict(asked, as_record(Q5Outputs, outputs))]
+        "train_model": lambda outputs: [
+            predicts_well_verdict(asked, held_out, as_record(Q5Outputs, outputs))
+        ]
     }

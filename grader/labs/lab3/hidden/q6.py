@@ -8,10 +8,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import Judges, Verdict
+from grader.checks import JUDGING, judging
+from grader.checks.common import BUILTIN_EXCEPTIONS, ON_HIDDEN, Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
-from grader.labs.lab3.probes.records import Q6Inputs, Q6Outputs
+from grader.labs.lab3.probes.records import Q6Inputs, Q6Judging, Q6Outputs
 from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
 from grader.labs.lab3.questions.q6 import CUSTOM_TRAINS
 
@@ -36,23 +37,28 @@ def make_inputs(
         batch_size=BATCH_SIZE,
         train_x=x[:NUM_TRAIN],
         train_y=y[:NUM_TRAIN],
-        test_x=x[NUM_TRAIN:],
-        test_y=y[NUM_TRAIN:],
         train_model_source=reference.source_of("train_step", "train_model"),
     )
-    return as_data(asked)
+    held_out = Q6Judging(test_x=x[NUM_TRAIN:], test_y=y[NUM_TRAIN:])
+    return {**as_data(asked), JUDGING: as_data(held_out)}
 
 
-def custom_trains_verdict(inputs: Q6Inputs, outputs: Q6Outputs) -> Verdict:
+def custom_trains_verdict(inputs: Q6Inputs, held_out: Q6Judging, outputs: Q6Outputs) -> Verdict:
     if outputs.training_error is not None:
         error = outputs.training_error
-        if error.get("kind") == "timeout":  # (no excerpt: it would show the reference's lines)
-            return Verdict(CUSTOM_TRAINS, 0.0, error["message"], "timeout")
-        return Verdict.failed(
+        kind = error.get("kind", "error")
+        if kind == "timeout":  # (no excerpt: it would show the reference's lines)
+            public = f"a short training with custom_loss did not finish in time {ON_HIDDEN}"
+            return Verdict(CUSTOM_TRAINS, 0.0, error["message"], "timeout", public)
+        shown = kind if kind in BUILTIN_EXCEPTIONS else "an exception"
+        return Verdict(
             CUSTOM_TRAINS,
-            f"training with custom_loss failed: {error['kind']}: {error['message']}",
+            0.0,
+            f"training with custom_loss failed: {kind}: {error['message']}",
+            "failed",
+            f"training with custom_loss failed ({shown}) {ON_HIDDEN}",
         )
-    test = inputs.test_x, inputs.test_y
+    test = held_out.test_x, held_out.test_y
     trained = models.mse(models.model_of(outputs.trained or {}), *test)
     untrained = models.mse(models.model_of(inputs.model_init or {}), *test)
     baseline = float(np.mean((test[0][:, :4] - test[1]) ** 2))
@@ -67,7 +73,9 @@ def custom_trains_verdict(inputs: Q6Inputs, outputs: Q6Outputs) -> Verdict:
 
 
 def judges(inputs: dict[str, Any]) -> Judges:
-    asked = as_record(Q6Inputs, inputs)
+    asked, held_out = as_record(Q6Inputs, inputs), as_record(Q6Judging, judging(inputs))
     return {
-        "custom_loss": lambda outputs: [custom_trains_verdict(asked, as_record(Q6Outputs, outputs))]
+        "custom_loss": lambda outputs: [
+            custom_trains_verdict(asked, held_out, as_record(Q6Outputs, outputs))
+        ]
     }

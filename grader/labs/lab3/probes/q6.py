@@ -1,17 +1,14 @@
-"""Q6 in the kernel: mse_loss's values and gradients (and whether it calls PyTorch's MSE), then
-custom_loss on growing errors, and (when the grader sends the reference train_model) a short
-training run with it."""
+"""Q6 in the kernel: mse_loss's values and gradients (and whether PyTorch's own MSE was computed
+during its calls), then custom_loss on growing errors, and (when the grader sends the reference
+train_model) a short training run with it."""
 
 from __future__ import annotations
 
-import contextlib
-import inspect
-from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 import torch
-import torch.nn.functional as F
+from torch.utils._python_dispatch import TorchDispatchMode
 
 from ..artefact_io import as_data, as_record
 from ..calls import call, load_reference, probe_each, run_timed, seed_everything
@@ -20,20 +17,18 @@ from .q5 import describe_value
 from .records import Q6Inputs, Q6Outputs, in_order
 
 
-@contextlib.contextmanager
-def counting_library_mse() -> Iterator[list[int]]:
-    """Count the calls of torch.nn.functional.mse_loss (nn.MSELoss goes through it too)."""
-    original, count = F.mse_loss, [0]
+class LibraryMse(TorchDispatchMode):
+    """Counts PyTorch's own MSE computed while it is active (`aten::mse_loss`, however it was
+    reached: F.mse_loss, nn.MSELoss, an alias of either, a helper that calls them)."""
 
-    def counted(*args: Any, **kwargs: Any) -> torch.Tensor:
-        count[0] += 1
-        return original(*args, **kwargs)
+    def __init__(self) -> None:
+        super().__init__()
+        self.count = 0
 
-    F.mse_loss = counted
-    try:
-        yield count
-    finally:
-        F.mse_loss = original
+    def __torch_dispatch__(self, func: Any, types: Any, args: Any = (), kwargs: Any = None) -> Any:
+        if func.overloadpacket is torch.ops.aten.mse_loss:
+            self.count += 1
+        return func(*args, **(kwargs or {}))
 
 
 def describe_loss(value: Any, pred: torch.Tensor) -> dict[str, Any]:
@@ -58,31 +53,25 @@ def gradient_of(pred: torch.Tensor) -> np.ndarray:
     return grad.detach().cpu().numpy().copy()
 
 
-def source_of(function: Any) -> str:
-    try:
-        return inspect.getsource(function)
-    except (OSError, TypeError):  # defined where no source is kept
-        return ""
-
-
 def probe_mse(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
     inputs = as_record(Q6Inputs, data)
-    outputs = Q6Outputs(mse_source=source_of(namespace.get("mse_loss")), mse_returned=[])
+    outputs = Q6Outputs(mse_returned=[])
     grads = []
+    library = LibraryMse()
     cases = zip(in_order(inputs.mse_preds), in_order(inputs.mse_targets), strict=True)
-    with counting_library_mse() as library_calls:
-        for pred_values, target_values in cases:
-            pred = torch.tensor(pred_values, requires_grad=True)
-            target = torch.as_tensor(target_values)
+    for pred_values, target_values in cases:
+        pred = torch.tensor(pred_values, requires_grad=True)
+        target = torch.as_tensor(target_values)
+        with library:  # (the call only: the backward pass below is the probe's)
             result = call(
                 namespace, "mse_loss", pred, target, timeout=inputs.call_timeout.get("mse_loss")
             )
-            if not result.ok:
-                return {"error": result.error}
-            outputs.mse_returned.append(describe_loss(result.value, pred))
-            grads.append(gradient_of(pred))
+        if not result.ok:
+            return {"error": result.error}
+        outputs.mse_returned.append(describe_loss(result.value, pred))
+        grads.append(gradient_of(pred))
     outputs.mse_grads = {str(i): grad for i, grad in enumerate(grads)}
-    outputs.mse_library_calls = library_calls[0]
+    outputs.mse_library_calls = library.count
     return as_data(outputs)
 
 
@@ -136,6 +125,7 @@ def train_with(loss_fn: Any, inputs: Q6Inputs, outputs: Q6Outputs) -> None:
         arguments,
         inputs.call_timeout.get("training"),
         "a short training with custom_loss",
+        "custom_loss",
     )
     if not result.ok:  # a loss that cannot be trained with
         outputs.training_error = result.error

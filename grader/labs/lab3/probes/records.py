@@ -2,7 +2,7 @@
 here once. Plain dataclasses of plain data (numpy arrays, numbers, lists and dicts), importing
 nothing of the grader: the probes import them as `.records` in the kernel, the judges as
 `grader.labs.lab3.probes.records`; `kernel_side.artefact_io.as_data` and `as_record` carry them
-through the files."""
+through the files. What only the judges use (`Q5Judging`, `Q6Judging`) is never sent."""
 
 from __future__ import annotations
 
@@ -142,9 +142,15 @@ class Q5Inputs:
     num_epochs: int
     batch_size: int
     max_recorded_rows: int  # the loss records at most this many target rows
-    rollout_states: np.ndarray  # an episode for the feedback page's picture (not sent to judge)
-    rollout_actions: np.ndarray
     lent: dict[str, str] | None = None  # the reference train_step's source, when lent
+
+
+@dataclass
+class Q5Judging:
+    """What only Q5's judges use: it stays in the grader's process (the inputs' `judging`)."""
+
+    rollout_states: np.ndarray  # an episode for the feedback page's picture
+    rollout_actions: np.ndarray
     test_x: np.ndarray | None = None  # held-out rows (hidden test)
     test_y: np.ndarray | None = None
 
@@ -201,8 +207,14 @@ class Q6Inputs:
     batch_size: int | None = None
     train_x: np.ndarray | None = None
     train_y: np.ndarray | None = None
-    test_x: np.ndarray | None = None
-    test_y: np.ndarray | None = None
+
+
+@dataclass
+class Q6Judging:
+    """What only Q6's judges use: it stays in the grader's process (the inputs' `judging`)."""
+
+    test_x: np.ndarray  # held-out rows for the hidden training test
+    test_y: np.ndarray
 
 
 @dataclass
@@ -211,10 +223,9 @@ class Q6Outputs:
     could not be probed at all."""
 
     errors: dict[str, Error] | None = None
-    mse_source: str | None = None  # mse_loss's source, read for calls of PyTorch's MSE
     mse_returned: list[dict[str, Any]] | None = None  # each case's return value, described
     mse_grads: Cases | None = None  # each case's gradient of pred after backward()
-    mse_library_calls: int | None = None  # calls of torch.nn.functional.mse_loss counted
+    mse_library_calls: int | None = None  # PyTorch's own MSE (aten::mse_loss) computed, times
     custom_values: np.ndarray | None = None  # (case, scale) -> the loss as a number (NaN: none)
     custom_returned: dict[str, Any] | None = None  # one return value with pred requiring grad
     custom_grad: np.ndarray | None = None  # ... and pred's gradient after backward()

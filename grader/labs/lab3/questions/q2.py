@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -129,9 +130,7 @@ def failed_at(name: str, outputs: Q2Outputs, keys: tuple[str, ...]) -> Verdict |
             error = next(iter(errors.values()), error)
             return failed_call(name, "simple_policy", error)
         verdict = failed_call(name, "simple_policy", error)
-        return Verdict(
-            name, 0.0, f"with p_random={Q2_P_RANDOM[key]}: {verdict.feedback}", verdict.status
-        )
+        return replace(verdict, feedback=f"with p_random={Q2_P_RANDOM[key]}: {verdict.feedback}")
     return None
 
 

@@ -17,10 +17,11 @@ import numpy as np
 import torch
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
+from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes import models
-from grader.labs.lab3.probes.records import Q5Inputs, Q5Outputs
+from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.model.lab import Lend, Question, Test
 from grader.model.results import Rollout
 from grader.model.runs import ProbeRun
@@ -117,10 +118,9 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         num_epochs=NUM_EPOCHS,
         batch_size=BATCH_SIZE,
         max_recorded_rows=MAX_RECORDED_ROWS,
-        rollout_states=rollout_states,
-        rollout_actions=rollout_actions,
     )
-    return as_data(inputs)
+    judged_only = Q5Judging(rollout_states=rollout_states, rollout_actions=rollout_actions)
+    return {**as_data(inputs), JUDGING: as_data(judged_only)}
 
 
 # ---- train_step ------------------------------------------------------------------------------
@@ -458,11 +458,11 @@ def judges(inputs: dict[str, Any]) -> Judges:
 def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
     """For the feedback page: the model the student's train_model trained, predicting the grader's
     episode open-loop (each prediction fed back as the next input); None when it did not train."""
-    outputs, asked = as_record(Q5Outputs, run.outputs), as_record(Q5Inputs, inputs)
+    outputs, episode = as_record(Q5Outputs, run.outputs), as_record(Q5Judging, judging(inputs))
     if run.status != "ok" or "train_model" in (outputs.errors or {}) or outputs.trained is None:
         return None
     model = models.model_of(outputs.trained)
-    states, actions = asked.rollout_states, asked.rollout_actions
+    states, actions = episode.rollout_states, episode.rollout_actions
     predicted = [np.asarray(states[0], np.float32)]
     with torch.no_grad():
         for action in actions:

@@ -1,8 +1,9 @@
 """Q6 mse_loss and custom_loss.
 
 mse_loss is compared with the mean squared error in value and gradient on tensors of several
-shapes; whether it uses PyTorch's own MSE is read from its source and from a count of the calls of
-F.mse_loss during the probe. custom_loss is checked for the properties of a loss on growing errors;
+shapes; whether it uses PyTorch's own MSE is read from its source in the submission's cells (with
+the statements it depends on: an alias bound in another cell is seen) and from whether
+`aten::mse_loss` was computed during its calls. custom_loss is checked for the properties of a loss on growing errors;
 whether training with it lowers the error is a hidden test (hidden/q6.py).
 """
 
@@ -15,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
+from grader.checks.source import SUBMITTED, function_source
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes.records import Q6Inputs, Q6Outputs, in_order
 from grader.model.lab import Question, Test
@@ -140,23 +142,29 @@ def mse_gradient_problem(
     )
 
 
-def library_calls_in(source: str) -> list[str]:
-    """Names of PyTorch's MSE called in a function's source (F.mse_loss, nn.MSELoss, ...)."""
+def library_uses_in(source: str) -> list[str]:
+    """Where a function's source (with the statements it depends on) names PyTorch's MSE:
+    `F.mse_loss`, `nn.MSELoss`, an import of either, or the name as a string (`getattr`)."""
     try:
         tree = ast.parse(textwrap.dedent(source))
     except SyntaxError:
         return []
     found = []
     for node in ast.walk(tree):
-        if isinstance(node, ast.Call):
-            func = node.func
-            name = func.attr if isinstance(func, ast.Attribute) else getattr(func, "id", "")
-            if name in LIBRARY_MSE:
-                found.append(ast.unparse(func))
+        if isinstance(node, ast.Attribute) and node.attr in LIBRARY_MSE:
+            found.append(ast.unparse(node))
+        elif isinstance(node, ast.ImportFrom) and any(a.name in LIBRARY_MSE for a in node.names):
+            found.append(ast.unparse(node))
+        elif isinstance(node, ast.Name) and node.id == "MSELoss":
+            found.append(node.id)
+        elif isinstance(node, ast.Constant) and node.value in LIBRARY_MSE:
+            found.append(repr(node.value))
     return found
 
 
-def mse_verdicts(inputs: Q6Inputs, outputs: Q6Outputs) -> list[Verdict]:
+def mse_verdicts(inputs: Q6Inputs, outputs: Q6Outputs, source: str) -> list[Verdict]:
+    """`source`: mse_loss as the grader read it in the submission's cells ("" where it has none
+    to read: the self-check)."""
     cases = list(
         zip(
             outputs.mse_returned or [],
@@ -168,12 +176,13 @@ def mse_verdicts(inputs: Q6Inputs, outputs: Q6Outputs) -> list[Verdict]:
     )
     value = next((p for r, _, x, y in cases if (p := mse_value_problem(r, x, y))), "")
     gradient = next((p for r, g, x, y in cases if (p := mse_gradient_problem(r, g, x, y))), "")
-    names = library_calls_in(outputs.mse_source or "")
+    names = library_uses_in(source)
     if names:
-        library = f"mse_loss calls {names[0]}: write it yourself with tensor operations"
+        library = f"mse_loss uses {names[0]}: write it yourself with tensor operations"
     elif outputs.mse_library_calls:
         library = (
-            "mse_loss calls torch.nn.functional.mse_loss: write it yourself with tensor operations"
+            "mse_loss computes PyTorch's own MSE (torch.nn.functional.mse_loss ran during its "
+            "calls): write it yourself with tensor operations"
         )
     else:
         library = ""
@@ -245,8 +254,9 @@ def custom_valid_verdict(outputs: Q6Outputs) -> Verdict:
 
 def judges(inputs: dict[str, Any]) -> Judges:
     asked = as_record(Q6Inputs, inputs)
+    source = function_source(inputs.get(SUBMITTED, []), "mse_loss")
     return {
-        "mse_loss": lambda outputs: mse_verdicts(asked, as_record(Q6Outputs, outputs)),
+        "mse_loss": lambda outputs: mse_verdicts(asked, as_record(Q6Outputs, outputs), source),
         "custom_loss": lambda outputs: [custom_valid_verdict(as_record(Q6Outputs, outputs))],
     }
 

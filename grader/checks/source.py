@@ -1,0 +1,88 @@
+"""A graded function's source, read from the submission's cells in the grader's own process.
+
+What the kernel says about the student's code (its `inspect.getsource`, a count of calls it made)
+is the student's code's to steer; the cells the grader ran are not. `function_source` finds the
+notebook's last top-level definition of a function and the top-level statements that bind the
+global names it uses, transitively, in any cell: an alias bound in another cell (`_mse =
+F.mse_loss`), a helper defined elsewhere, an import. A judge reads that text for what the function
+uses however it is spelled there.
+
+The submission's cells reach a question's judges under the inputs' key `submitted` (`SUBMITTED`),
+which never goes to the kernel.
+"""
+
+from __future__ import annotations
+
+import ast
+from collections.abc import Sequence
+
+SUBMITTED = "submitted"  # the inputs' key of the submission's code cells, for the judges only
+
+
+def _parse(cell: str) -> list[ast.stmt]:
+    """A cell's top-level statements (IPython's magics and shell escapes made Python first)."""
+    try:
+        return ast.parse(cell).body
+    except SyntaxError:
+        pass
+    try:
+        from IPython.core.inputtransformer2 import TransformerManager
+
+        return ast.parse(TransformerManager().transform_cell(cell)).body
+    except Exception:  # noqa: BLE001 - a cell that is not Python even so binds nothing
+        return []
+
+
+def _bound_by(statement: ast.stmt) -> set[str]:
+    """The global names a top-level statement binds."""
+    if isinstance(statement, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+        return {statement.name}
+    if isinstance(statement, ast.Import | ast.ImportFrom):
+        return {(a.asname or a.name).split(".")[0] for a in statement.names}
+    names = set()
+    for node in ast.walk(statement):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            names.add(node.id)
+    return names
+
+
+def _uses(statement: ast.stmt) -> set[str]:
+    """The names a statement reads; for a definition, those it reads and does not bind itself
+    (its globals, as Python decides: a name assigned anywhere in a function is local to it)."""
+    read, local = set(), set()
+    for node in ast.walk(statement):
+        if isinstance(node, ast.Name):
+            (read if isinstance(node.ctx, ast.Load) else local).add(node.id)
+        elif isinstance(node, ast.arg):
+            local.add(node.arg)
+    if isinstance(statement, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+        return read - local
+    return read
+
+
+def function_source(cells: Sequence[str], name: str) -> str:
+    """The source of the last top-level `def name` in `cells`, followed by every top-level
+    statement that binds a global name it reads, and theirs in turn ("" when there is none)."""
+    statements = [s for cell in cells for s in _parse(cell)]
+    target = next(
+        (
+            s
+            for s in reversed(statements)
+            if isinstance(s, ast.FunctionDef | ast.AsyncFunctionDef) and s.name == name
+        ),
+        None,
+    )
+    if target is None:
+        return ""
+    chosen: list[ast.stmt] = [target]
+    wanted, seen = list(_uses(target)), {name}
+    while wanted:
+        global_name = wanted.pop()
+        if global_name in seen:
+            continue
+        seen.add(global_name)
+        for statement in statements:
+            if statement not in chosen and global_name in _bound_by(statement):
+                chosen.append(statement)
+                wanted.extend(_uses(statement))
+    return "\n\n".join(ast.unparse(s) for s in chosen)
