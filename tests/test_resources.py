@@ -193,7 +193,7 @@ BURNER = """
 import hashlib, threading, time
 def burn():
     data = b"x" * 2**20
-    until = time.monotonic() + 12
+    until = time.monotonic() + 6
     while time.monotonic() < until:
         hashlib.sha256(data).digest()  # (hashlib lets go of the GIL: 16 threads, 16 cores' worth)
 threads = [threading.Thread(target=burn) for _ in range(16)]

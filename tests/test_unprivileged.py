@@ -2,7 +2,8 @@
 
 The grader runs as `nobody` for real, from a virtual environment made from the system's Python
 (the development machines' default Python lives in root's home, which others cannot read) over
-this checkout's installed packages. Without a cgroup, what holds is per process: the address space
+this checkout's installed packages. It grades the second, small lab (tests/labs/mini_lab: plain
+numpy, so that its kernel, started afresh as a normal user's are, starts in a second). Without a cgroup, what holds is per process: the address space
 (RLIMIT_AS), the user's processes (RLIMIT_NPROC) and, under bubblewrap, the sandbox's own sized
 tmpfs folders; the report says so (`execution.limits.held_by` is "rlimit", `cpus` null). Needs
 root (to become `nobody`) and bubblewrap usable by `nobody`; skipped without them, with why.
@@ -18,11 +19,11 @@ import subprocess
 import sys
 import sysconfig
 import tempfile
+import textwrap
 from pathlib import Path
 
+import nbformat
 import pytest
-from corpus import lost, make_submission
-from lab3 import QUESTIONS
 
 from grader.execution.sandbox import bwrap_problem
 
@@ -95,21 +96,48 @@ with open("fill", "wb") as sink:  # more disk than the limit
 ]
 
 
+MINI_LAB = Path(__file__).parent / "labs" / "mini_lab"
+
+
+def mini_submission(folder: Path, name: str, cells: list[str]) -> Path:
+    """The mini lab's solution with `cells` at its end."""
+    nb = nbformat.read(MINI_LAB / "mini_solution.ipynb", as_version=4)
+    nb.cells += [nbformat.v4.new_code_cell(textwrap.dedent(cell)) for cell in cells]
+    path = folder / name
+    nbformat.write(nb, path)
+    path.chmod(0o644)
+    return path
+
+
+def graded(python: Path, work: Path, path: Path, *options: str, user: str | None = USER) -> dict:
+    report = work / "report.json"
+    argv = [python, "-m", "grader", "--lab", MINI_LAB, "grade", path, "--json", report, *options]
+    env = {"PATH": os.environ["PATH"], "HOME": str(work), "SDL_VIDEODRIVER": "dummy"}
+    done = subprocess.run(
+        argv, user=user, cwd=work, env=env, capture_output=True, text=True, timeout=600
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    return json.loads(report.read_text())
+
+
 def test_a_normal_user_s_grading_holds_its_rlimits(nobody_python):
     python, home = nobody_python
     work = Path(tempfile.mkdtemp(prefix="submission-", dir=home))
     work.chmod(0o777)
-    path = make_submission(work, "hostile-as-nobody.ipynb", extra_cells=HOSTILE)
-    path.chmod(0o644)
-    report = work / "report.json"
-    argv = [python, "-m", "grader", "grade", path, "--json", report, "--memory-limit", "3GiB"]
-    argv += ["--max-processes", "128", "--disk-limit", "64MiB", "--isolation", "bwrap"]
-    env = {"PATH": os.environ["PATH"], "HOME": str(work), "SDL_VIDEODRIVER": "dummy"}
-    done = subprocess.run(
-        argv, user=USER, cwd=work, env=env, capture_output=True, text=True, timeout=600
+    path = mini_submission(work, "hostile-as-nobody.ipynb", HOSTILE)
+    data = graded(
+        python,
+        work,
+        path,
+        "--memory-limit",
+        "3GiB",
+        "--max-processes",
+        "128",
+        "--disk-limit",
+        "64MiB",
+        "--isolation",
+        "bwrap",
     )
-    assert done.returncode == 0, done.stderr[-2000:]
-    data = json.loads(report.read_text())
     execution = data["execution"]
     assert execution["isolation"] == "bwrap"
     assert execution["limits"] == {
@@ -126,11 +154,8 @@ def test_a_normal_user_s_grading_holds_its_rlimits(nobody_python):
     assert "exceeded the memory limit (3 GiB)" in message
     assert "tried to start more than 128 processes" in message
     assert "filled the notebook's 64 MiB of disk" in message
-    from grader.model.results import GradingResults
-
-    results = GradingResults.from_dict(data)
-    assert [q.id for q in results.questions] == list(QUESTIONS)
-    assert results.score == results.max_score, lost(results)
+    assert [q["id"] for q in data["questions"]] == ["Q1", "Q2"]
+    assert data["score"] == data["max_score"], data["questions"]
 
 
 def test_a_kernel_run_as_another_user_joins_the_grading_s_cgroup(nobody_python):
@@ -142,14 +167,9 @@ def test_a_kernel_run_as_another_user_joins_the_grading_s_cgroup(nobody_python):
         pytest.skip(f"no cgroup here: {cgroup_problem({})}")
     python, home = nobody_python
     work = Path(tempfile.mkdtemp(prefix="submission-", dir=home))
-    path = make_submission(work, "forks-as-nobody.ipynb", extra_cells=[HOSTILE[1]])
-    report = work / "report.json"
-    argv = [python, "-m", "grader", "grade", path, "--json", report, "--isolation", "user"]
-    argv += ["--run-as", USER, "--max-processes", "128", "--disk-limit", "64MiB"]
-    env = {"PATH": os.environ["PATH"], "HOME": str(work), "SDL_VIDEODRIVER": "dummy"}
-    done = subprocess.run(argv, cwd=work, env=env, capture_output=True, text=True, timeout=600)
-    assert done.returncode == 0, done.stderr[-2000:]
-    data = json.loads(report.read_text())
+    path = mini_submission(work, "forks-as-nobody.ipynb", [HOSTILE[1]])
+    options = ["--isolation", "user", "--run-as", USER, "--max-processes", "128"]
+    data = graded(python, work, path, *options, "--disk-limit", "64MiB", user=None)
     execution = data["execution"]
     assert execution["isolation"] == "user"
     assert execution["limits"]["held_by"] in ("cgroup1", "cgroup2")
