@@ -65,29 +65,43 @@ def run_selfcheck(
     return checks.check(declared, {**inputs, checks.SUBMITTED: cells}, run, hidden=False)
 
 
+NOT_DEFINED = " is not defined: keep the function's name and define it at the top level"
+NOT_DONE = " is not implemented yet (it raises NotImplementedError)"
+
+
 def summary(
     question: str,
     tests: tuple[TestResult, ...],
     callee_failing: str | None = None,
     lab: Lab | None = None,
+    defined_in: dict[str, str] | None = None,
 ) -> str:
     """What check(question) prints. `callee_failing` names the student's own helper that the
     question's function calls (the one it `lends`) when that helper fails its own public check:
-    each failing line then says first that the helper is the likely cause."""
+    where the function itself ran, each of its failing lines then says first that the helper is
+    the likely cause. A function that is not written yet (it still raises NotImplementedError)
+    or not defined in this kernel is said once, not under each of its tests; `defined_in` names
+    the cell that defines each function ("the cell under "Question 2", cell 11")."""
     lab = lab or load_lab()
     public = [t for t in tests if not t.hidden]
     passed = sum(t.status == "passed" for t in public)
     hidden = len(tests) - len(public)
     lent = next(iter(lab.question(question).lends), None)
     caller = lent.caller if lent else None
+    function = {t.name: function_of(lab, question, t.name) for t in public}
+    unwritten = {  # function -> why it did not run at all: said once
+        function[t.name]: t.feedback
+        for t in public
+        if t.status != "passed" and t.feedback.endswith((NOT_DEFINED, NOT_DONE))
+    }
     lines = [f"{question} self-check: {passed} of {len(public)} tests passed"]
     if hidden:
         lines[0] += f" ({hidden} more, hidden, run when you are graded)"
     for test in public:
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
-        if test.status == "passed":
+        if test.status == "passed" or function[test.name] in unwritten:
             continue
-        if callee_failing and caller and function_of(lab, question, test.name) == caller:
+        if callee_failing and caller and function[test.name] == caller:
             home = question_of(lab, callee_failing)
             where = "above" if home == question else f'check("{home}")'
             lines.append(
@@ -95,8 +109,21 @@ def summary(
                 f"mend it first. What {caller} gave:"
             )
         lines.extend(f"         {line}" for line in test.feedback.splitlines())
+    for name, why in unwritten.items():
+        if why.endswith(NOT_DONE):
+            lines.append(
+                f"  {name} is not done yet: it still raises NotImplementedError. Replace the "
+                "stub's raise with your code, run its cell, then this check again."
+            )
+        else:
+            cell = (defined_in or {}).get(name, "the cell that defines it")
+            lines.append(
+                f"  {name} is not defined in this kernel: run {cell} first (after a restart, "
+                f"run the cells above it too). If you did, keep the name {name} and define it "
+                "at the top level of a cell."
+            )
     # A function that calls another of the student's: here it calls theirs, the grader lends its own.
-    if passed < len(public) and lent is not None:
+    if passed < len(public) and lent is not None and lent.caller not in unwritten:
         caller, callee = lent.caller, lent.callee
         lines.append(
             f"  (here {caller} calls your own {callee}: if {callee}'s own check fails, mend it "
@@ -104,6 +131,38 @@ def summary(
             f"{callee} costs its own points only.)"
         )
     return "\n".join(lines)
+
+
+def defining_cells(functions: tuple[str, ...], path: Path) -> dict[str, str]:
+    """Where the notebook saved at `path` defines each function: "the cell under "Question 2: a
+    hand-made policy" (cell 11)"; {} when it cannot be read."""
+    import ast
+
+    import nbformat
+
+    try:
+        nb = nbformat.read(path, as_version=4)
+    except Exception:  # noqa: BLE001 - no notebook to read (Colab, unsaved): say it generally
+        return {}
+    found, heading = {}, ""
+    for number, cell in enumerate(nb.cells, start=1):
+        if cell.cell_type == "markdown":
+            titles = [
+                ln.lstrip("#").strip() for ln in cell.source.splitlines() if ln.startswith("#")
+            ]
+            heading = titles[-1] if titles else heading
+            continue
+        try:
+            tree = ast.parse(cell.source)
+        except SyntaxError:
+            continue
+        for node in tree.body:
+            if isinstance(node, ast.FunctionDef) and node.name in functions:
+                under = (
+                    f'the cell under "{heading}" (cell {number})' if heading else f"cell {number}"
+                )
+                found.setdefault(node.name, under)
+    return found
 
 
 def function_of(lab: Lab, question: str, test_name: str) -> str | None:
@@ -185,22 +244,31 @@ def answers_summary(path: Path) -> str:
         )
     answers = extract_answers(nb, specs, own_cells)
     optional = {spec.id for spec in specs if spec.optional}
-    todo = [a for a in answers if a.status != "answered"]
-    done = len(answers) - len(todo)
-    lines = [f"Written answers in {path.name} as last saved: {done} of {len(answers)} answered"]
+    required = [a for a in answers if a.id not in optional]
+    extra = [a for a in answers if a.id in optional]
+    head = (
+        f"Written answers in {path.name} as last saved: "
+        f"{sum(a.status == 'answered' for a in required)} of {len(required)} required answered"
+    )
+    if extra:
+        head += f"; optional: {sum(a.status == 'answered' for a in extra)} of {len(extra)}"
+    lines = [head]
     for answer in answers:
-        label = f"{answer.id} (optional)" if answer.id in optional else answer.id
+        is_optional = answer.id in optional
+        mark, label = ("-   " if is_optional else "TODO"), answer.id
+        if is_optional:
+            label += " (optional, not graded)"
         if answer.status == "answered":
             lines.append(f"  ok    {label}")
         elif answer.status == "unanswered":
-            lines.append(f"  TODO  {label}: unanswered: still the placeholder")
+            lines.append(f"  {mark}  {label}: unanswered: still the placeholder")
         else:
             lines.append(
-                f"  TODO  {label}: not found: the answer cell was deleted or moved; "
+                f"  {mark}  {label}: not found: the answer cell was deleted or moved; "
                 "write your answer in the cell right after its question"
             )
-    if not todo:
-        lines.append("  Every written question has an answer.")
+    if all(a.status == "answered" for a in required):
+        lines.append("  Every required question has an answer.")
     lines.append(f"  ({SAVE_HINT}.)")
     return "\n".join(lines)
 
@@ -212,8 +280,11 @@ def environment_line() -> str:
     from grader.execution.environment import fingerprint
     from grader.reports.render import environment_text
 
-    env = fingerprint(grader=__version__, isolation="self-check")
-    return f"Running with {environment_text(env)}."
+    env = fingerprint(load_lab().packages, grader=__version__)
+    return (
+        f"This is your own kernel, running {environment_text(env)}. (The course grades your "
+        "notebook in a sandbox of its own; its report ends with the same line for its versions.)"
+    )
 
 
 def check(question: str) -> None:
@@ -237,7 +308,10 @@ def check(question: str) -> None:
         namespace = vars(sys.modules["__main__"])
         tests = run_selfcheck(question, namespace)
         callee = failing_callee(question, tests, namespace)
+        missing = [t for t in tests if t.feedback.endswith(NOT_DEFINED)]
+        functions = load_lab().question(question).functions
+        cells = defining_cells(functions, notebook_path()) if missing else {}
     except Exception as error:  # noqa: BLE001 - a fault of the self-check's own, not the student's
         print(f"{question} self-check could not run ({type(error).__name__}: {error}); tell a TA.")
         return
-    print(summary(question, tests, callee))
+    print(summary(question, tests, callee, defined_in=cells))

@@ -9,12 +9,12 @@ from typing import Any
 
 import nbformat
 import pytest
-from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, LAB
 
 import grader
 from grader.execution.environment import fingerprint
 from grader.reference import load_reference
-from grader.selfcheck import check, failing_callee, run_selfcheck, summary
+from grader.selfcheck import check, defining_cells, failing_callee, run_selfcheck, summary
 
 
 def reference_namespace() -> dict:
@@ -45,7 +45,7 @@ def test_not_implemented_yet_is_said_plainly():
     namespace = reference_namespace()
     exec("def mse_loss(pred, target):\n    raise NotImplementedError", namespace)
     text = summary("Q6", run_selfcheck("Q6", namespace))
-    assert "mse_loss is not implemented yet" in text
+    assert "mse_loss is not done yet: it still raises NotImplementedError" in text
 
 
 def test_in_grading_mode_the_self_check_does_nothing(monkeypatch, capsys):
@@ -129,7 +129,7 @@ def student_folder(tmp_path, monkeypatch):
 def test_check_answers_lists_what_is_still_unanswered(student_folder, capsys):
     check("answers")
     out = capsys.readouterr().out
-    assert "Written answers in lab3.ipynb as last saved: 2 of 4 answered" in out
+    assert "Written answers in lab3.ipynb as last saved: 2 of 4 required answered" in out
     assert "ok    Q5.believable" in out and "ok    Q5.p_random" in out
     assert "TODO  Q5.uses: unanswered: still the placeholder" in out
     assert "TODO  Q6.best_loss: not found: the answer cell was deleted or moved" in out
@@ -148,12 +148,12 @@ def test_check_answers_reads_the_notebook_jupyter_names(student_folder, monkeypa
     monkeypatch.setenv("JPY_SESSION_NAME", str(elsewhere))
     check("answers")
     out = capsys.readouterr().out
-    assert "Written answers in my lab (1).ipynb as last saved: 3 of 4 answered" in out
+    assert "Written answers in my lab (1).ipynb as last saved: 3 of 4 required answered" in out
     assert "ok    Q5.uses" in out
     # a path relative to the folder the server started in works too
     monkeypatch.setenv("JPY_SESSION_NAME", "work/my lab (1).ipynb")
     check("answers")
-    assert "3 of 4 answered" in capsys.readouterr().out
+    assert "3 of 4 required answered" in capsys.readouterr().out
 
 
 def test_check_answers_when_everything_is_answered(student_folder, capsys):
@@ -162,8 +162,26 @@ def test_check_answers_when_everything_is_answered(student_folder, capsys):
     nbformat.write(nb, student_folder / "lab3.ipynb")
     check("answers")
     out = capsys.readouterr().out
-    assert "7 of 7 answered" in out and "Every written question has an answer." in out
+    assert "4 of 4 required answered; optional: 3 of 3" in out
+    assert "Every required question has an answer." in out
     assert "TODO" not in out
+
+
+def test_check_answers_tells_the_optional_questions_apart(student_folder, capsys):
+    # The student notebook as handed out, its four required answers written: the extensions'
+    # three questions are optional (the notebook says so), never a TODO.
+    nb = nbformat.read(DEFAULT_STUDENT, as_version=4)
+    for cell in nb.cells:
+        answer = cell.get("metadata", {}).get("lab", {}).get("answer", "")
+        if answer and not answer.startswith("Ext."):
+            cell.source = "My own answer."
+    nbformat.write(nb, student_folder / "lab3.ipynb")
+    check("answers")
+    out = capsys.readouterr().out
+    assert "4 of 4 required answered; optional: 0 of 3" in out
+    assert "Every required question has an answer." in out
+    assert "TODO" not in out
+    assert "-     Ext.untrained (optional, not graded): unanswered" in out
 
 
 @pytest.mark.parametrize(
@@ -193,19 +211,22 @@ def test_check_env_prints_the_fingerprint_in_one_line(monkeypatch, capsys):
     monkeypatch.delenv("LAB_GRADING", raising=False)
     check("env")
     out = capsys.readouterr().out
-    assert out.count("\n") == 1 and out.startswith("Running with Python ")
-    expected = fingerprint(grader=grader.__version__)
-    for key in ("torch", "gymnasium", "numpy", "nbclient", "ipykernel", "grader"):
+    assert out.count("\n") == 1 and out.startswith("This is your own kernel, running Python ")
+    expected = fingerprint(LAB.packages, grader=grader.__version__)
+    for key in (*LAB.packages, "nbclient", "ipykernel", "grader"):
         assert f"{key} {expected[key]}" in out
-    assert f"Python {expected['python']}" in out and "isolation self-check" in out
+    for library in ("matplotlib", "moviepy", "pygame"):  # what the lab imports, every one
+        assert library in out
+    assert f"Python {expected['python']}" in out
+    assert "isolation" not in out and "sandbox of its own" in out
 
 
 def test_answers_and_env_work_through_the_notebooks_own_check(student_folder, capsys):
     check_in_notebook = notebook_check()
     check_in_notebook("answers")
-    assert "2 of 4 answered" in capsys.readouterr().out
+    assert "2 of 4 required answered" in capsys.readouterr().out
     check_in_notebook("env")
-    assert capsys.readouterr().out.startswith("Running with Python ")
+    assert capsys.readouterr().out.startswith("This is your own kernel, running Python ")
 
 
 def test_in_grading_mode_answers_and_env_print_nothing(student_folder, monkeypatch, capsys):
@@ -247,3 +268,32 @@ def test_within_one_question_a_failing_train_step_is_named_on_train_models_line(
     tests = run_selfcheck("Q5", namespace)
     text = summary("Q5", tests, failing_callee("Q5", tests, namespace))
     assert "likely cause: your train_step, which fails its own check (above)" in text
+
+
+def test_a_function_not_defined_in_this_kernel_points_to_its_cell_first(student_folder, capsys):
+    # A fresh kernel where the cell defining simple_policy has not run: the likelier cause first.
+    namespace = reference_namespace()
+    del namespace["simple_policy"]
+    tests = run_selfcheck("Q2", namespace)
+    cells = defining_cells(("simple_policy",), student_folder / "lab3.ipynb")
+    text = summary("Q2", tests, None, defined_in=cells)
+    assert cells["simple_policy"].startswith(
+        'the cell under "Question 2: a hand-made policy" (cell '
+    )
+    assert text.count("is not defined") == 1  # said once, not under every test
+    said = text.split("simple_policy is not defined in this kernel: run ", 1)[1]
+    assert said.startswith(cells["simple_policy"] + " first")
+    assert said.index("first") < said.index("keep the name simple_policy")
+
+
+def test_a_function_not_written_yet_is_said_once_and_blames_no_helper():
+    # collect_data still the stub, and simple_policy wrong too: no "likely cause" under Q4's tests
+    namespace = reference_namespace()
+    exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
+    stub = 'def collect_data(env, num_episodes, p_random):\n    raise NotImplementedError("x")'
+    exec(stub, namespace)
+    tests = run_selfcheck("Q4", namespace)
+    text = summary("Q4", tests, failing_callee("Q4", tests, namespace))
+    assert "likely cause" not in text and "calls your own simple_policy" not in text
+    assert text.count("NotImplementedError") == 1
+    assert "collect_data is not done yet: it still raises NotImplementedError" in text

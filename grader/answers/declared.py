@@ -98,6 +98,7 @@ def specs_from_index(metadata: dict[str, Any]) -> tuple[tuple[AnswerSpec, ...], 
             str(e["question"]),
             str(e["cell_id"]),
             after_code=bool(e.get("after_code")),
+            optional=bool(e.get("optional")),
         )
         for e in entries
         if isinstance(e, dict) and {"id", "question", "cell_id"} <= e.keys()

@@ -134,9 +134,10 @@ def _page(title: str, body: str) -> str:
     )
 
 
-def _points(answer_id: str) -> str:
-    points = load_lab().written_points(answer_id)
-    return f"worth {points:g} point{'s' if points != 1 else ''}" if points else "not scored"
+def _points(spec: AnswerSpec) -> str:
+    points = load_lab().written_points(spec.id)
+    worth = f"worth {points:g} point{'s' if points != 1 else ''}" if points else "not scored"
+    return f"optional, {worth}" if spec.optional else worth
 
 
 def counts(graded: Sequence[Graded], answer_id: str) -> dict[AnswerStatus, int]:
@@ -152,7 +153,7 @@ def index_page(specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous:
         c = counts(graded, spec.id)
         rows.append(
             f'<tr><td><a href="{escape(page_name(spec.id))}">{escape(spec.id)}</a></td>'
-            f"<td>{escape(_points(spec.id))}</td><td>{c['answered']}</td>"
+            f"<td>{escape(_points(spec))}</td><td>{c['answered']}</td>"
             f"<td>{c['unanswered']}</td><td>{c['not_found']}</td></tr>"
         )
     names = "names hidden (--anonymous)" if anonymous else "file names shown"
@@ -187,7 +188,7 @@ def question_page(
     )
     parts = [
         nav,
-        f"<h1>{escape(spec.id)} <small>({escape(_points(spec.id))})</small></h1>",
+        f"<h1>{escape(spec.id)} <small>({escape(_points(spec))})</small></h1>",
         render_markdown(question),
         '<section class="reference">',
         "<h2>Model answer</h2>",
