@@ -108,7 +108,13 @@ CUSTOM_SMOOTH_L1 = """
     """
 CUSTOM_LOG_COSH = """
     def custom_loss(pred, target):
-        return torch.log(torch.cosh(pred - target)).mean()
+        return torch.log(torch.cosh(pred - target)).mean()  # inf beyond errors of about 89
+    """
+CUSTOM_STABLE_LOG_COSH = """
+    def custom_loss(pred, target):
+        # log(cosh(e)) in a form that cannot overflow: |e| + log(1 + exp(-2|e|)) - log(2)
+        e = (pred - target).abs()
+        return (e + torch.log1p(torch.exp(-2 * e)) - 0.6931471805599453).mean()
     """
 
 # ---- unit tests: the probe in this process, the checks on its outputs ---------------------------
@@ -174,6 +180,10 @@ UNIT_CASES = {
         {q6.CUSTOM_VALID: "can be negative", hidden_q6.CUSTOM_TRAINS: "held-out MSE"},
     ),
     "custom plus one": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "is 1, not 0"}),
+    "custom log-cosh overflows": (
+        {"custom_loss": CUSTOM_LOG_COSH},
+        {q6.CUSTOM_VALID: "a loss must stay finite for large errors"},
+    ),
     "custom float": (
         {"custom_loss": CUSTOM_FLOAT},
         {
@@ -215,10 +225,10 @@ def test_custom_loss_partial_credit():
     "sources",
     [
         {"mse_loss": MSE_TORCH_MEAN, "custom_loss": CUSTOM_HUBER},
-        {"mse_loss": MSE_SUM_OVER_NUMEL, "custom_loss": CUSTOM_LOG_COSH},
+        {"mse_loss": MSE_SUM_OVER_NUMEL, "custom_loss": CUSTOM_STABLE_LOG_COSH},
         {"custom_loss": CUSTOM_SMOOTH_L1},
     ],
-    ids=["torch-mean+huber", "sum-over-numel+log-cosh", "smooth-l1"],
+    ids=["torch-mean+huber", "sum-over-numel+stable-log-cosh", "smooth-l1"],
 )
 def test_differently_written_answers_pass(sources):
     assert failing(results_of(outputs_of(sources))) == {}
@@ -301,6 +311,10 @@ WRONG = {
         {q6.CUSTOM_VALID: "can be negative", hidden_q6.CUSTOM_TRAINS: "hidden"},
     ),
     "custom-loss-not-zero.ipynb": ({"custom_loss": CUSTOM_PLUS_ONE}, {q6.CUSTOM_VALID: "not 0"}),
+    "custom-loss-overflows.ipynb": (
+        {"custom_loss": CUSTOM_LOG_COSH},
+        {q6.CUSTOM_VALID: "overflows for large errors"},
+    ),
     "custom-loss-float.ipynb": (
         {"custom_loss": CUSTOM_FLOAT},
         # A float cannot be back-propagated: training with it fails too.
@@ -327,7 +341,7 @@ RIGHT = {
     "mse-torch-mean-and-huber.ipynb": {"mse_loss": MSE_TORCH_MEAN, "custom_loss": CUSTOM_HUBER},
     "mse-sum-over-numel-and-log-cosh.ipynb": {
         "mse_loss": MSE_SUM_OVER_NUMEL,
-        "custom_loss": CUSTOM_LOG_COSH,
+        "custom_loss": CUSTOM_STABLE_LOG_COSH,
     },
 }
 

@@ -107,6 +107,15 @@ def probe_custom(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, A
         custom_returned=describe_loss(result.value, pred),
         custom_grad=gradient_of(pred),
     )
+    if inputs.custom_large_error is not None:  # errors as large as a diverging model's
+        target = torch.as_tensor(inputs.custom_large_target)
+        pred = (target + torch.as_tensor(inputs.custom_large_error)).requires_grad_(True)
+        result = call(namespace, "custom_loss", pred, target, timeout=timeout)
+        if not result.ok:
+            return {"error": result.error}
+        outputs.custom_large_value = _loss_value(result.value)
+        describe_loss(result.value, pred)  # (back-propagates it)
+        outputs.custom_large_grad = gradient_of(pred)
     if inputs.train_model_source is not None:  # the hidden test; the self-check does not ask
         train_with(namespace["custom_loss"], inputs, outputs)
     return as_data(outputs)

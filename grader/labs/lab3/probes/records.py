@@ -199,6 +199,9 @@ class Q6Inputs:
     custom_targets: Cases  # custom_loss(target + scale * error, target) for each scale
     custom_errors: Cases
     custom_scales: list[float]
+    # custom_loss(target + error, target) with errors as large as a diverging model's (|e| to 1e3)
+    custom_large_target: np.ndarray | None = None
+    custom_large_error: np.ndarray | None = None
     # the hidden test: a short training with the reference train_model and custom_loss
     train_model_source: str | None = None
     model_init: Weights | None = None
@@ -229,5 +232,7 @@ class Q6Outputs:
     custom_values: np.ndarray | None = None  # (case, scale) -> the loss as a number (NaN: none)
     custom_returned: dict[str, Any] | None = None  # one return value with pred requiring grad
     custom_grad: np.ndarray | None = None  # ... and pred's gradient after backward()
+    custom_large_value: float | None = None  # the loss on the large errors (NaN: not a number)
+    custom_large_grad: np.ndarray | None = None  # ... and pred's gradient there
     training_error: Error | None = None  # the hidden test's training failed so
     trained: Weights | None = None  # ... or the weights it left

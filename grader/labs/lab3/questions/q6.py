@@ -55,6 +55,18 @@ def custom_cases(rng: np.random.Generator) -> list[tuple[np.ndarray, np.ndarray]
     ]
 
 
+LARGE_ERRORS = (1.0, 1e3)  # |error| from 1 to 1000: as far as a diverging model's predictions go
+
+
+def large_error_case(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """(target, error) with errors of every size from 1 to 1000, of both signs."""
+    shape = (16, 4)
+    low, high = np.log10(LARGE_ERRORS)
+    size = 10 ** rng.uniform(low, high, size=shape)
+    error = np.where(rng.random(shape) < 0.5, -1.0, 1.0) * size
+    return rng.normal(size=shape).astype(np.float32), error.astype(np.float32)
+
+
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     seed = int(rng.integers(2**31))
     preds, targets = {}, {}
@@ -62,6 +74,7 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         preds[str(i)] = rng.normal(size=shape).astype(np.float32)
         targets[str(i)] = rng.normal(size=shape).astype(np.float32)
     cases = custom_cases(rng)
+    large_target, large_error = large_error_case(rng)
     inputs = Q6Inputs(
         seed=seed,
         call_timeout=dict(CALL_TIMEOUT),
@@ -70,6 +83,8 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         custom_targets={str(j): target for j, (target, _) in enumerate(cases)},
         custom_errors={str(j): error for j, (_, error) in enumerate(cases)},
         custom_scales=list(CUSTOM_SCALES),
+        custom_large_target=large_target,
+        custom_large_error=large_error,
     )
     return as_data(inputs)
 
@@ -215,12 +230,34 @@ def differentiable_problem(returned: dict[str, Any], grad: np.ndarray) -> str:
     return ""
 
 
+def overflow_problem(outputs: Q6Outputs) -> str:
+    """Why custom_loss is no use for errors as large as a diverging model's ("" when it stays
+    finite there, value and gradient)."""
+    if outputs.custom_large_value is None:  # not asked (an older self-check's inputs)
+        return ""
+    value = outputs.custom_large_value
+    grad = np.asarray(outputs.custom_large_grad, np.float64)
+    if np.isfinite(value) and np.isfinite(grad).all():
+        return ""
+    what = f"returned {value:g}" if not np.isfinite(value) else "returned a finite value"
+    if not np.isfinite(grad).all():
+        what += " and a gradient that is not finite"
+    return (
+        f"custom_loss overflows for large errors (with errors up to {LARGE_ERRORS[1]:g}, as a "
+        f"diverging model makes, it {what}): a loss must stay finite for large errors. "
+        "torch.cosh overflows beyond about 89 in float32; write it in a stable form, for "
+        "log(cosh(e)): |e| + log1p(exp(-2|e|)) - log(2), or use F.huber_loss or F.smooth_l1_loss"
+    )
+
+
 def custom_problems(outputs: Q6Outputs) -> tuple[int, list[str]]:
     """How many of the four properties of a loss custom_loss lacks, and what is wrong with it:
-    a differentiable 0-dim tensor, never negative, 0 at zero error, growing with the error."""
+    a differentiable 0-dim tensor that stays finite for large errors, never negative, 0 at zero
+    error, growing with the error."""
     values = np.asarray(outputs.custom_values)
     returned, grad = outputs.custom_returned or {}, np.asarray(outputs.custom_grad)
-    problems = [p for p in [differentiable_problem(returned, grad)] if p]
+    usable = differentiable_problem(returned, grad) or overflow_problem(outputs)
+    problems = [p for p in [usable] if p]
     if np.isnan(values).any():
         text = "custom_loss did not return a single number, so its values could not be checked"
         return 4, [*problems, text]
