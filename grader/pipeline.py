@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import functools
 import os
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -16,6 +17,7 @@ import numpy as np
 
 from grader import __version__, checks
 from grader.answers import extract_answers, solution_answers
+from grader.authoring.build import STUB_MESSAGE, stubbed_functions
 from grader.checks.common import Verdict, to_results
 from grader.execution import limits
 from grader.execution.environment import fingerprint
@@ -96,8 +98,25 @@ class GradingConfig:
             hidden=(solution_path().resolve().parent, *self.hidden),
             probes=lab.probes_path,
             scratch_prefix=f"{lab.name}-grading-",
+            optional_stubs=optional_stubs(lab),
             zygote=zygote_socket(os.environ),  # the kernel decides whether it can be used
         )
+
+
+@functools.cache
+def _stubs_of(student: Path) -> tuple[str, ...]:
+    try:
+        return stubbed_functions(nbformat.read(student, as_version=4))
+    except Exception:  # noqa: BLE001 - no student notebook to read: nothing is optional
+        return ()
+
+
+def optional_stubs(lab: Lab) -> frozenset[str]:
+    """What the stubs of the lab's optional parts raise: the student notebook's stubs of
+    functions that no question grades (Lab 3's collect_long_data)."""
+    graded = set(lab.graded_functions)
+    optional = [name for name in _stubs_of(lab.student_path) if name not in graded]
+    return frozenset(STUB_MESSAGE.format(name=name) for name in optional)
 
 
 def _all_failed(question: Question, feedback: str) -> QuestionResult:
@@ -116,7 +135,7 @@ def not_graded(
     """The report of a submission that could not be graded: every question present, at 0."""
     execution = ExecutionResult(status, seconds, (), message, isolation)
     questions = tuple(_all_failed(q, f"not graded: {message}") for q in load_lab().questions)
-    environment = fingerprint(grader=__version__, isolation=isolation)
+    environment = fingerprint(load_lab().packages, grader=__version__, isolation=isolation)
     answers = written_answers(None)
     return GradingResults(submission, questions, execution, __version__, answers, environment)
 
@@ -187,7 +206,7 @@ def _grade(path: Path, config: GradingConfig, started: float) -> GradingResults:
     submitted = {checks.SUBMITTED: submitted_cells(nb, execution)}
     questions = tuple(_judge(q, {**inputs[q.id], **submitted}, runs[q.id]) for q in lab.questions)
     environment = fingerprint(
-        grader=__version__, seed=config.seed, isolation=execution_config.isolation
+        lab.packages, grader=__version__, seed=config.seed, isolation=execution_config.isolation
     )
     answers = written_answers(nb)
     return GradingResults(path.name, questions, execution, __version__, answers, environment)

@@ -30,7 +30,6 @@ import ast
 import json
 import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -290,7 +289,10 @@ def kit(tmp_path_factory) -> Path:
     with zipfile.ZipFile(archive) as zipped:
         zipped.extractall(folder)
     assert (folder / NOTEBOOK_NAME).is_file() and (folder / "grader").is_dir()
-    shutil.copyfile(DEFAULT_SOLUTION, folder / NOTEBOOK_NAME)  # every cell completed
+    # every cell completed, with the student notebook's index of its written questions
+    completed = nbformat.read(DEFAULT_SOLUTION, as_version=4)
+    completed.metadata["lab"] = nbformat.read(folder / NOTEBOOK_NAME, as_version=4).metadata["lab"]
+    nbformat.write(completed, folder / NOTEBOOK_NAME)
     return folder
 
 
@@ -384,6 +386,8 @@ def test_the_completed_lab_runs_in_jupyterlab_as_a_student_sees_it(kit, tmp_path
             for question in questions:
                 if question not in QUESTIONS:
                     assert "could not run" not in text, f"{plan.label(i)}: {text}"
+                    if question == "answers":  # the required ones apart from the optional
+                        assert "4 of 4 required answered; optional: 3 of 3" in text, text
                     continue
                 found = re.search(rf"(?m)^{question} self-check: (\d+) of (\d+) tests passed", text)
                 assert found, f"{plan.label(i)}: no self-check summary for {question}: {text!r}"
@@ -392,7 +396,8 @@ def test_the_completed_lab_runs_in_jupyterlab_as_a_student_sees_it(kit, tmp_path
                 tests += total
             assert not re.search(r"(?m)^\s*FAIL\b", text), f"{plan.label(i)}: {text}"
             oks = len(re.findall(r"(?m)^  ok  ", text))
-            assert oks == tests, f"{plan.label(i)}: {oks} ok lines for {tests} tests: {text}"
+            if tests:  # (check("answers") lists its answers with ok lines of its own)
+                assert oks == tests, f"{plan.label(i)}: {oks} ok lines for {tests} tests: {text}"
             screenshot(cells[i], shots / f"check-cell{i + 1:02d}-{'-'.join(questions)}.png")
 
         # Every video plays.
@@ -404,7 +409,7 @@ def test_the_completed_lab_runs_in_jupyterlab_as_a_student_sees_it(kit, tmp_path
             assert len(states) >= expected, f"{plan.label(i)}: {len(states)} videos, not {expected}"
             for k, state in enumerate(states):
                 assert state["error"] is None, f"{plan.label(i)} video {k + 1}: {state}"
-                assert state["duration"] and state["duration"] > 0, f"{plan.label(i)}: {state}"
+                assert state["duration"] and state["duration"] >= 3, f"{plan.label(i)}: {state}"
                 assert state["readyState"] == 4, f"{plan.label(i)} video {k + 1}: {state}"
                 assert state["width"] > 0 and state["height"] > 0, f"{plan.label(i)}: {state}"
                 assert state["played"] > 0, f"{plan.label(i)} video {k + 1} does not play: {state}"

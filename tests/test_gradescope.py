@@ -156,12 +156,12 @@ def test_setup_installs_the_tested_cpu_torch_then_the_kit_pinned_alike(root, tmp
 def test_a_report_names_the_versions_that_differ_from_the_tested_ones(tmp_path):
     from grader.execution.environment import TESTED_FILE, fingerprint
 
-    assert "untested" not in fingerprint(tmp_path)  # no record of what was tested: nothing said
+    assert "untested" not in fingerprint(root=tmp_path)  # no record of what was tested: nothing said
     numpy_now = metadata.version("numpy")
     (tmp_path / TESTED_FILE).write_text(
         f"numpy==0.0.1\ntorch=={metadata.version('torch').split('+')[0]}\n"
     )
-    found = fingerprint(tmp_path)
+    found = fingerprint(root=tmp_path)
     assert found["untested"] == f"numpy {numpy_now} (tested with 0.0.1)"
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from lab3 import QUESTIONS, items_of
 
 from grader.model import results as report
-from grader.reports.html import feedback_html
+from grader.reports.html import PAD, PANEL_WIDTH, feedback_html, rollout_svg
 from grader.reports.render import feedback_markdown
 
 ATTACK = '<script>alert("x")</script><img src=x onerror=alert(1)>'
@@ -112,7 +112,7 @@ def with_rollout(page_results: report.GradingResults) -> report.GradingResults:
     t = np.linspace(0, 1, 31)[:, None]
     true = np.hstack([np.sin(3 * t), np.cos(3 * t), 0.1 * t, -t]).astype(np.float32)
     predicted = true + np.float32(0.05) * t
-    predicted[15, 0] = np.inf  # a prediction that blew up: the line breaks there
+    predicted[15, 0] = np.inf  # a prediction that blew up: the line stops there
     rollout = report.Rollout(true, predicted, f"caption {ATTACK}")
     questions = tuple(
         replace(q, rollout=rollout) if q.id == "Q5" else q for q in page_results.questions
@@ -126,10 +126,27 @@ def test_q5_shows_the_rollout_plot_when_there_is_one():
     assert page.count("<svg ") == 1 and "<svg " in q5
     svg = ET.fromstring(q5[q5.index("<svg ") : q5.index("</svg>") + len("</svg>")])
     lines = svg.findall(".//{http://www.w3.org/2000/svg}polyline")
-    # per state variable a true and a predicted line; the predicted x breaks at its infinity
+    # per state variable a true and a predicted line; the predicted x stops at its infinity,
+    # marked there with a cross at the panel's edge
     points = [len(line.get("points").split()) for line in lines]
-    assert points == [31, 15, 15] + [31] * 6
+    assert points == [31, 15] + [31] * 6
     names = [t.text for t in svg.findall(".//{http://www.w3.org/2000/svg}text")]
     assert "cart position x (m)" in names and "- - predicted" in names
+    assert names.count("×") == 1
     assert "caption &lt;script&gt;" in q5  # the caption is escaped like all else
     assert "<svg " not in feedback_html(results(feedback="plain text"))  # no rollout, no plot
+
+
+def test_a_prediction_that_leaves_the_true_range_stops_at_the_edge_with_a_mark():
+    t = np.linspace(0, 1, 61)[:, None]
+    true = np.hstack([np.sin(3 * t), np.cos(3 * t), 0.1 * t, -t])
+    predicted = true.copy()
+    predicted[:, 2] = 0.1 * t[:, 0] + t[:, 0] ** 3 * 50  # drifts away: leaves the range
+    svg = ET.fromstring(rollout_svg(report.Rollout(true, predicted, "")))
+    ns = "{http://www.w3.org/2000/svg}"
+    lines = svg.findall(f".//{ns}polyline")
+    drifting = [float(p.split(",")[1]) for p in lines[5].get("points").split()]
+    assert len(drifting) < 61  # it stops where it leaves, not at the end
+    assert min(drifting) >= PAD  # pinned inside the panel: no curve runs off the axes
+    crosses = [t for t in svg.findall(f".//{ns}text") if t.text == "×"]
+    assert len(crosses) == 1 and float(crosses[0].get("x")) > 2 * PANEL_WIDTH

@@ -4,6 +4,7 @@ solution and no hidden test in it, and a self-check that works from the kit alon
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 import textwrap
@@ -12,7 +13,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
-from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, GRADED_FUNCTIONS, LAB
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, GRADED_FUNCTIONS, LAB, REPO_ROOT
 
 from grader.answers import declared_answers
 from grader.authoring import student_kit
@@ -215,10 +216,9 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
         "call optimiser.zero_grad() at the start of train_step",
         "here train_model calls your own train_step",
         # the kit's own untouched notebook, lab3.ipynb beside the script: nothing answered yet
-        "Written answers in lab3.ipynb as last saved: 0 of 7 answered",
+        "Written answers in lab3.ipynb as last saved: 0 of 4 required answered; optional: 0 of 3",
         "TODO  Q5.believable: unanswered: still the placeholder",
-        "Running with Python ",
-        "isolation self-check",
+        "This is your own kernel, running Python ",
     ):
         assert line in out
     assert "could not run" not in out
@@ -241,3 +241,23 @@ def test_the_same_kit_gives_the_same_zip(kit_zip, tmp_path):
 def test_the_cli_wants_a_zip_name(tmp_path, capsys):
     assert main(["student-kit", str(tmp_path / "kit")]) == 2
     assert "name it OUT.zip" in capsys.readouterr().err
+
+
+def test_the_kit_readme_installs_everything_with_one_command_and_torch_s_cpu_build(kit):
+    text = (kit / "README.md").read_text()
+    (command,) = [
+        line.strip() for line in text.splitlines() if line.strip().startswith("pip install")
+    ]
+    assert "--extra-index-url https://download.pytorch.org/whl/cpu" in command  # no CUDA build
+    for needed in ("torch", "gymnasium[classic-control]", "moviepy", "matplotlib", "jupyterlab"):
+        assert needed in command, needed
+    assert "cu1" not in text.lower()  # one line for every machine, none for a GPU
+    assert "torch is usually installed already" in text  # and what to do in a course's Jupyter
+    assert '%pip install "gymnasium[classic-control]" moviepy' in text
+
+
+def test_both_readmes_give_the_same_measured_run_time(kit):
+    pattern = r"Running every cell takes about ([\w ]+?) on a 2-core laptop"
+    kit_time = re.search(pattern, (kit / "README.md").read_text())
+    repo_time = re.search(pattern, re.sub(r"\s+", " ", (REPO_ROOT / "README.md").read_text()))
+    assert kit_time and repo_time and kit_time[1] == repo_time[1] == "30 seconds"

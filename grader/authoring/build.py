@@ -29,6 +29,15 @@ CODE_STUB = (
     '{indent}raise NotImplementedError("[Action required] {name}")'
 )
 MARKDOWN_STUB = "{indent}**[Action required]** *Write your answer here.*"
+STUB_MESSAGE = "[Action required] {name}"  # what a stub raises: NotImplementedError(STUB_MESSAGE)
+_STUB_RAISE = re.compile(r'raise NotImplementedError\("\[Action required\] (\w+)"\)')
+
+
+def stubbed_functions(nb: nbformat.NotebookNode) -> tuple[str, ...]:
+    """The functions a student notebook leaves to the student (each a stub that raises)."""
+    found = (_STUB_RAISE.findall(c.source) for c in nb.cells if c.cell_type == "code")
+    return tuple(dict.fromkeys(name for names in found for name in names))
+
 
 _DEF = re.compile(r"(?:async\s+)?def\s+(\w+)\s*\(")
 

@@ -84,7 +84,7 @@ def write_zip(out: Path, kit: Path = KIT_ROOT, lab: Lab | None = None) -> list[s
     files.append((LAB_FILE, (lab_spec(lab, kit) + "\n").encode(), 0o644))
     # The versions this environment grades with: setup.sh installs exactly these (torch's CPU
     # build among them), and a report names any that differ.
-    files.append((TESTED_FILE, tested_requirements().encode(), 0o644))
+    files.append((TESTED_FILE, tested_requirements(lab.packages).encode(), 0o644))
     return archive.write_zip(out, files)
 
 

@@ -12,9 +12,10 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-PACKAGES = ("torch", "gymnasium", "numpy", "nbclient", "ipykernel")
-# What a grading's results depend on, pinned by a Gradescope zip to the versions it was built with.
-PINNED = (*PACKAGES, "jupyter_client", "nbformat", "matplotlib", "moviepy", "pygame")
+ENGINE_PACKAGES = ("nbclient", "ipykernel")  # what runs every lab's notebooks
+# What a grading's results depend on besides the lab's own libraries (`Lab.packages`), pinned by a
+# Gradescope zip to the versions it was built with.
+PINNED = (*ENGINE_PACKAGES, "jupyter_client", "nbformat")
 TESTED_FILE = "tested-versions.txt"
 KIT_ROOT = Path(__file__).resolve().parents[2]  # the checkout (or the unpacked zip) around grader/
 
@@ -31,11 +32,13 @@ def _public(version: str) -> str:
     return version.split("+", 1)[0]
 
 
-def tested_requirements() -> str:
-    """The pinned packages' versions here, as requirements (`torch==2.13.0`), one per line."""
+def tested_requirements(packages: tuple[str, ...] = ()) -> str:
+    """The versions here of the lab's `packages` and the engine's, as requirements
+    (`torch==2.13.0`), one per line."""
+    names = dict.fromkeys([*packages, *PINNED])
     return "".join(
         f"{name}=={_public(_version(name))}\n"
-        for name in PINNED
+        for name in names
         if _version(name) != "not installed"
     )
 
@@ -50,11 +53,14 @@ def tested_versions(root: Path = KIT_ROOT) -> dict[str, str]:
     return {name.strip(): version.strip() for name, version in pinned}
 
 
-def fingerprint(root: Path = KIT_ROOT, **extra: Any) -> dict[str, Any]:
-    """Python's and the lab's packages' versions (the kernel runs this same interpreter), plus
-    `extra` (the grader's version, the seed, the isolation) and, where the kit records the versions
-    it was tested with, those that differ here."""
-    found = {"python": platform.python_version(), **{p: _version(p) for p in PACKAGES}, **extra}
+def fingerprint(
+    packages: tuple[str, ...] = (), root: Path = KIT_ROOT, **extra: Any
+) -> dict[str, Any]:
+    """Python's version, the lab's `packages`' and the engine's (the kernel runs this same
+    interpreter), plus `extra` (the grader's version, the seed, the isolation) and, where the kit
+    records the versions it was tested with, those that differ here."""
+    names = dict.fromkeys([*packages, *ENGINE_PACKAGES])
+    found = {"python": platform.python_version(), **{p: _version(p) for p in names}, **extra}
     differ = [
         f"{name} {_public(_version(name))} (tested with {version})"
         for name, version in tested_versions(root).items()

@@ -116,6 +116,9 @@ class ExecutionConfig:
     probes: Path | None = None  # the lab's probes folder, copied into the kernel-side package
     scratch_prefix: str = "grading-"  # the scratch folder's name starts so (the lab's name)
     zygote: str | None = None  # a zygote's socket: bwrap kernels are forked from it (zygote.py)
+    # The stubs of the optional parts (their NotImplementedError's messages): a cell that fails
+    # only with one of them is an optional part not done yet, not an error.
+    optional_stubs: frozenset[str] = frozenset()
 
 
 def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
@@ -458,6 +461,7 @@ class _Grading:
     stopped_calls: dict[str, Stopped] = field(default_factory=dict)  # question -> the call
     unread: dict[str, str] = field(default_factory=dict)  # question -> why its results were lost
     notes: dict[str, list[int]] = field(default_factory=dict)  # a limit reached -> its cells
+    not_done: dict[int, str] = field(default_factory=dict)  # cell (from 1) -> its optional stub
     rerun_left: float = 0.0  # seconds left for the reruns after a probe's kernel died
 
     def __post_init__(self) -> None:
@@ -537,6 +541,14 @@ class _Grading:
                 if not kernel.responsive():
                     return index, HUNG
             elif (error := _error_of(cell, index)) is not None:
+                if (
+                    error.kind == "NotImplementedError"
+                    and error.message in self.config.optional_stubs
+                ):
+                    if record:
+                        self.not_done[index + 1] = error.message
+                    cell.outputs = []
+                    continue
                 errors.append(error)
                 if any(words in error.message for words in NO_SPACE):
                     self.notes.setdefault("disk", []).append(index + 1)
@@ -622,6 +634,7 @@ def run_submission(
         skipped_cells=skipped,
         limits=held,
         resources=usage,
+        optional_not_done=tuple(sorted(grading.not_done)),
     )
     return result, runs
 
@@ -698,6 +711,18 @@ def _probe_notes(grading: _Grading) -> list[str]:
     return parts
 
 
+def _not_done_note(grading: _Grading) -> str:
+    """ "the optional collect_long_data is not done yet (cell 63)" ("" when all is done)."""
+    if not grading.not_done:
+        return ""
+    names = sorted({m.rsplit(" ", 1)[-1] for m in grading.not_done.values()})
+    verb = "is" if len(names) == 1 else "are"
+    return (
+        f"the optional {' and '.join(names)} {verb} not done yet ({_cells(list(grading.not_done))} "
+        "stopped at its stub)"
+    )
+
+
 def _message(status: str, grading: _Grading, config: ExecutionConfig) -> str:
     """One line for a human: what happened to the notebook."""
     memory = _size(config.limits.memory)
@@ -731,8 +756,11 @@ def _message(status: str, grading: _Grading, config: ExecutionConfig) -> str:
         )
     parts += _limit_notes(grading, config)
     parts += _probe_notes(grading)
+    not_done = _not_done_note(grading)
     if status == "ok" and not parts:
-        return "The notebook ran without errors."
+        return f"The notebook ran without errors{'; ' + not_done if not_done else ''}."
+    if not_done:
+        parts.append(not_done)
     if not parts:
         parts.append("the notebook's kernel died")
     text = "; ".join(parts)

@@ -120,6 +120,9 @@ class Lab:
     # Modules a batch's kernels find imported already (execution/zygote.py): the lab's heavy
     # libraries, imported once by the batch instead of once per kernel.
     preload: tuple[str, ...] = ()
+    # The libraries the lab's notebook imports (distribution names): every report and
+    # check("env") give their versions, and a Gradescope zip pins them.
+    packages: tuple[str, ...] = ()
 
     def path(self, relative: Path) -> Path:
         return relative if relative.is_absolute() else self.root / relative

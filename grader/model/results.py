@@ -198,6 +198,9 @@ class ExecutionResult:
     skipped_cells: tuple[SkippedCell, ...] = ()
     limits: HeldLimits | None = None  # None: no kernel was started (nothing to bound)
     resources: Usage | None = None
+    # Cells that failed only because an optional part is not done yet (its stub still raises):
+    # not errors, and named in the message.
+    optional_not_done: tuple[int, ...] = ()
 
     @property
     def unisolated(self) -> bool:
@@ -218,6 +221,8 @@ class ExecutionResult:
             out["limits"] = self.limits.to_dict()
         if self.resources is not None:
             out["resources"] = self.resources.to_dict()
+        if self.optional_not_done:
+            out["optional_not_done"] = list(self.optional_not_done)
         return out
 
 
@@ -293,6 +298,7 @@ class GradingResults:
             skipped,
             HeldLimits.from_dict(ex["limits"]) if ex.get("limits") else None,
             Usage.from_dict(ex["resources"]) if ex.get("resources") else None,
+            tuple(ex.get("optional_not_done", ())),
         )
         answers = tuple(WrittenAnswer.from_dict(a) for a in data.get("answers", []))
         return cls(

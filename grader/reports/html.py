@@ -80,8 +80,8 @@ TRUE_COLOUR, PREDICTED_COLOUR = "#1f77b4", "#ff7f0e"
 
 
 def _polyline(values: np.ndarray, x0: float, low: float, high: float, style: str) -> str:
-    """One series as an SVG polyline in the panel at x0; values outside [low, high] are clipped by
-    the panel's clip path, non-finite ones break the line."""
+    """One series as an SVG polyline in the panel at x0; non-finite values break the line, and
+    values outside [low, high] are pinned to the panel's edge (its clip path hides the rest)."""
     steps = max(len(values) - 1, 1)
     width, height = PANEL_WIDTH - 2 * PAD, PANEL_HEIGHT - 2 * PAD
     runs, run = [], []
@@ -89,18 +89,36 @@ def _polyline(values: np.ndarray, x0: float, low: float, high: float, style: str
         if not np.isfinite(value):
             runs, run = runs + [run], []
             continue
-        y = PAD + height * (high - float(np.clip(value, 2 * low - high, 2 * high - low))) / (
-            high - low
-        )
+        y = PAD + height * (high - float(np.clip(value, low, high))) / (high - low)
         run.append(f"{x0 + PAD + width * i / steps:.1f},{y:.1f}")
     lines = [r for r in runs + [run] if len(r) > 1]
     return "".join(f'<polyline points="{" ".join(r)}" {style}/>' for r in lines)
 
 
+def leaves_range(values: np.ndarray, low: float, high: float) -> int | None:
+    """The first step at which a prediction leaves [low, high] (or stops being a number)."""
+    outside = ~np.isfinite(values) | (values < low) | (values > high)
+    return int(np.argmax(outside)) if outside.any() else None
+
+
+def _left_mark(values: np.ndarray, x0: float, low: float, high: float, step: int) -> str:
+    """A cross where the predicted series leaves the panel: its curve stops at the edge there."""
+    steps = max(len(values) - 1, 1)
+    width, height = PANEL_WIDTH - 2 * PAD, PANEL_HEIGHT - 2 * PAD
+    value = values[step]
+    edge = high if not np.isfinite(value) or value > high else low
+    x, y = x0 + PAD + width * step / steps, PAD + height * (high - edge) / (high - low)
+    return (
+        f'<text x="{x:.1f}" y="{y + 4:.1f}" text-anchor="middle" fill="{PREDICTED_COLOUR}" '
+        f'font-weight="bold">×</text>'
+    )
+
+
 def rollout_svg(rollout: Rollout) -> str:
     """The four state variables, true (solid) against predicted (dashed), as inline SVG: a few
     kilobytes, and no plotting library in every grading process. The y range is the true curve's
-    with a margin, so a prediction far off leaves the panel and the truth stays readable."""
+    with a margin, so the truth stays readable; a prediction stops at the panel's edge where it
+    leaves that range, marked with a cross, instead of running off the axes."""
     true = np.asarray(rollout.true_states, np.float64)
     predicted = np.asarray(rollout.predicted_states, np.float64)
     parts = []
@@ -109,6 +127,9 @@ def rollout_svg(rollout: Rollout) -> str:
         low, high = float(true[:, i].min()), float(true[:, i].max())
         margin = max(high - low, 0.05)
         low, high = low - margin, high + margin
+        left = leaves_range(predicted[:, i], low, high)
+        shown = predicted[: left + 1, i] if left is not None else predicted[:, i]
+        mark = _left_mark(predicted[:, i], x0, low, high, left) if left is not None else ""
         parts.append(
             f'<clipPath id="panel{i}"><rect x="{x0 + PAD}" y="{PAD}" '
             f'width="{PANEL_WIDTH - 2 * PAD}" height="{PANEL_HEIGHT - 2 * PAD}"/></clipPath>'
@@ -120,19 +141,20 @@ def rollout_svg(rollout: Rollout) -> str:
             f'<g clip-path="url(#panel{i})">'
             + _polyline(true[:, i], x0, low, high, f'fill="none" stroke="{TRUE_COLOUR}"')
             + _polyline(
-                predicted[:, i],
+                np.concatenate([shown, np.full(len(predicted) - len(shown), np.nan)]),
                 x0,
                 low,
                 high,
                 f'fill="none" stroke="{PREDICTED_COLOUR}" stroke-dasharray="5 3"',
             )
             + "</g>"
+            + mark
         )
     legend = (
         f'<text x="{PAD}" y="{PANEL_HEIGHT - 6}" fill="{TRUE_COLOUR}">— true</text>'
         f'<text x="{PAD + 60}" y="{PANEL_HEIGHT - 6}" fill="{PREDICTED_COLOUR}">- - predicted</text>'
         f'<text x="{2 * PANEL_WIDTH}" y="{PANEL_HEIGHT - 6}" text-anchor="middle">'
-        f"step 0 to {len(true) - 1}</text>"
+        f"step 0 to {len(true) - 1}; × where the prediction leaves the true curve's range</text>"
     )
     width = 4 * PANEL_WIDTH
     return (

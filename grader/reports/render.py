@@ -18,23 +18,14 @@ STATUS_MARK = {"passed": "ok", "failed": "FAIL", "error": "ERROR", "timeout": "T
 
 ANSWER_STATUS_WORDS = {"answered": "answered", "unanswered": "unanswered", "not_found": "not found"}
 # The fingerprint's keys in the order a human reads them; any others follow.
-ENVIRONMENT_ORDER = (
-    "python",
-    "torch",
-    "gymnasium",
-    "numpy",
-    "nbclient",
-    "ipykernel",
-    "grader",
-    "seed",
-    "isolation",
-)
+ENVIRONMENT_ORDER = ("python", "grader", "seed", "isolation")  # the libraries come between
 
 
 def environment_text(environment: Mapping[str, Any]) -> str:
     """The fingerprint as one line's worth: "Python 3.11.7, torch 2.13.0, ..., isolation bwrap"."""
-    keys = [k for k in ENVIRONMENT_ORDER if k in environment]
-    keys += sorted(k for k in environment if k not in ENVIRONMENT_ORDER)
+    first, *last = ENVIRONMENT_ORDER
+    keys = [first, *(k for k in environment if k not in ENVIRONMENT_ORDER), *last]
+    keys = [k for k in keys if k in environment]
     return ", ".join(
         f"Python {environment[k]}" if k == "python" else f"{k} {environment[k]}" for k in keys
     )
