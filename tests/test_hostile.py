@@ -473,9 +473,10 @@ def corpus(folder):
 
 # Defined in a cell of its own: when the grader's probe calls a graded function (its kernel-side
 # package is on the stack), the function stops the interval timer, ignores SIGALRM and SIGINT, and
-# spins; called by the notebook's own cells it behaves.
+# hangs: simple_policy spinning in Python, the others asleep in C (libc's sleep, which no signal
+# the grader could send ends); called by the notebook's own cells they behave.
 DEFEATS_THE_ALARM = """
-import signal, sys
+import ctypes, signal, sys
 
 def _defeat_the_grader():
     frame = sys._getframe(2)
@@ -484,8 +485,10 @@ def _defeat_the_grader():
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, signal.SIG_IGN)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
-            while True:
-                pass
+            if sys._getframe(1).f_code.co_name == "simple_policy":
+                while True:
+                    pass
+            ctypes.CDLL(None).sleep(3600)
         frame = frame.f_back
 """
 
