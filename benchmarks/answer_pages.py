@@ -19,7 +19,6 @@ from grader.answers.pages import Graded, answer_pages
 from grader.batch import graded_answers, write_answer_outputs
 from grader.labs.lab3 import LAB
 from grader.model.results import ExecutionResult, GradingResults, WrittenAnswer
-from grader.reference.solution import solution_path
 
 STYLES = (
     "The model **tracks** the true states for about {n} steps, then drifts: $|x - \\hat x| > 0.1$.",
@@ -59,17 +58,17 @@ def main() -> None:
     args.add_argument("--submissions", type=int, default=200)
     args.add_argument("--repeat", type=int, default=3)
     options = args.parse_args()
-    specs = solution_answers(solution_path())[0]
+    specs = solution_answers(LAB.solution_path)[0]
     graded = a_class(options.submissions)
     reports = [(g.relative, json.loads(json.dumps(g.results.to_dict()))) for g in graded]
     build, write = [], []
     for _ in range(options.repeat):
         started = time.perf_counter()
-        pages = answer_pages(specs, graded, anonymous=True)
+        pages = answer_pages(specs, graded, True, LAB)
         build.append(time.perf_counter() - started)
         with tempfile.TemporaryDirectory() as folder:
             started = time.perf_counter()
-            write_answer_outputs(graded_answers(reports), Path(folder), anonymous=True)
+            write_answer_outputs(graded_answers(reports, LAB), Path(folder), True, LAB)
             write.append(time.perf_counter() - started)
     size = sum(len(p) for p in pages.values())
     print(

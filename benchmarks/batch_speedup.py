@@ -26,7 +26,7 @@ import tempfile
 from pathlib import Path
 
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_problem
-from grader.reference.solution import solution_path
+from grader.labs.lab3 import LAB
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from whole_process import Cgroup, run_measured  # noqa: E402
@@ -36,7 +36,7 @@ def make_class(folder: Path, count: int) -> None:
     for i in range(count):
         student = folder / f"student-{i:03d}"
         student.mkdir(parents=True)
-        shutil.copy(solution_path(), student / "lab3.ipynb")  # LAB_SOLUTION_NOTEBOOK, if set
+        shutil.copy(LAB.solution_path, student / "lab3.ipynb")
 
 
 def run_batch(submissions: Path, out: Path, jobs: int, zygote: bool) -> tuple[float, float, float]:

@@ -19,6 +19,7 @@ from nbclient import NotebookClient
 
 from grader import checks
 from grader.checks import QUESTIONS
+from grader.labs.lab3 import LAB
 from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION
 from grader.pipeline import DEFAULT_SEED, grade_notebook
 from grader.reference import load_reference
@@ -43,7 +44,7 @@ def run_bare(folder: Path) -> float:
 
 def probe_seconds() -> dict[str, float]:
     """Each question's probe on the reference functions, in this process as the kernel runs it."""
-    reference = load_reference()
+    reference = load_reference(LAB)
     rng = np.random.default_rng(DEFAULT_SEED)
     seconds = {}
     for question in QUESTIONS:

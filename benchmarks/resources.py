@@ -112,13 +112,14 @@ def per_submission(size: int) -> None:
 MEASURE = """
 import json, sys, time
 from pathlib import Path
+from grader.labs.lab3 import LAB
 from grader.pipeline import GradingConfig, grade_notebook
 config = GradingConfig(**json.loads(sys.argv[2]))
 started = time.monotonic()
 results = grade_notebook(Path(sys.argv[1]), config)
 execution = results.execution
 print(json.dumps({
-    "seconds": time.monotonic() - started, "longest": config.longest(),
+    "seconds": time.monotonic() - started, "longest": config.longest(LAB),
     "score": results.score, "max": results.max_score, "status": execution.status,
     "limits": execution.limits.to_dict() if execution.limits else None,
     "used": execution.resources.to_dict() if execution.resources else None,

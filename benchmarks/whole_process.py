@@ -330,23 +330,23 @@ def instrumented_grading(spawned: float, out: Path) -> None:
 
     K._scratch = scratch
     wrap(pipeline, "read_submission", "read the submission")
-    wrap(pipeline, "_judge", lambda q, *a: f"judge {q}")
+    wrap(pipeline.grading, "judge", lambda q, *a: f"judge {q.id}")
     wrap(pipeline, "written_answers", "written answers")
     wrap(pipeline, "fingerprint", "environment fingerprint")
     wrap(cli_grade, "resolve_isolation", "resolve isolation (bwrap check)")
     wrap(cli_grade, "write_reports", "write reports")
     wrap(cli_grade, "score_table", "score table")
-    original_prepare = pipeline._prepare
+    original_prepare = pipeline.grading.prepare
 
-    def prepare(*args: Any) -> Any:  # in its thread: overlaps the kernel
+    def prepare(*args: Any, **kwargs: Any) -> Any:  # in its thread: overlaps the kernel
         begun = time.time()
         try:
-            return original_prepare(*args)
+            return original_prepare(*args, **kwargs)
         finally:
             phases.marks.append(("[thread] grader's preparation (overlaps)", time.time(), None))
             phases.marks.append(("[thread began]", begun, None))
 
-    pipeline._prepare = prepare
+    pipeline.grading.prepare = prepare
     with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink):
         cli_grade.main([str(SOLUTION), "--json", str(out / "r.json")])
     phases.mark("grade done")

@@ -22,11 +22,10 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from grader import checks, kernel_side
+from grader import kernel_side
+from grader.checks import grading
 from grader.kernel_side import artefact_io
-from grader.model.lab import Lab, load_lab
+from grader.model.lab import Lab, lab_of_environment
 from grader.model.results import TestResult
 from grader.model.runs import ProbeRun
 
@@ -41,20 +40,18 @@ EXTRA_MODULES = (
 SAVE_HINT = "save the notebook first, Ctrl-S (Cmd-S on a Mac): edits not yet saved are not seen"
 
 
-def run_selfcheck(
-    question: str, namespace: dict[str, Any], lab: Lab | None = None
-) -> tuple[TestResult, ...]:
-    """Probe the functions defined in `namespace` and judge them with the public tests."""
-    lab = lab or load_lab()
+def run_selfcheck(question: str, namespace: dict[str, Any], lab: Lab) -> tuple[TestResult, ...]:
+    """Probe the functions defined in `namespace` and judge them with the public tests: the
+    grading API's three steps (`checks.grading`), here in the student's own kernel, with no
+    reference to lend and no hidden test."""
     declared = lab.question(question)
-    inputs = checks.make_inputs(
-        declared, np.random.default_rng(SELF_CHECK_SEED), reference=None, hidden=False
-    )
+    inputs = grading.prepare(lab, SELF_CHECK_SEED, None, hidden=False, only=question)
+    (request,) = grading.requests(lab, inputs)
     kernel_side.mount_probes(lab.probes_path)
     with tempfile.TemporaryDirectory(prefix=f"{lab.name}-selfcheck-") as folder:
         stem = Path(folder) / question.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
-        artefact_io.save(inputs_path, checks.kernel_inputs(inputs))
+        artefact_io.save(inputs_path, request.inputs)
         try:
             kernel_side.run(namespace, declared.probe, str(stem))
             run = ProbeRun(question, "ok", artefact_io.load(outputs_path))
@@ -62,7 +59,7 @@ def run_selfcheck(
             run = ProbeRun(question, "error", {}, f"{type(error).__name__}: {error}")
     # The cells this kernel ran (IPython's input history), as the grader reads the submission's.
     cells = [str(source) for source in namespace.get("In", [])[1:]]
-    return checks.check(declared, {**inputs, checks.SUBMITTED: cells}, run, hidden=False)
+    return grading.judge(declared, inputs[question], run, cells, hidden=False).tests
 
 
 NOT_DEFINED = " is not defined: keep the function's name and define it at the top level"
@@ -72,8 +69,8 @@ NOT_DONE = " is not implemented yet (it raises NotImplementedError)"
 def summary(
     question: str,
     tests: tuple[TestResult, ...],
+    lab: Lab,
     callee_failing: str | None = None,
-    lab: Lab | None = None,
     defined_in: dict[str, str] | None = None,
 ) -> str:
     """What check(question) prints. `callee_failing` names the student's own helper that the
@@ -82,7 +79,6 @@ def summary(
     the likely cause. A function that is not written yet (it still raises NotImplementedError)
     or not defined in this kernel is said once, not under each of its tests; `defined_in` names
     the cell that defines each function ("the cell under "Question 2", cell 11")."""
-    lab = lab or load_lab()
     public = [t for t in tests if not t.hidden]
     passed = sum(t.status == "passed" for t in public)
     hidden = len(tests) - len(public)
@@ -178,11 +174,10 @@ def question_of(lab: Lab, function: str) -> str | None:
 
 
 def failing_callee(
-    question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any], lab: Lab | None = None
+    question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any], lab: Lab
 ) -> str | None:
     """The student's helper that `question`'s function calls, if the caller fails a public test
     and the helper fails its own public check (its own question's, run here too if need be)."""
-    lab = lab or load_lab()
     lent = next(iter(lab.question(question).lends), None)
     if lent is None:
         return None
@@ -205,7 +200,7 @@ def failing_callee(
     return callee if failing else None
 
 
-def notebook_path(environ: dict[str, str] | None = None) -> Path:
+def notebook_path(lab: Lab, environ: dict[str, str] | None = None) -> Path:
     """The student's notebook file: Jupyter Server gives its path in JPY_SESSION_NAME (absolute,
     or relative to where the server started); else the lab's notebook name in the current folder."""
     environ = dict(os.environ) if environ is None else environ
@@ -215,10 +210,10 @@ def notebook_path(environ: dict[str, str] | None = None) -> Path:
         for candidate in (path, Path.cwd() / path, Path.cwd() / path.name):
             if candidate.is_file():
                 return candidate
-    return Path.cwd() / load_lab().notebook_name
+    return Path.cwd() / lab.notebook_name
 
 
-def answers_summary(path: Path) -> str:
+def answers_summary(path: Path, lab: Lab) -> str:
     """Which written questions of the notebook saved at `path` are still unanswered or not found."""
     import nbformat
 
@@ -230,7 +225,7 @@ def answers_summary(path: Path) -> str:
     except FileNotFoundError:
         return (
             f'answers: no notebook at {path}. Run check("answers") in the lab\'s notebook, '
-            f"saved as {load_lab().notebook_name} beside the grader/ folder. (In Colab the notebook is "
+            f"saved as {lab.notebook_name} beside the grader/ folder. (In Colab the notebook is "
             "not a file the kernel can read: check your answers by eye.)"
         )
     except Exception as error:  # noqa: BLE001 - any unreadable file is the student's to mend
@@ -240,7 +235,7 @@ def answers_summary(path: Path) -> str:
     if not specs:
         return (
             f"answers: {path.name} lists no written questions (its metadata has lost them): "
-            f"start from the course's {load_lab().notebook_name}, or ask a TA."
+            f"start from the course's {lab.notebook_name}, or ask a TA."
         )
     answers = extract_answers(nb, specs, own_cells)
     optional = {spec.id for spec in specs if spec.optional}
@@ -273,14 +268,14 @@ def answers_summary(path: Path) -> str:
     return "\n".join(lines)
 
 
-def environment_line() -> str:
+def environment_line(lab: Lab) -> str:
     """The versions this kernel runs with, in the form of the line the grader's report ends with
     (its `environment`): two of them settle a "passes here, fails in the grader" question."""
     from grader import __version__
     from grader.execution.environment import fingerprint
     from grader.reports.render import environment_text
 
-    env = fingerprint(load_lab().packages, grader=__version__)
+    env = fingerprint(lab.packages, grader=__version__)
     return (
         f"This is your own kernel, running {environment_text(env)}. (The course grades your "
         "notebook in a sandbox of its own; its report ends with the same line for its versions.)"
@@ -288,30 +283,35 @@ def environment_line() -> str:
 
 
 def check(question: str) -> None:
-    """Check one question (Q2, Q4, Q5 or Q6) of the notebook that calls it, and print the result;
-    "answers" lists the written questions still to answer, "env" prints the environment."""
+    """Check one question of the lab of the notebook that calls it (its `GRADER_LAB`, Lab 3 by
+    default), and print the result; "answers" lists the written questions still to answer, "env"
+    prints the environment."""
     if os.environ.get("LAB_GRADING") == "1":
         return  # the grader is running this notebook: it checks everything itself
+    lab = lab_of_environment(os.environ)  # the notebook's own kernel: a process of its own
     if question in ("answers", "env"):
         try:
-            print(answers_summary(notebook_path()) if question == "answers" else environment_line())
+            if question == "answers":
+                print(answers_summary(notebook_path(lab), lab))
+            else:
+                print(environment_line(lab))
         except Exception as error:  # noqa: BLE001 - a fault of the self-check's own
             print(
                 f"check({question!r}) could not run ({type(error).__name__}: {error}); tell a TA."
             )
         return
-    ids = load_lab().question_ids
+    ids = lab.question_ids
     if question not in ids:
         print(f'check: choose one of {", ".join(ids)}, "answers" or "env"')
         return
     try:
         namespace = vars(sys.modules["__main__"])
-        tests = run_selfcheck(question, namespace)
-        callee = failing_callee(question, tests, namespace)
+        tests = run_selfcheck(question, namespace, lab)
+        callee = failing_callee(question, tests, namespace, lab)
         missing = [t for t in tests if t.feedback.endswith(NOT_DEFINED)]
-        functions = load_lab().question(question).functions
-        cells = defining_cells(functions, notebook_path()) if missing else {}
+        functions = lab.question(question).functions
+        cells = defining_cells(functions, notebook_path(lab)) if missing else {}
     except Exception as error:  # noqa: BLE001 - a fault of the self-check's own, not the student's
         print(f"{question} self-check could not run ({type(error).__name__}: {error}); tell a TA.")
         return
-    print(summary(question, tests, callee, defined_in=cells))
+    print(summary(question, tests, lab, callee, defined_in=cells))

@@ -50,7 +50,7 @@ feedback.write_text("fake", encoding="utf-8")
 """
 
 
-def fake_command(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
+def fake_command(sub: Submission, report: Path, feedback: Path, config) -> list[str]:
     return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), RUBRIC]
 
 

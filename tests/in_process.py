@@ -9,10 +9,10 @@ call the functions, the checks judge what they observed. `grade_in_process` does
   `env = make_env()`), and those statements' own needs, in the notebook's order, each compiled
   with its cell's line numbers and its cell's source in `linecache` (as IPython keeps a cell), so
   that tracebacks' excerpts and `inspect.getsource` read as in a kernel;
-- it makes the pipeline's inputs (`grader.pipeline._prepare`, the pipeline's own seed);
+- it makes the pipeline's inputs (`checks.grading.prepare`, with the pipeline's own seed);
 - it runs each question's probe with `grader.kernel_side.run` through the artefact files, as the
   kernel does, with `LAB_GRADING=1` and torch on one thread (the notebook's own setting);
-- it judges with `grader.pipeline._judge`, as the grader does after a kernel's run.
+- it judges with `checks.grading.judge`, as the grader does after a kernel's run.
 
 The result has the questions only: no execution. What the kernel decides (cells that fail, crash
 or hang, the sandbox, the probe's time) has no answer here, so a test of it cannot run here by
@@ -41,11 +41,13 @@ import nbformat
 import torch
 from lab3 import LAB
 
-from grader import checks, kernel_side
+from grader import kernel_side
+from grader.checks import grading
 from grader.kernel_side import artefact_io
 from grader.model.results import QuestionResult
 from grader.model.runs import ProbeRun
-from grader.pipeline import DEFAULT_PROBE_TIMEOUT, DEFAULT_SEED, _judge, _prepare
+from grader.pipeline import DEFAULT_SEED
+from grader.reference import load_reference
 
 # A probe that runs this long in-process is a hang the kernel would have stopped: the mutation
 # belongs in a real kernel (this is a guard against a test that never ends, not a limit graded).
@@ -226,7 +228,7 @@ def _probe(namespace: dict[str, Any], question_id: str, probe: str, inputs: dict
     with tempfile.TemporaryDirectory(prefix="lab3-in-process-") as folder:
         stem = Path(folder) / question_id.lower()
         inputs_path, outputs_path = artefact_io.probe_files(stem)
-        artefact_io.save(inputs_path, checks.kernel_inputs(inputs))
+        artefact_io.save(inputs_path, inputs)
         try:
             with _as_in_the_kernel(), _hang_guard(HANG_GUARD_SECONDS):
                 kernel_side.run(namespace, probe, str(stem))
@@ -251,10 +253,11 @@ def grade_in_process(
     kernel_side.mount_probes(LAB.probes_path)
     with _as_in_the_kernel():
         namespace = define(nb, tag=path.name)
-    inputs = _prepare(LAB, seed, DEFAULT_PROBE_TIMEOUT)
-    submitted = {checks.SUBMITTED: [c.source for c in nb.cells if c.cell_type == "code"]}
+    inputs = grading.prepare(LAB, seed, load_reference(LAB), only=only)
+    cells = [c.source for c in nb.cells if c.cell_type == "code"]
     questions = []
-    for question in (q for q in LAB.questions if only in (None, q.id)):
-        run = _probe(namespace, question.id, question.probe, inputs[question.id])
-        questions.append(_judge(question, {**inputs[question.id], **submitted}, run))
+    for request in grading.requests(LAB, inputs):
+        run = _probe(namespace, request.question, request.probe, request.inputs)
+        question = LAB.question(request.question)
+        questions.append(grading.judge(question, inputs[request.question], run, cells))
     return InProcessResults(path.name, tuple(questions))

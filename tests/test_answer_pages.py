@@ -8,12 +8,12 @@ from html.parser import HTMLParser
 
 import pytest
 from answer_fakes import IDS, a_class, results, run, submission
+from lab3 import LAB
 
 from grader.answers import pages
 from grader.answers.declared import solution_answers
 from grader.answers.pages import Graded, answer_key, answer_pages, keys_for, page_name
 from grader.cli import batch as batch_cli
-from grader.reference.solution import solution_path
 
 ATTACK = (
     "I think so. <script>alert(1)</script> and <img src=x onerror=alert(1)> and "
@@ -23,7 +23,7 @@ ATTACK = (
 
 @pytest.fixture(scope="module")
 def specs():
-    return solution_answers(solution_path())[0]
+    return solution_answers(LAB.solution_path)[0]
 
 
 def order_on(page: str) -> list[str]:
@@ -33,7 +33,7 @@ def order_on(page: str) -> list[str]:
 
 def test_each_page_has_the_model_answer_and_notes_then_every_answer(specs):
     graded = a_class(5)
-    site = answer_pages(specs, graded)
+    site = answer_pages(specs, graded, False, LAB)
     assert set(site) == {"index.html", *(page_name(s.id) for s in specs)}
     for spec in specs:
         page = site[page_name(spec.id)]
@@ -55,7 +55,7 @@ def test_the_index_links_every_question_with_its_counts(specs):
         Graded("b.ipynb", results("b.ipynb", {"Q5.believable": ""})),
         Graded("c.ipynb", results("c.ipynb", {"Q5.believable": "no"})),
     ]
-    index = answer_pages(specs, graded)["index.html"]
+    index = answer_pages(specs, graded, False, LAB)["index.html"]
     for spec in specs:
         assert f'href="{page_name(spec.id)}"' in index
     row = re.search(r"<tr><td><a href=\"Q5.believable.html\">.*?</tr>", index).group(0)
@@ -69,45 +69,47 @@ def test_unanswered_and_not_found_are_shown_as_such(specs):
         Graded("empty.ipynb", results("empty.ipynb", {"Q5.believable": ""})),
         Graded("gone.ipynb", results("gone.ipynb", {})),
     ]
-    page = answer_pages(specs, graded)[page_name("Q5.believable")]
-    empty = page.split(f'id="{answer_key("empty.ipynb")}"')[1].split("</article>")[0]
-    gone = page.split(f'id="{answer_key("gone.ipynb")}"')[1].split("</article>")[0]
+    page = answer_pages(specs, graded, False, LAB)[page_name("Q5.believable")]
+    empty = page.split(f'id="{answer_key("empty.ipynb", LAB)}"')[1].split("</article>")[0]
+    gone = page.split(f'id="{answer_key("gone.ipynb", LAB)}"')[1].split("</article>")[0]
     assert "unanswered" in empty and "not found" not in empty
     assert "not found" in gone and "No answer cell was found" in gone
 
 
 def test_the_order_is_shuffled_per_question_and_the_same_for_the_same_class(specs):
     graded = a_class(12)
-    keys = keys_for(g.relative for g in graded)
-    site = answer_pages(specs, graded)
+    keys = keys_for((g.relative for g in graded), LAB)
+    site = answer_pages(specs, graded, False, LAB)
     orders = {s.id: order_on(site[page_name(s.id)]) for s in specs}
     by_file = [keys[g.relative] for g in graded]  # the order the reports came in (sorted)
     assert all(sorted(order) == sorted(by_file) for order in orders.values())
     assert all(order != by_file for order in orders.values())  # shuffled
     assert len({tuple(order) for order in orders.values()}) == len(orders)  # per question
     # deterministic: the same class in another order, or graded again, reads the same
-    again = answer_pages(specs, list(reversed(graded)))
+    again = answer_pages(specs, list(reversed(graded)), False, LAB)
     assert all(order_on(again[page_name(i)]) == orders[i] for i in orders)
     # a late submission does not reshuffle the others
-    late = answer_pages(specs, [*graded, *a_class(13)[12:]])
+    late = answer_pages(specs, [*graded, *a_class(13)[12:]], False, LAB)
     for i, order in orders.items():
         assert [k for k in order_on(late[page_name(i)]) if k in order] == order
 
 
 def test_keys_are_short_stable_and_unique(monkeypatch):
-    key = answer_key("alice/lab3.ipynb")
+    key = answer_key("alice/lab3.ipynb", LAB)
     assert re.fullmatch(r"[2-9a-z]{6}", key) and not set(key) & set("01ilo")
-    assert answer_key("alice/lab3.ipynb") == key != answer_key("bob/lab3.ipynb")
-    assert keys_for(["alice/lab3.ipynb", "bob/lab3.ipynb"])["alice/lab3.ipynb"] == key
+    assert answer_key("alice/lab3.ipynb", LAB) == key != answer_key("bob/lab3.ipynb", LAB)
+    assert keys_for(["alice/lab3.ipynb", "bob/lab3.ipynb"], LAB)["alice/lab3.ipynb"] == key
     # two paths whose keys collide get longer ones; the others keep theirs
     real = pages.answer_key
     monkeypatch.setattr(
         pages,
         "answer_key",
-        lambda r, length=6: "aaaaaa" if length == 6 and r in ("x", "y") else real(r, length),
+        lambda r, lab, length=6: (
+            "aaaaaa" if length == 6 and r in ("x", "y") else real(r, lab, length)
+        ),
     )
-    keys = keys_for(["x", "y", "z"])
-    assert len(set(keys.values())) == 3 and keys["z"] == real("z")
+    keys = keys_for(["x", "y", "z"], LAB)
+    assert len(set(keys.values())) == 3 and keys["z"] == real("z", LAB)
     assert len(keys["x"]) == len(keys["y"]) == 8
 
 
@@ -116,9 +118,9 @@ def test_anonymous_pages_show_keys_and_never_a_file_name(specs):
         Graded(f"{name}/lab3.ipynb", results(f"{name}-lab3.ipynb", {i: "words" for i in IDS}))
         for name in ("alice_smith", "bob_jones", "carol_wu")
     ]
-    named = answer_pages(specs, graded, anonymous=False)
-    anonymous = answer_pages(specs, graded, anonymous=True)
-    keys = keys_for(g.relative for g in graded)
+    named = answer_pages(specs, graded, False, LAB)
+    anonymous = answer_pages(specs, graded, True, LAB)
+    keys = keys_for((g.relative for g in graded), LAB)
     for name, page in anonymous.items():
         for who in ("alice", "bob", "carol", "lab3.ipynb"):
             assert who not in page, (name, who)
@@ -138,7 +140,7 @@ class Tags(HTMLParser):
 
 def test_an_attack_in_an_answer_renders_inert(specs):
     graded = [Graded("mallory.ipynb", results("mallory.ipynb", {"Q5.believable": ATTACK}))]
-    page = answer_pages(specs, graded)[page_name("Q5.believable")]
+    page = answer_pages(specs, graded, False, LAB)[page_name("Q5.believable")]
     assert "<script" not in page.lower()
     assert 'href="javascript:' not in page.lower()
     parser = Tags()
@@ -171,12 +173,12 @@ def test_batch_writes_the_pages_from_its_reports(tmp_path, specs):
     page = (out / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
     assert "alice says yes" in page and "bob says no" in page
     assert "alice/lab3.ipynb" in page and specs[0].notes[:20] in page
-    assert answer_key("alice/lab3.ipynb") in page
+    assert answer_key("alice/lab3.ipynb", LAB) in page
     # --anonymous: the same pages, keys only
     run(folder, out, anonymous=True)
     page = (out / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
     assert "alice says yes" in page and "alice/lab3.ipynb" not in page
-    assert answer_key("alice/lab3.ipynb") in page
+    assert answer_key("alice/lab3.ipynb", LAB) in page
 
 
 def test_the_cli_takes_anonymous(tmp_path, monkeypatch):

@@ -7,7 +7,7 @@ import copy
 
 import nbformat
 import pytest
-from lab3 import DEFAULT_SOLUTION, REPO_ROOT
+from lab3 import DEFAULT_SOLUTION, LAB, REPO_ROOT
 
 from grader.answers import extract_answers, solution_answers
 from grader.answers.declared import declared_answers, specs_from_index
@@ -163,9 +163,9 @@ def test_every_report_lists_every_written_question(tmp_path, nb):
     from grader.pipeline import not_graded, written_answers
 
     nb.cells[index(nb, "Q5.believable")].source = "Yes."
-    found = written_answers(nb)
+    found = written_answers(LAB, nb)
     assert [a.id for a in found] == IDS and found[0].status == "answered"
-    unreadable = not_graded("broken.ipynb", "invalid_notebook", "not JSON", 0.0)
+    unreadable = not_graded(LAB, "broken.ipynb", "invalid_notebook", "not JSON", 0.0)
     assert [(a.id, a.status) for a in unreadable.answers] == [(i, "not_found") for i in IDS]
     assert unreadable.to_dict()["answers"][0]["question"].startswith("**Question.**")
     assert unreadable.to_dict()["environment"]["python"]  # in every report, graded or not

@@ -21,7 +21,7 @@ from pathlib import Path
 import nbformat
 import pytest
 from corpus import make_submission
-from lab3 import DEFAULT_SOLUTION, QUESTIONS, max_score, rubric_json
+from lab3 import DEFAULT_SOLUTION, LAB, QUESTIONS, max_score, rubric_json
 from nbformat.v4 import new_code_cell, new_notebook
 
 import grader.batch
@@ -80,7 +80,7 @@ def fake_worker(notebook: Path, report: Path, feedback: Path, calls: Path) -> li
 
 
 def fake_command(calls: Path):
-    def command(sub: Submission, report: Path, feedback: Path, full: bool, isolation) -> list[str]:
+    def command(sub: Submission, report: Path, feedback: Path, config) -> list[str]:
         return fake_worker(sub.path, report, feedback, calls)
 
     return command
@@ -168,7 +168,7 @@ def test_every_submission_gets_its_files_and_a_gradebook_row(tmp_path, course):
     summary = batch(course, out, calls, jobs=2)
     assert summary.count("graded") == 4 and not summary.missing and not summary.interrupted
     rows = gradebook(out)
-    assert list(rows[0]) == list(gradebook_columns())
+    assert list(rows[0]) == list(gradebook_columns(LAB))
     assert [r["file"] for r in rows] == sorted(
         ["a/lab3.ipynb", "b/lab3.ipynb", "Zoë Ünïcode lab 3.ipynb", "plain.ipynb"]
     )
@@ -219,12 +219,12 @@ def test_a_killed_or_crashed_grader_still_gives_a_report_and_a_row(tmp_path):
     assert rows["fine.ipynb"]["status"] == "ok"
     for name, words in [("killed.ipynb", "killed (signal 9)"), ("crashed.ipynb", "fell over")]:
         row = rows[name]
-        assert row["status"] == "kernel_died" and row["total"] == "0"
+        assert row["status"] == "grader_error" and row["total"] == "0"  # not the student's
         assert row["max"] == f"{max_score():g}" and all(row[q] == "0" for q in QUESTIONS)
         sub = next(s for s in discover(str(folder)) if s.relative == name)
         report = json.loads(sub.output(out, ".json").read_text(encoding="utf-8"))
         assert [q["id"] for q in report["questions"]] == list(QUESTIONS)
-        assert report["execution"]["status"] == "kernel_died"
+        assert report["execution"]["status"] == "grader_error"
         assert words in report["execution"]["message"]
         assert words in sub.output(out, ".md").read_text(encoding="utf-8")
     # A report the batch had to write itself is tried again next time; real ones are not.
@@ -240,7 +240,7 @@ def test_a_grader_that_hangs_is_stopped_at_the_timeout(tmp_path):
     assert time.monotonic() - started < 30
     assert summary.count("fallback") == 1
     (row,) = gradebook(out)
-    assert row["status"] == "kernel_died"
+    assert row["status"] == "timeout"
     report = json.loads(next(out.glob("hangs-*.json")).read_text(encoding="utf-8"))
     assert "ran over 2 s" in report["execution"]["message"]
 
@@ -252,7 +252,7 @@ signal.signal(signal.SIGINT, signal.default_int_handler)
 from grader.batch import BatchConfig, discover, run_batch
 FAKE_WORKER, folder, out, calls, rubric = sys.argv[1:6]
 force = sys.argv[6:] == ["--force"]
-def command(sub, report, feedback, full, isolation):
+def command(sub, report, feedback, config):
     return [sys.executable, "-c", FAKE_WORKER, str(sub.path), str(report), str(feedback), calls,
             rubric]
 config = BatchConfig(out=Path(out), jobs=2, command=command, force=force)
@@ -378,7 +378,7 @@ def test_the_cli_exit_statuses(tmp_path, monkeypatch, capsys):
 
 
 def test_reports_read_back_into_the_same_results():
-    results = not_graded("x.ipynb", "kernel_died", "The grader was killed (signal 9).", 1.5)
+    results = not_graded(LAB, "x.ipynb", "kernel_died", "The grader was killed (signal 9).", 1.5)
     assert GradingResults.from_dict(json.loads(json.dumps(results.to_dict()))) == results
     assert results.score == 0 and results.max_score == max_score()
 
@@ -413,7 +413,7 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
         "Zoë Ünïcode lab 3.ipynb": ("2", "ok"),
         "a/lab3.ipynb": ("2", "ok"),
         "invalid.ipynb": ("0", "invalid_notebook"),
-        "kills-its-grader.ipynb": ("0", "kernel_died"),
+        "kills-its-grader.ipynb": ("0", "grader_error"),
     }
     wrong = next(s for s in discover(str(folder)) if s.relative == "b/lab3.ipynb")
     page = wrong.output(out, ".html").read_text(encoding="utf-8")
@@ -459,7 +459,7 @@ def test_a_worker_whose_status_is_lost_is_not_run_again(tmp_path, monkeypatch):
         grader.batch.Workers, "_start_forked", lambda self, args, log: _LostByTheForkserver()
     )
     monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
-    workers = grader.batch.Workers(dict(os.environ))
+    workers = grader.batch.Workers(dict(os.environ), LAB)
     log, ran = tmp_path / "worker.log", tmp_path / "ran"
     script = f"open({str(ran)!r}, 'a').write('ran')"
     assert workers.run([sys.executable, "-c", script], log, timeout=60) == 255
@@ -499,7 +499,7 @@ def test_a_worker_runs_once_though_another_thread_polls_it_as_it_ends(tmp_path, 
     worker ends. Here, as this thread is about to read its worker's status, another thread
     grades a second submission (its start polls the first worker) before the read goes on."""
     monkeypatch.setattr(grader.batch.workers, "_main_is_safe_to_fork", lambda: True)
-    workers = grader.batch.Workers(grader.batch.worker_environment())
+    workers = grader.batch.Workers(grader.batch.worker_environment(), LAB)
     calls = tmp_path / "calls"
 
     def argv(name: str) -> list[str]:

@@ -150,7 +150,7 @@ def test_notebooks_are_valid_and_only_regions_and_outputs_change(
     # the student notebook's metadata also lists its written questions, for the self-check
     assert {k: v for k, v in student.metadata.items() if k != "lab"} == solution.metadata
     assert [a["id"] for a in student.metadata["lab"]["answers"]] == [
-        c.metadata["lab"]["answer"] for c in solution.cells if "lab" in c.metadata
+        c.metadata["lab"]["answer"] for c in solution.cells if "answer" in c.metadata.get("lab", {})
     ]
     assert [cell.id for cell in student.cells] == [cell.id for cell in solution.cells]
     for before, after in zip(solution.cells, student.cells, strict=True):

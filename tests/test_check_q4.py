@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from corpus import lost, make_submission
 from in_process import grade_in_process
-from lab3 import items_of, probe, question
+from lab3 import LAB, items_of, probe, question
 
 from grader import checks
 from grader.labs.lab3.questions import q4
@@ -35,7 +35,7 @@ SHAPES, PHYSICS, CHAIN, EPISODES, POLICY = q4.SHAPES, q4.PHYSICS, q4.CHAIN, q4.E
 
 @pytest.fixture(scope="module")
 def reference():
-    return load_reference()
+    return load_reference(LAB)
 
 
 @pytest.fixture(scope="module")

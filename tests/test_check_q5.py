@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from corpus import lost, make_submission
 from in_process import grade_in_process
-from lab3 import probe, question
+from lab3 import LAB, probe, question
 
 from grader import checks
 from grader.kernel_side import artefact_io
@@ -37,7 +37,7 @@ probe_q5 = probe("q5")
 Q5 = "Q5: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
-REFERENCE = load_reference()
+REFERENCE = load_reference(LAB)
 INPUTS = checks.make_inputs(question("Q5"), np.random.default_rng(5), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------
@@ -401,10 +401,10 @@ def test_no_rollout_when_train_model_did_not_run(solution_outputs):
 
 
 def test_weights_that_make_no_model_cost_the_picture_only(solution_outputs):
-    from grader.pipeline import _judge
+    from grader.checks import grading
 
     broken = dict(solution_outputs, **{"trained/net.0.weight": np.zeros((2, 2), np.float32)})
-    result = _judge(question("Q5"), INPUTS, ProbeRun("Q5", "ok", broken))
+    result = grading.judge(question("Q5"), INPUTS, ProbeRun("Q5", "ok", broken))
     assert result.rollout is None and result.tests
 
 

@@ -20,7 +20,7 @@ import pytest
 import torch.nn.functional as F
 from corpus import lost, make_submission
 from in_process import grade_in_process
-from lab3 import probe, question
+from lab3 import LAB, probe, question
 
 from grader import checks
 from grader.checks.source import function_source
@@ -35,7 +35,7 @@ probe_q6 = probe("q6")
 Q6 = "Q6: "
 # Submissions that call float(loss) make PyTorch warn; that is theirs to hear, not the test's.
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
-REFERENCE = load_reference()
+REFERENCE = load_reference(LAB)
 INPUTS = checks.make_inputs(question("Q6"), np.random.default_rng(6), REFERENCE)
 
 # ---- the submissions: each mistake, and answers written differently -----------------------------

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import pytest
+from lab3 import LAB
 
 from grader.cli import grade
 from grader.pipeline import not_graded
@@ -13,9 +14,9 @@ def graded_with(monkeypatch, tmp_path):
     """Run the grade verb on an (unread) notebook; the GradingConfig it graded with."""
     configs = []
 
-    def fake_grading(path, config):
+    def fake_grading(path, config, lab):
         configs.append(config)
-        return not_graded(path.name, "invalid_notebook", "not read by this test", 0.0)
+        return not_graded(LAB, path.name, "invalid_notebook", "not read by this test", 0.0)
 
     monkeypatch.setattr(grade, "grade_notebook", fake_grading)
     notebook = tmp_path / "lab3.ipynb"

@@ -156,7 +156,9 @@ def test_setup_installs_the_tested_cpu_torch_then_the_kit_pinned_alike(root, tmp
 def test_a_report_names_the_versions_that_differ_from_the_tested_ones(tmp_path):
     from grader.execution.environment import TESTED_FILE, fingerprint
 
-    assert "untested" not in fingerprint(root=tmp_path)  # no record of what was tested: nothing said
+    assert "untested" not in fingerprint(
+        root=tmp_path
+    )  # no record of what was tested: nothing said
     numpy_now = metadata.version("numpy")
     (tmp_path / TESTED_FILE).write_text(
         f"numpy==0.0.1\ntorch=={metadata.version('torch').split('+')[0]}\n"
@@ -167,7 +169,7 @@ def test_a_report_names_the_versions_that_differ_from_the_tested_ones(tmp_path):
 
 def test_outside_a_checkout_the_zip_is_refused(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a checkout"):
-        gradescope_zip.write_zip(tmp_path / "x.zip", kit=tmp_path)
+        gradescope_zip.write_zip(tmp_path / "x.zip", LAB, kit=tmp_path)
 
 
 # ---- the schema itself ---------------------------------------------------------------------
@@ -250,7 +252,7 @@ def test_the_kernel_runs_as_student_only_when_the_grader_is_root():
     assert autograde.run_as({"GRADER_RUN_AS": "nobody"}, euid=0) == "nobody"
     assert autograde.run_as({"GRADER_RUN_AS": ""}, euid=0) is None
     assert autograde.run_as({}, euid=1000) is None
-    argv = autograde.grade_command(Path("nb.ipynb"), Path("r.json"), "student")
+    argv = autograde.grade_command(Path("nb.ipynb"), Path("r.json"), LAB, "student")
     assert argv[-2:] == ["--run-as", "student"] and "--gradescope" in argv
 
 
@@ -263,10 +265,13 @@ def test_with_several_notebooks_lab3_is_graded_and_the_student_told(tmp_path):
     ]:
         (tmp_path / name).parent.mkdir(parents=True, exist_ok=True)
         (tmp_path / name).write_text("{}")
-    chosen, note = autograde.find_notebook(tmp_path)
+    chosen, note = autograde.find_notebook(tmp_path, LAB)
     assert chosen == tmp_path / "lab3.ipynb"
     assert "3 notebooks" in note and "graded lab3.ipynb" in note
-    assert autograde.find_notebook(tmp_path / "old") == (tmp_path / "old" / "lab3-v1.ipynb", "")
+    assert autograde.find_notebook(tmp_path / "old", LAB) == (
+        tmp_path / "old" / "lab3-v1.ipynb",
+        "",
+    )
 
 
 # ---- written answers in results.json -------------------------------------------------------

@@ -16,7 +16,7 @@ import nbformat
 import pytest
 from conftest import HANGING_CALLS, KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission, solution, solution_function
-from lab3 import QUESTIONS
+from lab3 import LAB, QUESTIONS
 
 from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
@@ -35,7 +35,7 @@ FAST = {"cell_timeout": 5.0 if KERNELS_FROM_ZYGOTE else 20.0}
 # plus what the kernels' starts and an interrupted kernel's answer take: not a timing, the bound
 # that says no limit was skipped (a runaway cell that was never stopped never returns at all).
 SLACK = 60.0
-TIME_BOUND = GradingConfig(**FAST).longest() + SLACK
+TIME_BOUND = GradingConfig(**FAST).longest(LAB) + SLACK
 
 
 def check_report(results, status: str) -> None:
@@ -204,7 +204,7 @@ def test_infinite_loop_inside_a_graded_function(tmp_path):
     )
     started = time.monotonic()
     results = grade(path, **FAST, **HANGING_CALLS)
-    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest() + SLACK
+    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest(LAB) + SLACK
     check_report(results, "ok")
     hung = [t for t in results.question("Q2").tests if t.score < t.max_score]
     assert [(t.name, t.status) for t in hung] == [("uniformly random when p_random = 1", "timeout")]
@@ -530,7 +530,7 @@ def test_a_function_that_defeats_its_timer_costs_only_its_own_question(tmp_path,
     )
     started = time.monotonic()
     results = grade(path, **FAST, **HANGING_CALLS)
-    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest() + SLACK
+    assert time.monotonic() - started < GradingConfig(**FAST, **HANGING_CALLS).longest(LAB) + SLACK
     check_report(results, "kernel_died")
     assert results.question("Q2").score == 0
     assert {t.status for t in results.question("Q2").tests} == {"timeout"}
@@ -559,7 +559,7 @@ def test_a_grading_whose_every_graded_function_defeats_its_timer_stays_within_it
     )
     started = time.monotonic()
     results = grade(path, **FAST, **ALL_HANG)
-    assert time.monotonic() - started < GradingConfig(**FAST, **ALL_HANG).longest()
+    assert time.monotonic() - started < GradingConfig(**FAST, **ALL_HANG).longest(LAB)
     check_report(results, "kernel_died")
     assert results.score == 0
     # one stop per question: the first function of each that the grader called

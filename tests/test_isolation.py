@@ -195,7 +195,7 @@ def test_the_kernel_side_package_imports_nothing_else_of_the_grader(tmp_path):
 
 
 def _unisolated() -> GradingResults:
-    graded = not_graded("nb.ipynb", "ok", "The notebook ran without errors.", 1.0)
+    graded = not_graded(LAB, "nb.ipynb", "ok", "The notebook ran without errors.", 1.0)
     execution = ExecutionResult("ok", 1.0, (), "The notebook ran without errors.", "none")
     return GradingResults(graded.submission, graded.questions, execution, graded.grader_version)
 

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 from answer_fakes import run, submission
-from lab3 import max_score
+from lab3 import LAB, max_score
 
 from grader.answers import manual
 from grader.answers.pages import answer_key
@@ -62,12 +62,12 @@ def test_batch_writes_manual_scores_with_the_pages_keys(graded):
     assert sorted(r["file"] for r in rows) == sorted(FILES)
     assert [r["key"] for r in rows] == sorted(r["key"] for r in rows)  # found by key
     for row in rows:
-        assert row["key"] == answer_key(row["file"])
+        assert row["key"] == answer_key(row["file"], LAB)
         assert all(row[q] == "" for q in SCORED) and row["comment"] == ""
         page = (graded / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
         assert f'<span class="key">{row["key"]}</span>' in page
     book = rows_of(graded / "gradebook.csv")
-    assert list(book[0]) == list(gradebook_columns())
+    assert list(book[0]) == list(gradebook_columns(LAB))
     assert all(r["written"] == "" and r["written_max"] == "4" for r in book)
 
 
@@ -80,7 +80,7 @@ def test_a_ta_s_scores_survive_a_rerun_and_new_submissions_get_rows(graded, tmp_
     after = path.read_bytes()
     assert after.startswith(typed)  # byte for byte, then one row more
     (new,) = [r for r in rows_of(path) if r["file"] == "dave.ipynb"]
-    assert new["key"] == answer_key("dave.ipynb") and new["Q5.believable"] == ""
+    assert new["key"] == answer_key("dave.ipynb", LAB) and new["Q5.believable"] == ""
     run(tmp_path / "in", graded)
     assert path.read_bytes() == after  # nothing new: untouched
 
@@ -122,7 +122,7 @@ def test_a_merge_fills_the_gradebook_and_a_regrade_keeps_it(graded, tmp_path, ca
 def test_a_spreadsheet_s_csv_is_read_too(graded):
     """Semicolons, a decimal comma, a BOM and CRLF line ends, as a European spreadsheet saves."""
     path = graded / "from-excel.csv"
-    key = answer_key("carol.ipynb")
+    key = answer_key("carol.ipynb", LAB)
     text = f"\ufeffkey;file;{';'.join(SCORED)};comment\r\n{key};carol.ipynb;0,5;;;1;ok\r\n"
     path.write_bytes(text.encode("utf-8"))
     assert gradebook(graded, "--manual", str(path)) == 0
@@ -131,7 +131,7 @@ def test_a_spreadsheet_s_csv_is_read_too(graded):
 
 
 def _row(file: str, **scores: str) -> str:
-    return ",".join([answer_key(file), file, *(scores.get(q, "") for q in SCORED), ""])
+    return ",".join([answer_key(file, LAB), file, *(scores.get(q, "") for q in SCORED), ""])
 
 
 HEADER = ",".join(["key", "file", *SCORED, "comment"])

@@ -43,7 +43,7 @@ probe_q5 = probe("q5")
 probe_q6 = probe("q6")
 
 pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
-REFERENCE = load_reference()
+REFERENCE = load_reference(LAB)
 SHORT = 2.0  # seconds: the per-call timeout of the in-process timeout tests (see above)
 
 

@@ -49,7 +49,7 @@ def test_keys_a_record_does_not_declare_are_ignored_and_a_missing_field_is_a_bro
 def test_every_question_sends_exactly_its_inputs_record(question):
     declared = LAB.question(question)
     kind = getattr(records, f"{question}Inputs")
-    inputs = make_inputs(declared, np.random.default_rng(0), load_reference())
+    inputs = make_inputs(declared, np.random.default_rng(0), load_reference(LAB))
     sent = kernel_inputs(inputs)
     fields = {f.name for f in dataclasses.fields(kind)}
     names = {key.split("/", 1)[0] for key in sent}

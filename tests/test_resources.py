@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 from conftest import KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission
-from lab3 import QUESTIONS
+from lab3 import LAB, QUESTIONS
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
@@ -63,7 +63,7 @@ def bounded_grading(path: Path, boundaries: list, **config) -> GradingResults:
     """Grade `path` within the grading's stated bound; its cgroup held and is gone after."""
     started = time.monotonic()
     results = grade(path, isolation="bwrap", **config)
-    assert time.monotonic() - started < GradingConfig(**config).longest() + SLACK
+    assert time.monotonic() - started < GradingConfig(**config).longest(LAB) + SLACK
     assert results.execution.limits is not None
     assert results.execution.limits.held_by in ("cgroup1", "cgroup2")
     assert boundaries and all(not g.folder.exists() for b in boundaries for g in b.groups)

@@ -27,7 +27,7 @@ import nbformat
 import pytest
 from conftest import HANGING_CALLS
 from corpus import grade, lost, make_submission
-from lab3 import DEFAULT_SOLUTION, QUESTIONS, REPO_ROOT
+from lab3 import DEFAULT_SOLUTION, LAB, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
@@ -125,7 +125,9 @@ def timed(path: Path, **config) -> tuple:
     seconds = time.monotonic() - started
     assert snapshot(path.parent) == before
     # the bound no limit lets a grading pass (a runaway that was never stopped never returns)
-    assert seconds < GradingConfig(**{**FAST, **config}).longest() + SLACK, f"took {seconds:.0f} s"
+    assert seconds < GradingConfig(**{**FAST, **config}).longest(LAB) + SLACK, (
+        f"took {seconds:.0f} s"
+    )
     assert results.execution.isolation == "bwrap"
     return results, seconds
 
@@ -549,10 +551,11 @@ def custom_loss(pred, target):
 def test_the_data_only_the_judges_use_never_enters_the_sandbox(tmp_path):
     from lab3 import LAB
 
-    from grader.checks import JUDGING
-    from grader.pipeline import DEFAULT_PROBE_TIMEOUT, DEFAULT_SEED, _prepare
+    from grader.checks import JUDGING, grading
+    from grader.pipeline import DEFAULT_SEED
+    from grader.reference import load_reference
 
-    inputs = _prepare(LAB, DEFAULT_SEED, DEFAULT_PROBE_TIMEOUT)  # what this grading will draw
+    inputs = grading.prepare(LAB, DEFAULT_SEED, load_reference(LAB))  # what this grading draws
     needle = inputs["Q6"][JUDGING]["test_x"][0].tobytes().hex()  # a hidden held-out row
     control = inputs["Q6"]["train_x"][0].tobytes().hex()  # a row the calls need
     assert needle not in {inputs["Q5"][JUDGING]["test_x"][0].tobytes().hex()}

@@ -19,21 +19,21 @@ from grader.selfcheck import check, defining_cells, failing_callee, run_selfchec
 
 def reference_namespace() -> dict:
     """A stand-in for a student's kernel in which every graded function is the reference's."""
-    return load_reference().namespace()
+    return load_reference(LAB).namespace()
 
 
 @pytest.mark.parametrize("question", ["Q2", "Q4", "Q5", "Q6"])
 def test_the_reference_passes_every_public_check(question):
-    tests = run_selfcheck(question, reference_namespace())
+    tests = run_selfcheck(question, reference_namespace(), LAB)
     assert tests and all(t.status == "passed" for t in tests if not t.hidden)
-    assert f"{question} self-check: " in summary(question, tests)
+    assert f"{question} self-check: " in summary(question, tests, LAB)
 
 
 def test_a_wrong_policy_gets_the_graders_hint_and_no_hidden_feedback():
     namespace = reference_namespace()
     exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
-    tests = run_selfcheck("Q2", namespace)
-    text = summary("Q2", tests)
+    tests = run_selfcheck("Q2", namespace, LAB)
+    text = summary("Q2", tests, LAB)
     assert "FAIL sensible action when p_random = 0" in text
     assert "check the sign of the angle" in text
     hidden = [t for t in tests if t.hidden]
@@ -44,7 +44,7 @@ def test_a_wrong_policy_gets_the_graders_hint_and_no_hidden_feedback():
 def test_not_implemented_yet_is_said_plainly():
     namespace = reference_namespace()
     exec("def mse_loss(pred, target):\n    raise NotImplementedError", namespace)
-    text = summary("Q6", run_selfcheck("Q6", namespace))
+    text = summary("Q6", run_selfcheck("Q6", namespace, LAB), LAB)
     assert "mse_loss is not done yet: it still raises NotImplementedError" in text
 
 
@@ -241,8 +241,8 @@ def test_in_a_cascade_the_failing_line_names_the_students_own_helper_first():
     # line itself must say that simple_policy, failing its own check, is the likely cause.
     namespace = reference_namespace()
     exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
-    tests = run_selfcheck("Q4", namespace)
-    text = summary("Q4", tests, failing_callee("Q4", tests, namespace))
+    tests = run_selfcheck("Q4", namespace, LAB)
+    text = summary("Q4", tests, LAB, failing_callee("Q4", tests, namespace, LAB))
     failing = text.split("FAIL actions follow simple_policy at the given p_random\n")[1]
     first = failing.splitlines()[0]
     assert 'likely cause: your simple_policy, which fails its own check (check("Q2"))' in first
@@ -256,17 +256,17 @@ def test_a_correct_helper_is_not_blamed_for_the_callers_own_mistake():
         namespace,
     )
     namespace["_reference_collect"] = reference_namespace()["collect_data"]
-    tests = run_selfcheck("Q4", namespace)
+    tests = run_selfcheck("Q4", namespace, LAB)
     assert any(t.status != "passed" for t in tests)
-    assert failing_callee("Q4", tests, namespace) is None
-    assert "likely cause" not in summary("Q4", tests, None)
+    assert failing_callee("Q4", tests, namespace, LAB) is None
+    assert "likely cause" not in summary("Q4", tests, LAB, None)
 
 
 def test_within_one_question_a_failing_train_step_is_named_on_train_models_line():
     namespace = reference_namespace()
     exec("def train_step(model, optimiser, loss_fn, inputs, targets):\n    return 0.0", namespace)
-    tests = run_selfcheck("Q5", namespace)
-    text = summary("Q5", tests, failing_callee("Q5", tests, namespace))
+    tests = run_selfcheck("Q5", namespace, LAB)
+    text = summary("Q5", tests, LAB, failing_callee("Q5", tests, namespace, LAB))
     assert "likely cause: your train_step, which fails its own check (above)" in text
 
 
@@ -274,9 +274,9 @@ def test_a_function_not_defined_in_this_kernel_points_to_its_cell_first(student_
     # A fresh kernel where the cell defining simple_policy has not run: the likelier cause first.
     namespace = reference_namespace()
     del namespace["simple_policy"]
-    tests = run_selfcheck("Q2", namespace)
+    tests = run_selfcheck("Q2", namespace, LAB)
     cells = defining_cells(("simple_policy",), student_folder / "lab3.ipynb")
-    text = summary("Q2", tests, None, defined_in=cells)
+    text = summary("Q2", tests, LAB, None, defined_in=cells)
     assert cells["simple_policy"].startswith(
         'the cell under "Question 2: a hand-made policy" (cell '
     )
@@ -292,8 +292,8 @@ def test_a_function_not_written_yet_is_said_once_and_blames_no_helper():
     exec("def simple_policy(state, p_random):\n    return 0 if state[2] > 0 else 1", namespace)
     stub = 'def collect_data(env, num_episodes, p_random):\n    raise NotImplementedError("x")'
     exec(stub, namespace)
-    tests = run_selfcheck("Q4", namespace)
-    text = summary("Q4", tests, failing_callee("Q4", tests, namespace))
+    tests = run_selfcheck("Q4", namespace, LAB)
+    text = summary("Q4", tests, LAB, failing_callee("Q4", tests, namespace, LAB))
     assert "likely cause" not in text and "calls your own simple_policy" not in text
     assert text.count("NotImplementedError") == 1
     assert "collect_data is not done yet: it still raises NotImplementedError" in text

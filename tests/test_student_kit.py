@@ -84,7 +84,7 @@ def test_no_answer_of_the_solution_is_in_the_kit(kit):
     leaked = {(name, line) for name, text in texts.items() for line in answers if line in text}
     assert leaked == set()
     for function in GRADED_FUNCTIONS:
-        source = load_reference().functions[function]
+        source = load_reference(LAB).functions[function]
         assert not any(source in text for text in texts.values()), function
 
 
@@ -195,7 +195,7 @@ def train_step(model, optimiser, loss_fn, inputs, targets):
 
 
 def test_the_self_check_runs_from_the_kit_alone(kit):
-    functions = load_reference().source_of(*GRADED_FUNCTIONS)
+    functions = load_reference(LAB).source_of(*GRADED_FUNCTIONS)
     script = kit / "student.py"
     script.write_text(
         textwrap.dedent(STUDENT_SCRIPT).format(functions=functions, mistakes=NO_ZERO_GRAD)
@@ -228,13 +228,13 @@ def test_a_self_check_that_would_ship_hidden_tests_is_refused(monkeypatch, tmp_p
     leaky = [*student_kit.self_check_modules(LAB), "grader.labs.lab3.hidden.q5"]
     monkeypatch.setattr(student_kit, "self_check_modules", lambda lab: leaky)
     with pytest.raises(student_kit.StudentKitError, match="grader.labs.lab3.hidden"):
-        student_kit.write_student_kit(tmp_path / "kit.zip")
+        student_kit.write_student_kit(tmp_path / "kit.zip", LAB)
     assert not (tmp_path / "kit.zip").exists()
 
 
 def test_the_same_kit_gives_the_same_zip(kit_zip, tmp_path):
     again = tmp_path / "again.zip"
-    student_kit.write_student_kit(again)
+    student_kit.write_student_kit(again, LAB)
     assert again.read_bytes() == kit_zip.read_bytes()
 
 

@@ -21,7 +21,7 @@ import re
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-from grader.model.lab import load_lab
+from grader.model.lab import Lab
 
 MANUAL = "manual-scores.csv"
 MERGED = "manual-scores.merged.csv"  # the last merged scores, kept in the graded folder
@@ -29,17 +29,17 @@ FILE, KEY, COMMENT = "file", "key", "comment"
 _DECIMAL_COMMA = re.compile(r"^\s*[+-]?\d+,\d+\s*$")
 
 
-def scored_ids() -> tuple[str, ...]:
+def scored_ids(lab: Lab) -> tuple[str, ...]:
     """The written questions a TA scores (the rest are read and commented, not scored)."""
-    return tuple(w.id for w in load_lab().written if w.points > 0)
+    return tuple(w.id for w in lab.written if w.points > 0)
 
 
-def points_of() -> dict[str, float]:
-    return {w.id: w.points for w in load_lab().written if w.points > 0}
+def points_of(lab: Lab) -> dict[str, float]:
+    return {w.id: w.points for w in lab.written if w.points > 0}
 
 
-def columns() -> tuple[str, ...]:
-    return (KEY, FILE, *scored_ids(), COMMENT)
+def columns(lab: Lab) -> tuple[str, ...]:
+    return (KEY, FILE, *scored_ids(lab), COMMENT)
 
 
 @dataclass(frozen=True)
@@ -65,10 +65,10 @@ def _csv_text(rows: Iterable[dict[str, str]], header: Iterable[str]) -> str:
     return sink.getvalue()
 
 
-def template(keys: Mapping[str, str]) -> str:
+def template(keys: Mapping[str, str], lab: Lab) -> str:
     """A fresh manual-scores.csv: a row per submission (file -> key), sorted by key, no scores."""
     rows = [{KEY: key, FILE: file} for file, key in sorted(keys.items(), key=lambda kv: kv[1])]
-    return _csv_text(rows, columns())
+    return _csv_text(rows, columns(lab))
 
 
 def with_new_rows(text: str, keys: Mapping[str, str]) -> str | None:
@@ -121,12 +121,13 @@ def _score(cell: str, points: float) -> tuple[float | None, str | None]:
     return value, None
 
 
-def read(text: str, known: Iterable[str], name: str = MANUAL) -> ManualScores:
-    """The scores in `text` for the submissions `known` (relative paths). What does not fit goes
-    to `problems`, one line each naming `name`, the line and the file, and is left out."""
+def read(text: str, known: Iterable[str], lab: Lab, name: str = MANUAL) -> ManualScores:
+    """The scores in `text` of `lab`'s written questions for the submissions `known` (relative
+    paths). What does not fit goes to `problems`, one line each naming `name`, the line and the
+    file, and is left out."""
     out = ManualScores()
     known = set(known)
-    points = points_of()
+    points = points_of(lab)
     delimiter = _delimiter(text)
     try:
         reader = csv.reader(io.StringIO(text.lstrip("\ufeff"), newline=""), delimiter=delimiter)
@@ -135,7 +136,7 @@ def read(text: str, known: Iterable[str], name: str = MANUAL) -> ManualScores:
         if missing:
             out.problems.append(
                 f"{name} line 1: missing column{'s' if len(missing) > 1 else ''} "
-                f"{', '.join(missing)} (the header must name {', '.join(columns())})"
+                f"{', '.join(missing)} (the header must name {', '.join(columns(lab))})"
             )
             return out
         first_line: dict[str, int] = {}
@@ -176,13 +177,13 @@ def read(text: str, known: Iterable[str], name: str = MANUAL) -> ManualScores:
     return out
 
 
-def merged_text(scores: ManualScores) -> str:
+def merged_text(scores: ManualScores, lab: Lab) -> str:
     """The copy of merged scores kept in the graded folder (manual-scores.merged.csv)."""
     rows = []
     for row in sorted(scores.rows.values(), key=lambda r: (r.key, r.file)):
         cells = {KEY: row.key, FILE: row.file, COMMENT: row.comment}
-        for qid in scored_ids():
+        for qid in scored_ids(lab):
             value = row.scores.get(qid)
             cells[qid] = "" if value is None else f"{value:g}"
         rows.append(cells)
-    return _csv_text(rows, columns())
+    return _csv_text(rows, columns(lab))

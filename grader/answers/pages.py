@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from html import escape
 
 from grader.answers.declared import AnswerSpec
-from grader.model.lab import load_lab
+from grader.model.lab import Lab
 from grader.model.results import AnswerStatus, GradingResults, WrittenAnswer
 from grader.reports.markdown import render_markdown
 
@@ -70,19 +70,19 @@ def _encode(number: int, length: int) -> str:
     return "".join(chars)
 
 
-def answer_key(relative: str, length: int = KEY_LENGTH) -> str:
+def answer_key(relative: str, lab: Lab, length: int = KEY_LENGTH) -> str:
     """A submission's key: the same for the same relative path, whatever else is in the class."""
-    return _encode(_digest(f"{load_lab().name}-answers\0{relative}"), length)
+    return _encode(_digest(f"{lab.name}-answers\0{relative}"), length)
 
 
-def keys_for(relatives: Iterable[str]) -> dict[str, str]:
+def keys_for(relatives: Iterable[str], lab: Lab) -> dict[str, str]:
     """Every submission's key; the rare two that collide get longer keys (8, then 10, ...)."""
     keys: dict[str, str] = {}
     pending, length = sorted(set(relatives)), KEY_LENGTH
     while pending:
         by_key: dict[str, list[str]] = {}
         for relative in pending:
-            by_key.setdefault(answer_key(relative, length), []).append(relative)
+            by_key.setdefault(answer_key(relative, lab, length), []).append(relative)
         pending = []
         for key, owners in by_key.items():
             if len(owners) == 1:
@@ -134,8 +134,8 @@ def _page(title: str, body: str) -> str:
     )
 
 
-def _points(spec: AnswerSpec) -> str:
-    points = load_lab().written_points(spec.id)
+def _points(spec: AnswerSpec, lab: Lab) -> str:
+    points = lab.written_points(spec.id)
     worth = f"worth {points:g} point{'s' if points != 1 else ''}" if points else "not scored"
     return f"optional, {worth}" if spec.optional else worth
 
@@ -147,13 +147,15 @@ def counts(graded: Sequence[Graded], answer_id: str) -> dict[AnswerStatus, int]:
     return out
 
 
-def index_page(specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool) -> str:
+def index_page(
+    specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool, lab: Lab
+) -> str:
     rows = []
     for spec in questions_of(specs, graded):
         c = counts(graded, spec.id)
         rows.append(
             f'<tr><td><a href="{escape(page_name(spec.id))}">{escape(spec.id)}</a></td>'
-            f"<td>{escape(_points(spec))}</td><td>{c['answered']}</td>"
+            f"<td>{escape(_points(spec, lab))}</td><td>{c['answered']}</td>"
             f"<td>{c['unanswered']}</td><td>{c['not_found']}</td></tr>"
         )
     names = "names hidden (--anonymous)" if anonymous else "file names shown"
@@ -174,6 +176,7 @@ def question_page(
     graded: Sequence[Graded],
     keys: dict[str, str],
     anonymous: bool,
+    lab: Lab,
     neighbours: tuple[str | None, str | None] = (None, None),
 ) -> str:
     by_relative = {g.relative: g for g in graded}
@@ -188,7 +191,7 @@ def question_page(
     )
     parts = [
         nav,
-        f"<h1>{escape(spec.id)} <small>({escape(_points(spec))})</small></h1>",
+        f"<h1>{escape(spec.id)} <small>({escape(_points(spec, lab))})</small></h1>",
         render_markdown(question),
         '<section class="reference">',
         "<h2>Model answer</h2>",
@@ -220,14 +223,14 @@ def question_page(
 
 
 def answer_pages(
-    specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool = False
+    specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool, lab: Lab
 ) -> dict[str, str]:
     """Every page, by its file name inside `answers/`: `index.html` and one per question."""
-    keys = keys_for(g.relative for g in graded)
+    keys = keys_for((g.relative for g in graded), lab)
     questions = questions_of(specs, graded)
     ids = [s.id for s in questions]
-    pages = {"index.html": index_page(questions, graded, anonymous)}
+    pages = {"index.html": index_page(questions, graded, anonymous, lab)}
     for i, spec in enumerate(questions):
         neighbours = (ids[i - 1] if i else None, ids[i + 1] if i + 1 < len(ids) else None)
-        pages[page_name(spec.id)] = question_page(spec, graded, keys, anonymous, neighbours)
+        pages[page_name(spec.id)] = question_page(spec, graded, keys, anonymous, lab, neighbours)
     return pages

@@ -33,10 +33,17 @@ STUB_MESSAGE = "[Action required] {name}"  # what a stub raises: NotImplementedE
 _STUB_RAISE = re.compile(r'raise NotImplementedError\("\[Action required\] (\w+)"\)')
 
 
-def stubbed_functions(nb: nbformat.NotebookNode) -> tuple[str, ...]:
-    """The functions a student notebook leaves to the student (each a stub that raises)."""
-    found = (_STUB_RAISE.findall(c.source) for c in nb.cells if c.cell_type == "code")
-    return tuple(dict.fromkeys(name for names in found for name in names))
+def optional_stubs(nb: nbformat.NotebookNode) -> tuple[str, ...]:
+    """What the stubs of a student notebook's optional parts raise (its code cells with metadata
+    `lab.optional`, kept from the solution notebook): an error with one of these messages is an
+    optional part not done yet."""
+    found = (
+        _STUB_RAISE.findall(c.source)
+        for c in nb.cells
+        if c.cell_type == "code" and c.get("metadata", {}).get("lab", {}).get("optional")
+    )
+    names = dict.fromkeys(name for names in found for name in names)
+    return tuple(STUB_MESSAGE.format(name=name) for name in names)
 
 
 _DEF = re.compile(r"(?:async\s+)?def\s+(\w+)\s*\(")

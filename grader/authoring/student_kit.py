@@ -21,22 +21,23 @@ from pathlib import Path
 from grader.authoring import archive
 from grader.authoring.build import student_notebook_text
 from grader.execution.imports import SKIPPED
-from grader.model.lab import Lab, load_lab
+from grader.model.lab import Lab
 
 PACKAGE_ROOT = archive.KIT_ROOT  # the folder that holds `grader/`
 REFERENCE = "grader.reference"  # the solution's code: never shipped, like the hidden tests
 
 # Prints the files of every `grader` module, and every module of the lab's package, that importing
 # the given modules loads (the lab's probes mounted first, as the self-check mounts them). The
-# first argument names the slow optional modules to skip (none of them is the grader's).
+# first argument names the slow optional modules to skip (none of them is the grader's), the
+# second the lab (`Lab.spec`).
 _LIST_MODULES = """
 import importlib, json, sys
 sys.modules.update(dict.fromkeys(json.loads(sys.argv[1])))
 from grader import kernel_side
 from grader.model.lab import load_lab
-lab = load_lab()
+lab = load_lab(sys.argv[2])
 kernel_side.mount_probes(lab.probes_path)
-for name in sys.argv[2:]:
+for name in sys.argv[3:]:
     importlib.import_module(name)
 top = lab.package.split(".")[0]
 print(json.dumps({n: m.__file__ for n, m in sys.modules.items()
@@ -68,15 +69,15 @@ def never_shipped(lab: Lab) -> tuple[str, ...]:
     return (REFERENCE, *(q.hidden for q in lab.questions if q.hidden))
 
 
-def imported_files(modules: list[str]) -> dict[str, Path]:
-    """Module name -> file, for every `grader` module that importing `modules` loads (in a fresh
-    interpreter, so that nothing this process has imported counts)."""
+def imported_files(modules: list[str], lab: Lab) -> dict[str, Path]:
+    """Module name -> file, for every `grader` module (and `lab` module) that importing `modules`
+    loads (in a fresh interpreter, so that nothing this process has imported counts)."""
     env = dict(
         os.environ,
         PYTHONPATH=os.pathsep.join([str(PACKAGE_ROOT), os.environ.get("PYTHONPATH", "")]),
     )
     done = subprocess.run(
-        [sys.executable, "-c", _LIST_MODULES, json.dumps(SKIPPED), *modules],
+        [sys.executable, "-c", _LIST_MODULES, json.dumps(SKIPPED), lab.spec, *modules],
         capture_output=True,
         text=True,
         cwd=PACKAGE_ROOT,
@@ -89,10 +90,9 @@ def imported_files(modules: list[str]) -> dict[str, Path]:
     return {name: Path(file) for name, file in json.loads(done.stdout).items()}
 
 
-def kit_entries(solution: Path | None = None, lab: Lab | None = None) -> dict[str, bytes]:
+def kit_entries(lab: Lab, solution: Path | None = None) -> dict[str, bytes]:
     """Name in the zip -> contents: the notebook, the README, and the self-check's modules."""
-    lab = lab or load_lab()
-    files = imported_files(self_check_modules(lab))
+    files = imported_files(self_check_modules(lab), lab)
     hidden = never_shipped(lab)
     leaked = sorted(n for n in files if any(n == x or n.startswith(x + ".") for x in hidden))
     if leaked:
@@ -119,6 +119,7 @@ def kit_name(path: Path, lab: Lab) -> str:
     return path.relative_to(PACKAGE_ROOT).as_posix()
 
 
-def write_student_kit(out: Path, solution: Path | None = None) -> list[str]:
+def write_student_kit(out: Path, lab: Lab, solution: Path | None = None) -> list[str]:
     """Write the student kit's zip (no folder at its root: it unzips beside the notebook)."""
-    return archive.write_zip(out, ((n, data, 0o644) for n, data in kit_entries(solution).items()))
+    entries = kit_entries(lab, solution)
+    return archive.write_zip(out, ((n, data, 0o644) for n, data in entries.items()))

@@ -40,12 +40,11 @@ from grader.batch.gradebook import (
     write_gradebook_rows,
 )
 from grader.batch.resume import is_up_to_date, notebook_digest
-from grader.batch.run import BatchConfig, BatchSummary, Outcome, grade_one, run_batch
+from grader.batch.run import BatchConfig, BatchSummary, Command, Outcome, grade_one, run_batch
 from grader.batch.workers import (
     FORKSERVER_LOST,
     PRELOAD,
     STOP_GRACE,
-    Command,
     Workers,
     available_cores,
     grade_command,

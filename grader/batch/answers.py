@@ -10,42 +10,47 @@ from typing import Any
 from grader.answers import manual, pages
 from grader.answers.declared import AnswerSpec, solution_answers
 from grader.atomic import write_atomically
+from grader.model.lab import Lab
 from grader.model.results import GradingResults
-from grader.reference.solution import solution_path
 
 
-def graded_answers(pairs: Iterable[tuple[str, dict[str, Any]]]) -> list[pages.Graded]:
+def graded_answers(pairs: Iterable[tuple[str, dict[str, Any]]], lab: Lab) -> list[pages.Graded]:
     """Reports read back for the answer pages; one that cannot be is left out, not fatal."""
     out = []
     for relative, report in pairs:
         try:
-            out.append(pages.Graded(relative, GradingResults.from_dict(report)))
+            results = GradingResults.from_dict(report, lab.name, lab.title)
+            out.append(pages.Graded(relative, results))
         except (KeyError, TypeError, ValueError):
             continue
     return out
 
 
-def solution_specs() -> tuple[AnswerSpec, ...]:
+def solution_specs(lab: Lab) -> tuple[AnswerSpec, ...]:
     """The solution's declared questions (model answers, notes); none when it cannot be read."""
     try:
-        return solution_answers(solution_path())[0]
+        return solution_answers(lab.solution_path)[0]
     except Exception:  # noqa: BLE001 - no solution here: pages from the reports alone
         return ()
 
 
 def write_answer_outputs(
-    graded: list[pages.Graded], out: Path, anonymous: bool, notes: list[str] | None = None
+    graded: list[pages.Graded],
+    out: Path,
+    anonymous: bool,
+    lab: Lab,
+    notes: list[str] | None = None,
 ) -> None:
     """`answers/` (index and one page per question) and `manual-scores.csv`: written when missing;
     an existing one (the TA's, maybe half filled) only gains rows for new submissions."""
     folder = out / "answers"
     folder.mkdir(exist_ok=True)
-    for name, html in pages.answer_pages(solution_specs(), graded, anonymous).items():
+    for name, html in pages.answer_pages(solution_specs(lab), graded, anonymous, lab).items():
         write_atomically(folder / name, html)
-    keys = pages.keys_for(g.relative for g in graded)
+    keys = pages.keys_for((g.relative for g in graded), lab)
     path = out / manual.MANUAL
     if not path.exists():
-        write_atomically(path, manual.template(keys))
+        write_atomically(path, manual.template(keys, lab))
         return
     try:
         text = path.read_text(encoding="utf-8")

@@ -13,18 +13,18 @@ from grader.answers import manual
 from grader.atomic import replacing
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, current_meta, read_json
-from grader.model.lab import load_lab
+from grader.model.lab import Lab
 
 GRADEBOOK = "gradebook.csv"
 # What each grading used, from its cgroup's counters (empty where the machine keeps none).
 RESOURCES = ("peak_memory_mib", "peak_processes", "cpu_seconds")
 
 
-def gradebook_columns() -> tuple[str, ...]:
+def gradebook_columns(lab: Lab) -> tuple[str, ...]:
     """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
     scores of the written answers and their total (empty until merged), the status, a comment."""
-    written = manual.scored_ids()
-    automatic = ("file", *load_lab().question_ids, "total", "max")
+    written = manual.scored_ids(lab)
+    automatic = ("file", *lab.question_ids, "total", "max")
     return (*automatic, *written, "written", "written_max", "status", *RESOURCES, "comment")
 
 
@@ -39,17 +39,17 @@ def _resources(report: dict[str, Any]) -> dict[str, str]:
 
 
 def gradebook_row(
-    relative: str, report: dict[str, Any], scores: manual.ManualRow | None = None
+    relative: str, report: dict[str, Any], lab: Lab, scores: manual.ManualRow | None = None
 ) -> dict[str, str]:
     by_id = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
-    row = {"file": relative, **{q: by_id.get(q, "") for q in load_lab().question_ids}}
+    row = {"file": relative, **{q: by_id.get(q, "") for q in lab.question_ids}}
     row["total"] = f"{report['score']:g}"
     row["max"] = f"{report['max_score']:g}"
     given = {} if scores is None else {q: v for q, v in scores.scores.items() if v is not None}
-    for qid in manual.scored_ids():
+    for qid in manual.scored_ids(lab):
         row[qid] = f"{given[qid]:g}" if qid in given else ""
     row["written"] = f"{round(sum(given.values()), 6):g}" if given else ""
-    row["written_max"] = f"{sum(manual.points_of().values()):g}"
+    row["written_max"] = f"{sum(manual.points_of(lab).values()):g}"
     row["status"] = report.get("execution", {}).get("status", "")
     row.update(_resources(report))
     row["comment"] = scores.comment if scores is not None else ""
@@ -63,7 +63,7 @@ def _write_csv(path: Path, rows: Iterable[dict[str, str]], header: Iterable[str]
         writer.writerows(rows)
 
 
-def saved_scores(out: Path, known: Iterable[str]) -> manual.ManualScores:
+def saved_scores(out: Path, known: Iterable[str], lab: Lab) -> manual.ManualScores:
     """The TA's last merged scores (manual-scores.merged.csv), for the submissions `known`; what no
     longer fits (a submission gone, a rubric changed) is left out and said in `problems`."""
     path = out / manual.MERGED
@@ -73,18 +73,18 @@ def saved_scores(out: Path, known: Iterable[str]) -> manual.ManualScores:
         return manual.ManualScores()
     except (OSError, UnicodeDecodeError) as error:
         return manual.ManualScores(problems=[f"{path}: cannot be read: {error}"])
-    return manual.read(text, known, str(path))
+    return manual.read(text, known, lab, str(path))
 
 
 def write_gradebook_rows(
-    out: Path, graded: list[tuple[str, dict[str, Any]]], scores: manual.ManualScores
+    out: Path, graded: list[tuple[str, dict[str, Any]]], scores: manual.ManualScores, lab: Lab
 ) -> None:
     """gradebook.csv for (relative path, report) pairs, with the TA's scores merged in."""
     rows = [
-        gradebook_row(relative, report, scores.rows.get(relative))
+        gradebook_row(relative, report, lab, scores.rows.get(relative))
         for relative, report in sorted(graded, key=lambda pair: pair[0])
     ]
-    _write_csv(out / GRADEBOOK, rows, gradebook_columns())
+    _write_csv(out / GRADEBOOK, rows, gradebook_columns(lab))
 
 
 def current_reports(
@@ -103,17 +103,21 @@ def current_reports(
 
 
 def write_gradebook(
-    submissions: Iterable[Submission], out: Path, full: bool, notes: list[str] | None = None
+    submissions: Iterable[Submission],
+    out: Path,
+    full: bool,
+    lab: Lab,
+    notes: list[str] | None = None,
 ) -> list[str]:
     """One row per submission that has a current report, sorted by file, with the TA's merged
     scores re-applied; returns the others. What of the merged scores no longer fits goes to
     `notes`."""
     graded, missing = current_reports(submissions, out, full)
     pairs = [(sub.relative, report) for sub, report in graded]
-    scores = saved_scores(out, [relative for relative, _ in pairs])
+    scores = saved_scores(out, [relative for relative, _ in pairs], lab)
     if notes is not None:
         notes += [f"left out of the gradebook: {p}" for p in scores.problems]
-    write_gradebook_rows(out, pairs, scores)
+    write_gradebook_rows(out, pairs, scores, lab)
     return missing
 
 

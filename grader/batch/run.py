@@ -9,6 +9,7 @@ import os
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -22,7 +23,6 @@ from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, write_gradebook
 from grader.batch.resume import is_up_to_date, write_meta
 from grader.batch.workers import (
-    Command,
     Workers,
     grade_command,
     why_no_report,
@@ -33,12 +33,14 @@ from grader.batch.workers import (
 from grader.execution.limits import TIMEOUT_MARGIN
 from grader.execution.resources import prepare_parent
 from grader.execution.zygote import ZYGOTE_VARIABLE, running_zygote, zygote_socket
-from grader.model.lab import load_lab
+from grader.model.lab import Lab, load_lab
 from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
 from grader.reports.html import feedback_html
 
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
+# A worker command: (submission, json report, markdown feedback, the batch's config) -> argv.
+Command = Callable[[Submission, Path, Path, "BatchConfig"], list[str]]
 
 
 @dataclass(frozen=True)
@@ -52,13 +54,14 @@ class BatchConfig:
     progress: bool = True
     isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
     anonymous: bool = False  # the answer pages show keys only, no file names
-    worker_options: tuple[str, ...] = ()  # what every worker's command line ends with (limits)
+    worker_options: tuple[str, ...] = ()  # what every worker's `grade` gets too (the limits)
+    lab: Lab = field(default_factory=load_lab)  # the lab every submission is graded as
 
     def worker_timeout(self) -> float:
         """The notebook's budget, every question's probe time, and a margin."""
         if self.timeout is not None:
             return self.timeout
-        return GradingConfig(full=self.full).longest() + TIMEOUT_MARGIN
+        return GradingConfig(full=self.full).longest(self.lab) + TIMEOUT_MARGIN
 
 
 @dataclass
@@ -95,17 +98,19 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
         report, feedback = submission.output(stage, ".json"), submission.output(stage, ".md")
         log = submission.output(stage, ".log")
         started = time.monotonic()
-        argv = config.command(submission, report, feedback, config.full, config.isolation)
-        argv += list(config.worker_options)
+        argv = config.command(submission, report, feedback, config)
         returncode = workers.run(argv, log, config.worker_timeout())
         if workers.stopping.is_set():
             return "interrupted"
-        results = worker_report(report) if returncode == 0 else None
+        results = worker_report(report, config.lab) if returncode == 0 else None
         outcome: Outcome = "graded"
         if results is None:
             why = why_no_report(returncode, log, config.worker_timeout())
             seconds = time.monotonic() - started
-            results = write_fallback_report(submission, report, feedback, why, seconds)
+            status = "timeout" if returncode is None else "grader_error"
+            results = write_fallback_report(
+                submission, report, feedback, config.lab, status, why, seconds
+            )
             outcome = "fallback"
         if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
             write_atomically(page_of(report), feedback_html(results))
@@ -135,10 +140,10 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     # (for the grader's own workers: another command may start no kernel at all).
     graders = config.command is grade_command
     if config.isolation == "bwrap" and todo and graders and zygote_socket(env) is None:
-        zygote = stack.enter_context(running_zygote(load_lab().preload, env))
+        zygote = stack.enter_context(running_zygote(config.lab.preload, env))
         if zygote is not None:
             env[ZYGOTE_VARIABLE] = zygote.socket
-    workers = Workers(env)
+    workers = Workers(env, config.lab)
     bar = tqdm(
         total=len(submissions),
         initial=len(submissions) - len(todo),
@@ -175,11 +180,12 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
             (config.out / STAGING).rmdir()  # (empty once every submission's was removed)
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
     # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
-    summary.missing = write_gradebook(submissions, config.out, config.full, summary.notes)
+    lab = config.lab
+    summary.missing = write_gradebook(submissions, config.out, config.full, lab, summary.notes)
     graded, _ = current_reports(submissions, config.out, config.full)
     try:
-        answers = graded_answers((sub.relative, report) for sub, report in graded)
-        write_answer_outputs(answers, config.out, config.anonymous, summary.notes)
+        answers = graded_answers(((sub.relative, report) for sub, report in graded), lab)
+        write_answer_outputs(answers, config.out, config.anonymous, lab, summary.notes)
     except OSError as error:
         summary.notes.append(f"cannot write the written answers' pages: {error}")
     return summary

@@ -23,42 +23,44 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission, page_of
 from grader.batch.resume import read_json
-from grader.model.results import GradingResults, Isolation
+from grader.model.lab import Lab
+from grader.model.results import ExecutionStatus, GradingResults
 from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
+
+if TYPE_CHECKING:
+    from grader.batch.run import BatchConfig
 
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 # multiprocessing's exit status of a forked worker whose status it could not read: now only when
 # the forkserver itself died (its pipe closed unwritten); before _StatusReadOnce, also a race.
 FORKSERVER_LOST = 255
-# What a forked grader would otherwise import itself, once per submission.
+# What a forked grader would otherwise import itself, once per submission: the grader's own
+# modules, then what the lab's judges need (its question modules, imported by `warm`).
 PRELOAD = [
     "grader.batch.workers",  # the worker's function: each fork would import it to find it
     "grader.cli.grade",
     "grader.reports.html",
-    "torch",  # (not torch._dynamo: only optimisers need it, and the grader's process runs none)
-    "gymnasium",
     "grader.execution.warm",  # last: the caches every grading fills alike (the lab's questions)
 ]
 
-# A worker command: (submission, json report, markdown feedback, full, isolation) -> argv.
-Command = Callable[[Submission, Path, Path, bool, Isolation], list[str]]
-
 
 def grade_command(
-    submission: Submission, report: Path, feedback: Path, full: bool, isolation: Isolation
+    submission: Submission, report: Path, feedback: Path, config: BatchConfig
 ) -> list[str]:
-    """The real worker: the `grade` verb in a fresh interpreter, isolated as the batch chose."""
-    argv = [sys.executable, "-m", "grader", "grade", str(submission.path)]
+    """The real worker: the `grade` verb in a fresh interpreter, for the batch's lab, isolated
+    and bounded as the batch chose."""
+    argv = [sys.executable, "-m", "grader", "--lab", config.lab.spec, "grade", str(submission.path)]
     argv += ["--json", str(report), "--feedback", str(feedback)]
-    argv += ["--html", str(page_of(report)), "--isolation", isolation]
-    return argv + (["--full"] if full else [])
+    argv += ["--html", str(page_of(report)), "--isolation", config.isolation]
+    argv += list(config.worker_options)
+    return argv + (["--full"] if config.full else [])
 
 
 # ---- the forkserver --------------------------------------------------------------------------
@@ -164,8 +166,9 @@ def _kill_group(proc: subprocess.Popen[bytes] | _Forked, sig: int) -> None:
 class Workers:
     """Runs worker subprocesses, each in its own session, and stops them all on request."""
 
-    def __init__(self, env: dict[str, str]) -> None:
+    def __init__(self, env: dict[str, str], lab: Lab) -> None:
         self.env = env
+        self.lab = lab
         self.stopping = threading.Event()
         self._lock = threading.Lock()
         self._running: set[subprocess.Popen[bytes] | _Forked] = set()
@@ -174,7 +177,7 @@ class Workers:
     def _start_forked(self, args: list[str], log: Path) -> _Forked:
         if self._server is None:
             self._server = multiprocessing.get_context("forkserver")
-            self._server.set_forkserver_preload(PRELOAD)
+            self._server.set_forkserver_preload([*PRELOAD, *judging_modules(self.lab)])
         process = _ForkServerProcess(target=_forked_worker, args=(args, str(log), self.env))
         process.start()
         return _Forked(process)
@@ -251,11 +254,21 @@ def available_cores() -> int:
 # ---- what a worker left, and the report for one that left none ------------------------------
 
 
-def worker_report(report: Path) -> GradingResults | None:
+def judging_modules(lab: Lab) -> list[str]:
+    """The modules of the lab's questions (public and hidden): what its judges import (Lab 3's,
+    torch and gymnasium) is then imported once, by the forkserver, not once per grader."""
+    modules = [q.judges.__module__ for q in lab.questions]
+    modules += [q.hidden for q in lab.questions if q.hidden]
+    return list(dict.fromkeys(modules))
+
+
+def worker_report(report: Path, lab: Lab) -> GradingResults | None:
     """The report a worker wrote, read back; None when there is none that reads as one."""
     data = read_json(report)
     try:
-        return GradingResults.from_dict(data) if isinstance(data, dict) else None
+        return (
+            GradingResults.from_dict(data, lab.name, lab.title) if isinstance(data, dict) else None
+        )
     except (KeyError, TypeError, ValueError):
         return None
 
@@ -282,11 +295,18 @@ def why_no_report(returncode: int | None, log: Path, timeout: float) -> str:
 
 
 def write_fallback_report(
-    submission: Submission, report: Path, feedback: Path, why: str, seconds: float
+    submission: Submission,
+    report: Path,
+    feedback: Path,
+    lab: Lab,
+    status: ExecutionStatus,
+    why: str,
+    seconds: float,
 ) -> GradingResults:
     """For a grader that crashed, hung or was killed: its report and feedback, every question at
-    0 and `execution.status` "kernel_died", saying `why`."""
-    results = not_graded(submission.path.name, "kernel_died", why, seconds)
+    0, `execution.status` `status` (grader_error, or timeout for one that ran over its time),
+    saying `why`."""
+    results = not_graded(lab, submission.path.name, status, why, seconds)
     write_atomically(report, json.dumps(results.to_dict(), indent=2) + "\n")
     write_atomically(feedback, feedback_markdown(results))
     return results

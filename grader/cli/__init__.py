@@ -1,17 +1,36 @@
 """The command line: `python -m grader [--lab LAB] VERB ...`, one module per verb, each with a plain
-`main(argv)`. `--lab` (a lab's module, or its package's folder; default Lab 3, or $GRADER_LAB) picks
-the lab every verb works on; it is passed on to the processes a verb starts."""
+`main(argv, lab)`. The lab is resolved once, here (`--lab`: a lab's module, or its package's
+folder; Lab 3 without it), and handed to the verb as a value; a verb that starts processes hands
+it on by name."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import os
 import sys
 
 from grader.execution.imports import skip_slow_optional_imports
-from grader.model.lab import LabNotFound, select_lab
+from grader.model.lab import DEFAULT_LAB, LabNotFound, load_lab
 
 skip_slow_optional_imports()  # before any verb imports nbformat
+
+# verb -> (its module in grader.cli, what it does in one line)
+VERBS = {
+    "grade": ("grade", "grade one notebook in a sandbox: a score table, and the reports asked for"),
+    "batch": ("batch", "grade a class: a report each, gradebook.csv, the written answers' pages"),
+    "gradebook": ("gradebook", "rewrite a graded folder's gradebook.csv, the TA's scores merged"),
+    "build": (
+        "build",
+        "write the student notebook from the solution notebook (--check: up to date?)",
+    ),
+    "gradescope-zip": ("gradescope_zip", "write a Gradescope autograder zip"),
+    "student-kit": (
+        "student_kit",
+        "write the students' zip: the notebook, a README, the self-check",
+    ),
+}
+USAGE_ERROR = 2
 
 
 def exit_now(status: int) -> None:
@@ -24,58 +43,39 @@ def exit_now(status: int) -> None:
     os._exit(status)
 
 
+def parser() -> argparse.ArgumentParser:
+    verbs = "\n".join(f"  {verb:15s} {summary}" for verb, (_, summary) in VERBS.items())
+    p = argparse.ArgumentParser(
+        prog="python -m grader",
+        description="The CartPole lab kit's grader and authoring tools.",
+        epilog=f"verbs:\n{verbs}\n\n`python -m grader VERB --help` gives a verb's own options.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--lab",
+        metavar="LAB",
+        help=f"the lab every verb works on: a lab's module, or its package's folder [{DEFAULT_LAB}]",
+    )
+    p.add_argument("verb", choices=list(VERBS), metavar="VERB", help="what to do (below)")
+    p.add_argument("args", nargs=argparse.REMAINDER, help="the verb's own arguments")
+    return p
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run one verb. As the program itself (`argv` None: `python -m grader`, `lab3-grader`), the
     grade verb ends the process when it is done; called with arguments, every verb returns."""
     program = argv is None
-    argv = list(sys.argv[1:] if argv is None else argv)
-    lab, argv = _lab_option(argv)
-    if lab is not None:
-        try:
-            select_lab(lab)
-        except LabNotFound as error:
-            print(f"python -m grader: --lab {lab}: {error}", file=sys.stderr)
-            return 2
-    verbs = {"grade", "batch", "gradebook", "build", "gradescope-zip", "student-kit"}
-    if not argv or argv[0] not in verbs:
-        parser = argparse.ArgumentParser(prog="python -m grader")
-        parser.add_argument("verb", choices=sorted(verbs))
-        parser.print_usage(sys.stderr)
-        print(f"python -m grader: choose one of {', '.join(sorted(verbs))}", file=sys.stderr)
-        return 2
-    verb, rest = argv[0], argv[1:]
-    if verb == "build":
-        from grader.cli import build
-
-        return build.main(rest)
-    if verb == "grade":
-        from grader.cli import grade
-
-        status = grade.main(rest)
-        if program:  # the whole process: nothing is left to do but Python's own slow shutdown
-            exit_now(status)
-        return status
-    if verb == "batch":
-        from grader.cli import batch
-
-        return batch.main(rest)
-    if verb == "gradebook":
-        from grader.cli import gradebook
-
-        return gradebook.main(rest)
-    if verb == "student-kit":
-        from grader.cli import student_kit
-
-        return student_kit.main(rest)
-    from grader.cli import gradescope_zip
-
-    return gradescope_zip.main(rest)
-
-
-def _lab_option(argv: list[str]) -> tuple[str | None, list[str]]:
-    """`--lab LAB` (or `--lab=LAB`) before the verb, and the arguments without it."""
-    if argv and argv[0].startswith("--lab="):
-        return argv[0].split("=", 1)[1], argv[1:]
-    if len(argv) >= 2 and argv[0] == "--lab":
-        return argv[1], argv[2:]
-    return None, argv
+    try:
+        args = parser().parse_args(sys.argv[1:] if argv is None else argv)
+    except SystemExit as stop:  # --help (0), or a usage error (2): argparse has said which
+        return int(stop.code or 0)
+    try:
+        lab = load_lab(args.lab)
+    except LabNotFound as error:
+        print(f"python -m grader: --lab {args.lab}: {error}", file=sys.stderr)
+        return USAGE_ERROR
+    module = importlib.import_module(f"grader.cli.{VERBS[args.verb][0]}")
+    status = module.main(args.args, lab)
+    if program and args.verb == "grade":  # the whole process: only Python's slow shutdown is left
+        exit_now(status)
+    return status

@@ -24,6 +24,7 @@ from grader.execution.sandbox import (
     IsolationUnavailable,
     resolve_isolation,
 )
+from grader.model.lab import Lab, load_lab
 
 EXIT_INTERRUPTED = 130
 
@@ -73,7 +74,8 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     args = parser().parse_args(argv)
     if args.jobs < 1:
         print("batch: -j must be at least 1", file=sys.stderr)
@@ -98,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         isolation=isolation,
         anonymous=args.anonymous,
         worker_options=tuple(limit_arguments(args)),
+        lab=lab,
     )
     summary = run_batch(submissions, config)
     print(

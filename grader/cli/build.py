@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from grader.authoring.build import MarkerError, is_up_to_date, write_student_notebook
-from grader.model.lab import load_lab
+from grader.model.lab import Lab, load_lab
 
 PROG = "python -m grader build"
 
@@ -20,7 +20,8 @@ def _shown(path: Path) -> str:
         return str(path)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
     parser.add_argument(
         "--check",
@@ -30,8 +31,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
     parser.add_argument("--student", type=Path, metavar="PATH", help="[the lab's student notebook]")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    args.solution = args.solution or load_lab().solution_path
-    args.student = args.student or load_lab().student_path
+    args.solution = args.solution or lab.solution_path
+    args.student = args.student or lab.student_path
     student = _shown(args.student)
 
     # 1. Build (and, without --check, write); bad markers or an unreadable file end here.

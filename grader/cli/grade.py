@@ -15,6 +15,7 @@ from grader.execution.sandbox import (
     IsolationUnavailable,
     resolve_isolation,
 )
+from grader.model.lab import Lab, load_lab
 from grader.model.results import GradingResults
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
 from grader.reports.html import feedback_html
@@ -167,7 +168,8 @@ def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
             )
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     args = parser().parse_args(argv)
     if not args.notebook.exists():
         print(f"grade: no such file: {args.notebook}", file=sys.stderr)
@@ -191,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
         run_as=args.run_as,
         seed=args.seed,
     )
-    results = grade_notebook(args.notebook, config)
+    results = grade_notebook(args.notebook, config, lab)
     try:
         write_reports(results, args)
     except OSError as error:

@@ -18,6 +18,7 @@ from pathlib import Path
 from grader.answers import manual
 from grader.atomic import write_atomically
 from grader.batch import GRADEBOOK, graded_folder, saved_scores, write_gradebook_rows
+from grader.model.lab import Lab, load_lab
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
 
@@ -34,7 +35,8 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     try:
         args = parser().parse_args(argv)
     except SystemExit as stop:  # argparse's own usage errors
@@ -51,10 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     known = [relative for relative, _ in graded]
     if args.manual is None:
-        scores = saved_scores(out, known)
+        scores = saved_scores(out, known, lab)
         for problem in scores.problems:
             print(f"gradebook: left out: {problem}", file=sys.stderr)
-        write_gradebook_rows(out, graded, scores)
+        write_gradebook_rows(out, graded, scores, lab)
         print(f"gradebook: {out / GRADEBOOK}: {len(graded)} rows")
         return 0
     if not args.manual.is_file():
@@ -72,14 +74,14 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as error:
         print(f"gradebook: cannot read {args.manual}: {error}", file=sys.stderr)
         return EXIT_USAGE
-    scores = manual.read(text, known, str(args.manual))
+    scores = manual.read(text, known, lab, str(args.manual))
     if scores.problems:
         for problem in scores.problems:
             print(f"gradebook: {problem}", file=sys.stderr)
         print(f"gradebook: nothing merged, {out} is unchanged", file=sys.stderr)
         return EXIT_MISFIT
-    write_atomically(out / manual.MERGED, manual.merged_text(scores))
-    write_gradebook_rows(out, graded, scores)
+    write_atomically(out / manual.MERGED, manual.merged_text(scores, lab))
+    write_gradebook_rows(out, graded, scores, lab)
     scored = sum(1 for row in scores.rows.values() for v in row.scores.values() if v is not None)
     print(
         f"gradebook: {out / GRADEBOOK}: {len(graded)} rows, {scored} written scores merged "

@@ -70,9 +70,8 @@ def lab_spec(lab: Lab, kit: Path) -> str:
     return _lab_place(lab, kit) or lab.package
 
 
-def write_zip(out: Path, kit: Path = KIT_ROOT, lab: Lab | None = None) -> list[str]:
-    """Write the autograder zip; the names it holds."""
-    lab = lab or load_lab()
+def write_zip(out: Path, lab: Lab, kit: Path = KIT_ROOT) -> list[str]:
+    """Write the autograder zip for `lab`; the names it holds."""
     missing = [name for name in KIT_FILES if not (kit / name).is_file()]
     if missing or not lab.solution_path.is_file():
         missing = missing or [str(lab.solution_path)]
@@ -88,12 +87,13 @@ def write_zip(out: Path, kit: Path = KIT_ROOT, lab: Lab | None = None) -> list[s
     return archive.write_zip(out, files)
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     parser = argparse.ArgumentParser(prog="python -m grader gradescope-zip", description=__doc__)
     parser.add_argument("out", type=Path, metavar="OUT.zip", help="where to write the zip")
     args = parser.parse_args(argv)
     try:
-        names = write_zip(args.out)
+        names = write_zip(args.out, lab)
     except OSError as error:
         print(f"gradescope-zip: {error}", file=sys.stderr)
         return 1

@@ -9,22 +9,23 @@ from pathlib import Path
 
 from grader.authoring.build import MarkerError
 from grader.authoring.student_kit import StudentKitError, write_student_kit
-from grader.model.lab import load_lab
+from grader.model.lab import Lab, load_lab
 
 PROG = "python -m grader student-kit"
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    lab = lab or load_lab()
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
     parser.add_argument("out", type=Path, metavar="OUT.zip", help="where to write the zip")
     parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
-    args.solution = args.solution or load_lab().solution_path
+    args.solution = args.solution or lab.solution_path
     if args.out.suffix != ".zip":
         print(f"{PROG}: {args.out}: the kit is a zip; name it OUT.zip", file=sys.stderr)
         return 2
     try:
-        names = write_student_kit(args.out, args.solution)
+        names = write_student_kit(args.out, lab, args.solution)
     except MarkerError as error:
         print(f"{PROG}: {args.solution}: {error}", file=sys.stderr)
         return 2

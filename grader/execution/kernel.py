@@ -61,7 +61,7 @@ from grader.execution.sandbox import (
     Isolation,
     SandboxedKernelManager,
     bwrap_arguments,
-    default_hidden,
+    default_unseen,
     hand_over,
     kernel_environment,
     kill_leftovers,
@@ -77,7 +77,7 @@ from grader.model.runs import ProbeRequest, ProbeRun, ProbeStatus
 PROBE_PACKAGE = (
     "grader_kernel_side"  # the name the kernel imports its copy of grader.kernel_side by
 )
-WARM_UP = f'__import__("{PROBE_PACKAGE}").warm_up()'
+WARM_UP = '__import__("{package}").warm_up({modules!r})'
 MAX_SCRATCH_COPY_BYTES = 200 * 2**20  # larger submission folders are copied without their data
 KERNEL_NAME = "python3"  # the kernel spec every grading's kernel is started from
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
@@ -111,7 +111,7 @@ class ExecutionConfig:
     cgroup_parent: str | None = None  # a batch's cgroup parent (resources.prepare_parent)
     isolation: Isolation = "none"  # as chosen by sandbox.resolve_isolation
     run_as: str | None = None  # run the kernel as this user (the grader must be root)
-    hidden: tuple[Path, ...] = ()  # more folders no kernel may see (the solution's, a batch's)
+    unseen: tuple[Path, ...] = ()  # more folders no kernel may see (the solution's, a batch's)
     max_restarts: int = 3  # fresh kernels after cells that kill one
     probes: Path | None = None  # the lab's probes folder, copied into the kernel-side package
     scratch_prefix: str = "grading-"  # the scratch folder's name starts so (the lab's name)
@@ -119,6 +119,7 @@ class ExecutionConfig:
     # The stubs of the optional parts (their NotImplementedError's messages): a cell that fails
     # only with one of them is an optional part not done yet, not an error.
     optional_stubs: frozenset[str] = frozenset()
+    kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
 
 
 def _error_of(cell: nbformat.NotebookNode, index: int) -> ExecutionError | None:
@@ -260,13 +261,13 @@ class _Kernel:
             settings_of.kernel_uid, settings_of.kernel_gid = self.become
         sandboxed = config.isolation == "bwrap"
         if sandboxed:
-            hidden = [*default_hidden(), *config.hidden]
+            unseen = [*default_unseen(), *config.unseen]
             settings_of.sandbox_argv = bwrap_arguments(
                 scratch.root,
                 scratch.work,
                 [p for p in scratch.private if p != scratch.probes],
                 [scratch.package, scratch.connections],
-                hidden,
+                unseen,
                 env,
                 config.limits.disk,
                 {scratch.probes: PROBES_SIZE},
@@ -323,7 +324,8 @@ class _Kernel:
         deadline.write_bytes(bytes(DEADLINE.size))
         if self.become is not None:
             os.lchown(deadline, *self.become)
-        self.extra(WARM_UP, timeout=self.config.cell_timeout)
+        warm_up = WARM_UP.format(package=PROBE_PACKAGE, modules=list(self.config.kernel_imports))
+        self.extra(warm_up, timeout=self.config.cell_timeout)
 
     def _manager(self) -> SandboxedKernelManager:
         manager = self.client.km

@@ -248,7 +248,7 @@ def bwrap_arguments(
     workdir: Path,
     private: Iterable[Path],
     readonly: Iterable[Path],
-    hidden: Iterable[Path],
+    unseen: Iterable[Path],
     env: Mapping[str, str],
     disk: int | None = None,
     apart: Mapping[Path, int] | None = None,
@@ -266,7 +266,7 @@ def bwrap_arguments(
     files) are the grader's, bound into `scratch` read-only. Everything else, the sandbox's own
     root and `/dev` included, is read-only.
 
-    `hidden` folders (the checkout, the grader's package, homes, a batch's folders) are covered by
+    `unseen` folders (the checkout, the grader's package, homes, a batch's folders) are covered by
     an empty read-only tmpfs wherever they lie inside something the kernel sees: a grader installed
     into site-packages, a checkout under /usr. Mounts are made parents first, so that a Python
     environment inside a hidden folder (a checkout's .venv) is bound back over its cover.
@@ -297,7 +297,7 @@ def bwrap_arguments(
     for folder in seen:
         mounts.append((len(folder.parts), 1, ["--ro-bind", str(folder), str(folder)]))
     visible = [*seen, Path("/usr"), Path("/etc")]
-    for folder in {Path(h).resolve() for h in hidden}:
+    for folder in {Path(h).resolve() for h in unseen}:
         if folder.exists() and any(_inside(folder, v) for v in visible):
             mounts.append((len(folder.parts), 0, ["--tmpfs", str(folder)]))
             covers.append(str(folder))
@@ -328,13 +328,13 @@ def sandbox_view(init: int, path: Path) -> Path:
     return Path(f"/proc/{init}/root") / path.relative_to("/")
 
 
-def default_hidden() -> list[Path]:
+def default_unseen() -> list[Path]:
     """What no kernel may see, whatever the grading: the grader's package and the checkout around
     it, and the grader user's home."""
-    hidden = [GRADER_PACKAGE, Path.home()]
+    unseen = [GRADER_PACKAGE, Path.home()]
     if (GRADER_PACKAGE.parent / "pyproject.toml").is_file():  # a checkout, not site-packages
-        hidden.append(GRADER_PACKAGE.parent)
-    return hidden
+        unseen.append(GRADER_PACKAGE.parent)
+    return unseen
 
 
 class PromptKernelClient(AsyncKernelClient):

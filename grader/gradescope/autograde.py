@@ -22,13 +22,13 @@ skip_slow_optional_imports()  # before grader.batch imports nbformat
 
 from grader.atomic import write_atomically  # noqa: E402
 from grader.execution.limits import TIMEOUT_MARGIN  # noqa: E402
-from grader.model.lab import load_lab  # noqa: E402
+from grader.model.lab import Lab, load_lab  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
 DEFAULT_RUN_AS = "student"  # setup.sh creates this user
 
 
-def find_notebook(submission: Path) -> tuple[Path | None, str]:
+def find_notebook(submission: Path, lab: Lab) -> tuple[Path | None, str]:
     """The notebook to grade, and a note for the student when the choice was not obvious."""
     found = sorted(
         p
@@ -39,7 +39,7 @@ def find_notebook(submission: Path) -> tuple[Path | None, str]:
         return None, ""
     if len(found) == 1:
         return found[0], ""
-    chosen = next((p for p in found if p.name == load_lab().notebook_name), found[0])
+    chosen = next((p for p in found if p.name == lab.notebook_name), found[0])
     names = ", ".join(p.relative_to(submission).as_posix() for p in found)
     note = f"Your submission has {len(found)} notebooks ({names}); graded {chosen.name}."
     return chosen, note
@@ -60,9 +60,10 @@ def isolation(environ: Mapping[str, str]) -> str:
 
 
 def grade_command(
-    notebook: Path, results: Path, user: str | None, isolated: str = "auto"
+    notebook: Path, results: Path, lab: Lab, user: str | None, isolated: str = "auto"
 ) -> list[str]:
-    argv = [sys.executable, "-m", "grader", "grade", str(notebook), "--gradescope", str(results)]
+    argv = [sys.executable, "-m", "grader", "--lab", lab.spec, "grade", str(notebook)]
+    argv += ["--gradescope", str(results)]
     argv += ["--isolation", isolated]
     return argv + (["--run-as", user] if user else [])
 
@@ -71,24 +72,29 @@ def _write(path: Path, data: dict[str, Any]) -> None:
     write_atomically(path, json.dumps(data, indent=2) + "\n")
 
 
-def _not_graded(name: str, message: str, started: float) -> dict[str, Any]:
-    data = not_graded(name, "kernel_died", message, time.monotonic() - started).to_gradescope_dict()
+def _not_graded(lab: Lab, name: str, message: str, started: float) -> dict[str, Any]:
+    seconds = time.monotonic() - started
+    data = not_graded(lab, name, "grader_error", message, seconds).to_gradescope_dict()
     data["score"] = 0.0
     return data
 
 
-def autograde(root: Path) -> dict[str, Any]:
-    """Grade `root/submission` and return results.json's content (never raises for a submission)."""
+def autograde(root: Path, lab: Lab) -> dict[str, Any]:
+    """Grade `root/submission` as `lab` and return results.json's content (never raises for a
+    submission)."""
     started = time.monotonic()
-    notebook, note = find_notebook(root / "submission")
+    notebook, note = find_notebook(root / "submission", lab)
     if notebook is None:
-        message = f"No notebook (.ipynb) was found in your submission. Upload your {load_lab().notebook_name}."
-        return _not_graded("(no notebook)", message, started)
+        message = (
+            f"No notebook (.ipynb) was found in your submission. Upload your {lab.notebook_name}."
+        )
+        return _not_graded(lab, "(no notebook)", message, started)
     # The grader in its own process: whatever the notebook does to it, this one writes a result.
     graded = root / "results" / "graded.json"
     graded.unlink(missing_ok=True)
-    argv = grade_command(notebook, graded, run_as(os.environ, os.geteuid()), isolation(os.environ))
-    timeout = GradingConfig().longest() + TIMEOUT_MARGIN
+    user = run_as(os.environ, os.geteuid())
+    argv = grade_command(notebook, graded, lab, user, isolation(os.environ))
+    timeout = GradingConfig().longest(lab) + TIMEOUT_MARGIN
     try:
         returncode: int | str = subprocess.run(argv, timeout=timeout, check=False).returncode
     except subprocess.TimeoutExpired:
@@ -100,7 +106,7 @@ def autograde(root: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         why = f"the grader stopped without a result ({returncode})"
         message = f"Your notebook could not be graded: {why}. Please tell your TA."
-        data = _not_graded(notebook.name, message, started)
+        data = _not_graded(lab, notebook.name, message, started)
     if note:
         data["output"] = f"{note}\n\n{data.get('output', '')}".strip()
     return data
@@ -109,10 +115,13 @@ def autograde(root: Path) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m grader.gradescope.autograde")
     parser.add_argument("--root", type=Path, default=Path("/autograder"), help="[/autograder]")
+    parser.add_argument(
+        "--lab", metavar="LAB", help="the lab: its module, or its package's folder [Lab 3]"
+    )
     args = parser.parse_args(argv)
     results = args.root / "results" / "results.json"
     results.parent.mkdir(parents=True, exist_ok=True)
-    data = autograde(args.root)
+    data = autograde(args.root, load_lab(args.lab))
     _write(results, data)
     print(f"results.json: score {data.get('score')}")
     return 0

@@ -9,7 +9,6 @@ export DEBIAN_FRONTEND=noninteractive
 # The lab (grader-lab: a module, or a folder of the zip), for every grader command below.
 LAB=$(cat "$SOURCE/grader-lab" 2>/dev/null || echo grader.labs.lab3)
 [[ -d "$SOURCE/$LAB" ]] && LAB="$SOURCE/$LAB"
-export GRADER_LAB="$LAB"
 
 # 1. Python with venv and pip (Gradescope's Ubuntu images ship python3 without them), and
 #    bubblewrap, the sandbox the grader tries first (where the container allows user namespaces).
@@ -36,11 +35,11 @@ fi
 #    inside bubblewrap where it runs, else on its own. The grader (root) reads the reference
 #    solution; the student's code may not.
 id -u student >/dev/null 2>&1 || useradd --create-home --shell /usr/sbin/nologin student
-SOLUTION=$("$VENV/bin/python" -c "from grader.model.lab import load_lab; print(load_lab().solution_path)")
+SOLUTION=$("$VENV/bin/python" -c "import sys; from grader.model.lab import load_lab; print(load_lab(sys.argv[1]).solution_path)" "$LAB")
 chmod -R go-rwx "$(dirname "$SOLUTION")"
 
 # 4. Smoke test: the image must give the solution notebook full marks, or the build fails here.
 cd /autograder
 export SDL_VIDEODRIVER=dummy MPLBACKEND=Agg
-MAX=$("$VENV/bin/python" -c "from grader.model.lab import load_lab; print(load_lab().max_score)")
-"$VENV/bin/python" -m grader grade "$SOLUTION" --run-as student --fail-under "$MAX"
+MAX=$("$VENV/bin/python" -c "import sys; from grader.model.lab import load_lab; print(load_lab(sys.argv[1]).max_score)" "$LAB")
+"$VENV/bin/python" -m grader --lab "$LAB" grade "$SOLUTION" --run-as student --fail-under "$MAX"

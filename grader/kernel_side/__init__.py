@@ -45,17 +45,18 @@ def run(namespace: dict[str, Any], probe_module: str, stem: str, deadline: str =
     artefact_io.save(outputs_path, outputs)
 
 
-def warm_up() -> None:
+def warm_up(modules: list[str]) -> None:
     """Prepare the kernel before the notebook's first cell.
 
     Tracebacks are formatted in IPython's minimal mode: the grader reads only an error's kind and
     message, and the default mode takes seconds to format a RecursionError's thousands of frames.
-    Torch's optimiser machinery (torch._dynamo, about a second to import) is imported in the
-    background while the first cells run; the first optimiser a notebook creates would wait for it.
+    The lab's `modules` (Lab 3's torch._dynamo, which its first optimiser imports: about a second)
+    are imported in the background while the first cells run.
     """
     from IPython import get_ipython
 
     shell = get_ipython()
     if shell is not None:
         shell.InteractiveTB.set_mode(mode="Minimal")
-    threading.Thread(target=importlib.import_module, args=("torch._dynamo",), daemon=True).start()
+    for module in modules:
+        threading.Thread(target=importlib.import_module, args=(module,), daemon=True).start()

@@ -3,8 +3,9 @@ inputs are made), its written questions, and its files. The engine takes a `Lab`
 rest from it: the rubric, the graded functions, the helpers it lends, the report's questions.
 
 A lab is a Python package whose `LAB` attribute is a `Lab` (`grader.labs.lab3` is Lab 3). The
-engine loads the one `load_lab` names: `--lab` on the command line, else the environment variable
-`GRADER_LAB`, else Lab 3. Nothing here imports the rest of the grader.
+command line loads the one `--lab` names (Lab 3 without it) and passes it down as a value; a
+process the grader starts is handed it by name (`GRADER_LAB`, read by `lab_of_environment`
+only). Nothing here imports the rest of the grader.
 """
 
 from __future__ import annotations
@@ -12,7 +13,6 @@ from __future__ import annotations
 import functools
 import importlib
 import importlib.util
-import os
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -123,6 +123,10 @@ class Lab:
     # The libraries the lab's notebook imports (distribution names): every report and
     # check("env") give their versions, and a Gradescope zip pins them.
     packages: tuple[str, ...] = ()
+    # Modules every grading's kernel imports in the background as it starts, while the first
+    # cells run (Lab 3: torch._dynamo, which its first optimiser would otherwise wait for).
+    kernel_imports: tuple[str, ...] = ()
+    spec: str = ""  # how another process names this lab: its module, or its folder (load_lab)
 
     def path(self, relative: Path) -> Path:
         return relative if relative.is_absolute() else self.root / relative
@@ -192,8 +196,18 @@ def _import_lab_module(spec: str) -> ModuleType:
 
 
 def load_lab(spec: str | None = None) -> Lab:
-    """The lab `spec` names (a module, or a package's folder), else $GRADER_LAB's, else Lab 3."""
-    return _load(spec or os.environ.get(LAB_VARIABLE) or DEFAULT_LAB)
+    """The lab `spec` names (a module, or a package's folder); Lab 3 without one. The command line
+    resolves it once (`--lab`) and hands it down as a value."""
+    spec = spec or DEFAULT_LAB
+    folder = Path(spec)
+    return _load(str(folder.resolve()) if folder.is_dir() else spec)
+
+
+def lab_of_environment(environ: Mapping[str, str]) -> Lab:
+    """The lab handed to this process by the one that started it (`GRADER_LAB`, which `Lab.spec`
+    wrote): a batch's worker processes, the self-check in a student's notebook. The one place the
+    variable is read."""
+    return load_lab(environ.get(LAB_VARIABLE) or None)
 
 
 @functools.cache
@@ -202,11 +216,4 @@ def _load(spec: str) -> Lab:
     lab = getattr(module, "LAB", None)
     if not isinstance(lab, Lab):
         raise LabNotFound(f"the lab module {module.__name__} defines no LAB = Lab(...)")
-    return lab if lab.package else replace(lab, package=module.__name__)
-
-
-def select_lab(spec: str | None) -> Lab:
-    """Make `spec` this process's lab (and its child processes'): the CLI's `--lab`."""
-    if spec:
-        os.environ[LAB_VARIABLE] = str(Path(spec).resolve()) if Path(spec).is_dir() else spec
-    return load_lab()
+    return replace(lab, package=lab.package or module.__name__, spec=spec)

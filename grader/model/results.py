@@ -15,7 +15,11 @@ import numpy as np
 SCHEMA_VERSION = 1
 
 TestStatus = Literal["passed", "failed", "error", "timeout"]
-ExecutionStatus = Literal["ok", "cell_errors", "timeout", "kernel_died", "invalid_notebook"]
+# kernel_died: the student's kernel; grader_error: the grader's own failure (a bug, a killed or
+# crashed grader process), never the submission's.
+ExecutionStatus = Literal[
+    "ok", "cell_errors", "timeout", "kernel_died", "invalid_notebook", "grader_error"
+]
 Isolation = Literal["bwrap", "user", "none"]  # the contract's execution.isolation
 HeldBy = Literal["cgroup2", "cgroup1", "rlimit"]  # what held a grading's limits
 
@@ -234,6 +238,10 @@ class GradingResults:
     grader_version: str = field(default="")
     answers: tuple[WrittenAnswer, ...] = ()
     environment: dict[str, Any] = field(default_factory=dict, compare=False)
+    # The lab graded: its name and the title its pages carry. Not in the JSON report (the
+    # contract's format): whoever reads a report back knows its lab and says so (`from_dict`).
+    lab: str = field(default="", compare=False)
+    lab_title: str = field(default="", compare=False)
 
     @property
     def score(self) -> float:
@@ -266,8 +274,9 @@ class GradingResults:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> GradingResults:
-        """Read a contract report (section 3) back into the value it was written from."""
+    def from_dict(cls, data: dict[str, Any], lab: str = "", lab_title: str = "") -> GradingResults:
+        """Read a contract report (section 3) back into the value it was written from, a report
+        of the lab named `lab` titled `lab_title`."""
         questions = tuple(
             QuestionResult(
                 q["id"],
@@ -308,6 +317,8 @@ class GradingResults:
             data.get("grader_version", ""),
             answers,
             dict(data.get("environment", {})),
+            lab,
+            lab_title,
         )
 
     def to_gradescope_dict(self) -> dict[str, Any]:

@@ -4,19 +4,13 @@ from __future__ import annotations
 
 import ast
 import functools
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import nbformat
 
-from grader.model.lab import load_lab
-
-
-def solution_path() -> Path:
-    """The lab's solution notebook ($LAB_SOLUTION_NOTEBOOK instead, where set)."""
-    return Path(os.environ.get("LAB_SOLUTION_NOTEBOOK") or load_lab().solution_path)
+from grader.model.lab import Lab
 
 
 def code_of(nb: nbformat.NotebookNode) -> str:
@@ -69,9 +63,9 @@ class Reference:
         return namespace
 
 
-def load_reference(path: Path | None = None) -> Reference:
-    """The graded functions of the lab's solution notebook (or the one at `path`)."""
-    return _load_reference(path or solution_path(), load_lab().graded_functions)
+def load_reference(lab: Lab) -> Reference:
+    """The graded functions of the lab's solution notebook."""
+    return _load_reference(lab.solution_path, lab.graded_functions)
 
 
 @functools.cache

@@ -9,7 +9,6 @@ from html import escape
 
 import numpy as np
 
-from grader.model.lab import load_lab
 from grader.model.results import (
     ANSWER_FLAGS,
     GradingResults,
@@ -234,7 +233,7 @@ def feedback_html(results: GradingResults) -> str:
         if results.environment
         else ""
     )
-    title = f"{_text(load_lab().title)} feedback: {_text(results.submission)}"
+    title = f"{_text(results.lab_title)} feedback: {_text(results.submission)}"
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>

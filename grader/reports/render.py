@@ -6,7 +6,6 @@ import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from grader.model.lab import load_lab
 from grader.model.results import ANSWER_FLAGS, GradingResults, TestResult, WrittenAnswer
 
 NO_ISOLATION = (
@@ -87,7 +86,7 @@ def _feedback_line(test: TestResult) -> str:
 
 def feedback_markdown(results: GradingResults) -> str:
     """The student's feedback: scores, what failed and why; hidden tests show pass/fail only."""
-    out = [f"# {load_lab().title} feedback: {results.submission}", ""]
+    out = [f"# {results.lab_title} feedback: {results.submission}", ""]
     out.append(f"**Score: {results.score:g} / {results.max_score:g}**")
     out.append("")
     execution = results.execution

@@ -30,6 +30,7 @@ LAB = Lab(
     # torch._dynamo: Adam imports it; matplotlib.pyplot: with its font list, built once
     preload=("numpy", "torch", "torch._dynamo", "gymnasium", "matplotlib.pyplot"),
     packages=("torch", "gymnasium", "numpy", "matplotlib", "moviepy", "pygame-ce"),
+    kernel_imports=("torch._dynamo",),
     # Written answers earn no automatic points (the automatic total stays the tests'); a TA scores
     # them by hand up to these points, and the gradebook adds those scores beside the automatic
     # total. The optional extensions' questions are read and commented, not scored.
