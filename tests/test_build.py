@@ -158,9 +158,11 @@ def test_notebooks_are_valid_and_only_regions_and_outputs_change(
             assert after.source == before.source
         if after.cell_type == "code":
             assert after.outputs == [] and after.execution_count is None
-        # of a written answer's metadata, its id stays; the marking notes do not
-        if "lab" in before.metadata:
+        # of a written answer's metadata, its id stays; the marking notes do not (and a code
+        # cell's mark of an optional part stays as it is)
+        if "answer" in before.metadata.get("lab", {}):
             assert before.metadata["lab"]["notes"]
+        if "lab" in before.metadata:
             assert after.metadata["lab"] == {
                 k: v for k, v in before.metadata["lab"].items() if k != "notes"
             }
