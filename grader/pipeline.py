@@ -28,7 +28,7 @@ from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
 from grader.execution.sandbox import IsolationChoice, resolve_isolation
 from grader.execution.zygote import zygote_socket
-from grader.model.lab import Lab, load_lab
+from grader.model.lab import Lab, LabError, load_lab
 from grader.model.results import (
     ExecutionResult,
     ExecutionStatus,
@@ -148,11 +148,14 @@ def grade_notebook(
     path: Path, config: GradingConfig | None = None, lab: Lab | None = None
 ) -> GradingResults:
     """Grade one submission of `lab` (Lab 3 by default). Never raises: whatever happens, the
-    result has every question."""
+    result has every question, unless the lab's own declarations do not fit together (LabError,
+    naming them)."""
     lab = lab or load_lab()
     started = time.monotonic()
     try:
         return _grade(path, config or GradingConfig(), lab, started)
+    except LabError:  # the lab itself does not load: no submission of it can be graded
+        raise
     except Exception as error:  # a bug of the grader's own: still a report, and a message for TAs
         message = f"internal grader error ({type(error).__name__}: {error}); tell a TA"[:300]
         return not_graded(lab, path.name, "grader_error", message, time.monotonic() - started)

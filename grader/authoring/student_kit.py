@@ -20,6 +20,7 @@ from pathlib import Path
 
 from grader.authoring import archive
 from grader.authoring.build import student_notebook_text
+from grader.authoring.lists import filled
 from grader.execution.imports import SKIPPED
 from grader.model.lab import Lab
 
@@ -57,6 +58,7 @@ def self_check_modules(lab: Lab) -> list[str]:
 
     return [
         "grader.selfcheck",
+        "grader.model.declarations",  # the lab's questions are checked as they load
         lab.package,
         *(q.judges.__module__ for q in lab.questions),
         *(f"grader.kernel_side.probes.{q.probe}" for q in lab.questions),
@@ -102,7 +104,7 @@ def kit_entries(lab: Lab, solution: Path | None = None) -> dict[str, bytes]:
         )
     entries = {
         lab.notebook_name: student_notebook_text(solution or lab.solution_path).encode("utf-8"),
-        "README.md": lab.path(lab.kit_readme).read_bytes(),
+        "README.md": filled(lab.path(lab.kit_readme).read_text("utf-8"), lab).encode("utf-8"),
     }
     for path in sorted(set(files.values())):
         entries[kit_name(path, lab)] = path.read_bytes()

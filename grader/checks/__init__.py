@@ -78,7 +78,7 @@ def check(
     module = question.hidden_module() if hidden else None
     if module is not None:
         suites.append(module.judges(inputs))
-    return judge(question, run, suites)
+    return judge(question, run, suites, with_hidden=hidden)
 
 
 def illustrate(question: Question, inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:

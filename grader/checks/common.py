@@ -144,13 +144,22 @@ Judges = dict[str, Callable[[dict[str, Any]], list[Verdict]]]
 """A graded function's name -> how to judge its probe's outputs (a list of verdicts)."""
 
 
-def judge(question: Question, run: ProbeRun, suites: Iterable[Judges]) -> tuple[TestResult, ...]:
-    """Run each function's judges, from every suite (public, hidden), unless the function could
-    not run at all; then score with the question's tests (a test no suite judged scores 0, "did
-    not run")."""
+class JudgingError(RuntimeError):
+    """A question's judges do not fit its declaration: a grader bug, named in the message."""
+
+
+def judge(
+    question: Question, run: ProbeRun, suites: Iterable[Judges], *, with_hidden: bool = True
+) -> tuple[TestResult, ...]:
+    """Run each function's judges, from every suite (public, and hidden `with_hidden`), unless
+    the function could not run at all; then score with the question's tests. A verdict for a test
+    the question does not declare, or a judge that ran and left one of its function's tests
+    without a verdict, is a JudgingError: a name mistyped in a lab never costs points silently
+    (without the hidden suite, its tests alone are left: "did not run")."""
     suites = list(suites)
     items = question.tests
     verdicts: list[Verdict] = []
+    judged = set()
     for function in question.functions:
         reason = unavailable(run, function)
         if reason is not None:
@@ -161,4 +170,17 @@ def judge(question: Question, run: ProbeRun, suites: Iterable[Judges]) -> tuple[
         for suite in suites:
             if function in suite:
                 verdicts.extend(suite[function](run.outputs))
+                judged.add(function)
+    declared = {item.name for item in items}
+    unknown = sorted({v.name for v in verdicts} - declared)
+    if unknown:
+        raise JudgingError(f"{question.id}'s judges gave verdicts for undeclared tests: {unknown}")
+    given = {v.name for v in verdicts}
+    left = [
+        item.name
+        for item in items
+        if item.function in judged and item.name not in given and (with_hidden or not item.hidden)
+    ]
+    if left:
+        raise JudgingError(f"{question.id}'s judges gave no verdict for {left}")
     return to_results(question, verdicts)

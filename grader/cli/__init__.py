@@ -11,7 +11,7 @@ import os
 import sys
 
 from grader.execution.imports import skip_slow_optional_imports
-from grader.model.lab import DEFAULT_LAB, LabNotFound, load_lab
+from grader.model.lab import DEFAULT_LAB, LabError, LabNotFound, load_lab
 
 skip_slow_optional_imports()  # before any verb imports nbformat
 
@@ -31,6 +31,9 @@ VERBS = {
     ),
 }
 USAGE_ERROR = 2
+# Verbs that load the lab's questions in the background, while a kernel starts (a LabError then
+# comes from the verb itself); the others load and check them first.
+LAZY_QUESTIONS = frozenset({"grade"})
 
 
 def exit_now(status: int) -> None:
@@ -75,7 +78,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"python -m grader: --lab {args.lab}: {error}", file=sys.stderr)
         return USAGE_ERROR
     module = importlib.import_module(f"grader.cli.{VERBS[args.verb][0]}")
-    status = module.main(args.args, lab)
+    try:
+        if args.verb not in LAZY_QUESTIONS:
+            lab.questions  # noqa: B018 - loads and checks them: a lab that does not fit stops here
+        status = module.main(args.args, lab)
+    except LabError as error:  # its questions, loaded when first needed, do not fit together
+        print(f"python -m grader: {error}", file=sys.stderr)
+        return USAGE_ERROR
     if program and args.verb == "grade":  # the whole process: only Python's slow shutdown is left
         exit_now(status)
     return status

@@ -1,4 +1,5 @@
-"""`python -m grader build [--check]`: generate the student notebook from the solution notebook."""
+"""`python -m grader build [--check]`: generate the student notebook from the solution notebook,
+and the lists of the lab's questions in its docs (authoring/lists.py)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import sys
 from pathlib import Path
 
 from grader.authoring.build import MarkerError, is_up_to_date, write_student_notebook
+from grader.authoring.lists import refresh_docs, stale_docs
 from grader.model.lab import Lab, load_lab
 
 PROG = "python -m grader build"
@@ -48,10 +50,28 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         print(f"{PROG}: {error}", file=sys.stderr)
         return 2
 
-    # 2. Report.
+    # 2. The docs' lists of the lab's questions.
+    try:
+        docs = stale_docs(lab) if args.check else refresh_docs(lab)
+    except (OSError, ValueError) as error:
+        print(f"{PROG}: {error}", file=sys.stderr)
+        return 2
+
+    # 3. Report.
+    status = 0
     if args.check and not fresh:
         state = "is out of date" if args.student.is_file() else "is missing"
         print(f"{student} {state}: run `{PROG}` to regenerate it", file=sys.stderr)
-        return 1
-    print(f"wrote {student}" if not args.check and changed else f"{student} is up to date")
-    return 0
+        status = 1
+    else:
+        print(f"wrote {student}" if not args.check and changed else f"{student} is up to date")
+    for doc in docs:
+        if args.check:
+            print(
+                f"{_shown(doc)}'s lists of the questions are out of date: run `{PROG}`",
+                file=sys.stderr,
+            )
+            status = 1
+        else:
+            print(f"wrote the lists of the questions in {_shown(doc)}")
+    return status

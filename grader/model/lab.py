@@ -13,6 +13,8 @@ from __future__ import annotations
 import functools
 import importlib
 import importlib.util
+import pkgutil
+import re
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
@@ -101,9 +103,16 @@ class Lab:
     `root` is the lab package's folder; `solution`, `student`, `probes` and `kit_readme` are
     relative to it unless absolute. `name` names the lab's files (scratch folders, the answer pages'
     salt); `title` heads the pages students and TAs read; `notebook_name` is what students submit.
-    `load_questions` returns the questions: they are imported when first asked for, because a
-    lab's checks import its heavy libraries (torch) and the engine starts the kernel before it
-    needs them.
+    The questions are the `QUESTION`s of the modules of the lab's `questions` package (in the
+    order of their ids), unless `load_questions` returns them. They are imported when first asked
+    for, because a lab's checks import its heavy libraries (torch) and the engine starts the
+    kernel before it needs them, and checked then (`check_questions`): a lab whose declarations
+    do not fit together does not load, and the error names what is wrong.
+
+    Adding a question takes three files: its module in `questions/` (its tests, inputs, judges),
+    its probe in `probes/` (with the records it exchanges, if it has its own), and its cell in
+    the solution notebook; every verb, the self-check, the student kit and the generated lists of
+    the docs take it from there.
     """
 
     name: str
@@ -112,10 +121,11 @@ class Lab:
     notebook_name: str
     solution: Path
     student: Path
-    load_questions: Callable[[], tuple[Question, ...]]
+    load_questions: Callable[[], tuple[Question, ...]] | None = None
     written: tuple[WrittenItem, ...] = ()
     probes: Path = Path("probes")
-    kit_readme: Path = Path("student-kit-README.md")
+    kit_readme: Path = Path("student-kit-README.md")  # a template: authoring/lists.py
+    docs: tuple[Path, ...] = ()  # the repository's docs with generated lists (authoring/lists.py)
     package: str = field(default="")  # the lab's importable package (set by load_lab)
     # Modules a batch's kernels find imported already (execution/zygote.py): the lab's heavy
     # libraries, imported once by the batch instead of once per kernel.
@@ -126,10 +136,16 @@ class Lab:
     # Modules every grading's kernel imports in the background as it starts, while the first
     # cells run (Lab 3: torch._dynamo, which its first optimiser would otherwise wait for).
     kernel_imports: tuple[str, ...] = ()
-    spec: str = ""  # how another process names this lab: its module, or its folder (load_lab)
+    source: str = ""  # what load_lab was given: its module, or its folder
 
     def path(self, relative: Path) -> Path:
         return relative if relative.is_absolute() else self.root / relative
+
+    @property
+    def spec(self) -> str:
+        """How another process names this lab (`--lab`): what it was loaded from, else its
+        package."""
+        return self.source or self.package
 
     @property
     def solution_path(self) -> Path:
@@ -145,7 +161,12 @@ class Lab:
 
     @functools.cached_property
     def questions(self) -> tuple[Question, ...]:
-        return tuple(self.load_questions())
+        found = self.load_questions() if self.load_questions else discovered_questions(self)
+        questions = tuple(found)
+        from grader.model.declarations import check_questions  # (it imports this module)
+
+        check_questions(self, questions)
+        return questions
 
     @property
     def question_ids(self) -> tuple[str, ...]:
@@ -182,6 +203,27 @@ class LabNotFound(RuntimeError):
     """The lab asked for cannot be imported, or holds no `LAB`."""
 
 
+class LabError(ValueError):
+    """A lab's declarations do not fit together; the message names each problem."""
+
+
+def _natural(text: str) -> tuple:
+    """Q2 before Q10."""
+    return tuple(int(p) if p.isdigit() else p for p in re.split(r"(\d+)", text))
+
+
+def discovered_questions(lab: Lab) -> tuple[Question, ...]:
+    """The `QUESTION` of every module of the lab's `questions` package, by id."""
+    package = importlib.import_module(f"{lab.package}.questions")
+    found = []
+    for info in pkgutil.iter_modules(package.__path__):
+        module = importlib.import_module(f"{package.__name__}.{info.name}")
+        question = getattr(module, "QUESTION", None)
+        if isinstance(question, Question):
+            found.append(question)
+    return tuple(sorted(found, key=lambda q: _natural(q.id)))
+
+
 def _import_lab_module(spec: str) -> ModuleType:
     folder = Path(spec)
     if folder.is_dir() and (folder / "__init__.py").is_file():  # a lab outside the grader
@@ -216,4 +258,4 @@ def _load(spec: str) -> Lab:
     lab = getattr(module, "LAB", None)
     if not isinstance(lab, Lab):
         raise LabNotFound(f"the lab module {module.__name__} defines no LAB = Lab(...)")
-    return replace(lab, package=lab.package or module.__name__, spec=spec)
+    return replace(lab, package=lab.package or module.__name__, source=spec)

@@ -5,17 +5,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from grader.model.lab import Lab, Question, WrittenItem
+from grader.model.lab import Lab, WrittenItem
 
 REPO_ROOT = Path(__file__).resolve().parents[3]
 SOLUTION = REPO_ROOT / "solutions" / "lab3_solution.ipynb"
 STUDENT = REPO_ROOT / "notebooks" / "lab3.ipynb"
-
-
-def questions() -> tuple[Question, ...]:
-    from grader.labs.lab3.questions import q2, q4, q5, q6
-
-    return (q2.QUESTION, q4.QUESTION, q5.QUESTION, q6.QUESTION)
 
 
 LAB = Lab(
@@ -26,11 +20,11 @@ LAB = Lab(
     notebook_name="lab3.ipynb",
     solution=SOLUTION,
     student=STUDENT,
-    load_questions=questions,
     # torch._dynamo: Adam imports it; matplotlib.pyplot: with its font list, built once
     preload=("numpy", "torch", "torch._dynamo", "gymnasium", "matplotlib.pyplot"),
     packages=("torch", "gymnasium", "numpy", "matplotlib", "moviepy", "pygame-ce"),
     kernel_imports=("torch._dynamo",),
+    docs=(REPO_ROOT / "README.md", REPO_ROOT / "docs" / "ta-guide.md"),
     # Written answers earn no automatic points (the automatic total stays the tests'); a TA scores
     # them by hand up to these points, and the gradebook adds those scores beside the automatic
     # total. The optional extensions' questions are read and commented, not scored.

@@ -6,14 +6,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from grader.model.lab import Lab, Question, WrittenItem
-
-
-def questions() -> tuple[Question, ...]:
-    from mini_lab.questions import q1, q2
-
-    return (q1.QUESTION, q2.QUESTION)
-
+from grader.model.lab import Lab, WrittenItem
 
 LAB = Lab(
     name="mini",
@@ -22,6 +15,5 @@ LAB = Lab(
     notebook_name="mini.ipynb",
     solution=Path("mini_solution.ipynb"),
     student=Path("student") / "mini.ipynb",
-    load_questions=questions,
     written=(WrittenItem("Q2.window", 1.0),),
 )

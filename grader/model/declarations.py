@@ -1,0 +1,202 @@
+"""Whether a lab's questions fit together, checked when its questions are first loaded: a lab that
+does not fit fails to load, with every problem named, instead of scoring "this test did not run".
+
+Two of the checks read the judging modules' source (a question's module and its hidden module):
+the test names a judge gives its verdicts, and the declared tests no judge names. A name is found
+where it is written as a string, or as a name bound to one (a module's constant, imported or its
+own, or a local variable set from one); a name computed at run time is not seen here, and is
+caught when it is judged (`checks.common.JudgingError`).
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import inspect
+from types import ModuleType
+
+import numpy as np
+
+from grader.model.lab import Lab, LabError, Question
+
+# A verdict is made by Verdict(name, ...), Verdict.passed(name) or Verdict.failed(name, ...), or by a
+# function whose first parameter is `name` (checks.common.failed_call, a lab's own helpers).
+VERDICT_MAKERS = frozenset({"Verdict", "passed", "failed"})
+NAME_PARAMETER = "name"
+
+
+def check_questions(lab: Lab, questions: tuple[Question, ...]) -> None:
+    """LabError, naming every problem, unless the lab's questions fit together: unique ids and
+    test names, tests with a function and points, hidden tests exactly where a hidden module is
+    named, each probe in the lab's probes folder, judges for exactly the functions the tests
+    exercise (the public judges, asked on inputs made without a reference), and verdicts only for
+    declared tests, every test named by some judge (judging_problems)."""
+    problems = []
+    ids = [q.id for q in questions]
+    problems += [f"two questions are {i}" for i in sorted({i for i in ids if ids.count(i) > 1})]
+    if not questions:
+        problems.append("it declares no question")
+    for q in questions:
+        problems += [f"{q.id}: {problem}" for problem in question_problems(lab, q)]
+    if problems:
+        raise LabError(f"the lab {lab.name} does not load: " + "; ".join(problems))
+
+
+def question_problems(lab: Lab, q: Question) -> list[str]:
+    problems = []
+    names = [t.name for t in q.tests]
+    problems += [f"two tests are named {n!r}" for n in sorted(set(names)) if names.count(n) > 1]
+    for t in q.tests:
+        if not t.function.isidentifier():
+            problems.append(f"test {t.name!r} names no function ({t.function!r})")
+        if t.points <= 0:
+            problems.append(f"test {t.name!r} is worth {t.points:g} points")
+    hidden = [t.name for t in q.tests if t.hidden]
+    if hidden and not q.hidden:
+        problems.append(f"hidden tests ({', '.join(hidden)}) but no hidden module")
+    if q.hidden and not hidden:
+        problems.append(f"a hidden module ({q.hidden}) but no hidden test")
+    if not (lab.probes_path / f"{q.probe}.py").is_file():
+        problems.append(f"no probe {q.probe}.py in {lab.probes_path}")
+    try:
+        judged = set(q.judges(q.make_inputs(np.random.default_rng(0), None)))
+    except Exception as error:  # noqa: BLE001 - named in the problem, whatever it is
+        return [*problems, f"its judges could not be made: {type(error).__name__}: {error}"]
+    public = {t.function for t in q.tests if not t.hidden}
+    for function in sorted(public - judged):
+        problems.append(f"no judge for {function}, which tests {_tests_of(q, function)}")
+    for function in sorted(judged - set(q.functions)):
+        problems.append(f"a judge for {function}, which no test declares")
+    return problems + judging_problems(q)
+
+
+def judging_problems(q: Question) -> list[str]:
+    """Verdicts the judging modules' source gives for tests the question does not declare, and
+    declared tests no judging module names. The hidden module is read only where it is (the
+    student kit has none): without it, its tests are not looked for."""
+    modules = [inspect.getmodule(q.judges)]
+    hidden = _hidden_module(q)
+    if hidden is not None:
+        modules.append(hidden)
+    given: set[str] = set()
+    named: set[str] = set()
+    for module in modules:
+        if module is None:
+            return []
+        try:
+            tree = ast.parse(inspect.getsource(module))
+        except (OSError, TypeError, SyntaxError):
+            return []  # no source to read (a frozen module): judged at run time only
+        given |= verdict_names(tree, module)
+        named |= strings_of(tree, module)
+    declared = {t.name for t in q.tests}
+    problems = [
+        f"a verdict for {name!r}, which no test declares" for name in sorted(given - declared)
+    ]
+    for t in q.tests:
+        if t.name not in named and (hidden is not None or not t.hidden):
+            problems.append(f"no judge gives a verdict for test {t.name!r}")
+    return problems
+
+
+def _hidden_module(q: Question) -> ModuleType | None:
+    if not q.hidden:
+        return None
+    try:
+        return importlib.import_module(q.hidden)
+    except ImportError:
+        return None
+
+
+def _value(node: ast.AST, module: ModuleType, local: dict[str, set[str]]) -> set[str]:
+    """The strings an expression stands for: a literal, or a name bound to one."""
+    if isinstance(node, ast.Constant) and isinstance(node.value, str):
+        return {node.value}
+    if isinstance(node, ast.Name):
+        if node.id in local:
+            return local[node.id]
+        value = getattr(module, node.id, None)
+        return {value} if isinstance(value, str) else set()
+    if isinstance(node, (ast.Tuple, ast.List, ast.Set)):
+        return set().union(*(_value(e, module, local) for e in node.elts))
+    return set()
+
+
+def _bindings(target: ast.AST, value: ast.AST, each: bool) -> list[tuple[str, ast.AST]]:
+    """(name, expression) for each name `target` binds from `value`: from each of its items when
+    `each` (a for loop's) and they are written out, a tuple target taking tuples' items position
+    by position; else from `value` as a whole."""
+    items = value.elts if each and isinstance(value, (ast.Tuple, ast.List, ast.Set)) else None
+    if items is None:
+        return [(target.id, value)] if isinstance(target, ast.Name) else []
+    pairs: list[tuple[str, ast.AST]] = []
+    for item in items:
+        if isinstance(target, ast.Name):
+            pairs.append((target.id, item))
+        elif isinstance(target, ast.Tuple) and isinstance(item, ast.Tuple):
+            for part, part_value in zip(target.elts, item.elts, strict=False):
+                pairs += _bindings(part, part_value, each=False)
+    return pairs
+
+
+def _locals(function: ast.AST, module: ModuleType) -> dict[str, set[str]]:
+    """A function's local names set from strings: `name = SENSIBLE`, `for name in (A, B)`,
+    `for name, problem in ((A, a), (B, b))`."""
+    local: dict[str, set[str]] = {}
+    for node in ast.walk(function):
+        pairs: list[tuple[str, ast.AST]] = []
+        if isinstance(node, ast.Assign):
+            for target in node.targets:
+                pairs += _bindings(target, node.value, each=False)
+        elif isinstance(node, (ast.For, ast.comprehension)):
+            pairs += _bindings(node.target, node.iter, each=True)
+        for name, value in pairs:
+            if found := _value(value, module, local):
+                local.setdefault(name, set()).update(found)
+    return local
+
+
+def _makes_verdict(callee: ast.AST, module: ModuleType) -> bool:
+    if isinstance(callee, ast.Attribute):
+        return callee.attr in VERDICT_MAKERS
+    if not isinstance(callee, ast.Name):
+        return False
+    if callee.id in VERDICT_MAKERS:
+        return True
+    function = getattr(module, callee.id, None)
+    try:
+        parameters = list(inspect.signature(function).parameters) if callable(function) else []
+    except (TypeError, ValueError):
+        return False
+    return parameters[:1] == [NAME_PARAMETER]
+
+
+def verdict_names(tree: ast.Module, module: ModuleType) -> set[str]:
+    """The test names written as the first argument of a call that makes a verdict."""
+    found: set[str] = set()
+    for function in ast.walk(tree):
+        if not isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            continue
+        local = _locals(function, module)
+        for node in ast.walk(function):
+            if not (isinstance(node, ast.Call) and node.args):
+                continue
+            if _makes_verdict(node.func, module):
+                found |= _value(node.args[0], module, local)
+    return found
+
+
+def strings_of(tree: ast.Module, module: ModuleType) -> set[str]:
+    """Every string the source's functions name: their literals, and the names bound to a string
+    they use (not the module's own declarations: its constants, its QUESTION's tests)."""
+    found: set[str] = set()
+    for function in ast.walk(tree):
+        if isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            for node in ast.walk(function):
+                if isinstance(node, (ast.Constant, ast.Name)):
+                    found |= _value(node, module, {})
+    return found
+
+
+def _tests_of(question: Question, function: str) -> str:
+    return ", ".join(repr(t.name) for t in question.tests if t.function == function)
