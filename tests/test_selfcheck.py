@@ -22,7 +22,7 @@ def reference_namespace() -> dict:
     return load_reference(LAB).namespace()
 
 
-@pytest.mark.parametrize("question", ["Q2", "Q4", "Q5", "Q6"])
+@pytest.mark.parametrize("question", LAB.question_ids)
 def test_the_reference_passes_every_public_check(question):
     tests = run_selfcheck(question, reference_namespace(), LAB)
     assert tests and all(t.status == "passed" for t in tests if not t.hidden)

@@ -9,7 +9,7 @@ import nbformat
 import numpy as np
 import pytest
 from corpus import solution_function
-from lab3 import DEFAULT_SOLUTION
+from lab3 import DEFAULT_SOLUTION, LAB
 from notebook_runner import errors_of, execute
 
 VIDEOS = ("random_episode", "true_dynamics", "predictions", "untrained", "past_termination")
@@ -66,7 +66,7 @@ def test_full_mode_writes_videos_that_show_the_model(tmp_path):
     text = "".join(
         o.get("text", "") for cell in nb.cells for o in cell.get("outputs", []) if "text" in o
     )
-    for question in ("Q2", "Q4", "Q5", "Q6"):
+    for question in LAB.question_ids:
         assert f"{question} self-check: " in text
     assert "FAIL" not in text
     # Each video is embedded inline, so it plays in Colab too.

@@ -19,6 +19,7 @@ from grader.answers import declared_answers
 from grader.authoring import student_kit
 from grader.authoring.build import MARKERS
 from grader.cli import main
+from grader.model.lab import Question
 from grader.reference import load_reference
 
 HIDDEN_TESTS = LAB.root / "hidden"
@@ -175,7 +176,7 @@ for name in ("grader.reference", "grader.labs.lab3.hidden"):
 
 {functions}
 
-for question in ("Q2", "Q4", "Q5", "Q6"):
+for question in {questions}:
     check(question)
 
 {mistakes}
@@ -184,6 +185,15 @@ check("Q5")
 check("answers")
 check("env")
 """
+
+
+def all_public_passed(question: Question) -> str:
+    """The self-check's first line for `question` when every public test passed."""
+    public = sum(not t.hidden for t in question.tests)
+    hidden = len(question.tests) - public
+    more = f" ({hidden} more, hidden, run when you are graded)" if hidden else ""
+    return f"{question.id} self-check: {public} of {public} tests passed{more}"
+
 
 NO_ZERO_GRAD = """
 def train_step(model, optimiser, loss_fn, inputs, targets):
@@ -198,7 +208,9 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
     functions = load_reference(LAB).source_of(*GRADED_FUNCTIONS)
     script = kit / "student.py"
     script.write_text(
-        textwrap.dedent(STUDENT_SCRIPT).format(functions=functions, mistakes=NO_ZERO_GRAD)
+        textwrap.dedent(STUDENT_SCRIPT).format(
+            functions=functions, mistakes=NO_ZERO_GRAD, questions=LAB.question_ids
+        )
     )
     done = subprocess.run(
         [sys.executable, str(script)], cwd=kit, capture_output=True, text=True, timeout=300
@@ -206,11 +218,8 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
     assert done.returncode == 0, done.stderr
     out = done.stdout
     assert f"grader from {kit / 'grader' / '__init__.py'}" in out
-    for line in (
-        "Q2 self-check: 3 of 3 tests passed (1 more, hidden, run when you are graded)",
-        "Q4 self-check: 5 of 5 tests passed",
-        "Q5 self-check: 5 of 5 tests passed (1 more, hidden, run when you are graded)",
-        "Q6 self-check: 4 of 4 tests passed (1 more, hidden, run when you are graded)",
+    for line in [
+        *map(all_public_passed, LAB.questions),
         "Q5 self-check: 4 of 5 tests passed",
         "FAIL train_step: second step matches (gradients reset)",
         "call optimiser.zero_grad() at the start of train_step",
@@ -219,7 +228,7 @@ def test_the_self_check_runs_from_the_kit_alone(kit):
         "Written answers in lab3.ipynb as last saved: 0 of 4 required answered; optional: 0 of 3",
         "TODO  Q5.believable: unanswered: still the placeholder",
         "This is your own kernel, running Python ",
-    ):
+    ]:
         assert line in out
     assert "could not run" not in out
 

@@ -126,7 +126,7 @@ def filled(template: str, lab: Lab) -> str:
 
 def stale_docs(lab: Lab) -> list[Path]:
     """The lab's docs whose generated regions are not what the lab gives now."""
-    docs = [doc for doc in lab.docs if doc.is_file()]  # (an installed kit has no docs)
+    docs = [lab.path(doc) for doc in lab.docs if lab.path(doc).is_file()]  # (a kit has none)
     return [
         d for d in docs if d.read_text(encoding="utf-8") != refreshed(d.read_text("utf-8"), lab)
     ]

@@ -100,8 +100,8 @@ class WrittenItem:
 class Lab:
     """Everything that is one lab's; the engine holds nothing of it.
 
-    `root` is the lab package's folder; `solution`, `student`, `probes` and `kit_readme` are
-    relative to it unless absolute. `name` names the lab's files (scratch folders, the answer pages'
+    `root` is the lab package's folder; `solution`, `student`, `probes`, `kit_readme` and `docs`
+    are relative to it unless absolute. `name` names the lab's files (scratch folders, the answer pages'
     salt); `title` heads the pages students and TAs read; `notebook_name` is what students submit.
     The questions are the `QUESTION`s of the modules of the lab's `questions` package (in the
     order of their ids), unless `load_questions` returns them. They are imported when first asked
@@ -125,7 +125,7 @@ class Lab:
     written: tuple[WrittenItem, ...] = ()
     probes: Path = Path("probes")
     kit_readme: Path = Path("student-kit-README.md")  # a template: authoring/lists.py
-    docs: tuple[Path, ...] = ()  # the repository's docs with generated lists (authoring/lists.py)
+    docs: tuple[Path, ...] = ()  # docs with generated lists of the questions (authoring/lists.py)
     package: str = field(default="")  # the lab's importable package (set by load_lab)
     # Modules a batch's kernels find imported already (execution/zygote.py): the lab's heavy
     # libraries, imported once by the batch instead of once per kernel.

@@ -16,4 +16,5 @@ LAB = Lab(
     solution=Path("mini_solution.ipynb"),
     student=Path("student") / "mini.ipynb",
     written=(WrittenItem("Q2.window", 1.0),),
+    docs=(Path("README.md"),),
 )
