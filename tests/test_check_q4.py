@@ -150,7 +150,7 @@ def test_a_function_that_cannot_run_gets_zero_everywhere(inputs, reference):
 
 def test_the_runs_are_decisive(inputs):
     # Enough p_random = 0.5 steps for the rate test (and every run asks for several episodes).
-    low, high = q4.binomial_bounds(q4.MAX_POLICY_ROWS, 0.25)
+    low, high = q4.bounds(q4.MAX_POLICY_ROWS, 0.25)
     assert 0 < low and high < q4.MAX_POLICY_ROWS / 2
     assert all(run["num_episodes"] >= 5 for run in inputs["runs"])
 

@@ -386,6 +386,7 @@ def test_the_feedback_page_rollout_shows_the_trained_model(solution_outputs):
     steps = len(checks.judging(INPUTS)["rollout_actions"])
     assert trained.true_states.shape == trained.predicted_states.shape == (steps + 1, 4)
     assert np.array_equal(trained.predicted_states[0], trained.true_states[0])
+    assert trained.variables[2] == "pole angle (rad)"  # the page titles CartPole's variables
     untrained = q5.illustrate(
         INPUTS, ProbeRun("Q5", "ok", outputs_of({"train_model": TRAINS_A_COPY}))
     )

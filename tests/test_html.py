@@ -113,7 +113,7 @@ def with_rollout(page_results: report.GradingResults) -> report.GradingResults:
     true = np.hstack([np.sin(3 * t), np.cos(3 * t), 0.1 * t, -t]).astype(np.float32)
     predicted = true + np.float32(0.05) * t
     predicted[15, 0] = np.inf  # a prediction that blew up: the line stops there
-    rollout = report.Rollout(true, predicted, f"caption {ATTACK}")
+    rollout = report.Rollout(true, predicted, f"caption {ATTACK}", ("position (m)", "speed"))
     questions = tuple(
         replace(q, rollout=rollout) if q.id == "Q5" else q for q in page_results.questions
     )
@@ -131,7 +131,14 @@ def test_q5_shows_the_rollout_plot_when_there_is_one():
     points = [len(line.get("points").split()) for line in lines]
     assert points == [31, 15] + [31] * 6
     names = [t.text for t in svg.findall(".//{http://www.w3.org/2000/svg}text")]
-    assert "cart position x (m)" in names and "- - predicted" in names
+    # each panel titled with the lab's name of its variable, state[i] where it gave none
+    assert [n for n in names if n.startswith(("pos", "speed", "state["))] == [
+        "position (m)",
+        "speed",
+        "state[2]",
+        "state[3]",
+    ]
+    assert "- - predicted" in names
     assert names.count("×") == 1
     assert "caption &lt;script&gt;" in q5  # the caption is escaped like all else
     assert "<svg " not in feedback_html(results(feedback="plain text"))  # no rollout, no plot

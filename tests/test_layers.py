@@ -6,6 +6,7 @@ functions), not from what happens to be loaded."""
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 GRADER = Path(__file__).resolve().parents[1] / "grader"
@@ -88,4 +89,68 @@ def test_an_import_that_runs_back_up_is_caught(tmp_path):
         "grader.model.results (model) imports grader.pipeline (engine)",
         "grader.pipeline (engine) imports grader.cli (cli)",
         "grader.pipeline (engine) imports grader.labs.lab3 (lab)",
+    ]
+
+
+# What only a lab may name: its libraries and its environment. The engine reaches them through the
+# lab it is given (Lab.preload, Lab.packages, the lab's probes and checks).
+LAB_WORDS = re.compile(r"\b(torch|gymnasium|gym|cartpole|pygame|moviepy)\b", re.IGNORECASE)
+
+
+def _docstrings(tree: ast.Module) -> set[int]:
+    """The ids of the docstring nodes: what a module, class or function says of itself."""
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+                found.add(id(body[0].value))
+    return found
+
+
+def lab_names(root: Path) -> list[str]:
+    """Every place outside the labs where the code (not a comment or a docstring) names a lab's
+    library or environment: an import, a name, an attribute, a string."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        module = module_name(path, root)
+        if layer(module) == "lab":
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        docstrings = _docstrings(tree)
+        for node in ast.walk(tree):
+            if isinstance(node, ast.Import):
+                words = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                words = [node.module or ""]
+            elif isinstance(node, ast.Name):
+                words = [node.id]
+            elif isinstance(node, ast.Attribute):
+                words = [node.attr]
+            elif isinstance(node, ast.Constant) and isinstance(node.value, str):
+                words = [] if id(node) in docstrings else [node.value]
+            else:
+                continue
+            for word in words:
+                if match := LAB_WORDS.search(word.replace("_", " ").replace(".", " ")):
+                    found.append(f"{module}:{node.lineno} names {match[0]}")
+    return found
+
+
+def test_no_engine_module_names_a_labs_library_or_environment():
+    assert lab_names(GRADER) == []
+
+
+def test_a_lab_named_in_the_engine_is_caught(tmp_path):
+    root = tmp_path / "grader"
+    (root / "reports").mkdir(parents=True)
+    (root / "labs").mkdir()
+    (root / "reports" / "html.py").write_text(
+        '"""Draws CartPole\'s state."""\nimport torch\nNAMES = ("pole angle", "CartPole-v1")\n'
+        "# torch, in a comment\n"
+    )
+    (root / "labs" / "q.py").write_text("import gymnasium\n")
+    assert lab_names(root) == [
+        "grader.reports.html:2 names torch",
+        "grader.reports.html:3 names CartPole",
     ]

@@ -5,14 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from grader.checks.stats import (
-    FALSE_FAIL_RATE,
-    PER_DECISION,
-    STATISTICAL_DECISIONS,
-    binomial_bounds,
-    false_fail_rate,
-)
+from grader.checks.stats import false_fail_rate
 from grader.labs.lab3.questions import q2, q4
+from grader.labs.lab3.stats import FALSE_FAIL_RATE, PER_DECISION, STATISTICAL_DECISIONS, bounds
 
 # (rows, the rate a correct answer has, rates that wrong answers have), as the checks use them
 DECISIONS = {
@@ -35,7 +30,7 @@ def test_one_grading_fails_a_correct_submission_less_than_once_in_a_million():
     assert len(DECISIONS) == STATISTICAL_DECISIONS
     total = 0.0
     for n, p, _ in DECISIONS.values():
-        low, high = binomial_bounds(n, p)
+        low, high = bounds(n, p)
         assert false_fail_rate(n, p, low, high) <= PER_DECISION
         total += false_fail_rate(n, p, low, high)
     assert total < FALSE_FAIL_RATE
@@ -44,7 +39,7 @@ def test_one_grading_fails_a_correct_submission_less_than_once_in_a_million():
 @pytest.mark.parametrize("name", sorted(DECISIONS))
 def test_the_wrong_rates_are_caught(name):
     n, p, wrong_rates = DECISIONS[name]
-    low, high = binomial_bounds(n, p)
+    low, high = bounds(n, p)
     for rate in wrong_rates:
         limit = 0.2 if abs(rate - p) < 0.15 else 1e-6  # near misses are caught most of the time
         assert pass_rate(n, rate, low, high) < limit, (name, rate)

@@ -1,19 +1,19 @@
-"""Acceptance bounds for the statistical checks, chosen so that a correct submission fails less
-than once in a million gradings (two-sided, exact binomial tails).
+"""Acceptance bounds for statistical checks: how many of n random draws may come out one way
+before a correct answer is failed, with two-sided, exact binomial tails.
 
-One grading makes STATISTICAL_DECISIONS such decisions (Q2: the count of 1s and the count of
-changed actions at p_random = 1, the count of changed actions at 0.5; Q4: the rate of random
-actions in the collected data); each gets an equal share of the million-to-one budget, so by the
-union bound all of them together fail a correct submission less than once in a million gradings.
+A lab gives each of its statistical decisions a share of the false-fail rate it allows one grading
+(`per_decision`): by the union bound, all of them together then fail a correct submission no more
+often than that.
 """
 
 from __future__ import annotations
 
 import math
 
-FALSE_FAIL_RATE = 1e-6  # for one grading, all its statistical decisions together
-STATISTICAL_DECISIONS = 4
-PER_DECISION = FALSE_FAIL_RATE / STATISTICAL_DECISIONS
+
+def per_decision(false_fail_rate: float, decisions: int) -> float:
+    """Each decision's share of one grading's false-fail rate."""
+    return false_fail_rate / decisions
 
 
 def _log_pmf(k: int, n: int, p: float) -> float:
@@ -26,7 +26,7 @@ def _log_pmf(k: int, n: int, p: float) -> float:
     )
 
 
-def binomial_bounds(n: int, p: float, false_fail_rate: float = PER_DECISION) -> tuple[int, int]:
+def binomial_bounds(n: int, p: float, false_fail_rate: float) -> tuple[int, int]:
     """Smallest [low, high] such that P(X < low) + P(X > high) <= false_fail_rate for X~Bin(n, p)."""
     pmf = [math.exp(_log_pmf(k, n, p)) for k in range(n + 1)]
     low, tail = 0, 0.0

@@ -50,7 +50,7 @@ def parser() -> argparse.ArgumentParser:
     verbs = "\n".join(f"  {verb:15s} {summary}" for verb, (_, summary) in VERBS.items())
     p = argparse.ArgumentParser(
         prog="python -m grader",
-        description="The CartPole lab kit's grader and authoring tools.",
+        description="A lab kit's grader and authoring tools: grade notebooks, build the lab.",
         epilog=f"verbs:\n{verbs}\n\n`python -m grader VERB --help` gives a verb's own options.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )

@@ -209,33 +209,34 @@ def lent_callee(namespace: dict[str, Any], inputs: dict[str, Any], name: str) ->
         yield
 
 
-def seed_everything(seed: int) -> None:
-    """Seed the RNGs a student's function may draw from: random, numpy's global one and torch's."""
+def seed_everything(seed: int, *seeders: Callable[[int], Any]) -> None:
+    """Seed the RNGs a student's function may draw from: random's, numpy's global one, and each of
+    `seeders`, the global RNGs of a lab's own libraries (Lab 3's probes pass torch.manual_seed)."""
     import random
 
     import numpy as np
 
     random.seed(seed)
     np.random.seed(seed)
-    try:
-        import torch
-
-        torch.manual_seed(seed)
-    except ImportError:  # a kernel without torch: nothing to seed
-        pass
+    for seeder in seeders:
+        seeder(seed)
 
 
 Probe = Callable[[dict[str, Any], dict[str, Any]], dict[str, Any]]
 
 
 def probe_each(
-    namespace: dict[str, Any], inputs: dict[str, Any], probes: dict[str, Probe]
+    namespace: dict[str, Any],
+    inputs: dict[str, Any],
+    probes: dict[str, Probe],
+    seeders: tuple[Callable[[int], Any], ...] = (),
 ) -> dict[str, Any]:
-    """Run each graded function's probe from the same seed; one that cannot call its function
-    leaves its error under `errors[name]` and the others' results stand."""
+    """Run each graded function's probe from the same seed (seed_everything, with `seeders`); one
+    that cannot call its function leaves its error under `errors[name]` and the others' results
+    stand."""
     outputs: dict[str, Any] = {"errors": {}}
     for name, run in probes.items():
-        seed_everything(int(inputs["seed"]))
+        seed_everything(int(inputs["seed"]), *seeders)
         results = run(namespace, inputs)
         if "error" in results:
             outputs["errors"][name] = results["error"]

@@ -61,11 +61,13 @@ class TestResult:
 @dataclass(frozen=True)
 class Rollout:
     """A trajectory the student's model predicted open-loop beside the true one, for the feedback
-    page (not part of the JSON report): arrays of shape (steps + 1, 4), in the state's units."""
+    page (not part of the JSON report): arrays of shape (steps + 1, variables), in the state's
+    units; `variables` names each (with its unit), as the lab calls it."""
 
     true_states: np.ndarray = field(compare=False)
     predicted_states: np.ndarray = field(compare=False)
     caption: str = ""
+    variables: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

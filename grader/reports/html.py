@@ -1,7 +1,7 @@
 """The student's feedback as one self-contained HTML page, from the same `GradingResults` as the
 Markdown. Everything that comes from a submission (names, feedback, error messages) is escaped;
-hidden tests show pass/fail only, never their feedback. Q5's section shows the student's model's
-rollout against the true trajectory when the grading produced one."""
+hidden tests show pass/fail only, never their feedback. A question's section shows the student's
+model's rollout against the true trajectory when its grading produced one (Lab 3's Q5)."""
 
 from __future__ import annotations
 
@@ -19,13 +19,6 @@ from grader.model.results import (
 )
 from grader.reports.markdown import render_markdown
 from grader.reports.render import NO_ISOLATION, answers_count, environment_text
-
-STATE_NAMES = (
-    "cart position x (m)",
-    "cart velocity (m/s)",
-    "pole angle (rad)",
-    "angular velocity (rad/s)",
-)
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 52rem; margin: 2rem auto; padding: 0 1rem;
@@ -114,14 +107,14 @@ def _left_mark(values: np.ndarray, x0: float, low: float, high: float, step: int
 
 
 def rollout_svg(rollout: Rollout) -> str:
-    """The four state variables, true (solid) against predicted (dashed), as inline SVG: a few
-    kilobytes, and no plotting library in every grading process. The y range is the true curve's
+    """Each state variable, true (solid) against predicted (dashed), a panel each, as inline SVG:
+    a few kilobytes, and no plotting library in every grading process. The y range is the true curve's
     with a margin, so the truth stays readable; a prediction stops at the panel's edge where it
     leaves that range, marked with a cross, instead of running off the axes."""
     true = np.asarray(rollout.true_states, np.float64)
     predicted = np.asarray(rollout.predicted_states, np.float64)
     parts = []
-    for i, name in enumerate(STATE_NAMES):
+    for i, name in enumerate(variable_names(rollout)):
         x0 = i * PANEL_WIDTH
         low, high = float(true[:, i].min()), float(true[:, i].max())
         margin = max(high - low, 0.05)
@@ -152,15 +145,23 @@ def rollout_svg(rollout: Rollout) -> str:
     legend = (
         f'<text x="{PAD}" y="{PANEL_HEIGHT - 6}" fill="{TRUE_COLOUR}">— true</text>'
         f'<text x="{PAD + 60}" y="{PANEL_HEIGHT - 6}" fill="{PREDICTED_COLOUR}">- - predicted</text>'
-        f'<text x="{2 * PANEL_WIDTH}" y="{PANEL_HEIGHT - 6}" text-anchor="middle">'
+        f'<text x="{len(parts) * PANEL_WIDTH / 2:g}" y="{PANEL_HEIGHT - 6}" '
+        'text-anchor="middle">'
         f"step 0 to {len(true) - 1}; × where the prediction leaves the true curve's range</text>"
     )
-    width = 4 * PANEL_WIDTH
+    width = len(parts) * PANEL_WIDTH
     return (
-        f'<svg role="img" aria-label="true and predicted trajectories of the four state variables" '
+        f'<svg role="img" aria-label="true and predicted trajectories of the state variables" '
         f'viewBox="0 0 {width} {PANEL_HEIGHT}" width="{width}" font-size="11" '
         f'xmlns="http://www.w3.org/2000/svg">{"".join(parts)}{legend}</svg>'
     )
+
+
+def variable_names(rollout: Rollout) -> list[str]:
+    """A panel's title for each state variable: the lab's name for it, else state[i]."""
+    columns = np.asarray(rollout.true_states).shape[1]
+    given = list(rollout.variables)[:columns]
+    return given + [f"state[{i}]" for i in range(len(given), columns)]
 
 
 def _rollout_figure(rollout: Rollout) -> str:

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
-from grader.checks.stats import binomial_bounds
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes.records import Q2Inputs, Q2Outputs
 from grader.labs.lab3.questions.q2 import (
@@ -19,6 +18,7 @@ from grader.labs.lab3.questions.q2 import (
     own_choices,
     revisited,
 )
+from grader.labs.lab3.stats import bounds
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -37,7 +37,7 @@ def random_with_p_verdict(outputs: Q2Outputs) -> Verdict:
     if failed := failed_at(RANDOM_WITH_P, outputs, ("p0", "p_half")):
         return failed
     n = NUM_RANDOM_CALLS
-    low, high = binomial_bounds(n, 0.25)
+    low, high = bounds(n, 0.25)
     off = int(np.sum(actions_of(outputs, "p_half") != own_choices(outputs)))
     if low <= off <= high:
         return Verdict.passed(RANDOM_WITH_P)

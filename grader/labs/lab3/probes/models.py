@@ -11,6 +11,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+SEEDERS = (torch.manual_seed,)  # the lab's library with a global RNG, seeded with numpy's
+
 
 class ProbeModel(nn.Module):
     """Predicts the next state as the state plus a small network's change: (N, 5) -> (N, 4)."""

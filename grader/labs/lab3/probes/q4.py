@@ -16,6 +16,7 @@ import numpy as np
 
 from ..artefact_io import as_data, as_record
 from ..calls import call, lent_callee, seed_everything
+from .models import SEEDERS
 from .records import Q4_ARRAYS, Q4Inputs, Q4Outputs, Q4Result
 
 
@@ -68,7 +69,7 @@ def probe(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
             env = _make_env(inputs.env_id, int(inputs.time_limit), seed)
             result = Q4Result(state_before=_state_of(env))
             outputs.set_result(run.key, result)
-            seed_everything(seed)
+            seed_everything(seed, *SEEDERS)
             with warnings.catch_warnings():
                 # gymnasium's "step() after terminated" and the like
                 warnings.simplefilter("ignore")

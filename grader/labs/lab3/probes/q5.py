@@ -142,5 +142,8 @@ def probe_train_model(namespace: dict[str, Any], data: dict[str, Any]) -> dict[s
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     return probe_each(
-        namespace, inputs, {"train_step": probe_train_step, "train_model": probe_train_model}
+        namespace,
+        inputs,
+        {"train_step": probe_train_step, "train_model": probe_train_model},
+        models.SEEDERS,
     )

@@ -127,7 +127,7 @@ def train_with(loss_fn: Any, inputs: Q6Inputs, outputs: Q6Outputs) -> None:
     model = models.model_of(inputs.model_init or {})
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs.model_lr or 0.0))
     x, y = torch.as_tensor(inputs.train_x), torch.as_tensor(inputs.train_y)
-    seed_everything(int(inputs.seed))
+    seed_everything(int(inputs.seed), *models.SEEDERS)
     arguments = (model, optimiser, loss_fn, x, y, int(inputs.num_epochs), int(inputs.batch_size))
     result = run_timed(
         reference["train_model"],
@@ -143,4 +143,6 @@ def train_with(loss_fn: Any, inputs: Q6Inputs, outputs: Q6Outputs) -> None:
 
 
 def probe(namespace: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
-    return probe_each(namespace, inputs, {"mse_loss": probe_mse, "custom_loss": probe_custom})
+    return probe_each(
+        namespace, inputs, {"mse_loss": probe_mse, "custom_loss": probe_custom}, models.SEEDERS
+    )

@@ -8,9 +8,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from grader.checks.common import Judges, Verdict, failed_call
-from grader.checks.stats import binomial_bounds
 from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.cartpole import VARIABLES, sensible_actions
 from grader.labs.lab3.probes.records import Q2_P_RANDOM, Q2Inputs, Q2Outputs
+from grader.labs.lab3.stats import bounds
 from grader.model.lab import Question, Test
 
 if TYPE_CHECKING:
@@ -18,7 +19,6 @@ if TYPE_CHECKING:
 
 NUM_SENSIBLE_STATES = 400
 NUM_RANDOM_CALLS = 4000
-STATE_NAMES = ("cart position", "cart velocity", "pole angle", "angular velocity")
 CALL_TIMEOUT = 10.0  # seconds for one call of simple_policy: a correct one takes microseconds
 KEYS = tuple(Q2_P_RANDOM)  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
 INVALID = -1  # the action of a return value that is not 0 or 1
@@ -134,10 +134,6 @@ def failed_at(name: str, outputs: Q2Outputs, keys: tuple[str, ...]) -> Verdict |
     return None
 
 
-def sensible(states: np.ndarray) -> np.ndarray:
-    return (states[:, 2] > 0).astype(np.int64)
-
-
 def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
     right = states[:, 2] > 0
     wrong_right = int(np.sum(right & (actions != 1)))
@@ -156,8 +152,8 @@ def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
     agreement = [np.mean(actions == (states[:, i] > 0)) for i in range(4)]
     best = int(np.argmax(agreement))
     if best != 2 and agreement[best] > 0.95:
-        return text + f": it seems to read state[{best}] ({STATE_NAMES[best]}), not state[2]"
-    if np.mean(actions == 1 - sensible(states)) > 0.95:
+        return text + f": it seems to read state[{best}] ({VARIABLES[best]}), not state[2]"
+    if np.mean(actions == 1 - sensible_actions(states)) > 0.95:
         return text + ": check the sign of the angle (action 1 pushes right)"
     return (
         text + ": it should be 1 if theta = state[2] > 0 else 0, with no randomness at p_random=0"
@@ -178,7 +174,7 @@ def check_policy(inputs: Q2Inputs, outputs: Q2Outputs) -> list[Verdict]:
     name = SENSIBLE
     if failed := failed_at(name, outputs, ("p0",)):
         verdicts.append(failed)
-    elif np.array_equal(actions := actions_of(outputs, "p0"), sensible(states)):
+    elif np.array_equal(actions := actions_of(outputs, "p0"), sensible_actions(states)):
         verdicts.append(Verdict.passed(name))
     else:
         verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions)))
@@ -190,7 +186,7 @@ def check_policy(inputs: Q2Inputs, outputs: Q2Outputs) -> list[Verdict]:
     own = own_choices(outputs)
     p1 = actions_of(outputs, "p1")
     n = NUM_RANDOM_CALLS
-    low, high = binomial_bounds(n, 0.5)
+    low, high = bounds(n, 0.5)
     ones = int(np.sum(p1 == 1))
     off = int(np.sum(p1 != own))
     if low <= ones <= high and low <= off <= high:

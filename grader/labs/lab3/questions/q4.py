@@ -22,15 +22,15 @@ import gymnasium as gym
 import numpy as np
 
 from grader.checks.common import Judges, Verdict
-from grader.checks.stats import binomial_bounds
 from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.cartpole import ENV_ID, past_limits, replay, sensible_actions
 from grader.labs.lab3.probes.records import Q4_ARRAYS, Q4Call, Q4Inputs, Q4Outputs
+from grader.labs.lab3.stats import bounds
 from grader.model.lab import Lend, Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
 
-ENV_ID = "CartPole-v1"
 TIME_LIMIT = 25  # steps; the sensible policy lasts longer, so most episodes end by truncation
 RESET_BOUND = 0.05  # env.reset() draws every variable uniformly from [-0.05, 0.05]
 TOLERANCE = {"rtol": 1e-5, "atol": 1e-5}  # float32 observations replayed in float64
@@ -160,25 +160,6 @@ def env_used(inputs: Q4Inputs, spec: Q4Call, outputs: Q4Outputs) -> bool:
 # ---------------------------------------------------------------------- replaying and reading rows
 
 
-@functools.cache
-def _cartpole(env_id: str) -> Any:
-    return gym.make(env_id).unwrapped
-
-
-def replay(env_id: str, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
-    """The observation CartPole returns after actions[i] from states[i] (NaN where it cannot step)."""
-    env = _cartpole(env_id)
-    predicted = np.full(states.shape, np.nan)
-    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
-        if action not in (0, 1) or not np.isfinite(state).all():
-            continue
-        env.state = np.array(state, dtype=np.float64)
-        # Each row is a fresh step: no "step() after terminated" warning.
-        env.steps_beyond_terminated = None
-        predicted[i] = env.step(int(action))[0]
-    return predicted
-
-
 def same(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row by row: are the two states equal (to float32 precision)?"""
     return np.isclose(a, b, **TOLERANCE).all(axis=-1)
@@ -202,24 +183,18 @@ class Reading:
     disorder: list[int]  # rows after which the next row of the same episode does not follow
 
 
-def _past(env_id: str, next_states: np.ndarray, margin: float) -> np.ndarray:
-    """Row by row: is next_states[i] beyond a termination threshold by more than `margin`?"""
-    env = _cartpole(env_id)
-    return (np.abs(next_states[:, 0]) > env.x_threshold + margin) | (
-        np.abs(next_states[:, 2]) > env.theta_threshold_radians + margin
-    )
-
-
 def read(run: Run, env_id: str, time_limit: int) -> Reading:
     s, a, s2 = run.states, run.actions, run.next_states
-    predicted = replay(env_id, s, a)
+    predicted = replay(s, a, env_id)
     physics_ok = same(predicted, s2)
     # Row i+1 follows row i if it starts where row i ended, or if either column alone is a
     # trajectory (so that one wrong column does not also break the order of the rows).
-    next_follows = same(replay(env_id, s2[:-1], a[1:]), s2[1:])
+    next_follows = same(replay(s2[:-1], a[1:], env_id), s2[1:])
     follows = same(s2[:-1], s[1:]) | next_follows | same(predicted[:-1], s[1:])
     # An episode's end shows in next_states, or in the replay when next_states is the wrong column.
-    ended = _past(env_id, s2, -THRESHOLD_MARGIN) | _past(env_id, predicted, -THRESHOLD_MARGIN)
+    ended = past_limits(s2, -THRESHOLD_MARGIN, env_id) | past_limits(
+        predicted, -THRESHOLD_MARGIN, env_id
+    )
     episodes, early, disorder = [], [], []
     start = 0
     for i in np.flatnonzero(~follows):
@@ -233,7 +208,7 @@ def read(run: Run, env_id: str, time_limit: int) -> Reading:
         else:
             disorder.append(int(i))  # still the same episode, but the rows do not follow
     episodes.append((start, len(s) - 1))
-    terminated = _past(env_id, s2, THRESHOLD_MARGIN)
+    terminated = past_limits(s2, THRESHOLD_MARGIN, env_id)
     return Reading(
         predicted, physics_ok, next_follows, ended, terminated, episodes, early, disorder
     )
@@ -362,7 +337,7 @@ def _policy_against(run: Run, chosen_in: np.ndarray) -> str | None:
     judged = np.isfinite(chosen_in[:, 2]) & (chosen_in[:, 2] != 0)
     if judged.sum() < min(MIN_POLICY_ROWS, len(run.states) // 2):
         return None
-    sensible = (chosen_in[judged, 2] > 0).astype(float)
+    sensible = sensible_actions(chosen_in[judged])
     actions = run.actions[judged]
     if run.p_random == 0:
         wrong = int(np.sum(actions != sensible))
@@ -381,7 +356,7 @@ def _policy_against(run: Run, chosen_in: np.ndarray) -> str | None:
     n = min(MAX_POLICY_ROWS, len(actions))
     off = int(np.sum(actions[:n] != sensible[:n]))
     expected = run.p_random / 2  # a random action, which is wrong half of the time
-    low, high = binomial_bounds(n, expected)
+    low, high = bounds(n, expected)
     if low <= off <= high:
         return ""
     if off == 0:

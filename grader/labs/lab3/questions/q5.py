@@ -15,11 +15,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 
 from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.cartpole import episode, labelled_variables, replay
 from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.model.lab import Lend, Question, Test
@@ -63,15 +63,10 @@ Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact
 def cartpole_transitions(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
     """n transitions through CartPole's own physics from random states and actions, as the model's
     float32 inputs concat(state, action) (n, 5) and targets next_state (n, 4); no two targets alike."""
-    env = CartPoleEnv()
-    env.reset(seed=int(rng.integers(2**31)))
+    rng.integers(2**31)  # a draw once spent on seeding the env: a seed's inputs stay as they were
     states = rng.uniform(-STATE_RANGE, STATE_RANGE, size=(n, 4))
     actions = rng.integers(0, 2, size=n)
-    next_states = np.empty((n, 4), np.float32)
-    for i in range(n):
-        env.state = states[i].copy()
-        env.steps_beyond_terminated = None  # states past the limits are fine here
-        next_states[i] = env.step(int(actions[i]))[0]
+    next_states = replay(states, actions).astype(np.float32)
     inputs = np.concatenate([states, actions[:, None]], axis=1).astype(np.float32)
     # Rows are told apart by their target values, so keep each target once (in the drawn order).
     _, first = np.unique(next_states, axis=0, return_index=True)
@@ -79,26 +74,9 @@ def cartpole_transitions(rng: np.random.Generator, n: int) -> tuple[np.ndarray, 
     return inputs[keep], next_states[keep]
 
 
-def rollout_episode(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One CartPole episode (up to ROLLOUT_STEPS steps): its states (T + 1, 4) and actions (T,),
-    the actions mostly the sensible ones, as in the lab's data."""
-    env = CartPoleEnv()
-    state, _ = env.reset(seed=int(rng.integers(2**31)))
-    states, actions = [state], []
-    for _ in range(ROLLOUT_STEPS):
-        random_action = rng.random() < ROLLOUT_P_RANDOM
-        action = int(rng.integers(2)) if random_action else int(state[2] > 0)
-        state, _, terminated, _, _ = env.step(action)
-        states.append(state)
-        actions.append(action)
-        if terminated:
-            break
-    return np.array(states, np.float32), np.array(actions, np.int64)
-
-
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     x, y = cartpole_transitions(rng, NUM_TRAIN + 2 * STEP_BATCH)
-    rollout_states, rollout_actions = rollout_episode(rng)
+    rollout_states, rollout_actions = episode(rng, ROLLOUT_STEPS, ROLLOUT_P_RANDOM)
     seed = int(rng.integers(2**31))
     step_init = models.initial_weights(int(rng.integers(2**31)))
     model_init = models.initial_weights(int(rng.integers(2**31)))
@@ -474,7 +452,7 @@ def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
         "each prediction fed back as the next input. After so short a training some drift is "
         "expected; a model that has not learnt leaves the true curves within a few steps."
     )
-    return Rollout(np.asarray(states), np.array(predicted), caption)
+    return Rollout(np.asarray(states), np.array(predicted), caption, labelled_variables())
 
 
 QUESTION = Question(
