@@ -6,7 +6,7 @@ CONSTRAINTS := $(if $(wildcard /opt/wheels/torch-2.13.0+cpu-*),-c constraints/th
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: setup grade test lint format clean
+.PHONY: setup grade test check lint format clean
 
 setup: $(VENV)/.installed
 	@command -v bwrap >/dev/null 2>&1 || echo "NOTE: bubblewrap is not installed: the grader will fall back to weaker isolation. Install it: sudo apt-get install bubblewrap (Debian/Ubuntu), sudo dnf install bubblewrap (Fedora)."
@@ -28,6 +28,14 @@ test: setup
 	@# purpose; worksteal keeps the long tests from ending the run alone. The browser tests
 	@# (JupyterLab, Chromium, a full-mode kernel) run among the rest: their waits overlap the others'.
 	$(PY) -m pytest -n 3 --dist worksteal
+
+# The fast loop while changing the code (under 30 s here): the linters, the up-to-date check and
+# the tests that start no kernel, grader process or browser (those are marked: see pyproject.toml).
+check: setup
+	$(PY) -m ruff check .
+	$(PY) -m ruff format --check .
+	$(PY) -m grader build --check
+	GRADER_ZYGOTE=off $(PY) -m pytest -n 2 -q -m "not kernel and not browser and not slow"
 
 lint: setup
 	$(PY) -m ruff check .

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import nbformat
 
-from grader.execution.kernel import ExecutionConfig, run_submission
+from grader.execution.kernel import ExecutionConfig
+from grader.execution.run import run_submission
 from grader.labs.lab3 import SOLUTION as DEFAULT_SOLUTION
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"

@@ -277,6 +277,7 @@ def instrumented_grading(spawned: float, out: Path) -> None:
         import grader.cli.grade as cli_grade
         from grader import pipeline
         from grader.execution import kernel as K
+        from grader.execution import run as R
 
     def wrap(owner: Any, name: str, label: Any) -> None:
         original = getattr(owner, name)
@@ -313,9 +314,9 @@ def instrumented_grading(spawned: float, out: Path) -> None:
             return f"probe {first.split(',')[1].strip()}"
         return f"cell {index + 1}: {first[:48]}"
 
-    wrap(K._Kernel, "execute", cell_label)
-    wrap(K._Kernel, "close", "kernel close")
-    original_scratch = K._scratch
+    wrap(K.Kernel, "execute", cell_label)
+    wrap(K.Kernel, "close", "kernel close")
+    original_scratch = R.scratch_folder
 
     @contextlib.contextmanager
     def scratch(*args: Any, **kwargs: Any) -> Iterator[Any]:
@@ -328,7 +329,7 @@ def instrumented_grading(spawned: float, out: Path) -> None:
             with phases.span("scratch removed"):
                 context.__exit__(None, None, None)
 
-    K._scratch = scratch
+    R.scratch_folder = scratch
     wrap(pipeline, "read_submission", "read the submission")
     wrap(pipeline.grading, "judge", lambda q, *a: f"judge {q.id}")
     wrap(pipeline, "written_answers", "written answers")

@@ -3,7 +3,7 @@
 `grade_notebook` never raises for anything a submission does: failure is a value in the result.
 It takes the lab as a value, and runs the grading API's three steps (`checks.grading`): prepare
 the inputs (in a thread, while the kernel starts and runs the notebook), probe (in the kernel,
-`execution.kernel`), judge.
+`execution.run`), judge.
 """
 
 from __future__ import annotations
@@ -23,10 +23,12 @@ from grader.authoring.build import optional_stubs
 from grader.checks import grading
 from grader.execution import limits
 from grader.execution.environment import fingerprint
-from grader.execution.kernel import KILL_DELAY, RESPONSE_TIMEOUT, ExecutionConfig, run_submission
+from grader.execution.isolation import IsolationChoice, resolve_isolation
+from grader.execution.kernel import RESPONSE_TIMEOUT, ExecutionConfig
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
-from grader.execution.sandbox import IsolationChoice, resolve_isolation
+from grader.execution.run import run_submission
+from grader.execution.watchdog import KILL_DELAY
 from grader.execution.zygote import zygote_socket
 from grader.model.lab import Lab, LabError, load_lab
 from grader.model.results import (
@@ -82,7 +84,7 @@ class GradingConfig:
 
     def execution(self, lab: Lab) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
-        sandbox.IsolationUnavailable when the isolation asked for cannot be had)."""
+        isolation.IsolationUnavailable when the isolation asked for cannot be had)."""
         isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
         return ExecutionConfig(
             grading_mode=not self.full,

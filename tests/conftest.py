@@ -1,4 +1,5 @@
 import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -79,3 +80,43 @@ def never_answers(monkeypatch):
     broken): it is restarted whatever the wait, so the wait is NEVER_ANSWERS_WAIT, not the grader's
     RESPONSE_TIMEOUT, which is there for live kernels on a busy machine."""
     monkeypatch.setattr(kernel, "RESPONSE_TIMEOUT", NEVER_ANSWERS_WAIT)
+
+
+# ---- tests that start kernels are marked so -----------------------------------------------------
+
+# What a started process's command line holds when it is a kernel, a grader or a notebook server.
+KERNEL_PROCESSES = (
+    "ipykernel",
+    "-m grader",
+    "grader.cli",
+    "zygote_server",
+    "run_autograder",
+    "jupyter",
+    "chromedriver",
+)
+KERNEL_MARKERS = ("kernel", "browser", "slow")
+
+
+@pytest.fixture(autouse=True)
+def kernels_only_where_marked(request, monkeypatch):
+    """A test not marked `kernel` (or browser, or slow) that starts a kernel, a grader process or
+    a notebook server fails at once, naming it: `make check` leaves the marked ones out, so an
+    unmarked test that started one would slow the fast loop, or fail there."""
+    if any(request.node.get_closest_marker(name) for name in KERNEL_MARKERS):
+        yield
+        return
+    original = subprocess.Popen.__init__
+    started: list[str] = []
+
+    def guarded(self, args, *rest, **options):
+        shown = args if isinstance(args, (str, bytes)) else " ".join(map(str, args))
+        shown = shown.decode() if isinstance(shown, bytes) else shown
+        if any(name in shown for name in KERNEL_PROCESSES):
+            started.append(shown[:100])  # (the code under test may catch the error below)
+            raise AssertionError(f"{request.node.nodeid} starts `{shown[:100]}`")
+        original(self, args, *rest, **options)
+
+    monkeypatch.setattr(subprocess.Popen, "__init__", guarded)
+    yield
+    if started:
+        pytest.fail(f"this test starts `{started[0]}`: mark it @pytest.mark.kernel", False)

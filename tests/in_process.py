@@ -234,7 +234,7 @@ def _probe(namespace: dict[str, Any], question_id: str, probe: str, inputs: dict
                 kernel_side.run(namespace, probe, str(stem))
         except KeyboardInterrupt:
             raise NeedsKernel(f"{question_id}'s probe ran {HANG_GUARD_SECONDS} s here") from None
-        except Exception as error:  # noqa: BLE001 - the cell's error, as kernel.py reports it
+        except Exception as error:  # noqa: BLE001 - the cell's error, as execution/run.py reports it
             return ProbeRun(question_id, "error", {}, f"{type(error).__name__}: {str(error)[:300]}")
         try:
             return ProbeRun(question_id, "ok", artefact_io.load(outputs_path))

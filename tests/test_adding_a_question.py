@@ -19,6 +19,8 @@ import nbformat
 import pytest
 from test_gradescope import run_autograder
 
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
+
 MINI = Path(__file__).resolve().parent / "labs" / "mini_lab"
 
 QUESTION_MODULE = '''"""Q3 rescale(x): (x - min) / (max - min), the values spread over [0, 1]."""

@@ -162,6 +162,7 @@ def test_the_inert_check_can_fail():
     assert any(a.startswith("on") for _, attrs in parser.tags for a in attrs)
 
 
+@pytest.mark.kernel
 def test_batch_writes_the_pages_from_its_reports(tmp_path, specs):
     folder, out = tmp_path / "in", tmp_path / "out"
     submission(folder / "alice/lab3.ipynb", {"Q5.believable": "alice says yes", "Q5.uses": ""})

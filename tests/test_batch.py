@@ -201,6 +201,7 @@ def test_resume_skips_what_is_graded_unless_forced_or_changed(tmp_path, course):
     assert batch(course, out, calls, jobs=2, full=True).count("graded") == 4
 
 
+@pytest.mark.kernel
 def test_a_new_grader_version_grades_again(tmp_path, course, monkeypatch):
     out, calls = tmp_path / "out", tmp_path / "calls"
     batch(course, out, calls)
@@ -232,6 +233,7 @@ def test_a_killed_or_crashed_grader_still_gives_a_report_and_a_row(tmp_path):
     assert summary.count("skipped") == 1 and summary.count("fallback") == 2
 
 
+@pytest.mark.kernel
 def test_a_grader_that_hangs_is_stopped_at_the_timeout(tmp_path):
     folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
     notebook(folder / "hangs.ipynb", "# FAKE-HANG")
@@ -277,6 +279,7 @@ def _gone(pid: int) -> bool:
     return status.exists() and "State:\tZ" in status.read_text()  # a zombie is gone too
 
 
+@pytest.mark.kernel
 def test_ctrl_c_stops_workers_keeps_finished_reports_and_writes_the_gradebook(tmp_path):
     folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
     notebook(folder / "a-hangs.ipynb", "# FAKE-HANG")
@@ -300,6 +303,7 @@ def outputs(out: Path) -> dict[str, bytes]:
     return {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
 
 
+@pytest.mark.kernel
 def test_ctrl_c_during_a_forced_regrade_leaves_every_earlier_output_as_it_was(tmp_path):
     folder, out, calls = tmp_path / "in", tmp_path / "out", tmp_path / "calls"
     notebook(folder / "a-hangs-when-regraded.ipynb", "# FAKE-HANG-LATER")
@@ -343,6 +347,7 @@ raise SystemExit(0 if summary.count("graded") == 2 else 1)
 """
 
 
+@pytest.mark.kernel
 def test_a_ta_script_without_a_main_guard_runs_once(tmp_path):
     folder, runs = tmp_path / "in", tmp_path / "runs"
     notebook(folder / "a.ipynb")
@@ -394,6 +399,7 @@ def simple_policy(state, p_random):
 """
 
 
+@pytest.mark.kernel
 def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     folder, out = tmp_path / "class", tmp_path / "out"
     (folder / "a").mkdir(parents=True)
@@ -420,6 +426,7 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     assert "check the sign of the angle" in page and "hidden test: " in page
 
 
+@pytest.mark.kernel
 def test_the_real_batch_command_gives_the_solution_full_marks(tmp_path):
     folder, out = tmp_path / "class", tmp_path / "out"
     folder.mkdir()

@@ -274,6 +274,7 @@ def test_unreadable_notebook_is_exit_2(tmp_path: Path, capsys: pytest.CaptureFix
 # --- The student notebook runs up to its first stub ---------------------------------------------
 
 
+@pytest.mark.kernel
 def test_student_notebook_runs_until_the_first_stub(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

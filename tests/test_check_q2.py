@@ -79,6 +79,7 @@ WRONG = {
 
 
 @pytest.mark.parametrize("filename", sorted(WRONG))
+@pytest.mark.kernel
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     source, expected = WRONG[filename]
     results = grade_in_process(make_submission(tmp_path, filename, {"simple_policy": source}))
@@ -121,6 +122,7 @@ RIGHT = {
 
 
 @pytest.mark.parametrize("filename", sorted(RIGHT))
+@pytest.mark.kernel
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade(make_submission(tmp_path, filename, {"simple_policy": RIGHT[filename]}))
     assert results.question("Q2").score == results.question("Q2").max_score, lost(results)

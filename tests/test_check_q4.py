@@ -219,6 +219,7 @@ WRONG = {
 
 
 @pytest.mark.parametrize("filename", sorted(WRONG))
+@pytest.mark.kernel
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     source, expected = WRONG[filename]
     results = grade_in_process(
@@ -303,6 +304,7 @@ RIGHT = {
 
 
 @pytest.mark.parametrize("filename", sorted(RIGHT))
+@pytest.mark.kernel
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade_in_process(
         make_submission(tmp_path, filename, {"collect_data": RIGHT[filename]}), only="Q4"

@@ -247,6 +247,7 @@ def solution_outputs() -> dict[str, Any]:
     return outputs_of({})
 
 
+@pytest.mark.kernel
 def test_the_solution_gets_full_marks(solution_outputs):
     assert failing(results_of(solution_outputs)) == {}
 
@@ -286,6 +287,7 @@ UNIT_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(UNIT_CASES))
+@pytest.mark.kernel
 def test_each_mistake_fails_its_own_test(case):
     sources, expected = UNIT_CASES[case]
     problems = failing(results_of(outputs_of(sources)))
@@ -449,6 +451,7 @@ def q5_lost(results) -> dict[str, str]:
 
 
 @pytest.mark.parametrize("filename", sorted(WRONG))
+@pytest.mark.kernel
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
     results = grade_in_process(make_submission(tmp_path, filename, sources), only="Q5")

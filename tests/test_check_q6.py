@@ -199,6 +199,7 @@ UNIT_CASES = {
 
 
 @pytest.mark.parametrize("case", sorted(UNIT_CASES))
+@pytest.mark.kernel
 def test_each_mistake_fails_its_own_test(case):
     sources, expected = UNIT_CASES[case]
     problems = failing(results_of(outputs_of(sources), sources))
@@ -207,6 +208,7 @@ def test_each_mistake_fails_its_own_test(case):
         assert words in problems[name]
 
 
+@pytest.mark.kernel
 def test_custom_loss_partial_credit():
     results = {
         case: results_of(outputs_of(UNIT_CASES[case][0]))[q6.CUSTOM_VALID].score
@@ -328,6 +330,7 @@ def q6_lost(results) -> dict[str, str]:
 
 
 @pytest.mark.parametrize("filename", sorted(WRONG))
+@pytest.mark.kernel
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
     problems = q6_lost(grade_in_process(make_submission(tmp_path, filename, sources), only="Q6"))
@@ -347,6 +350,7 @@ RIGHT = {
 
 
 @pytest.mark.parametrize("filename", sorted(RIGHT))
+@pytest.mark.kernel
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]), only="Q6")
     assert results.question("Q6").score == results.question("Q6").max_score, q6_lost(results)

@@ -8,8 +8,11 @@ import sys
 from pathlib import Path
 
 import nbformat
+import pytest
 from lab3 import DEFAULT_STUDENT
 from notebook_runner import errors_of, execute
+
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
 
 # Before the notebook's own cells: a stub google.colab, pip recorded instead of run, and the grader
 # package made unimportable, as in a fresh Colab runtime where the kit is not unzipped yet.

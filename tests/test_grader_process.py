@@ -6,7 +6,11 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 from grader.cli import main
+
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
 
 
 def run(code: str) -> subprocess.CompletedProcess[str]:

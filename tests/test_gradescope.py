@@ -105,6 +105,7 @@ def test_the_zip_is_the_same_every_time(tmp_path, autograder_zip):
     assert again.read_bytes() == autograder_zip.read_bytes()
 
 
+@pytest.mark.kernel
 def test_the_scripts_are_valid_bash(root):
     for script in ("setup.sh", "run_autograder"):
         done = subprocess.run([BASH, "-n", str(root / "source" / script)], capture_output=True)
@@ -198,6 +199,7 @@ def written(results: dict) -> list[dict]:
     return [t for t in results["tests"] if t["name"].startswith("Written ")]
 
 
+@pytest.mark.kernel
 def test_the_solution_gets_full_marks_with_hidden_tests_after_publication(root):
     shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
     results = run_autograder(root)
@@ -214,6 +216,7 @@ def test_the_solution_gets_full_marks_with_hidden_tests_after_publication(root):
     assert results["score"] == max_score(), [t for t in results["tests"] if t["status"] != "passed"]
 
 
+@pytest.mark.kernel
 def test_no_notebook_still_gives_a_result_with_a_visible_message(root):
     (root / "submission" / "lab3.py").write_text("print('wrong file')\n")
     results = run_autograder(root)
@@ -221,6 +224,7 @@ def test_no_notebook_still_gives_a_result_with_a_visible_message(root):
     assert "No notebook" in results["output"] and results["visibility"] == "visible"
 
 
+@pytest.mark.kernel
 def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
     # Only an unisolated kernel can reach its grader: this stands for a grader that crashes.
     cell = new_code_cell("import os, signal\nos.kill(os.getppid(), signal.SIGKILL)")
@@ -231,12 +235,14 @@ def test_a_notebook_that_kills_its_grader_still_gives_a_result(root):
     assert len(rubric_tests) == len(LAB.tests) and all(t["score"] == 0 for t in results["tests"])
 
 
+@pytest.mark.kernel
 def test_without_python_the_shell_still_writes_a_result(root):
     shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
     results = run_autograder(root, PATH=str(root / "no-such-bin"), GRADER_PYTHON=None)
     assert results["score"] == 0 and "autograder itself failed" in results["output"]
 
 
+@pytest.mark.kernel
 def test_a_broken_kit_still_gives_a_result(root):
     shutil.copy(DEFAULT_SOLUTION, root / "submission" / "lab3.ipynb")
     (root / "source" / "grader" / "gradescope" / "autograde.py").write_text("raise SystemExit(3)\n")

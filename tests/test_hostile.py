@@ -21,6 +21,8 @@ from lab3 import LAB, QUESTIONS
 from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
 
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
+
 # A shorter cell timeout keeps the scenarios that run into it on purpose quick (a runaway cell costs
 # all of it). It still leaves a correct notebook's cells room on a busy machine, so that no outcome
 # depends on the load. With kernels from the session's zygote, the slowest correct cell (a figure)
@@ -505,22 +507,22 @@ def defeating(names) -> dict[str, str]:
 @pytest.fixture
 def stopped_calls(monkeypatch) -> list:
     """Every call the grader's watchdog stopped during the test."""
-    from grader.execution import kernel
+    from grader.execution import watchdog
 
     stops: list = []
-    original = kernel._Watchdog.__exit__
+    original = watchdog.Watchdog.__exit__
 
     def recorded(self, *exc):
         original(self, *exc)
         if self.stopped is not None:
             stops.append(self.stopped)
 
-    monkeypatch.setattr(kernel._Watchdog, "__exit__", recorded)
+    monkeypatch.setattr(watchdog.Watchdog, "__exit__", recorded)
     return stops
 
 
 def test_a_function_that_defeats_its_timer_costs_only_its_own_question(tmp_path, stopped_calls):
-    from grader.execution.kernel import KILL_DELAY, WATCH_INTERVAL
+    from grader.execution.watchdog import KILL_DELAY, WATCH_INTERVAL
 
     path = make_submission(
         tmp_path,

@@ -59,6 +59,7 @@ def described(results) -> dict[str, list[tuple]]:
 
 
 @pytest.mark.parametrize("filename", sorted(COMBINED))
+@pytest.mark.kernel
 def test_in_process_grading_is_the_kernel_s(tmp_path, filename):
     path = make_submission(tmp_path, filename, COMBINED[filename])
     in_kernel, in_process = grade(path), grade_in_process(path)

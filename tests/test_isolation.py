@@ -1,5 +1,5 @@
-"""grader.execution.sandbox without a kernel: which isolation a grading gets, what bubblewrap is told
-to show the kernel, and the warning every report carries when there was none.
+"""grader.execution.isolation and .bwrap without a kernel: which isolation a grading gets, what
+bubblewrap is told to show the kernel, and the warning every report carries when there was none.
 
 The real sandbox, with kernels in it, is tests/test_sandbox.py.
 """
@@ -16,14 +16,15 @@ from pathlib import Path
 import pytest
 from lab3 import DEFAULT_SOLUTION, LAB
 
-from grader.execution import sandbox
-from grader.execution.sandbox import IsolationUnavailable, bwrap_arguments, resolve_isolation
+from grader.execution import bwrap, isolation
+from grader.execution.bwrap import bwrap_arguments
+from grader.execution.isolation import IsolationUnavailable, resolve_isolation
 from grader.model.results import ExecutionResult, GradingResults
 from grader.pipeline import not_graded
 from grader.reports.html import feedback_html
 from grader.reports.render import NO_ISOLATION, feedback_markdown, score_table
 
-KERNEL_SIDE = Path(sandbox.GRADER_PACKAGE) / "kernel_side"
+KERNEL_SIDE = Path(bwrap.GRADER_PACKAGE) / "kernel_side"
 
 
 @pytest.fixture
@@ -32,10 +33,10 @@ def machine(monkeypatch):
 
     def pretend(bwrap: bool, root: bool, user_runs: bool = True) -> None:
         problem = None if bwrap else "bubblewrap is not installed"
-        monkeypatch.setattr(sandbox, "bwrap_problem", lambda run_as=None: problem)
-        monkeypatch.setattr(sandbox.os, "geteuid", lambda: 0 if root else 1000)
+        monkeypatch.setattr(isolation, "bwrap_problem", lambda run_as=None: problem)
+        monkeypatch.setattr(isolation.os, "geteuid", lambda: 0 if root else 1000)
         trouble = None if user_runs else "nobody cannot run this Python environment (/root/venv)"
-        monkeypatch.setattr(sandbox, "user_problem", lambda run_as: trouble)
+        monkeypatch.setattr(isolation, "user_problem", lambda run_as: trouble)
 
     return pretend
 
@@ -116,7 +117,7 @@ def test_the_kernel_writes_only_to_sized_folders_of_its_own(tmp_path):
         tmp_path, tmp_path / "work", private, [tmp_path / "pkg"], [], {"A": "1"}, DISK
     )
     mounts = _mounts(args)
-    for folder in sandbox.python_dirs():
+    for folder in bwrap.python_dirs():
         assert ("--ro-bind", str(folder)) in mounts
     sized = f"--tmpfs {DISK}"
     for folder in ("/tmp", "/dev/shm", str(tmp_path.resolve())):
@@ -148,7 +149,7 @@ def test_a_grader_inside_site_packages_is_covered_after_site_packages_is_bound(
 ):
     site = tmp_path / "venv" / "lib" / "site-packages"
     (site / "grader").mkdir(parents=True)
-    monkeypatch.setattr(sandbox, "python_dirs", lambda: [tmp_path / "venv", site])
+    monkeypatch.setattr(bwrap, "python_dirs", lambda: [tmp_path / "venv", site])
     args = bwrap_arguments(
         tmp_path / "scratch", tmp_path / "scratch", [], [], [site / "grader"], {}
     )
@@ -164,7 +165,7 @@ def test_an_environment_inside_a_hidden_checkout_is_bound_but_the_checkout_is_no
     checkout = tmp_path / "kit"
     venv = checkout / ".venv"
     venv.mkdir(parents=True)
-    monkeypatch.setattr(sandbox, "python_dirs", lambda: [venv])
+    monkeypatch.setattr(bwrap, "python_dirs", lambda: [venv])
     args = bwrap_arguments(tmp_path / "scratch", tmp_path / "scratch", [], [], [checkout], {})
     mounts = _mounts(args)
     assert ("--ro-bind", str(venv)) in mounts
@@ -172,6 +173,7 @@ def test_an_environment_inside_a_hidden_checkout_is_bound_but_the_checkout_is_no
     assert not any(dest == str(checkout) for option, dest in mounts if option not in visible)
 
 
+@pytest.mark.kernel
 def test_the_kernel_side_package_imports_nothing_else_of_the_grader(tmp_path):
     # Copied under the name the kernel imports it by, with the lab's probes in it as the sandbox
     # copies them, and the grader nowhere on the path.

@@ -13,13 +13,11 @@ import pytest
 from nbclient import NotebookClient
 from nbclient.util import run_sync
 
-from grader.execution.kernel import (
-    HUNG,
-    KERNEL_START_ATTEMPTS,
-    ExecutionConfig,
-    run_submission,
-)
-from grader.execution.sandbox import SandboxedKernelManager
+from grader.execution.kernel import KERNEL_START_ATTEMPTS, ExecutionConfig
+from grader.execution.manager import SandboxedKernelManager
+from grader.execution.run import HUNG, run_submission
+
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
 
 
 def kernels_dying_at_start(monkeypatch, deaths: int) -> list[int]:
@@ -56,7 +54,7 @@ def test_a_kernel_that_never_starts_is_given_up_on(monkeypatch, tmp_path):
 
 
 def test_a_kernel_ready_at_its_first_answer_attributes_every_output_to_its_cell(tmp_path):
-    # The client does not wait for IOPub to go quiet after kernel_info (sandbox.PromptKernelClient):
+    # The client does not wait for IOPub to go quiet after kernel_info (manager.PromptKernelClient):
     # the first cells' errors still land on the right cells, and only there.
     nb = nbformat.v4.new_notebook(
         cells=[nbformat.v4.new_code_cell(s) for s in ("print('first')", "1 / 0", "x = 1")]

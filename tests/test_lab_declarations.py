@@ -139,6 +139,7 @@ def test_a_name_computed_at_run_time_is_caught_when_judged(mini_copy):
         judge(q1, ProbeRun("Q1", "ok", outputs), [q1.judges(inputs)])
 
 
+@pytest.mark.kernel
 def test_the_command_line_says_it_without_a_traceback(mini_copy):
     edit(mini_copy / "questions" / "q1.py", "Verdict.passed(SHAPE)", 'Verdict.passed("shape")')
     done = subprocess.run(
@@ -152,6 +153,7 @@ def test_the_command_line_says_it_without_a_traceback(mini_copy):
     assert "Traceback" not in done.stderr
 
 
+@pytest.mark.kernel
 def test_grading_with_a_lab_that_does_not_load_says_it(mini_copy):
     """The grade verb loads the questions while the kernel starts; their LabError still ends it
     with the names (exit 2), not with a report blaming the submission."""

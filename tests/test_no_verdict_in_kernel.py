@@ -42,7 +42,10 @@ probe_q4 = probe("q4")
 probe_q5 = probe("q5")
 probe_q6 = probe("q6")
 
-pytestmark = pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad")
+pytestmark = [
+    pytest.mark.kernel,  # the probes run here, in this process
+    pytest.mark.filterwarnings("ignore:Converting a tensor with requires_grad"),
+]
 REFERENCE = load_reference(LAB)
 SHORT = 2.0  # seconds: the per-call timeout of the in-process timeout tests (see above)
 
@@ -256,6 +259,7 @@ OWN_ENV_IN_NOTEBOOK = OWN_ENV.replace(
 )
 
 
+@pytest.mark.kernel
 def test_monkeypatched_numpy_does_not_forge_the_env_used(tmp_path):
     path = make_submission(
         tmp_path,

@@ -30,7 +30,7 @@ from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution import resources
-from grader.execution.sandbox import bwrap_problem
+from grader.execution.isolation import bwrap_problem
 from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
 
@@ -115,6 +115,7 @@ for pid in children:
 """
 
 
+@pytest.mark.kernel
 def test_children_whose_memory_together_exceeds_the_limit_are_stopped(tmp_path, boundaries):
     # Four children of 400 MiB each: 1.6 GiB together, each well within the limit alone.
     path = make_submission(
@@ -147,6 +148,7 @@ for _ in range(3):
 DISK = 64 * MiB
 
 
+@pytest.mark.kernel
 def test_tmp_dev_shm_and_the_working_folder_hold_at_most_the_disk_limit(tmp_path, boundaries):
     cells = [textwrap.dedent(FILL.format(path=p)) for p in ("/tmp/fill", "/dev/shm/fill", "fill")]
     path = make_submission(tmp_path, "fills-its-disk.ipynb", extra_cells=[*cells, FALLOCATE])
@@ -178,6 +180,7 @@ while True:
 """
 
 
+@pytest.mark.kernel
 def test_a_fork_loop_is_refused_past_the_process_limit(tmp_path, boundaries):
     path = make_submission(tmp_path, "fork-loop.ipynb", extra_cells=[FORK_LOOP])
     results = bounded_grading(path, boundaries, max_processes=128)

@@ -31,7 +31,7 @@ from lab3 import DEFAULT_SOLUTION, LAB, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
-from grader.execution.sandbox import bwrap_problem
+from grader.execution.isolation import bwrap_problem
 from grader.pipeline import GradingConfig
 
 STUDENT_NOTEBOOK = REPO_ROOT / "notebooks" / "lab3.ipynb"
@@ -44,9 +44,12 @@ FAST = {"isolation": "bwrap"}
 SLACK = 60.0
 REAPED_WITHIN = 60.0  # seconds for killed processes to be gone (at once on an idle machine)
 
-pytestmark = skip_unless_available(
-    bwrap_problem(), "exercise the sandbox", "install it: apt-get install bubblewrap"
-)
+pytestmark = [
+    pytest.mark.kernel,
+    *skip_unless_available(
+        bwrap_problem(), "exercise the sandbox", "install it: apt-get install bubblewrap"
+    ),
+]
 
 
 def observed(results) -> dict:

@@ -16,6 +16,8 @@ import nbformat
 import pytest
 from test_gradescope import run_autograder
 
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
+
 MINI = Path(__file__).resolve().parent / "labs" / "mini_lab"
 SOLUTION = MINI / "mini_solution.ipynb"
 STUDENT = MINI / "student" / "mini.ipynb"

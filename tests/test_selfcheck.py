@@ -23,6 +23,7 @@ def reference_namespace() -> dict:
 
 
 @pytest.mark.parametrize("question", LAB.question_ids)
+@pytest.mark.kernel
 def test_the_reference_passes_every_public_check(question):
     tests = run_selfcheck(question, reference_namespace(), LAB)
     assert tests and all(t.status == "passed" for t in tests if not t.hidden)
@@ -85,6 +86,7 @@ def test_the_kit_unzipped_after_the_import_cell_is_found_at_the_next_call(monkey
     assert "simple_policy is not defined" in out
 
 
+@pytest.mark.kernel
 def test_the_kernel_side_loads_without_the_kernel_machinery():
     # The student's kernel imports the self-check and the grader's probe entry point; neither
     # should pull in nbclient, jupyter_client or zmq (they cost a fifth of a second per grading).

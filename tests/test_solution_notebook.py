@@ -12,6 +12,8 @@ from corpus import solution_function
 from lab3 import DEFAULT_SOLUTION, LAB
 from notebook_runner import errors_of, execute
 
+pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
+
 VIDEOS = ("random_episode", "true_dynamics", "predictions", "untrained", "past_termination")
 FRAME_SHAPE = (400, 600, 3)  # CartPole renders 600x400 RGB frames
 PREDICTION_VIDEOS = ("true_dynamics", "predictions", "untrained")

@@ -22,6 +22,8 @@ from grader.cli import main
 from grader.model.lab import Question
 from grader.reference import load_reference
 
+pytestmark = pytest.mark.kernel  # kernels' work: the kit's processes, or probes run here
+
 HIDDEN_TESTS = LAB.root / "hidden"
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from grader.execution.sandbox import bwrap_problem
+from grader.execution.isolation import bwrap_problem
 
 USER = "nobody"
 SYSTEM_PYTHON = Path("/usr/bin/python3")
@@ -52,7 +52,10 @@ def _problem() -> str | None:
     return bwrap_problem(USER)
 
 
-pytestmark = pytest.mark.skipif(_problem() is not None, reason=str(_problem()))
+pytestmark = [
+    pytest.mark.kernel,
+    pytest.mark.skipif(_problem() is not None, reason=str(_problem())),
+]
 
 
 @pytest.fixture(scope="module")

@@ -20,13 +20,17 @@ from corpus import make_submission
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
-from grader.execution.kernel import ExecutionConfig, run_submission
+from grader.execution.kernel import ExecutionConfig
+from grader.execution.run import run_submission
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_problem, zygote_socket
 from grader.model.lab import load_lab
 
-pytestmark = skip_unless_available(
-    zygote_problem(), "start kernels from a zygote", "run the tests as root, with bubblewrap"
-)
+pytestmark = [
+    pytest.mark.kernel,
+    *skip_unless_available(
+        zygote_problem(), "start kernels from a zygote", "run the tests as root, with bubblewrap"
+    ),
+]
 
 # What a cell reports of its world. Whether gymnasium is imported before the notebook imports it
 # tells a zygote's kernel (which has it) from a fresh one.
@@ -98,7 +102,7 @@ def observations(tmp_path, monkeypatch):
     import grader.execution.kernel as kernel
 
     kept: list[dict] = []
-    execute = kernel._Kernel.execute
+    execute = kernel.Kernel.execute
 
     def keep_outputs(self, cell, index, timeout, **kw):
         ran_over = execute(self, cell, index, timeout, **kw)
@@ -107,7 +111,7 @@ def observations(tmp_path, monkeypatch):
                 kept.append(json.loads(output["evalue"]))
         return ran_over
 
-    monkeypatch.setattr(kernel._Kernel, "execute", keep_outputs)
+    monkeypatch.setattr(kernel.Kernel, "execute", keep_outputs)
     socket = zygote_socket(os.environ)
     assert socket, "the session's zygote is running"
     look(tmp_path, socket)

@@ -71,7 +71,7 @@ jobs:
 
       - name: The solution notebook gets full marks
         run: |
-          max_score=$(python -c "from grader.rubric import max_score; print(max_score())")
+          max_score=$(python -c "from grader.model.lab import load_lab; print(load_lab().max_score)")
           python -m grader grade solutions/lab3_solution.ipynb \
             --json solution-report.json --feedback solution-feedback.md \
             --fail-under "$max_score"

@@ -32,7 +32,12 @@ from grader.batch.workers import (
 )
 from grader.execution.limits import TIMEOUT_MARGIN
 from grader.execution.resources import prepare_parent
-from grader.execution.zygote import ZYGOTE_VARIABLE, running_zygote, zygote_socket
+from grader.execution.zygote import (
+    ZYGOTE_VARIABLE,
+    running_zygote,
+    zygote_can_serve,
+    zygote_socket,
+)
 from grader.model.lab import Lab, load_lab
 from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
@@ -52,7 +57,7 @@ class BatchConfig:
     timeout: float | None = None  # seconds per submission; None: the grader's budget + a margin
     command: Command = grade_command
     progress: bool = True
-    isolation: Isolation = "bwrap"  # resolved by the caller (sandbox.resolve_isolation)
+    isolation: Isolation = "bwrap"  # resolved by the caller (isolation.resolve_isolation)
     anonymous: bool = False  # the answer pages show keys only, no file names
     worker_options: tuple[str, ...] = ()  # what every worker's `grade` gets too (the limits)
     lab: Lab = field(default_factory=load_lab)  # the lab every submission is graded as
@@ -139,7 +144,7 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     # Kernels forked from a preloaded zygote: the one this process has, else one of the batch's
     # (for the grader's own workers: another command may start no kernel at all).
     graders = config.command is grade_command
-    if config.isolation == "bwrap" and todo and graders and zygote_socket(env) is None:
+    if zygote_can_serve(config.isolation, None) and todo and graders and zygote_socket(env) is None:
         zygote = stack.enter_context(running_zygote(config.lab.preload, env))
         if zygote is not None:
             env[ZYGOTE_VARIABLE] = zygote.socket

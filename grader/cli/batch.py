@@ -18,10 +18,10 @@ from grader.batch import (
     run_batch,
 )
 from grader.cli.grade import add_limit_options, limit_arguments
-from grader.execution.sandbox import (
+from grader.execution.isolation import (
     ISOLATION_CHOICES,
-    NO_ISOLATION_WARNING,
     IsolationUnavailable,
+    no_isolation_warning,
     resolve_isolation,
 )
 from grader.model.lab import Lab, load_lab
@@ -90,7 +90,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         print(f"batch: {error}", file=sys.stderr)
         return 2
     if isolation == "none":
-        print(f"batch: {NO_ISOLATION_WARNING}" + (f" ({note})" if note else ""), file=sys.stderr)
+        print(f"batch: {no_isolation_warning(note)}", file=sys.stderr)
     config = BatchConfig(
         out=args.out,
         jobs=args.jobs,

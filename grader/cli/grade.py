@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 from grader.execution import limits
-from grader.execution.sandbox import (
+from grader.execution.isolation import (
     ISOLATION_CHOICES,
-    NO_ISOLATION_WARNING,
     IsolationUnavailable,
+    no_isolation_warning,
     resolve_isolation,
 )
 from grader.model.lab import Lab, load_lab
@@ -180,7 +180,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         print(f"grade: {str(error).strip(chr(39))}", file=sys.stderr)
         return 2
     if isolation == "none":
-        print(f"grade: {NO_ISOLATION_WARNING}" + (f" ({note})" if note else ""), file=sys.stderr)
+        print(f"grade: {no_isolation_warning(note)}", file=sys.stderr)
     config = GradingConfig(
         isolation=isolation,
         full=args.full,

@@ -28,15 +28,16 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from grader.execution.sandbox import KERNEL_SETTINGS, PYTHON, bwrap_problem, kernel_environment
+from grader.execution.isolation import KERNEL_SETTINGS, PYTHON, bwrap_problem, kernel_environment
+from grader.model.results import Isolation
 
 ZYGOTE_VARIABLE = "GRADER_ZYGOTE"  # a running zygote's socket, for the gradings of a batch
 OFF = "off"  # GRADER_ZYGOTE=off: no zygote, every kernel starts afresh (to compare, to debug)
 SERVER = Path(__file__).with_name("zygote_server.py")
 # What every kernel imports, whatever the lab (ipykernel's application and kernel).
 KERNEL_MODULES = ("ipykernel.kernelapp", "ipykernel.ipkernel")
-START_TIMEOUT = 120.0  # seconds the zygote has to import its modules (a busy machine: several)
-SPAWN_TIMEOUT = 60.0  # seconds for one kernel's fork into its sandbox
+IMPORT_TIMEOUT = 120.0  # seconds the zygote has to import its modules (a busy machine: several)
+REQUEST_TIMEOUT = 60.0  # seconds for one kernel's fork into its sandbox
 
 
 class ZygoteError(RuntimeError):
@@ -47,6 +48,12 @@ def zygote_socket(env: Mapping[str, str]) -> str | None:
     """The zygote the gradings of this environment use, if any."""
     value = env.get(ZYGOTE_VARIABLE)
     return value if value and value != OFF else None
+
+
+def zygote_can_serve(isolation: Isolation, run_as: str | None) -> bool:
+    """Whether a grading's kernels can come from a zygote: bubblewrap's, run as the grader's own
+    user (the zygote forks them as the grader's user, into sandboxes bubblewrap has built)."""
+    return isolation == "bwrap" and not run_as
 
 
 def zygote_problem() -> str | None:
@@ -80,7 +87,7 @@ class Zygote:
             start_new_session=True,  # Ctrl-C reaches the grader, which stops it
         )
 
-    def wait_ready(self, timeout: float = START_TIMEOUT) -> None:
+    def wait_ready(self, timeout: float = IMPORT_TIMEOUT) -> None:
         """Return once the zygote serves; ZygoteError when it died or took too long."""
         assert self.process.stdout is not None and self.process.stderr is not None
         ready, _, _ = select.select([self.process.stdout], [], [], timeout)
@@ -120,7 +127,7 @@ def running_zygote(modules: Sequence[str], base: Mapping[str, str]) -> Iterator[
         zygote.close()
 
 
-def spawn(
+def request_kernel(
     zygote_socket: str,
     target: int,
     args: Sequence[str],
@@ -128,7 +135,7 @@ def spawn(
     cwd: str,
     cgroup_procs: Sequence[str],
     rlimits: Mapping[int, int],
-    timeout: float = SPAWN_TIMEOUT,
+    timeout: float = REQUEST_TIMEOUT,
 ) -> int:
     """Ask the zygote for a kernel (run with `args`, as `python -m ipykernel_launcher ARGS`) in
     the sandbox whose placeholder is `target`, inside the grading's cgroup (`cgroup_procs`, its

@@ -60,7 +60,7 @@ PR_SET_PDEATHSIG, PR_SET_DUMPABLE, PR_CAPBSET_DROP = 1, 4, 24
 PR_SET_NO_NEW_PRIVS, PR_SET_CHILD_SUBREAPER = 38, 36
 CAPABILITY_VERSION_3 = 0x20080522
 REQUEST_TIMEOUT = 30.0  # seconds a client has to send its request
-START_TIMEOUT = 30.0  # seconds a kernel has to be in its sandbox and ready to run ipykernel
+KERNEL_READY_TIMEOUT = 30.0  # seconds a kernel has to be in its sandbox and ready to run ipykernel
 READY = "ready"  # the zygote's first line on stdout, once it serves
 LIBC = ctypes.CDLL(None, use_errno=True)
 
@@ -178,7 +178,7 @@ def _enter(request: dict[str, Any], report: int) -> None:
         os._exit(1)
 
 
-def spawn(request: dict[str, Any], listener: socket.socket, client: socket.socket) -> dict:
+def fork_kernel(request: dict[str, Any], listener: socket.socket, client: socket.socket) -> dict:
     """Start one kernel; its PID as the grader sees it, or why it could not be started."""
     read, write = os.pipe()
     child = os.fork()
@@ -189,7 +189,7 @@ def spawn(request: dict[str, Any], listener: socket.socket, client: socket.socke
         _enter(request, write)
     os.close(write)
     lines = b""
-    deadline = time.monotonic() + START_TIMEOUT
+    deadline = time.monotonic() + KERNEL_READY_TIMEOUT
     while (left := deadline - time.monotonic()) > 0 and select.select([read], [], [], left)[0]:
         chunk = os.read(read, 4096)  # b"" once the child and the kernel have closed it
         if not chunk:
@@ -246,7 +246,7 @@ def serve(path: str) -> None:
             client.settimeout(REQUEST_TIMEOUT)
             try:
                 line = client.makefile("rb").readline()
-                reply = spawn(json.loads(line), listener, client)
+                reply = fork_kernel(json.loads(line), listener, client)
             except (OSError, ValueError, KeyError) as error:
                 reply = {"error": f"{type(error).__name__}: {error}"}
             try:

@@ -200,7 +200,9 @@ class ExecutionResult:
     seconds: float
     errors: tuple[ExecutionError, ...] = ()
     message: str = ""
-    isolation: Isolation = "none"  # what kept the student's code in its place (sandbox.py)
+    isolation: Isolation = (
+        "none"  # what kept the student's code in its place (execution/isolation.py)
+    )
     skipped_cells: tuple[SkippedCell, ...] = ()
     limits: HeldLimits | None = None  # None: no kernel was started (nothing to bound)
     resources: Usage | None = None

@@ -1,0 +1,136 @@
+"""What happened to a grading's notebook, in sentences for people: the execution's message in
+the report, and why a cell was skipped."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from grader.execution.kernel import ExecutionConfig
+    from grader.execution.run import _Grading
+
+
+def _size(size: int | None) -> str:
+    if not size:
+        return "no limit"
+    for unit, scale in (("GiB", 2**30), ("MiB", 2**20)):
+        if size >= scale:
+            return f"{size / scale:g} {unit}"
+    return f"{size} bytes"
+
+
+def over_memory_text(config: ExecutionConfig) -> str:
+    """Why a cell that took the grading over its memory limit was skipped."""
+    return (
+        "went over the memory limit (the processes this notebook started used more than "
+        f"{_size(config.limits.memory)} together and were stopped)"
+    )
+
+
+def _cells(numbers: list[int]) -> str:
+    """ "cell 5", "cells 5, 7 and 9" (the message's first letter is made a capital at the end)."""
+    numbers = sorted(set(numbers))
+    if len(numbers) == 1:
+        return f"cell {numbers[0]}"
+    return "cells " + ", ".join(map(str, numbers[:-1])) + f" and {numbers[-1]}"
+
+
+def _limit_notes(grading: _Grading, config: ExecutionConfig) -> list[str]:
+    """What the grading's limits stopped, in plain words."""
+    limits, notes, parts = config.limits, grading.notes, []
+    over_memory = over_memory_text(config)
+    memory = [n for n in notes.get("memory", []) if grading.skipped.get(n - 1) != over_memory]
+    if memory:
+        parts.append(
+            f"the processes {_cells(memory)} started used more than {_size(limits.memory)} "
+            "together: the memory limit stopped some of them"
+        )
+    if notes.get("processes"):
+        parts.append(
+            f"{_cells(notes['processes'])} tried to start more than {limits.processes} "
+            "processes: the limit refused the rest"
+        )
+    if notes.get("disk"):
+        parts.append(
+            f"{_cells(notes['disk'])} filled the notebook's {_size(limits.disk)} of disk (its "
+            "folder, /tmp or /dev/shm)"
+        )
+    return parts
+
+
+def _probe_notes(grading: _Grading) -> list[str]:
+    """What happened to the probes, where it was not what was asked."""
+    parts = []
+    for question in grading.probe_deaths:
+        stopped = grading.stopped_calls.get(question)
+        if stopped is None:
+            how = f"the kernel died while checking {question}"
+        else:
+            how = (
+                f"the grader stopped the kernel while checking {question}: a call of "
+                f"{stopped.function or 'a graded function'} ran past its {stopped.timeout:g} s "
+                "and could not be interrupted"
+            )
+        parts.append(
+            f"{how}; the next questions were checked in a fresh kernel that ran the notebook again"
+        )
+    for question, why in grading.unread.items():
+        parts.append(f"the check of {question} could not read what it observed ({why})")
+    return parts
+
+
+def _not_done_note(grading: _Grading) -> str:
+    """ "the optional collect_long_data is not done yet (cell 63)" ("" when all is done)."""
+    if not grading.not_done:
+        return ""
+    names = sorted({m.rsplit(" ", 1)[-1] for m in grading.not_done.values()})
+    verb = "is" if len(names) == 1 else "are"
+    return (
+        f"the optional {' and '.join(names)} {verb} not done yet ({_cells(list(grading.not_done))} "
+        "stopped at its stub)"
+    )
+
+
+def status_message(status: str, grading: _Grading, config: ExecutionConfig) -> str:
+    """One line for a human: what happened to the notebook."""
+    memory = _size(config.limits.memory)
+    errors = grading.errors
+    parts = []
+    failing = [e.cell for e in errors if e.kind != "Timeout"]
+    if status == "cell_errors":
+        verb = "raised an error" if len(set(failing)) == 1 else "raised errors"
+        parts.append(f"the notebook ran; {_cells(failing)} {verb}")
+    elif status == "timeout":
+        parts.append("the notebook ran over its time limit")
+    if any(e.kind == "MemoryError" for e in errors):
+        first = next(e for e in errors if e.kind == "MemoryError")
+        parts.append(f"cell {first.cell} exceeded the memory limit ({memory})")
+    over_memory = over_memory_text(config)
+    for index, why in sorted(grading.skipped.items()):
+        if why == over_memory:
+            parts.append(
+                f"cell {index + 1} went over the memory limit: the processes this notebook "
+                f"started used more than {memory} together and were stopped; the cell was "
+                "skipped and the notebook run again without it"
+            )
+    crashed = [i + 1 for i, why in sorted(grading.skipped.items()) if why != over_memory]
+    if crashed:
+        verb = "was" if len(crashed) == 1 else "were"
+        again = "it" if len(crashed) == 1 else "them"
+        parts.append(
+            f"{_cells(crashed)} killed the kernel (a crash, an exit, the memory limit of "
+            f"{memory}, or no answer after an interrupt) and {verb} skipped: the notebook was "
+            f"run again without {again}"
+        )
+    parts += _limit_notes(grading, config)
+    parts += _probe_notes(grading)
+    not_done = _not_done_note(grading)
+    if status == "ok" and not parts:
+        return f"The notebook ran without errors{'; ' + not_done if not_done else ''}."
+    if not_done:
+        parts.append(not_done)
+    if not parts:
+        parts.append("the notebook's kernel died")
+    text = "; ".join(parts)
+    ending = "." if status == "cell_errors" and len(parts) == 1 else "; what ran was graded."
+    return text[0].upper() + text[1:] + ending
