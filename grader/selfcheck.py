@@ -45,7 +45,7 @@ def run_selfcheck(question: str, namespace: dict[str, Any], lab: Lab) -> tuple[T
     grading API's three steps (`checks.grading`), here in the student's own kernel, with no
     reference to lend and no hidden test."""
     declared = lab.question(question)
-    inputs = grading.prepare(lab, SELF_CHECK_SEED, None, hidden=False, only=question)
+    inputs = grading.prepare(lab, SELF_CHECK_SEED, None, with_hidden=False, only=question)
     (request,) = grading.requests(lab, inputs)
     kernel_side.mount_probes(lab.probes_path)
     with tempfile.TemporaryDirectory(prefix=f"{lab.name}-selfcheck-") as folder:
@@ -59,7 +59,7 @@ def run_selfcheck(question: str, namespace: dict[str, Any], lab: Lab) -> tuple[T
             run = ProbeRun(question, "error", {}, f"{type(error).__name__}: {error}")
     # The cells this kernel ran (IPython's input history), as the grader reads the submission's.
     cells = [str(source) for source in namespace.get("In", [])[1:]]
-    return grading.judge(declared, inputs[question], run, cells, hidden=False).tests
+    return grading.judge(declared, inputs[question], run, cells, with_hidden=False).tests
 
 
 NOT_DEFINED = " is not defined: keep the function's name and define it at the top level"

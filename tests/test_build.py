@@ -14,13 +14,13 @@ from nbclient import NotebookClient
 from nbclient.exceptions import CellExecutionError
 from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
+from grader.answers.declared import MARKERS
 from grader.authoring import (
     MarkerError,
     build_student_notebook,
     is_up_to_date,
     write_student_notebook,
 )
-from grader.authoring.build import MARKERS
 from grader.cli.build import main
 
 FIXTURES = Path(__file__).parent / "fixtures" / "authoring"

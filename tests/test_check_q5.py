@@ -26,8 +26,11 @@ from lab3 import LAB, probe, question
 
 from grader import checks
 from grader.kernel_side import artefact_io
+from grader.kernel_side.artefact_io import as_record
+from grader.labs.lab3 import sgd
 from grader.labs.lab3.hidden import q5 as hidden_q5
 from grader.labs.lab3.probes import models
+from grader.labs.lab3.probes.records import Q5Inputs
 from grader.labs.lab3.questions import q5
 from grader.model.runs import ProbeRun
 from grader.reference import load_reference
@@ -312,18 +315,19 @@ def test_the_expected_step_is_what_the_reference_train_step_does():
     # The check works out one SGD step by definition (it ships to students without the solution);
     # the solution's train_step must agree with it, twice in a row.
     train_step = REFERENCE.namespace("train_step")["train_step"]
-    model = models.model_from(INPUTS, "step_init")
-    optimiser = torch.optim.SGD(model.parameters(), lr=float(INPUTS["step_lr"]))
-    weights = q5.unprefixed(INPUTS, "step_init")
+    asked = as_record(Q5Inputs, INPUTS)
+    model = models.model_of(asked.step_init)
+    optimiser = torch.optim.SGD(model.parameters(), lr=float(asked.step_lr))
+    weights = dict(asked.step_init)
     for step in (1, 2):
         x, y = INPUTS[f"step_x{step}"], INPUTS[f"step_y{step}"]
-        expected = q5.expected_step(weights, x, y, float(INPUTS["step_lr"]))
+        expected = sgd.expected_step(weights, x, y, float(asked.step_lr))
         loss = train_step(model, optimiser, F.mse_loss, torch.as_tensor(x), torch.as_tensor(y))
-        weights = q5.unprefixed(models.weights_of(model, "w"), "w")
-        assert q5.close(weights, expected.weights)
-        assert q5.close(q5.unprefixed(models.gradients_of(model, "w"), "w"), expected.grads)
+        weights = models.parameters(model)
+        assert sgd.close(weights, expected.weights)
+        assert sgd.close(models.gradients(model), expected.grads)
         assert np.isclose(loss, expected.loss, **q5.LOSS_TOL)
-        assert not q5.close(weights, q5.unprefixed(INPUTS, "step_init"))  # it did move
+        assert not sgd.close(weights, asked.step_init)  # it did move
 
 
 def test_unshuffled_and_incomplete_epochs_lose_both_halves(solution_outputs):

@@ -98,7 +98,7 @@ def test_structural_mistakes_are_all_named_at_once(mini_copy):
     path = mini_copy / "questions" / "q2.py"
     edit(path, 'Test(WINDOWS, "moving_average", 1.5)', 'Test(WINDOWS, "moving_average", 0)')
     edit(path, 'probe="q2"', 'probe="q_two"')
-    edit(path, 'hidden="mini_lab.hidden",', "")
+    edit(path, 'hidden_checks="mini_lab.hidden",', "")
     error = load_error(mini_copy)
     assert error.startswith("the lab mini does not load: ")
     assert "Q2: test 'averages every window of k' is worth 0 points" in error

@@ -392,7 +392,7 @@ def test_a_collect_data_that_hangs_at_p_random_half_times_out(q4_inputs):
 
 def test_every_question_sends_its_call_timeouts_also_to_the_self_check():
     for declared in LAB.questions:
-        public = checks.make_inputs(declared, np.random.default_rng(0), None, hidden=False)
+        public = checks.make_inputs(declared, np.random.default_rng(0), None, with_hidden=False)
         assert public["call_timeout"] and all(s >= 10 for s in public["call_timeout"].values())
 
 

@@ -16,8 +16,8 @@ import pytest
 from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, GRADED_FUNCTIONS, LAB, REPO_ROOT
 
 from grader.answers import declared_answers
+from grader.answers.declared import MARKERS
 from grader.authoring import student_kit
-from grader.authoring.build import MARKERS
 from grader.cli import main
 from grader.model.lab import Question
 from grader.reference import load_reference

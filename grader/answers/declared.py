@@ -11,7 +11,13 @@ from typing import Any
 
 import nbformat
 
-BEGIN, END = "<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->"
+# The solution notebook's answers sit between nbgrader's markers (authoring/build.py takes them
+# out of the student notebook): whole lines in code cells, HTML comments in markdown cells.
+MARKERS = {
+    "code": ("### BEGIN SOLUTION", "### END SOLUTION"),
+    "markdown": ("<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->"),
+}
+BEGIN, END = MARKERS["markdown"]
 INDEX_KEY = "answers"  # notebook metadata lab.answers: the declarations, for the self-check
 
 

@@ -7,7 +7,7 @@ the same class, whatever order the reports come in) so that no student is always
 tired-last. Each answer carries its submission's key: six characters from a hash of the
 submission's relative path, stable across re-grades, and the same key `manual-scores.csv` shows
 on that submission's row. With `anonymous` the pages never name a file. Every student text goes
-through `render_markdown`: HTML escaped, unsafe links dropped, math as typed.
+through `markdown_as_safe_html`: HTML escaped, unsafe links dropped, math as typed.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from html import escape
 from grader.answers.declared import AnswerSpec
 from grader.model.lab import Lab
 from grader.model.results import AnswerStatus, GradingResults, WrittenAnswer
-from grader.reports.markdown import render_markdown
+from grader.reports.safe_markdown import markdown_as_safe_html
 
 KEY_LENGTH = 6
 # No 0/o, 1/l/i: a key a TA copies by hand onto paper or into a spreadsheet.
@@ -192,12 +192,14 @@ def question_page(
     parts = [
         nav,
         f"<h1>{escape(spec.id)} <small>({escape(_points(spec, lab))})</small></h1>",
-        render_markdown(question),
+        markdown_as_safe_html(question),
         '<section class="reference">',
         "<h2>Model answer</h2>",
-        render_markdown(spec.model_answer) if spec.model_answer else "<p><em>none given</em></p>",
+        markdown_as_safe_html(spec.model_answer)
+        if spec.model_answer
+        else "<p><em>none given</em></p>",
         "<h2>Marking notes</h2>",
-        render_markdown(spec.notes) if spec.notes else "<p><em>none given</em></p>",
+        markdown_as_safe_html(spec.notes) if spec.notes else "<p><em>none given</em></p>",
         "</section>",
         f"<h2>Answers ({len(graded)})</h2>",
     ]
@@ -210,7 +212,7 @@ def question_page(
         if answer.status != "answered":
             head.append(f'<span class="{answer.status}">{STATUS_LABEL[answer.status]}</span>')
         if answer.status == "answered":
-            text = render_markdown(answer.text)
+            text = markdown_as_safe_html(answer.text)
         elif answer.status == "unanswered":
             text = "<p><em>Left empty, or only the placeholder.</em></p>"
         else:

@@ -17,13 +17,9 @@ from pathlib import Path
 
 import nbformat
 
-from grader.answers.declared import index_of
+from grader.answers.declared import MARKERS, index_of
 
-# (begin, end) marker lines per cell type, compared after stripping the surrounding whitespace.
-MARKERS = {
-    "code": ("### BEGIN SOLUTION", "### END SOLUTION"),
-    "markdown": ("<!-- BEGIN SOLUTION -->", "<!-- END SOLUTION -->"),
-}
+# MARKERS (answers/declared.py): (begin, end) lines per cell type, compared stripped of whitespace.
 CODE_STUB = (
     "{indent}# [Action required] Replace these two lines with your code.\n"
     '{indent}raise NotImplementedError("[Action required] {name}")'

@@ -68,7 +68,7 @@ def self_check_modules(lab: Lab) -> list[str]:
 
 def never_shipped(lab: Lab) -> tuple[str, ...]:
     """The modules students must not have: the reference and every hidden test module."""
-    return (REFERENCE, *(q.hidden for q in lab.questions if q.hidden))
+    return (REFERENCE, *(q.hidden_checks for q in lab.questions if q.hidden_checks))
 
 
 def imported_files(modules: list[str], lab: Lab) -> dict[str, Path]:

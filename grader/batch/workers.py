@@ -258,7 +258,7 @@ def judging_modules(lab: Lab) -> list[str]:
     """The modules of the lab's questions (public and hidden): what its judges import (Lab 3's,
     torch and gymnasium) is then imported once, by the forkserver, not once per grader."""
     modules = [q.judges.__module__ for q in lab.questions]
-    modules += [q.hidden for q in lab.questions if q.hidden]
+    modules += [q.hidden_checks for q in lab.questions if q.hidden_checks]
     return list(dict.fromkeys(modules))
 
 

@@ -3,7 +3,7 @@ verdicts, its picture. The judges themselves are the lab's, pure functions from 
 observed to verdicts; this package holds what every lab's judges share (`common`, `stats`).
 
 The hidden tests live in the question's `hidden` module, so that the student kit can leave them
-out: the self-check asks for the public tests only (`hidden=False`), and the grader for both.
+out: the self-check asks for the public tests only (`with_hidden=False`), and the grader for both.
 
 A question's inputs hold, besides what its probe's calls need, what only its judges use: the
 lab's `judging` data (held-out sets, an episode to draw) and the submission's cells (`SUBMITTED`,
@@ -36,13 +36,13 @@ def make_inputs(
     rng: np.random.Generator,
     reference: Reference | None,
     *,
-    hidden: bool = True,
+    with_hidden: bool = True,
 ) -> dict[str, Any]:
     """The question's inputs: the public tests' first, then (with `hidden`) the hidden tests' from
     the same generator, so that the public inputs do not depend on whether hidden tests are asked.
     With a reference, the callees the question lends go with them."""
     inputs = question.make_inputs(rng, reference)
-    module = question.hidden_module() if hidden else None
+    module = question.hidden_module() if with_hidden else None
     if module is not None:
         more = module.make_inputs(rng, reference, inputs)
         if JUDGING in more:  # the hidden tests' judges-only data joins the public tests'
@@ -70,15 +70,15 @@ def judging(inputs: dict[str, Any]) -> dict[str, Any]:
 
 
 def check(
-    question: Question, inputs: dict[str, Any], run: ProbeRun, *, hidden: bool = True
+    question: Question, inputs: dict[str, Any], run: ProbeRun, *, with_hidden: bool = True
 ) -> tuple[TestResult, ...]:
     """Scored results for every test of the question; without `hidden` the hidden tests are not run
     (they score 0 as "did not run", and the self-check does not show them)."""
     suites = [question.judges(inputs)]
-    module = question.hidden_module() if hidden else None
+    module = question.hidden_module() if with_hidden else None
     if module is not None:
         suites.append(module.judges(inputs))
-    return judge(question, run, suites, with_hidden=hidden)
+    return judge(question, run, suites, with_hidden=with_hidden)
 
 
 def illustrate(question: Question, inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:

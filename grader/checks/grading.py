@@ -36,14 +36,14 @@ def prepare(
     reference: Reference | None,
     *,
     probe_timeout: float = DEFAULT_PROBE_TIMEOUT,
-    hidden: bool = True,
+    with_hidden: bool = True,
     only: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """Each question's inputs from one generator seeded with `seed` (`only` one question's kept,
     the others still drawn, so that its inputs are the same); without a `reference` nothing is
-    lent, and without `hidden` the hidden tests ask nothing."""
+    lent, and without `with_hidden` the hidden tests ask nothing."""
     rng = np.random.default_rng(seed)
-    inputs = {q.id: make_inputs(q, rng, reference, hidden=hidden) for q in lab.questions}
+    inputs = {q.id: make_inputs(q, rng, reference, with_hidden=with_hidden) for q in lab.questions}
     return {
         qid: fit_call_timeouts(asked, probe_timeout)
         for qid, asked in inputs.items()
@@ -84,14 +84,14 @@ def judge(
     run: ProbeRun,
     submitted: Sequence[str] = (),
     *,
-    hidden: bool = True,
+    with_hidden: bool = True,
 ) -> QuestionResult:
     """The question's scored results from what its probe observed; `submitted`, the submission's
     code cells, for the judges that read its source. A bug in a check is an internal grader
     error in its tests' feedback, never an exception: it must not cost a batch."""
     asked = {**inputs, SUBMITTED: list(submitted)}
     try:
-        tests = check(question, asked, run, hidden=hidden)
+        tests = check(question, asked, run, with_hidden=with_hidden)
     except Exception as error:  # noqa: BLE001 - reported, whatever it is
         return all_failed(question, f"internal grader error in this check ({error!r}); tell a TA")
     try:  # a picture for the feedback page, where a question has one

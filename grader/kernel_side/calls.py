@@ -172,7 +172,7 @@ def call(
     return run_timed(function, args, timeout, shown or f"{name}(...)", name)
 
 
-def load_reference(source: str) -> dict[str, Any]:
+def defined_from_source(source: str) -> dict[str, Any]:
     """Define the reference functions (source from the solution notebook) in a namespace of their own."""
     namespace: dict[str, Any] = {"__name__": "reference_solution"}
     exec(compile(source, "<reference solution>", "exec"), namespace)
@@ -205,7 +205,7 @@ def lent_callee(namespace: dict[str, Any], inputs: dict[str, Any], name: str) ->
     if source is None:
         yield
         return
-    with swapped(namespace, name, load_reference(source)[name]):
+    with swapped(namespace, name, defined_from_source(source)[name]):
         yield
 
 

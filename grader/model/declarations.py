@@ -52,10 +52,10 @@ def question_problems(lab: Lab, q: Question) -> list[str]:
         if t.points <= 0:
             problems.append(f"test {t.name!r} is worth {t.points:g} points")
     hidden = [t.name for t in q.tests if t.hidden]
-    if hidden and not q.hidden:
+    if hidden and not q.hidden_checks:
         problems.append(f"hidden tests ({', '.join(hidden)}) but no hidden module")
-    if q.hidden and not hidden:
-        problems.append(f"a hidden module ({q.hidden}) but no hidden test")
+    if q.hidden_checks and not hidden:
+        problems.append(f"a hidden module ({q.hidden_checks}) but no hidden test")
     if not (lab.probes_path / f"{q.probe}.py").is_file():
         problems.append(f"no probe {q.probe}.py in {lab.probes_path}")
     try:
@@ -100,10 +100,10 @@ def judging_problems(q: Question) -> list[str]:
 
 
 def _hidden_module(q: Question) -> ModuleType | None:
-    if not q.hidden:
+    if not q.hidden_checks:
         return None
     try:
-        return importlib.import_module(q.hidden)
+        return importlib.import_module(q.hidden_checks)
     except ImportError:
         return None
 

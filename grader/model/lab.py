@@ -56,9 +56,9 @@ class Question:
     `make_inputs(rng, reference)` chooses what the kernel is asked; `judges(inputs)` says, for each
     graded function, how to judge what the probe observed. `probe` is the kernel-side module (in
     the lab's `probes` folder) that calls the student's functions. The hidden tests' inputs and
-    judges live in the module `hidden`, which the student kit leaves out: it has the same two
-    functions (its `make_inputs` also gets the public inputs). `illustrate(inputs, run)` may draw a
-    picture for the feedback page.
+    judges live in the module named by `hidden_checks`, which the student kit leaves out: it has
+    the same two functions (its `make_inputs` also gets the public inputs). `illustrate(inputs,
+    run)` may draw a picture for the feedback page.
     """
 
     id: str
@@ -67,7 +67,7 @@ class Question:
     judges: Callable[[dict[str, Any]], Judges]
     probe: str
     lends: tuple[Lend, ...] = ()
-    hidden: str | None = None
+    hidden_checks: str | None = None
     illustrate: Callable[..., Any] | None = None
 
     @property
@@ -81,7 +81,7 @@ class Question:
 
     def hidden_module(self) -> ModuleType | None:
         """The hidden tests' module (imported only when asked: the student kit lacks it)."""
-        return importlib.import_module(self.hidden) if self.hidden else None
+        return importlib.import_module(self.hidden_checks) if self.hidden_checks else None
 
     def test_named(self, name: str) -> Test | None:
         return next((test for test in self.tests if test.name == name), None)

@@ -17,8 +17,8 @@ from grader.model.results import (
     TestResult,
     WrittenAnswer,
 )
-from grader.reports.markdown import render_markdown
 from grader.reports.render import NO_ISOLATION, answers_count, environment_text
+from grader.reports.safe_markdown import markdown_as_safe_html
 
 STYLE = """
 body { font-family: system-ui, sans-serif; max-width: 52rem; margin: 2rem auto; padding: 0 1rem;
@@ -183,9 +183,9 @@ def _question_section(question: QuestionResult) -> str:
 def _answer_item(answer: WrittenAnswer) -> str:
     """One written answer: its question, then the student's text rendered inert (raw HTML shown
     as text, unsafe links dropped), or a flag saying why there is none."""
-    question = render_markdown(answer.question)
+    question = markdown_as_safe_html(answer.question)
     if answer.status == "answered":
-        body = f'<div class="answer-text">{render_markdown(answer.text)}</div>'
+        body = f'<div class="answer-text">{markdown_as_safe_html(answer.text)}</div>'
     else:
         body = f'<p class="flag">{_text(ANSWER_FLAGS.get(answer.status, answer.status))}</p>'
     return (

@@ -72,3 +72,20 @@ def episode(rng: np.random.Generator, max_steps: int, p_random: float) -> tuple[
         if terminated:
             break
     return np.array(states, np.float32), np.array(actions, np.int64)
+
+
+def transitions(
+    rng: np.random.Generator, n: int, state_range: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """n transitions through CartPole's own physics from random states (each variable within
+    +-state_range) and actions, as the model's
+    float32 inputs concat(state, action) (n, 5) and targets next_state (n, 4); no two targets alike."""
+    rng.integers(2**31)  # a draw once spent on seeding the env: a seed's inputs stay as they were
+    states = rng.uniform(-state_range, state_range, size=(n, 4))
+    actions = rng.integers(0, 2, size=n)
+    next_states = replay(states, actions).astype(np.float32)
+    inputs = np.concatenate([states, actions[:, None]], axis=1).astype(np.float32)
+    # Rows are told apart by their target values, so keep each target once (in the drawn order).
+    _, first = np.unique(next_states, axis=0, return_index=True)
+    keep = np.sort(first)
+    return inputs[keep], next_states[keep]

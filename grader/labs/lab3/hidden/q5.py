@@ -10,12 +10,13 @@ import numpy as np
 from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.cartpole import transitions
 from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.labs.lab3.questions.q5 import (
     NUM_TEST,
     PREDICTS_WELL,
-    cartpole_transitions,
+    STATE_RANGE,
     close,
 )
 
@@ -28,7 +29,7 @@ GOOD_MODEL = 0.25  # a trained model's held-out MSE is below this fraction of "p
 def make_inputs(
     rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
 ) -> dict[str, Any]:
-    test_x, test_y = cartpole_transitions(rng, NUM_TEST)
+    test_x, test_y = transitions(rng, NUM_TEST, STATE_RANGE)
     held_out = replace(as_record(Q5Judging, judging(public)), test_x=test_x, test_y=test_y)
     return {JUDGING: as_data(held_out)}
 

@@ -11,9 +11,10 @@ import numpy as np
 from grader.checks import JUDGING, judging
 from grader.checks.common import BUILTIN_EXCEPTIONS, ON_HIDDEN, Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
+from grader.labs.lab3.cartpole import transitions
 from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q6Inputs, Q6Judging, Q6Outputs
-from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, cartpole_transitions
+from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, STATE_RANGE
 from grader.labs.lab3.questions.q6 import CUSTOM_TRAINS
 
 if TYPE_CHECKING:
@@ -28,7 +29,7 @@ def make_inputs(
 ) -> dict[str, Any]:
     if reference is None:
         raise ValueError("the custom_loss training test needs the reference train_model")
-    x, y = cartpole_transitions(rng, NUM_TRAIN + NUM_TEST)
+    x, y = transitions(rng, NUM_TRAIN + NUM_TEST, STATE_RANGE)
     asked = replace(
         as_record(Q6Inputs, public),
         model_init=models.initial_weights(int(rng.integers(2**31))),

@@ -61,23 +61,6 @@ def gradients(model: nn.Module) -> dict[str, np.ndarray]:
     }
 
 
-def weights_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
-    """`parameters(model)` under `prefix/`, as the files hold them."""
-    return {f"{prefix}/{name}": value for name, value in parameters(model).items()}
-
-
-def model_from(arrays: dict[str, np.ndarray], prefix: str) -> ProbeModel:
-    """A ProbeModel holding the weights stored under `prefix/` in `arrays`."""
-    return model_of(
-        {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
-    )
-
-
-def gradients_of(model: nn.Module, prefix: str) -> dict[str, np.ndarray]:
-    """`gradients(model)` under `prefix/`."""
-    return {f"{prefix}/{name}": value for name, value in gradients(model).items()}
-
-
 def mse(model: nn.Module, inputs: np.ndarray, targets: np.ndarray) -> float:
     """The model's mean squared error on (inputs, targets)."""
     with torch.no_grad():

@@ -11,7 +11,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 from ..artefact_io import as_data, as_record
-from ..calls import call, load_reference, probe_each, run_timed, seed_everything
+from ..calls import call, defined_from_source, probe_each, run_timed, seed_everything
 from . import models
 from .q5 import describe_value
 from .records import Q6Inputs, Q6Outputs, in_order
@@ -123,7 +123,7 @@ def probe_custom(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, A
 
 def train_with(loss_fn: Any, inputs: Q6Inputs, outputs: Q6Outputs) -> None:
     """Train the grader's model with the reference train_model and `loss_fn`; its weights after."""
-    reference = load_reference(inputs.train_model_source or "")
+    reference = defined_from_source(inputs.train_model_source or "")
     model = models.model_of(inputs.model_init or {})
     optimiser = torch.optim.Adam(model.parameters(), lr=float(inputs.model_lr or 0.0))
     x, y = torch.as_tensor(inputs.train_x), torch.as_tensor(inputs.train_y)

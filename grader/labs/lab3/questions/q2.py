@@ -219,5 +219,5 @@ QUESTION = Question(
     make_inputs=make_inputs,
     judges=judges,
     probe="q2",
-    hidden="grader.labs.lab3.hidden.q2",
+    hidden_checks="grader.labs.lab3.hidden.q2",
 )

@@ -19,9 +19,19 @@ import torch
 from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
-from grader.labs.lab3.cartpole import episode, labelled_variables, replay
+from grader.labs.lab3.cartpole import episode, labelled_variables, transitions
 from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
+from grader.labs.lab3.sgd import (
+    Step,
+    Weights,
+    batch_loss,
+    cleared,
+    close,
+    expected_step,
+    largest_difference,
+    plus,
+)
 from grader.model.lab import Lend, Question, Test
 from grader.model.results import Rollout
 from grader.model.runs import ProbeRun
@@ -36,7 +46,6 @@ STEP_LR = 0.1  # plain SGD: a missing zero_grad visibly changes the second step
 MODEL_LR = 1e-2  # Adam
 NUM_EPOCHS, BATCH_SIZE = 3, 64  # 1000 rows: 15 batches of 64 and a last one of 40
 ROLLOUT_STEPS, ROLLOUT_P_RANDOM = 60, 0.25  # the episode the feedback page's plot replays
-PARAM_TOL = {"rtol": 1e-4, "atol": 1e-6}
 LOSS_TOL = {"rtol": 1e-4, "atol": 1e-8}
 UNKNOWN_ROW = -1  # a batch row that is not a row of the grader's targets
 # The kernel records the targets of at most this many training rows (10 times what is asked for:
@@ -57,25 +66,9 @@ PREDICTS_WELL = "train_model: the trained model predicts well"  # hidden
 # train_model calls train_step: the grader lends it the reference's (the self-check cannot).
 LENT = Lend("train_model", "train_step")
 
-Weights = dict[str, np.ndarray]  # parameter name -> array, without the artefact prefix
-
-
-def cartpole_transitions(rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """n transitions through CartPole's own physics from random states and actions, as the model's
-    float32 inputs concat(state, action) (n, 5) and targets next_state (n, 4); no two targets alike."""
-    rng.integers(2**31)  # a draw once spent on seeding the env: a seed's inputs stay as they were
-    states = rng.uniform(-STATE_RANGE, STATE_RANGE, size=(n, 4))
-    actions = rng.integers(0, 2, size=n)
-    next_states = replay(states, actions).astype(np.float32)
-    inputs = np.concatenate([states, actions[:, None]], axis=1).astype(np.float32)
-    # Rows are told apart by their target values, so keep each target once (in the drawn order).
-    _, first = np.unique(next_states, axis=0, return_index=True)
-    keep = np.sort(first)
-    return inputs[keep], next_states[keep]
-
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
-    x, y = cartpole_transitions(rng, NUM_TRAIN + 2 * STEP_BATCH)
+    x, y = transitions(rng, NUM_TRAIN + 2 * STEP_BATCH, STATE_RANGE)
     rollout_states, rollout_actions = episode(rng, ROLLOUT_STEPS, ROLLOUT_P_RANDOM)
     seed = int(rng.integers(2**31))
     step_init = models.initial_weights(int(rng.integers(2**31)))
@@ -102,52 +95,6 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
 
 
 # ---- train_step ------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Step:
-    """What one call of train_step should do: the weights after it, its gradients, the loss before."""
-
-    weights: Weights
-    grads: Weights
-    loss: float
-
-
-def unprefixed(arrays: dict[str, Any], prefix: str) -> Weights:
-    """The weights stored under `prefix/` in the plain data of the files."""
-    return {k.split("/", 1)[1]: v for k, v in arrays.items() if k.startswith(prefix + "/")}
-
-
-def expected_step(weights: Weights, x: np.ndarray, y: np.ndarray, lr: float) -> Step:
-    """One plain SGD step from `weights` on the batch's mean squared error, as the contract defines
-    train_step (fresh gradients, then the step): the gradients by autograd, then w - lr * grad."""
-    model = models.model_of(weights)
-    names = [name for name, _ in model.named_parameters()]
-    loss = torch.nn.functional.mse_loss(model(torch.as_tensor(x)), torch.as_tensor(y))
-    grads = torch.autograd.grad(loss, list(model.parameters()))
-    grad_of = {n: g.numpy().astype(np.float32) for n, g in zip(names, grads, strict=True)}
-    after = {k: (v - lr * grad_of[k] if k in grad_of else v) for k, v in weights.items()}
-    return Step(after, grad_of, loss.item())
-
-
-def batch_loss(weights: Weights, x: np.ndarray, y: np.ndarray) -> float:
-    return models.mse(models.model_of(weights), x, y)
-
-
-def close(a: Weights, b: Weights) -> bool:
-    return all(np.allclose(a[k], b[k], **PARAM_TOL) for k in b)
-
-
-def largest_difference(a: Weights, b: Weights) -> float:
-    return max(float(np.max(np.abs(a[k] - b[k]))) for k in b)
-
-
-def cleared(grads: Weights) -> bool:
-    return all(not np.any(g) for g in grads.values())
-
-
-def plus(a: Weights, b: Weights) -> Weights:
-    return {k: a[k] + b[k] for k in b}
 
 
 def first_step_verdict(start: Weights, after: Weights, grads: Weights, expected: Step) -> Verdict:
@@ -469,6 +416,6 @@ QUESTION = Question(
     judges=judges,
     probe="q5",
     lends=(LENT,),
-    hidden="grader.labs.lab3.hidden.q5",
+    hidden_checks="grader.labs.lab3.hidden.q5",
     illustrate=illustrate,
 )

@@ -310,5 +310,5 @@ QUESTION = Question(
     make_inputs=make_inputs,
     judges=judges,
     probe="q6",
-    hidden="grader.labs.lab3.hidden.q6",
+    hidden_checks="grader.labs.lab3.hidden.q6",
 )

@@ -63,5 +63,5 @@ QUESTION = Question(
     judges=judges,
     probe="q2",
     lends=(Lend("moving_average", "standardise"),),
-    hidden="mini_lab.hidden",
+    hidden_checks="mini_lab.hidden",
 )

@@ -18,7 +18,7 @@ _MATH = re.compile(r"\$\$.+?\$\$|\$[^$\n]+?\$", re.S)
 _TOKEN = "\x00math{}\x00"
 
 
-def render_markdown(text: str) -> str:
+def markdown_as_safe_html(text: str) -> str:
     """Safe HTML for `text` (a student's Markdown)."""
     spans: list[str] = []
 
