@@ -30,8 +30,18 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         action="store_true",
         help="write nothing; exit 1 if the student notebook is missing or out of date",
     )
-    parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
-    parser.add_argument("--student", type=Path, metavar="PATH", help="[the lab's student notebook]")
+    parser.add_argument(
+        "--solution",
+        type=Path,
+        metavar="PATH",
+        help="the solution notebook to build from [the lab's]",
+    )
+    parser.add_argument(
+        "--student",
+        type=Path,
+        metavar="PATH",
+        help="the student notebook to write or check [the lab's]",
+    )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     args.solution = args.solution or lab.solution_path
     args.student = args.student or lab.student_path

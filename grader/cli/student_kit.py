@@ -18,7 +18,12 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     lab = lab or load_lab()
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
     parser.add_argument("out", type=Path, metavar="OUT.zip", help="where to write the zip")
-    parser.add_argument("--solution", type=Path, metavar="PATH", help="[the lab's solution]")
+    parser.add_argument(
+        "--solution",
+        type=Path,
+        metavar="PATH",
+        help="the solution notebook the kit's notebook is built from [the lab's]",
+    )
     args = parser.parse_args(sys.argv[1:] if argv is None else argv)
     args.solution = args.solution or lab.solution_path
     if args.out.suffix != ".zip":
