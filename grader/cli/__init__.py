@@ -20,6 +20,7 @@ VERBS = {
     "grade": ("grade", "grade one notebook in a sandbox: a score table, and the reports asked for"),
     "batch": ("batch", "grade a class: a report each, gradebook.csv, the written answers' pages"),
     "gradebook": ("gradebook", "rewrite a graded folder's gradebook.csv, the TA's scores merged"),
+    "merge": ("merge", "join the shards of `batch --shard K/N` into one batch's outputs"),
     "build": (
         "build",
         "write the student notebook from the solution notebook (--check: up to date?)",

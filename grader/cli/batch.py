@@ -6,6 +6,7 @@ skipped."""
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from grader.batch import (
     discover,
     run_batch,
 )
+from grader.batch.shards import K8S_INDEX, SLURM_COUNT, SLURM_ID, ShardError, shard_of, write_record
 from grader.cli.grade import add_limit_options, limit_arguments
 from grader.execution.isolation import (
     ISOLATION_CHOICES,
@@ -70,6 +72,13 @@ def parser() -> argparse.ArgumentParser:
         help="how each student's kernel is kept apart: bubblewrap, another user, or none "
         "[auto: the first of these that works here]",
     )
+    p.add_argument(
+        "--shard",
+        metavar="K/N",
+        help="grade only the K-th (from 0) of N stable, disjoint parts of the class, into "
+        "OUT/shard-K-of-N/ (then `merge OUT`); /N, or no --shard in a Slurm array task, takes K "
+        f"from {SLURM_ID} (or {K8S_INDEX}) and N from {SLURM_COUNT}",
+    )
     add_limit_options(p)  # each submission's, as `grade` takes them
     return p
 
@@ -80,10 +89,21 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     if args.jobs < 1:
         print("batch: -j must be at least 1", file=sys.stderr)
         return 2
+    try:
+        shard = shard_of(args.shard, os.environ)
+    except ShardError as error:
+        print(f"batch: {error}", file=sys.stderr)
+        return 2
     submissions = discover(args.target)
     if not submissions:
         print(f"batch: no notebooks found in {args.target}", file=sys.stderr)
         return 2
+    out = args.out
+    if shard is not None:  # this task's part of the class, in a folder of its own
+        submissions = [s for s in submissions if shard.owns(s)]
+        out = shard.folder(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_record(shard, args.out, submissions, finished=False, anonymous=args.anonymous)
     try:  # chosen once here, so that every submission of the batch is isolated alike
         isolation, _, note = resolve_isolation(args.isolation, None)
     except IsolationUnavailable as error:
@@ -92,7 +112,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     if isolation == "none":
         print(f"batch: {no_isolation_warning(note)}", file=sys.stderr)
     config = BatchConfig(
-        out=args.out,
+        out=out,
         jobs=args.jobs,
         full=args.full,
         force=args.force,
@@ -103,12 +123,16 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         lab=lab,
     )
     summary = run_batch(submissions, config)
+    part = f" (shard {shard} of the class)" if shard is not None else ""
     print(
-        f"{len(submissions)} submissions: {summary.count('graded')} graded, "
+        f"{len(submissions)} submissions{part}: {summary.count('graded')} graded, "
         f"{summary.count('skipped')} already up to date, "
         f"{summary.count('fallback')} without a report from the grader (see their .log); "
-        f"gradebook: {args.out / GRADEBOOK}; written answers: {args.out / 'answers' / 'index.html'}"
+        f"gradebook: {out / GRADEBOOK}; written answers: {out / 'answers' / 'index.html'}"
     )
+    if shard is not None and not summary.interrupted:
+        write_record(shard, args.out, submissions, finished=True, anonymous=args.anonymous)
+        print(f"batch: when every shard has finished, `python -m grader merge {args.out}`")
     for note in summary.notes:
         print(f"batch: {note}", file=sys.stderr)
     if summary.interrupted:
