@@ -42,8 +42,15 @@ NOT_RUN = {
     "python -m grader ...": "a placeholder",
     ".venv/bin/python -m grader ...": "a placeholder",
     "python -m grader --lab path/to/mylab VERB ...": "a placeholder (tests/test_second_lab.py)",
+    # a class in parts: run by tests/test_unprivileged.py (batch --shard K/2, merge), the recipes'
+    # command lines by tests/test_cluster_recipes.py and the Slurm script by tests/test_slurm.py
+    "python -m grader batch submissions/ --out graded/ --shard 0/3": "tests/test_unprivileged.py",
+    "python -m grader batch submissions/ --out graded/ --shard 1/3": "tests/test_unprivileged.py",
+    "python -m grader batch submissions/ --out graded/ --shard 2/3": "tests/test_unprivileged.py",
+    "python -m grader merge graded/ --status": "tests/test_shards.py",
+    "python -m grader merge graded/": "tests/test_unprivileged.py",
 }
-VERBS = ("grade", "batch", "gradebook", "build", "gradescope-zip", "student-kit")
+VERBS = ("grade", "batch", "gradebook", "merge", "build", "gradescope-zip", "student-kit")
 
 
 def documented_commands(text: str) -> list[str]:
@@ -158,14 +165,11 @@ def test_the_documented_commands_run_in_a_fresh_copy(clone):
     ]
 
 
-def test_every_verb_explains_itself(clone):
+def test_the_program_lists_its_verbs(clone):
+    """Each verb's own options are read in-process by tests/test_cli_help.py."""
     done = shell(clone, "python -m grader --help")
     for verb in VERBS:
         assert re.search(rf"^\s+{verb}\s+\S", done.stdout, re.M), f"{verb} is not listed"
-        helped = shell(clone, f"python -m grader {verb} --help")
-        assert helped.returncode == 0, helped.stderr
-        options = re.findall(r"^\s+(-[-\w]+[^\n]*)$", helped.stdout, re.M)
-        assert options, f"{verb} --help shows no option"
     assert "--lab LAB" in done.stdout
 
 
@@ -177,10 +181,14 @@ STAND_INS = {
     "sysctl": 'echo "sysctl $*" >> "$INSTALLS"',
     "sudo": 'exec "$@"',
     "pip": 'echo "pip $*" >> "$INSTALLS"',
-    # python: the environment's, but `-m pip` is recorded, and `-m pytest` collects only
+    # python: the environment's, but `-m pip` is recorded, and `-m pytest` collects only, in
+    # one process (`-n 0`: the options are still read, no worker collects it all again)
     "python": (
         'if [[ "$1" == -m && "$2" == pip ]]; then echo "pip ${*:3}" >> "$INSTALLS"; exit 0; fi\n'
-        'if [[ "$1" == -m && "$2" == pytest ]]; then exec "$PYTHON" "$@" --collect-only -q; fi\n'
+        'if [[ "$1" == -m && "$2" == pytest ]]; then\n'
+        '    args=("$@"); for i in "${!args[@]}"; do [[ ${args[i]} == -n ]] && args[i+1]=0; done\n'
+        '    exec "$PYTHON" "${args[@]}" --collect-only -q\n'
+        "fi\n"
         'exec "$PYTHON" "$@"'
     ),
 }
