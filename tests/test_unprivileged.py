@@ -182,3 +182,39 @@ def test_a_kernel_run_as_another_user_joins_the_grading_s_cgroup(nobody_python):
     assert execution["resources"]["peak_processes"] <= 128
     assert "tried to start more than 128 processes" in execution["message"]
     assert data["score"] == data["max_score"], execution
+
+
+def test_a_normal_user_grades_a_class_in_shards_and_merges_them(nobody_python):
+    """The sharded path as a TA on a shared cluster runs it (not root): two shards, each a batch of
+    its own, then the merge; every submission is graded once, under bubblewrap."""
+    python, home = nobody_python
+    work = Path(tempfile.mkdtemp(prefix="class-", dir=home))
+    work.chmod(0o777)
+    folder = work / "class"
+    for name in ("ann", "ben", "cat", "dev"):
+        (folder / name).mkdir(parents=True)
+        mini_submission(folder / name, "mini.ipynb", [])
+    folder.chmod(0o755)
+    for sub in folder.iterdir():
+        sub.chmod(0o755)
+    env = {"PATH": os.environ["PATH"], "HOME": str(work), "SDL_VIDEODRIVER": "dummy"}
+    out = work / "graded"
+
+    def run(*argv: str) -> subprocess.CompletedProcess:
+        command = [python, "-m", "grader", "--lab", MINI_LAB, *argv]
+        return subprocess.run(
+            command, user=USER, cwd=work, env=env, capture_output=True, text=True, timeout=600
+        )
+
+    for k in range(2):
+        done = run("batch", str(folder), "--out", str(out), "--shard", f"{k}/2", "-j", "1")
+        assert done.returncode == 0, done.stderr[-2000:]
+    merged = run("merge", str(out))
+    assert merged.returncode == 0, merged.stderr[-2000:]
+    rows = (out / "gradebook.csv").read_text().splitlines()[1:]
+    assert sorted(row.split(",")[0] for row in rows) == [
+        f"{name}/mini.ipynb" for name in ("ann", "ben", "cat", "dev")
+    ]
+    reports = [json.loads(p.read_text()) for p in out.glob("*.json") if "meta" not in p.name]
+    assert len(reports) == 4
+    assert all(r["execution"]["isolation"] == "bwrap" and r["score"] == 4.0 for r in reports)
