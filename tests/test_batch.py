@@ -424,6 +424,11 @@ def test_a_small_class_end_to_end_with_real_kernels(tmp_path):
     wrong = next(s for s in discover(str(folder)) if s.relative == "b/lab3.ipynb")
     page = wrong.output(out, ".html").read_text(encoding="utf-8")
     assert "check the sign of the angle" in page and "hidden test: " in page
+    overview = (out / "index.html").read_text(encoding="utf-8")  # the class overview
+    mistake = overview[overview.index("check the sign of the angle") :]
+    assert f'href="{wrong.stem}.html"' in mistake[: mistake.index("</tr>")]
+    for status in ("status: invalid_notebook", "status: grader_error", "isolation: none"):
+        assert status in overview
 
 
 @pytest.mark.kernel

@@ -41,7 +41,7 @@ import nbformat
 import numpy as np
 import pytest
 from browser import INSTALL_HINT, JupyterLab, artifacts_dir, browser_problem, chromium
-from lab3 import DEFAULT_SOLUTION, NOTEBOOK_NAME, QUESTIONS, REPO_ROOT
+from lab3 import DEFAULT_SOLUTION, LAB, NOTEBOOK_NAME, QUESTIONS, REPO_ROOT
 from needs import skip_unless_available
 
 pytestmark = [
@@ -514,3 +514,55 @@ def test_a_feedback_page_runs_no_script_from_the_submission(tmp_path):
         assert raised and raised[0].is_displayed() and ATTACK in raised[0].text, seen["text"]
         for element, name in ((answer, "answer"), (q2, "q2"), (raised[0], "error")):
             screenshot(element, shots / f"feedback-{name}.png")
+
+
+OVERVIEW_JS = """
+const svg = document.querySelector('figure svg');
+const box = svg ? svg.getBoundingClientRect() : null;
+return {pwned: window.__pwned === undefined ? null : window.__pwned,
+        scripts: document.scripts.length,
+        svg: box ? [box.width, box.height] : null,
+        bars: [...document.querySelectorAll('figure svg rect')].map(
+            r => r.getBoundingClientRect().height),
+        links: [...document.querySelectorAll('a')].map(a => a.href)};
+"""
+
+
+def test_the_class_overview_opens_from_its_folder_with_its_figures_and_links(tmp_path):
+    """index.html as a lecturer opens it: from the graded folder (file://), no server. The
+    histogram shows, every link leads to a file the batch wrote, and a file name that is HTML
+    stays text."""
+    from urllib.parse import unquote, urlparse
+
+    from selenium.webdriver.common.by import By
+    from test_overview import FIRST_TEST, SIGN, report
+
+    from grader.batch import output_stem
+    from grader.batch.overview import write_overview
+
+    out = tmp_path / "graded"
+    (out / "answers").mkdir(parents=True)
+    (out / "answers" / "index.html").write_text("<title>answers</title>")
+    (out / "gradebook.csv").write_text("file\n")
+    graded = [(f"s{i}/lab3.ipynb", report(8, {FIRST_TEST: SIGN})) for i in range(3)]
+    graded += [("right.ipynb", report(10)), (f"{ATTACK}.ipynb", report(0, status="timeout"))]
+    for name, _ in graded:
+        (out / f"{output_stem(name)}.html").write_text(f"<title>feedback {name[:2]}</title>")
+    page = write_overview(out, graded, LAB)
+    with chromium() as driver:
+        driver.get(page.as_uri())
+        wait_for(
+            lambda: driver.execute_script("return document.readyState") == "complete", 60, "load"
+        )
+        seen = driver.execute_script(OVERVIEW_JS)
+        driver.save_screenshot(str(artifacts_dir("overview") / "overview.png"))
+        assert seen["pwned"] is None and seen["scripts"] == 0, seen
+        assert seen["svg"] and min(seen["svg"]) > 100, seen["svg"]  # the histogram shows
+        assert sum(1 for h in seen["bars"] if h > 0) == 3, seen["bars"]  # 0, 8 and 10
+        targets = {Path(unquote(urlparse(link).path)) for link in seen["links"]}
+        assert targets and all(target.is_file() for target in targets), targets
+        assert {out / f"{output_stem(name)}.html" for name, _ in graded} <= targets
+        assert ATTACK in driver.find_element(By.TAG_NAME, "body").text
+        link = driver.find_element(By.LINK_TEXT, "s1/lab3.ipynb")
+        link.click()
+        wait_for(lambda: driver.title == "feedback s1", 30, "the feedback page")

@@ -247,6 +247,8 @@ def test_the_merge_writes_one_batch_s_outputs(tmp_path):
     assert {f: float(r["Q2"]) for f, r in rows.items()} == SCORES
     assert (out / "manual-scores.csv").is_file() and (out / "answers" / "index.html").is_file()
     assert len(list(out.glob("*.meta.json"))) == len(SCORES)
+    overview = (out / "index.html").read_text(encoding="utf-8")  # over the whole class
+    assert f"{len(SCORES)} submissions graded" in overview
 
 
 def test_merge_status_counts_each_shard_s_progress(tmp_path, capsys):

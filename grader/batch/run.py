@@ -21,6 +21,7 @@ from grader.atomic import write_atomically
 from grader.batch.answers import graded_answers, write_answer_outputs
 from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, write_gradebook
+from grader.batch.overview import write_overview
 from grader.batch.resume import is_up_to_date, write_meta
 from grader.batch.workers import (
     Workers,
@@ -193,4 +194,8 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         write_answer_outputs(answers, config.out, config.anonymous, lab, summary.notes)
     except OSError as error:
         summary.notes.append(f"cannot write the written answers' pages: {error}")
+    try:
+        write_overview(config.out, ((sub.relative, report) for sub, report in graded), lab)
+    except OSError as error:
+        summary.notes.append(f"cannot write the class overview: {error}")
     return summary

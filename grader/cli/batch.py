@@ -128,7 +128,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         f"{len(submissions)} submissions{part}: {summary.count('graded')} graded, "
         f"{summary.count('skipped')} already up to date, "
         f"{summary.count('fallback')} without a report from the grader (see their .log); "
-        f"gradebook: {out / GRADEBOOK}; written answers: {out / 'answers' / 'index.html'}"
+        f"gradebook: {out / GRADEBOOK}; class overview: {out / 'index.html'}; "
+        f"written answers: {out / 'answers' / 'index.html'}"
     )
     if shard is not None and not summary.interrupted:
         write_record(shard, args.out, submissions, finished=True, anonymous=args.anonymous)

@@ -19,6 +19,7 @@ from grader.batch import (
     write_answer_outputs,
     write_gradebook_rows,
 )
+from grader.batch.overview import write_overview
 from grader.batch.shards import ShardError, merge_shards, progress, shard_states
 from grader.model.lab import Lab, load_lab
 
@@ -68,8 +69,15 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         write_answer_outputs(graded_answers(graded, lab), out, anonymous, lab, notes)
     except OSError as error:
         notes.append(f"cannot write the written answers' pages: {error}")
+    try:
+        write_overview(out, graded, lab)
+    except OSError as error:
+        notes.append(f"cannot write the class overview: {error}")
     for note in notes:
         print(f"merge: {note}", file=sys.stderr)
     count = len(shard_states(out))
-    print(f"merged {count} shards: {len(graded)} submissions; gradebook: {out / GRADEBOOK}")
+    print(
+        f"merged {count} shards: {len(graded)} submissions; gradebook: {out / GRADEBOOK}; "
+        f"class overview: {out / 'index.html'}"
+    )
     return 0
