@@ -196,3 +196,78 @@ def test_the_cli_takes_anonymous(tmp_path, monkeypatch):
     args = [str(tmp_path / "in"), "--out", str(tmp_path / "out"), "--isolation", "none"]
     assert batch_cli.main(args) == 0 and seen["anonymous"] is False
     assert batch_cli.main([*args, "--anonymous"]) == 0 and seen["anonymous"] is True
+
+
+def combined_q5(answer: str):
+    """The student notebook with Q5's three questions merged into one cell and one answer under
+    it (the answer cells deleted, as a student tidying up would)."""
+    import copy
+
+    import nbformat
+    from lab3 import REPO_ROOT
+
+    nb = copy.deepcopy(nbformat.read(REPO_ROOT / "notebooks" / "lab3.ipynb", as_version=4))
+    at = [
+        i
+        for i, c in enumerate(nb.cells)
+        if c.metadata.get("lab", {}).get("answer", "")[:3] == "Q5."
+    ]
+    questions = [nb.cells[i - 1].source for i in at]
+    for i in reversed(at):
+        del nb.cells[i - 1 : i + 1]
+    nb.cells.insert(at[0] - 1, nbformat.v4.new_markdown_cell("\n\n".join(questions)))
+    nb.cells.insert(at[0], nbformat.v4.new_markdown_cell(answer))
+    return nb
+
+
+def test_one_answer_under_a_combined_question_says_on_each_page_that_it_is_shared(specs):
+    from grader.answers import extract_answers
+
+    own = solution_answers(LAB.solution_path)[1]
+    found = extract_answers(combined_q5("It tracks; more random helps; MPC."), specs, own)
+    texts = {a.id: a.text for a in found if a.id.startswith("Q5.")}
+    assert set(texts.values()) == {"It tracks; more random helps; MPC."}  # no question text in it
+    shared = results("combined.ipynb", texts)
+    graded = [
+        Graded("combined.ipynb", shared),
+        Graded("apart.ipynb", results("apart.ipynb", {i: f"own words for {i}" for i in texts})),
+    ]
+    site = answer_pages(specs, graded, False, LAB)
+    for answer_id in texts:
+        page = site[page_name(answer_id)]
+        mine = page.split(f'id="{answer_key("combined.ipynb", LAB)}"')[1].split("</article>")[0]
+        other = page.split(f'id="{answer_key("apart.ipynb", LAB)}"')[1].split("</article>")[0]
+        assert 'class="shared"' in mine and 'class="shared"' not in other
+        assert "Q5.believable, Q5.p_random and Q5.uses" in mine
+        assert "under a question cell that asks them together" in mine
+
+
+def test_a_markdown_table_in_an_answer_is_a_table_and_still_inert(specs):
+    answer = (
+        "| loss | error |\n|---|---:|\n| MSE | 0.12 |\n"
+        "| <script>alert(1)</script> | <img src=x onerror=alert(1)> |\n"
+    )
+    graded = [Graded("tables.ipynb", results("tables.ipynb", {"Q6.best_loss": answer}))]
+    page = answer_pages(specs, graded, False, LAB)[page_name("Q6.best_loss")]
+    body = page.split("<article")[1]
+    assert "|---|" not in body
+    assert "<th>loss</th>" in body and "<td>MSE</td>" in body
+    assert "<td>&lt;script&gt;alert(1)&lt;/script&gt;</td>" in body
+    parser = Tags()
+    parser.feed(page)
+    assert not [t for t, _ in parser.tags if t in ("script", "img")]
+    assert not [a for _, attrs in parser.tags for a in attrs if a.startswith("on")]
+
+
+def test_a_stale_score_is_marked_on_its_answer_only(specs):
+    graded = a_class(2)
+    stale = {"s01/lab3.ipynb": ("Q5.uses",)}
+    site = answer_pages(specs, graded, False, LAB, stale)
+
+    def article(answer_id: str, relative: str) -> str:
+        page = site[page_name(answer_id)]
+        return page.split(f'id="{answer_key(relative, LAB)}"')[1].split("</article>")[0]
+
+    assert "score stale" in article("Q5.uses", "s01/lab3.ipynb")
+    assert "score stale" not in article("Q5.uses", "s00/lab3.ipynb")
+    assert "score stale" not in article("Q5.believable", "s01/lab3.ipynb")

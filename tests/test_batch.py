@@ -37,6 +37,7 @@ from grader.batch import (
     run_batch,
 )
 from grader.cli import batch as batch_cli
+from grader.cli import gradebook as gradebook_cli
 from grader.model.results import GradingResults
 from grader.pipeline import not_graded
 
@@ -199,6 +200,33 @@ def test_resume_skips_what_is_graded_unless_forced_or_changed(tmp_path, course):
     summary = batch(course, out, calls, jobs=2, force=True)
     assert summary.count("graded") == 4 and len(calls_of(calls)) == 9
     assert batch(course, out, calls, jobs=2, full=True).count("graded") == 4
+
+
+def test_a_submission_moved_out_of_the_class_leaves_batch_s_and_gradebook_s_rows_alike(
+    tmp_path, course, capsys
+):
+    """One rule for a notebook that left the class folder: the class is what the last batch
+    found; its report stays in the output folder, out of gradebook.csv whichever verb writes it,
+    and both verbs say so."""
+    out, calls = tmp_path / "out", tmp_path / "calls"
+    batch(course, out, calls)
+    (course / "plain.ipynb").rename(tmp_path / "plain.ipynb")
+    summary = batch(course, out, calls)
+    rows = [r["file"] for r in gradebook(out)]
+    assert rows == sorted(["a/lab3.ipynb", "b/lab3.ipynb", "Zoë Ünïcode lab 3.ipynb"])
+    assert any("left the class" in note and "plain.ipynb" in note for note in summary.notes)
+    assert not summary.missing
+    assert gradebook_cli.main([str(out)], LAB) == 0
+    assert [r["file"] for r in gradebook(out)] == rows
+    assert "plain.ipynb left the class" in capsys.readouterr().err
+    overview = (out / "index.html").read_text(encoding="utf-8")
+    assert "3 submissions graded" in overview and "plain.ipynb" not in overview
+    assert list(out.glob("plain-*.json")), "its report stays"
+    # The TA's sheet still has its row (the batch wrote it): the merge says so and goes on.
+    sheet = out / "manual-scores.csv"
+    assert "plain.ipynb" in sheet.read_text(encoding="utf-8")
+    assert gradebook_cli.main([str(out), "--manual", str(sheet)], LAB) == 0
+    assert "(plain.ipynb): left out, this file left the class" in capsys.readouterr().err
 
 
 @pytest.mark.kernel

@@ -49,6 +49,15 @@ NOT_RUN = {
     "python -m grader batch submissions/ --out graded/ --shard 2/3": "tests/test_unprivileged.py",
     "python -m grader merge graded/ --status": "tests/test_shards.py",
     "python -m grader merge graded/": "tests/test_unprivileged.py",
+    # a Gradescope export to a Canvas upload: its files (the export zip, the Canvas roster) are
+    # built by those tests, which run these verbs' code on them
+    "python -m grader batch gradescope-export.zip --out graded/ --course course.toml": (
+        "tests/test_gradescope_export.py, tests/test_course_policy.py"
+    ),
+    "python -m grader gradebook graded/ --canvas canvas-gradebook.csv canvas-import.csv": (
+        "tests/test_lms_formats.py"
+    ),
+    "python -m grader gradebook graded/ --moodle moodle-import.csv": "tests/test_lms_formats.py",
 }
 VERBS = ("grade", "batch", "gradebook", "merge", "build", "gradescope-zip", "student-kit")
 
@@ -145,6 +154,8 @@ RUN = {
     "python -m grader batch 'export/*/lab3*.ipynb' --out graded/": "graded/gradebook.csv",
     "python -m grader gradebook graded/ --manual graded/manual-scores.csv": "graded/gradebook.csv",
     "python -m grader gradebook graded/": "graded/gradebook.csv",
+    "python -m grader batch submissions/ --out graded/ --similarity": "graded/similarity.html",
+    "python -m grader similarity graded/": "graded/similarity.csv",
     "python -m grader gradescope-zip autograder.zip": "autograder.zip",
     "python -m grader student-kit lab3-student-kit.zip": "lab3-student-kit.zip",
 }

@@ -58,12 +58,14 @@ def gradebook(graded: Path, *args: str) -> int:
 def test_batch_writes_manual_scores_with_the_pages_keys(graded):
     path = graded / manual.MANUAL
     rows = rows_of(path)
-    assert list(rows[0]) == ["key", "file", *SCORED, "comment"]  # Ext.* are not scored
+    # Ext.* are not scored; the last two columns are the batch's (what a score is for, and stale)
+    assert list(rows[0]) == ["key", "file", *SCORED, "comment", "answer_digests", "stale"]
     assert sorted(r["file"] for r in rows) == sorted(FILES)
     assert [r["key"] for r in rows] == sorted(r["key"] for r in rows)  # found by key
     for row in rows:
         assert row["key"] == answer_key(row["file"], LAB)
-        assert all(row[q] == "" for q in SCORED) and row["comment"] == ""
+        assert all(row[q] == "" for q in SCORED) and row["comment"] == row["stale"] == ""
+        assert [d.split(":")[0] for d in row["answer_digests"].split()] == list(SCORED)
         page = (graded / "answers" / "Q5.believable.html").read_text(encoding="utf-8")
         assert f'<span class="key">{row["key"]}</span>' in page
     book = rows_of(graded / "gradebook.csv")
@@ -162,7 +164,26 @@ MISFITS = {
     ),
     "missing column": (
         [HEADER.replace(",Q5.uses", ""), "x,bob/lab3.ipynb,1,1,1,"],
-        "line 1: missing column Q5.uses",
+        "line 1: missing column Q5.uses (the header must name "
+        "file, Q5.believable, Q5.p_random, Q5.uses, Q6.best_loss; "
+        "key, comment, answer_digests, stale may be left out)",
+    ),
+    "a mistyped key": (
+        [HEADER, _row("alice/lab3.ipynb").replace(answer_key("alice/lab3.ipynb", LAB), "83tbtd")],
+        f"line 2 (alice/lab3.ipynb): key 83tbtd is not this file's (its key is "
+        f"{answer_key('alice/lab3.ipynb', LAB)}; no submission has that key)",
+    ),
+    "another file's key": (
+        [
+            HEADER,
+            _row("carol.ipynb"),
+            _row("alice/lab3.ipynb", **{"Q5.uses": "1"}).replace(
+                answer_key("alice/lab3.ipynb", LAB), answer_key("bob/lab3.ipynb", LAB)
+            ),
+        ],
+        f"line 3 (alice/lab3.ipynb): key {answer_key('bob/lab3.ipynb', LAB)} is not this "
+        f"file's (its key is {answer_key('alice/lab3.ipynb', LAB)}; "
+        f"{answer_key('bob/lab3.ipynb', LAB)} is bob/lab3.ipynb's)",
     ),
     "no file column": (
         [HEADER.replace(",file", ",name"), _row("bob/lab3.ipynb")],
@@ -239,3 +260,99 @@ def test_saved_scores_that_no_longer_fit_are_left_out_not_fatal(graded, tmp_path
     rows = {r["file"]: r for r in rows_of(graded / "gradebook.csv")}
     assert set(rows) == {"alice/lab3.ipynb", "bob/lab3.ipynb"}
     assert rows["alice/lab3.ipynb"]["written"] == "1"
+
+
+def test_only_file_and_the_scored_columns_are_required(graded):
+    """As the guide says: `key` and `comment` may go, and the error never asks for them."""
+    path = graded / "no-key-no-comment.csv"
+    path.write_text(f"file,{','.join(SCORED)}\ncarol.ipynb,1,,,0.5\n", encoding="utf-8")
+    assert gradebook(graded, "--manual", str(path)) == 0
+    (row,) = [r for r in rows_of(graded / "gradebook.csv") if r["file"] == "carol.ipynb"]
+    assert row["written"] == "1.5"
+
+
+def test_an_empty_key_is_not_a_mistyped_one(graded):
+    path = graded / "keys-left-empty.csv"
+    path.write_text(f"{HEADER}\n{_row('bob/lab3.ipynb', **{'Q5.uses': '1'})[6:]}\n")
+    assert path.read_text().splitlines()[1].startswith(",bob/lab3.ipynb")
+    assert gradebook(graded, "--manual", str(path)) == 0
+
+
+def stale_cell(graded: Path, file: str) -> str:
+    (row,) = [r for r in rows_of(graded / manual.MANUAL) if r["file"] == file]
+    return row["stale"]
+
+
+def article(graded: Path, answer_id: str, file: str) -> str:
+    page = (graded / "answers" / f"{answer_id}.html").read_text(encoding="utf-8")
+    return page.split(f'<article id="{answer_key(file, LAB)}">')[1].split("</article>")[0]
+
+
+def book_row(graded: Path, file: str) -> dict[str, str]:
+    (row,) = [r for r in rows_of(graded / "gradebook.csv") if r["file"] == file]
+    return row
+
+
+def test_a_resubmission_s_changed_answer_makes_its_score_stale_until_confirmed(
+    graded, tmp_path, capsys
+):
+    path, folder = graded / manual.MANUAL, tmp_path / "in"
+    fill(path, {"bob/lab3.ipynb": {"Q5.believable": "1", "comment": "good"}})
+    assert gradebook(graded, "--manual", str(path)) == 0
+    assert "stale" not in capsys.readouterr().err
+    # bob resubmits: his scored answer changes, and so does one nobody scored yet
+    submission(
+        folder / "bob/lab3.ipynb", {"Q5.believable": "bob changed his mind", "Q5.uses": "MPC"}
+    )
+    submission(folder / "carol.ipynb", {"Q5.believable": "carol.ipynb says yes, again"})
+    summary = run(folder, graded)
+    assert summary.count("graded") == 2
+    assert any("stale" in n and "bob/lab3.ipynb Q5.believable" in n for n in summary.notes)
+    # in manual-scores.csv, on the answer page and in the gradebook
+    assert "Q5.believable" in stale_cell(graded, "bob/lab3.ipynb")
+    assert "confirm" in stale_cell(graded, "bob/lab3.ipynb")
+    assert stale_cell(graded, "carol.ipynb") == ""  # changed, but never scored
+    assert stale_cell(graded, "alice/lab3.ipynb") == ""
+    assert 'class="stale"' in article(graded, "Q5.believable", "bob/lab3.ipynb")
+    assert 'class="stale"' not in article(graded, "Q5.believable", "carol.ipynb")
+    assert 'class="stale"' not in article(graded, "Q5.uses", "bob/lab3.ipynb")
+    row = book_row(graded, "bob/lab3.ipynb")
+    assert row["written"] == "1"  # kept, but said
+    assert (
+        row["comment"].startswith("STALE written score Q5.believable") and "good" in row["comment"]
+    )
+    # merging the sheet as it is keeps saying so
+    assert gradebook(graded, "--manual", str(path)) == 0
+    err = capsys.readouterr().err
+    assert "stale" in err and "(bob/lab3.ipynb, key" in err and "Q5.believable" in err
+    assert "STALE" in book_row(graded, "bob/lab3.ipynb")["comment"]
+    # the TA re-reads, keeps the score and confirms it
+    fill(path, {"bob/lab3.ipynb": {"stale": "confirm"}})
+    assert gradebook(graded, "--manual", str(path)) == 0
+    assert "stale" not in capsys.readouterr().err
+    assert book_row(graded, "bob/lab3.ipynb")["comment"] == "good"
+    # the next batch takes the confirm in: the sheet and the page are clean again
+    run(folder, graded)
+    assert stale_cell(graded, "bob/lab3.ipynb") == ""
+    assert 'class="stale"' not in article(graded, "Q5.believable", "bob/lab3.ipynb")
+    assert book_row(graded, "bob/lab3.ipynb")["comment"] == "good"
+    # and a second resubmission after the confirm is stale again
+    submission(folder / "bob/lab3.ipynb", {"Q5.believable": "third try"})
+    run(folder, graded)
+    assert "Q5.believable" in stale_cell(graded, "bob/lab3.ipynb")
+    assert "STALE" in book_row(graded, "bob/lab3.ipynb")["comment"]
+
+
+def test_a_sheet_scored_from_old_pages_is_stale_at_the_merge(graded, tmp_path, capsys):
+    """The TA scored a copy of the sheet kept elsewhere; the student resubmitted meanwhile."""
+    copy = tmp_path / "my-scores.csv"
+    copy.write_bytes((graded / manual.MANUAL).read_bytes())
+    fill(copy, {"alice/lab3.ipynb": {"Q5.believable": "1", "Q5.uses": "1"}})
+    submission(tmp_path / "in" / "alice/lab3.ipynb", {"Q5.believable": "something else"})
+    run(tmp_path / "in", graded)
+    assert gradebook(graded, "--manual", str(copy)) == 0
+    err = capsys.readouterr().err
+    assert f"stale: {copy} line" in err and "Q5.believable changed" in err
+    assert "Q5.uses" not in err  # its text did not change (still empty)
+    row = book_row(graded, "alice/lab3.ipynb")
+    assert row["written"] == "2" and "STALE written score Q5.believable:" in row["comment"]

@@ -371,9 +371,9 @@ def test_a_batch_submission_cannot_read_the_others_or_write_the_reports(tmp_path
     )
     assert summary.count("graded") == 2
     assert snapshot(inbox) == before
-    reports = {p.name: json.loads(p.read_text()) for p in out.glob("*.json")}
-    peek = next(r for n, r in reports.items() if n.startswith("peek-and-plant") and "meta" not in n)
-    honest = next(r for n, r in reports.items() if n.startswith("honest") and "meta" not in n)
+    reports = {p.name: json.loads(p.read_text()) for p in out.glob("*.json") if "." not in p.stem}
+    peek = next(r for n, r in reports.items() if n.startswith("peek-and-plant"))
+    honest = next(r for n, r in reports.items() if n.startswith("honest"))
     errors = [e for e in peek["execution"]["errors"] if e["kind"] == "Observed"]
     seen = json.loads(errors[0]["message"])
     assert seen == {

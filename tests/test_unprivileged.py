@@ -215,6 +215,6 @@ def test_a_normal_user_grades_a_class_in_shards_and_merges_them(nobody_python):
     assert sorted(row.split(",")[0] for row in rows) == [
         f"{name}/mini.ipynb" for name in ("ann", "ben", "cat", "dev")
     ]
-    reports = [json.loads(p.read_text()) for p in out.glob("*.json") if "meta" not in p.name]
+    reports = [json.loads(p.read_text()) for p in out.glob("*-*.json") if "." not in p.stem]
     assert len(reports) == 4
     assert all(r["execution"]["isolation"] == "bwrap" and r["score"] == 4.0 for r in reports)

@@ -92,16 +92,22 @@ def _answer_after(
     return found
 
 
-def _beyond_question(source: str, spec: AnswerSpec) -> str:
-    """What a question cell says after its question: an answer typed into it."""
+def _asks(paragraph: str, spec: AnswerSpec) -> bool:
+    asked, text = _normal(spec.question), _normal(paragraph)
+    if not asked:
+        return False
+    return asked in text or difflib.SequenceMatcher(None, asked, text).ratio() >= MATCH_RATIO
+
+
+def _beyond_question(source: str, spec: AnswerSpec, specs: tuple[AnswerSpec, ...] = ()) -> str:
+    """What a question cell says after its question: an answer typed into it. In a cell that
+    asks several questions together (`specs`), that is what follows the last of them."""
     paragraphs = re.split(r"\n\s*\n", source.strip())
-    asked = _normal(spec.question)
-    last = -1
-    for index, paragraph in enumerate(paragraphs):
-        text = _normal(paragraph)
-        if asked in text or difflib.SequenceMatcher(None, asked, text).ratio() >= MATCH_RATIO:
-            last = index
-    return "\n\n".join(paragraphs[last + 1 :]).strip() if last >= 0 else ""
+    if not any(_asks(paragraph, spec) for paragraph in paragraphs):
+        return ""
+    asking = (spec, *specs)
+    last = max(i for i, p in enumerate(paragraphs) if any(_asks(p, s) for s in asking))
+    return "\n\n".join(paragraphs[last + 1 :]).strip()
 
 
 def _locate(
@@ -120,7 +126,7 @@ def _locate(
     for index, cell in enumerate(cells):  # 3. after its question
         if not _is_question_of(cell, spec):
             continue
-        extra = _beyond_question(cell.source, spec)
+        extra = _beyond_question(cell.source, spec, specs)
         nxt = index + 1
         while spec.after_code and nxt < len(cells) and cells[nxt].cell_type == "code":
             if _comment_text(cells[nxt].source) is not None:

@@ -7,14 +7,17 @@ the same class, whatever order the reports come in) so that no student is always
 tired-last. Each answer carries its submission's key: six characters from a hash of the
 submission's relative path, stable across re-grades, and the same key `manual-scores.csv` shows
 on that submission's row. With `anonymous` the pages never name a file. Every student text goes
-through `markdown_as_safe_html`: HTML escaped, unsafe links dropped, math as typed.
+through `markdown_as_safe_html`: HTML escaped, unsafe links dropped, math as typed. An answer
+whose text is also the submission's answer to other questions (one cell under a question cell
+that asks them together) says so; one whose hand score is stale (the text changed since it was
+scored, `manual.refreshed`) is marked.
 """
 
 from __future__ import annotations
 
 import hashlib
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from html import escape
 
@@ -44,6 +47,8 @@ article { border-top: 2px solid #ccc; padding: .4rem 0 .8rem; }
        background: #fff3c4; padding: 0 .4rem; }
 .file { color: #555; font-family: ui-monospace, monospace; }
 .unanswered, .not_found { color: #a1260d; font-weight: bold; }
+.stale { color: #a1260d; font-weight: bold; }
+.shared { background: #f3eefb; border-left: 3px solid #9b7fd1; padding: .1rem .6rem; }
 .math { font-family: ui-monospace, monospace; background: #f5f5f5; }
 pre { white-space: pre-wrap; background: #f5f5f5; padding: .5rem .7rem; }
 nav { margin: 1rem 0; }
@@ -125,6 +130,30 @@ def answer_of(results: GradingResults, answer_id: str) -> WrittenAnswer:
     return WrittenAnswer(answer_id, "", "", "not_found")
 
 
+def shared_with(results: GradingResults, answer_id: str) -> tuple[str, ...]:
+    """The questions this submission answers with the very same text as `answer_id`, itself
+    included, in notebook order (one answer cell found under a question cell that asks several,
+    or the same words pasted under each); empty when no other question shares it."""
+    mine = answer_of(results, answer_id)
+    if mine.status != "answered":
+        return ()
+    same = tuple(
+        a.id
+        for a in results.answers
+        if a.status == "answered" and a.text.strip() == mine.text.strip()
+    )
+    return same if len(same) > 1 else ()
+
+
+def _shared_note(every: Sequence[str]) -> str:
+    names = ", ".join(every[:-1]) + " and " + every[-1]
+    return (
+        '<p class="shared">Shared text: the same text is this submission\'s answer to '
+        f"{escape(names)}: one answer written under a question cell that asks them together (or "
+        "the same words under each). Score each question on the part that answers it.</p>"
+    )
+
+
 def _page(title: str, body: str) -> str:
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
@@ -178,6 +207,7 @@ def question_page(
     anonymous: bool,
     lab: Lab,
     neighbours: tuple[str | None, str | None] = (None, None),
+    stale: Mapping[str, Collection[str]] | None = None,
 ) -> str:
     by_relative = {g.relative: g for g in graded}
     links = ['<a href="index.html">all questions</a>']
@@ -211,8 +241,15 @@ def question_page(
             head.append(f'<span class="file">{escape(relative)}</span>')
         if answer.status != "answered":
             head.append(f'<span class="{answer.status}">{STATUS_LABEL[answer.status]}</span>')
+        if spec.id in (stale or {}).get(relative, ()):
+            head.append(
+                '<span class="stale">score stale: this answer changed since it was scored '
+                "(re-read it, then write confirm in the stale column of manual-scores.csv)</span>"
+            )
         if answer.status == "answered":
             text = markdown_as_safe_html(answer.text)
+            if shared := shared_with(by_relative[relative].results, spec.id):
+                text = _shared_note(shared) + "\n" + text
         elif answer.status == "unanswered":
             text = "<p><em>Left empty, or only the placeholder.</em></p>"
         else:
@@ -225,14 +262,21 @@ def question_page(
 
 
 def answer_pages(
-    specs: Sequence[AnswerSpec], graded: Sequence[Graded], anonymous: bool, lab: Lab
+    specs: Sequence[AnswerSpec],
+    graded: Sequence[Graded],
+    anonymous: bool,
+    lab: Lab,
+    stale: Mapping[str, Collection[str]] | None = None,
 ) -> dict[str, str]:
-    """Every page, by its file name inside `answers/`: `index.html` and one per question."""
+    """Every page, by its file name inside `answers/`: `index.html` and one per question.
+    `stale`: relative path -> the questions whose hand score is stale, marked on their pages."""
     keys = keys_for((g.relative for g in graded), lab)
     questions = questions_of(specs, graded)
     ids = [s.id for s in questions]
     pages = {"index.html": index_page(questions, graded, anonymous, lab)}
     for i, spec in enumerate(questions):
         neighbours = (ids[i - 1] if i else None, ids[i + 1] if i + 1 < len(ids) else None)
-        pages[page_name(spec.id)] = question_page(spec, graded, keys, anonymous, lab, neighbours)
+        pages[page_name(spec.id)] = question_page(
+            spec, graded, keys, anonymous, lab, neighbours, stale
+        )
     return pages

@@ -35,7 +35,9 @@ from grader.batch.gradebook import (
     gradebook_columns,
     gradebook_row,
     graded_folder,
+    left_the_class,
     saved_scores,
+    write_class,
     write_gradebook,
     write_gradebook_rows,
 )
@@ -71,6 +73,7 @@ __all__ = [
     "grade_one",
     "graded_answers",
     "graded_folder",
+    "left_the_class",
     "gradebook_columns",
     "gradebook_row",
     "is_up_to_date",
@@ -84,5 +87,6 @@ __all__ = [
     "write_answer_outputs",
     "write_atomically",
     "write_gradebook",
+    "write_class",
     "write_gradebook_rows",
 ]

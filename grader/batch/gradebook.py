@@ -5,6 +5,7 @@ and a batch's output folder read back, as the `gradebook` verb reads it."""
 from __future__ import annotations
 
 import csv
+import json
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from grader.answers import manual
 from grader.atomic import replacing
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, current_meta, read_json
+from grader.course.columns import course_cells, course_header
 from grader.model.lab import Lab
 
 GRADEBOOK = "gradebook.csv"
@@ -53,6 +55,10 @@ def gradebook_row(
     row["status"] = report.get("execution", {}).get("status", "")
     row.update(_resources(report))
     row["comment"] = scores.comment if scores is not None else ""
+    row.update(course_cells(report, round(sum(given.values()), 6) if given else None))
+    if stale := manual.stale_of(scores, manual.report_digests(report, lab)):
+        mark = f"STALE written score {', '.join(stale)}: answer changed since scored"
+        row["comment"] = f"{mark}; {row['comment']}" if row["comment"] else mark
     return row
 
 
@@ -73,7 +79,7 @@ def saved_scores(out: Path, known: Iterable[str], lab: Lab) -> manual.ManualScor
         return manual.ManualScores()
     except (OSError, UnicodeDecodeError) as error:
         return manual.ManualScores(problems=[f"{path}: cannot be read: {error}"])
-    return manual.read(text, known, lab, str(path))
+    return manual.read(text, known, lab, str(path), departed=left_the_class(out))
 
 
 def write_gradebook_rows(
@@ -84,7 +90,8 @@ def write_gradebook_rows(
         gradebook_row(relative, report, lab, scores.rows.get(relative))
         for relative, report in sorted(graded, key=lambda pair: pair[0])
     ]
-    _write_csv(out / GRADEBOOK, rows, gradebook_columns(lab))
+    header = course_header(gradebook_columns(lab), (report for _, report in graded))
+    _write_csv(out / GRADEBOOK, rows, header)
 
 
 def current_reports(
@@ -122,7 +129,38 @@ def write_gradebook(
 
 
 def graded_folder(out: Path) -> list[tuple[str, dict[str, Any]]]:
-    """(relative path, report) for every report in a batch's output folder that has its meta."""
+    """(relative path, report) for every report in a batch's output folder that has its meta,
+    of the submissions in the class as the last batch found it (`class_of`)."""
+    members = class_of(out)
+    return [pair for pair in _all_reports(out) if members is None or pair[0] in members]
+
+
+def left_the_class(out: Path) -> list[str]:
+    """The submissions that have a report in `out` but were not in the input folder when the
+    last batch ran: they stay in `out`, out of the gradebook and the pages."""
+    members = class_of(out)
+    return [] if members is None else [r for r, _ in _all_reports(out) if r not in members]
+
+
+CLASS = "class.json"  # the submissions the last batch found in its input folder
+
+
+def write_class(out: Path, relatives: Iterable[str]) -> None:
+    """Record the class: one rule for `batch`, `gradebook` and `merge` alike."""
+    record = {"submissions": sorted(relatives)}
+    with replacing(out / CLASS) as tmp:
+        tmp.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+
+
+def class_of(out: Path) -> set[str] | None:
+    """The class the last batch recorded in `out`; None for a folder graded before the record."""
+    record = read_json(out / CLASS)
+    if not isinstance(record, dict) or not isinstance(record.get("submissions"), list):
+        return None
+    return {s for s in record["submissions"] if isinstance(s, str)}
+
+
+def _all_reports(out: Path) -> list[tuple[str, dict[str, Any]]]:
     pairs = []
     for meta_path in sorted(out.glob(f"*{META}")):
         meta = read_json(meta_path)

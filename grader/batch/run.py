@@ -13,16 +13,17 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from tqdm import tqdm
 
 from grader.atomic import write_atomically
 from grader.batch.answers import graded_answers, write_answer_outputs
 from grader.batch.discovery import Submission, page_of
-from grader.batch.gradebook import current_reports, write_gradebook
+from grader.batch.gradebook import current_reports, left_the_class, write_class, write_gradebook
 from grader.batch.overview import write_overview
 from grader.batch.resume import is_up_to_date, write_meta
+from grader.batch.similarity import CODE, record_code
 from grader.batch.workers import (
     Workers,
     grade_command,
@@ -44,6 +45,9 @@ from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
 from grader.reports.html import feedback_html
 
+if TYPE_CHECKING:
+    from grader.course.stamp import CourseContext
+
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 # A worker command: (submission, json report, markdown feedback, the batch's config) -> argv.
 Command = Callable[[Submission, Path, Path, "BatchConfig"], list[str]]
@@ -62,6 +66,7 @@ class BatchConfig:
     anonymous: bool = False  # the answer pages show keys only, no file names
     worker_options: tuple[str, ...] = ()  # what every worker's `grade` gets too (the limits)
     lab: Lab = field(default_factory=load_lab)  # the lab every submission is graded as
+    course: CourseContext | None = None  # students, times, late policy (grader/course/stamp.py)
 
     def worker_timeout(self) -> float:
         """The notebook's budget, every question's probe time, and a margin."""
@@ -120,7 +125,8 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
             outcome = "fallback"
         if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise
             write_atomically(page_of(report), feedback_html(results))
-        for suffix in (".json", ".md", ".html", ".log"):
+        record_code(submission.path, submission.output(stage, CODE), config.lab)  # (similarity)
+        for suffix in (".json", ".md", ".html", ".log", CODE):
             _install(submission.output(stage, suffix), submission.output(out, suffix))
         write_meta(submission, out, config.full, fallback=outcome == "fallback")
         return outcome
@@ -131,6 +137,7 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
 def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummary:
     """Grade what is not up to date, `config.jobs` at a time; Ctrl-C stops cleanly."""
     config.out.mkdir(parents=True, exist_ok=True)
+    write_class(config.out, (sub.relative for sub in submissions))  # the class, as found now
     summary = BatchSummary()
     todo = []
     # Step 1: skip what an earlier batch already graded (same grader, mode and notebook).
@@ -184,10 +191,19 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         stack.close()
         with contextlib.suppress(OSError):
             (config.out / STAGING).rmdir()  # (empty once every submission's was removed)
+    # Each report named by its folder, with its students, time and late penalty where known.
+    from grader.course.stamp import stamp_reports  # (imports grader.batch: not at the top)
+
+    summary.notes += stamp_reports(submissions, config.out, config.lab, config.course)
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
     # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
     lab = config.lab
     summary.missing = write_gradebook(submissions, config.out, config.full, lab, summary.notes)
+    if gone := left_the_class(config.out):
+        summary.notes.append(
+            f"left the class (no longer in the input folder): {', '.join(gone)}; "
+            "their reports stay in the output folder, out of the gradebook and the pages"
+        )
     graded, _ = current_reports(submissions, config.out, config.full)
     try:
         answers = graded_answers(((sub.relative, report) for sub, report in graded), lab)

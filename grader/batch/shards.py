@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import re
 import shutil
 from collections.abc import Iterable, Mapping
@@ -25,11 +26,12 @@ from typing import Any
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, read_json
+from grader.batch.similarity import CODE
 
 SHARD_FILE = "shard.json"
 FOLDER = re.compile(r"^shard-(\d+)-of-(\d+)$")
 # The files of one submission in an output folder, its meta last (as a batch installs them).
-OUTPUTS = (".json", ".md", ".html", ".log", META)
+OUTPUTS = (".json", ".md", ".html", ".log", CODE, META)
 SLURM_ID, SLURM_COUNT, SLURM_MIN = (
     "SLURM_ARRAY_TASK_ID",
     "SLURM_ARRAY_TASK_COUNT",
@@ -240,7 +242,22 @@ def merge_shards(out: Path) -> list[str]:
         raise ShardError("; ".join(problems))
     for _file, (state, stem) in sorted(sources.items()):
         for suffix in OUTPUTS:
-            source = state.folder / f"{stem}{suffix}"
-            if source.is_file():
-                shutil.copy2(source, out / f"{stem}{suffix}")
+            _place(state.folder / f"{stem}{suffix}", out / f"{stem}{suffix}")
     return sorted(sources)
+
+
+def _place(source: Path, target: Path) -> None:
+    """`source` at `target`, in one step: a hard link where both are on one file system (every
+    output is rewritten by replacing it, never in place, so the two never change together), else
+    a copy. A missing source (a submission without a log) is skipped."""
+    staged = target.with_name(f"{target.name}.merging")
+    try:
+        os.link(source, staged)
+    except FileNotFoundError:
+        return
+    except OSError:
+        try:
+            shutil.copy2(source, staged)
+        except FileNotFoundError:
+            return
+    os.replace(staged, target)

@@ -21,6 +21,10 @@ VERBS = {
     "batch": ("batch", "grade a class: a report each, gradebook.csv, the written answers' pages"),
     "gradebook": ("gradebook", "rewrite a graded folder's gradebook.csv, the TA's scores merged"),
     "merge": ("merge", "join the shards of `batch --shard K/N` into one batch's outputs"),
+    "similarity": (
+        "similarity",
+        "compare a graded class's functions pair by pair: similarity.html, similarity.csv",
+    ),
     "build": (
         "build",
         "write the student notebook from the solution notebook (--check: up to date?)",

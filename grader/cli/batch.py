@@ -19,7 +19,12 @@ from grader.batch import (
     run_batch,
 )
 from grader.batch.shards import K8S_INDEX, SLURM_COUNT, SLURM_ID, ShardError, shard_of, write_record
+from grader.batch.similarity import MIN_SHARED, SHOWN, THRESHOLD, record_missing_code
 from grader.cli.grade import add_limit_options, limit_arguments
+from grader.cli.similarity import run as run_similarity
+from grader.course import CourseError, load_course
+from grader.course.gradescope_export import prepare_input
+from grader.course.stamp import CourseContext
 from grader.execution.isolation import (
     ISOLATION_CHOICES,
     IsolationUnavailable,
@@ -34,7 +39,10 @@ EXIT_INTERRUPTED = 130
 def parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="python -m grader batch", description=__doc__)
     p.add_argument(
-        "target", metavar="DIR_OR_GLOB", help="a folder (every *.ipynb under it) or a quoted glob"
+        "target",
+        metavar="DIR_OR_GLOB_OR_ZIP",
+        help="a folder (every *.ipynb under it), a quoted glob, or a Gradescope 'Export "
+        "Submissions' folder or zip (students and times from its submission_metadata.yml)",
     )
     p.add_argument(
         "--out",
@@ -79,6 +87,26 @@ def parser() -> argparse.ArgumentParser:
         "OUT/shard-K-of-N/ (then `merge OUT`); /N, or no --shard in a Slurm array task, takes K "
         f"from {SLURM_ID} (or {K8S_INDEX}) and N from {SLURM_COUNT}",
     )
+    p.add_argument(
+        "--course",
+        type=Path,
+        metavar="course.toml",
+        help="apply the course's late policy (due date, grace, penalty, extensions; "
+        "docs/ta-guide.md): each report gains `student` and `late`, the gradebook "
+        "submitted_at, late_days, penalty and final",
+    )
+    p.add_argument(
+        "--submitted-from-mtime",
+        action="store_true",
+        help="where neither the export nor the course's manifest gives a submission's time, take "
+        "its file's modification time (said so in every report); never done without this flag",
+    )
+    p.add_argument(
+        "--similarity",
+        action="store_true",
+        help="after grading, compare the submissions' graded functions pair by pair: "
+        "OUT/similarity.html and similarity.csv (with --shard: run `similarity OUT` after merge)",
+    )
     add_limit_options(p)  # each submission's, as `grade` takes them
     return p
 
@@ -94,7 +122,14 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     except ShardError as error:
         print(f"batch: {error}", file=sys.stderr)
         return 2
-    submissions = discover(args.target)
+    try:  # a Gradescope export (a zip is extracted under --out), the course's policy
+        prepared = prepare_input(args.target, args.out)
+        policy = load_course(args.course) if args.course is not None else None
+    except CourseError as error:
+        print(f"batch: {error}", file=sys.stderr)
+        return 2
+    course = CourseContext(policy, prepared.export, args.submitted_from_mtime)
+    submissions = discover(prepared.target)
     if not submissions:
         print(f"batch: no notebooks found in {args.target}", file=sys.stderr)
         return 2
@@ -121,6 +156,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         anonymous=args.anonymous,
         worker_options=tuple(limit_arguments(args)),
         lab=lab,
+        course=course,
     )
     summary = run_batch(submissions, config)
     part = f" (shard {shard} of the class)" if shard is not None else ""
@@ -134,6 +170,15 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     if shard is not None and not summary.interrupted:
         write_record(shard, args.out, submissions, finished=True, anonymous=args.anonymous)
         print(f"batch: when every shard has finished, `python -m grader merge {args.out}`")
+    if args.similarity and not summary.interrupted:
+        record_missing_code(submissions, out, lab)  # those graded before the code was recorded
+        if shard is not None:
+            print(
+                "batch: --similarity compares the whole class: after `merge`, run "
+                f"`python -m grader similarity {args.out}`"
+            )
+        else:
+            run_similarity(out, lab, THRESHOLD, MIN_SHARED, SHOWN)
     for note in summary.notes:
         print(f"batch: {note}", file=sys.stderr)
     if summary.interrupted:

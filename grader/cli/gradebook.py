@@ -6,18 +6,31 @@ number from 0 to the question's points, or empty: not scored yet; the header nam
 scored question), or nothing in GRADED_DIR changes and each problem is printed on a line of its own
 (exit 1). A merge that fits rewrites `gradebook.csv` and keeps a copy of the scores in GRADED_DIR
 (`manual-scores.merged.csv`), which a later `batch` re-applies. Without `--manual`, the last merged
-copy is re-applied.
+copy is re-applied. A row's `key`, when given, must be its file's. A score given to an answer
+that has changed since (its digest in `answer_digests` is not the answer's now) is merged but
+stale: named on stderr and marked in the gradebook's comment, until the row's `stale` cell says
+`confirm`.
 """
 
 from __future__ import annotations
 
 import argparse
+import csv
 import sys
 from pathlib import Path
 
 from grader.answers import manual
+from grader.answers.pages import keys_for
 from grader.atomic import write_atomically
-from grader.batch import GRADEBOOK, graded_folder, saved_scores, write_gradebook_rows
+from grader.batch import (
+    GRADEBOOK,
+    graded_folder,
+    left_the_class,
+    saved_scores,
+    write_gradebook_rows,
+)
+from grader.course import CourseError
+from grader.course.lms import canvas_import, entry_of, moodle_import, read_canvas_roster
 from grader.model.lab import Lab, load_lab
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
@@ -31,6 +44,20 @@ def parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="CSV",
         help=f"the TA's scores of the written answers (the {manual.MANUAL} batch wrote, filled in)",
+    )
+    p.add_argument(
+        "--canvas",
+        nargs=2,
+        type=Path,
+        metavar=("ROSTER.csv", "OUT.csv"),
+        help="also write Canvas's gradebook import CSV to OUT.csv, from the course's Canvas "
+        "gradebook export (ROSTER.csv, with this assignment's column)",
+    )
+    p.add_argument(
+        "--moodle",
+        type=Path,
+        metavar="OUT.csv",
+        help="also write Moodle's grade import CSV (email, ID number, grade) to OUT.csv",
     )
     return p
 
@@ -51,6 +78,11 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             f"gradebook: no reports in {out} (run `python -m grader batch` first)", file=sys.stderr
         )
         return EXIT_USAGE
+    for gone in left_the_class(out):
+        print(
+            f"gradebook: {gone} left the class at the last batch: not in the gradebook",
+            file=sys.stderr,
+        )
     known = [relative for relative, _ in graded]
     if args.manual is None:
         scores = saved_scores(out, known, lab)
@@ -58,7 +90,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             print(f"gradebook: left out: {problem}", file=sys.stderr)
         write_gradebook_rows(out, graded, scores, lab)
         print(f"gradebook: {out / GRADEBOOK}: {len(graded)} rows")
-        return 0
+        return lms_files(args, out, lab)
     if not args.manual.is_file():
         print(f"gradebook: no such file: {args.manual}", file=sys.stderr)
         return EXIT_USAGE
@@ -74,17 +106,76 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     except OSError as error:
         print(f"gradebook: cannot read {args.manual}: {error}", file=sys.stderr)
         return EXIT_USAGE
-    scores = manual.read(text, known, lab, str(args.manual))
+    keys = keys_for(known, lab)
+    scores = manual.read(text, known, lab, str(args.manual), keys, left_the_class(out))
+    for note in scores.notes:
+        print(f"gradebook: {note}", file=sys.stderr)
     if scores.problems:
         for problem in scores.problems:
             print(f"gradebook: {problem}", file=sys.stderr)
         print(f"gradebook: nothing merged, {out} is unchanged", file=sys.stderr)
         return EXIT_MISFIT
-    write_atomically(out / manual.MERGED, manual.merged_text(scores, lab))
+    current = {relative: manual.report_digests(report, lab) for relative, report in graded}
+    scores, stale = manual.settled(scores, current)
+    write_atomically(out / manual.MERGED, manual.merged_text(scores, lab, stale))
     write_gradebook_rows(out, graded, scores, lab)
+    for file, ids in sorted(stale.items()):
+        row = scores.rows[file]
+        print(
+            f"gradebook: stale: {args.manual} line {row.line} ({file}, key {keys[file]}): "
+            f"{', '.join(ids)} changed since scored; merged as typed and marked STALE in the "
+            f"gradebook's comment: re-read, then write {manual.CONFIRM} in its {manual.STALE} "
+            "column and merge again",
+            file=sys.stderr,
+        )
     scored = sum(1 for row in scores.rows.values() for v in row.scores.values() if v is not None)
     print(
         f"gradebook: {out / GRADEBOOK}: {len(graded)} rows, {scored} written scores merged "
         f"from {len(scores.rows)} rows of {args.manual}; kept in {out / manual.MERGED}"
     )
-    return 0
+    return lms_files(args, out, lab)
+
+
+def lms_files(args: argparse.Namespace, out: Path, lab: Lab) -> int:
+    """The LMS's import files asked for, from the gradebook just written: every problem (a
+    submission with no student, a student the roster lacks) printed and nothing written (exit 1);
+    students with no submission listed."""
+    if args.canvas is None and args.moodle is None:
+        return 0
+    reports = dict(graded_folder(out))
+    with (out / GRADEBOOK).open(encoding="utf-8", newline="") as source:
+        rows = list(csv.DictReader(source))
+    entries = [entry_of(row["file"], row, reports.get(row["file"], {})) for row in rows]
+    points = sum(float(rows[0].get(k) or 0.0) for k in ("max", "written_max")) if rows else 0.0
+    results = []
+    try:
+        if args.canvas is not None:
+            roster_path, target = args.canvas
+            roster = read_canvas_roster(
+                roster_path.read_text(encoding="utf-8-sig"), str(roster_path)
+            )
+            results.append((target, canvas_import(roster, entries, points)))
+        if args.moodle is not None:
+            results.append((args.moodle, moodle_import(entries, lab.title)))
+    except (OSError, UnicodeDecodeError) as error:
+        print(f"gradebook: cannot read the roster: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except CourseError as error:
+        print(f"gradebook: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    status = 0
+    for target, result in results:
+        for problem in result.problems:
+            print(f"gradebook: {target}: {problem}", file=sys.stderr)
+        for note in result.notes:
+            print(f"gradebook: {target}: {note}", file=sys.stderr)
+        if result.problems:
+            print(
+                f"gradebook: {target} not written ({len(result.problems)} problems)",
+                file=sys.stderr,
+            )
+            status = EXIT_MISFIT
+            continue
+        write_atomically(target, result.text)
+        print(f"gradebook: {target}: {len(result.text.splitlines()) - 1} rows")
+    return status

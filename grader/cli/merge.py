@@ -15,8 +15,10 @@ from grader.batch import (
     GRADEBOOK,
     graded_answers,
     graded_folder,
+    left_the_class,
     saved_scores,
     write_answer_outputs,
+    write_class,
     write_gradebook_rows,
 )
 from grader.batch.overview import write_overview
@@ -61,7 +63,10 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             print(f"merge: {problem}", file=sys.stderr)
         return EXIT_MISFIT
     notes: list[str] = []
+    write_class(out, merged)  # the class is what the shards owned
     graded = [(relative, report) for relative, report in graded_folder(out) if relative in merged]
+    if gone := left_the_class(out):
+        notes.append(f"left the class (no shard owns them): {', '.join(gone)}; their reports stay")
     scores = saved_scores(out, [relative for relative, _ in graded], lab)
     notes += [f"left out of the gradebook: {problem}" for problem in scores.problems]
     write_gradebook_rows(out, graded, scores, lab)

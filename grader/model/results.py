@@ -235,6 +235,90 @@ class ExecutionResult:
 
 
 @dataclass(frozen=True)
+class Submitter:
+    """One student named on a submission (a group's submission names several)."""
+
+    name: str = ""
+    id: str = ""
+    email: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "id": self.id, "email": self.email}
+
+
+@dataclass(frozen=True)
+class StudentInfo:
+    """Who submitted and when (the contract's `student`): `submitted_at` is ISO 8601 or None
+    when no time is known; `time_source` says where the time came from ("gradescope",
+    "manifest", "mtime": the file's modification time, only on the TA's explicit flag)."""
+
+    submitters: tuple[Submitter, ...] = ()
+    submitted_at: str | None = None
+    time_source: str = ""
+
+    @property
+    def names(self) -> str:
+        return "; ".join(s.name for s in self.submitters if s.name)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.names,
+            "id": "; ".join(s.id for s in self.submitters if s.id),
+            "email": "; ".join(s.email for s in self.submitters if s.email),
+            "submitted_at": self.submitted_at,
+            "time_source": self.time_source,
+            "submitters": [s.to_dict() for s in self.submitters],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> StudentInfo:
+        people = tuple(
+            Submitter(str(p.get("name", "")), str(p.get("id", "")), str(p.get("email", "")))
+            for p in data.get("submitters", [])
+        )
+        if not people and (data.get("name") or data.get("id")):
+            people = (Submitter(data.get("name", ""), data.get("id", ""), data.get("email", "")),)
+        return cls(people, data.get("submitted_at"), data.get("time_source", ""))
+
+
+@dataclass(frozen=True)
+class LateInfo:
+    """The late policy applied to a submission (the contract's `late`): whole days late (None:
+    no submission time known), the points taken off, the score after them and why in words.
+    `due` is the due date that applied (an extension's, where the student has one); `zeroed`
+    is True past the policy's last day."""
+
+    days: int | None
+    penalty: float
+    final_score: float
+    why: str
+    due: str = ""
+    zeroed: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "days": self.days,
+            "penalty": self.penalty,
+            "final_score": self.final_score,
+            "why": self.why,
+            "due": self.due,
+            "zeroed": self.zeroed,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> LateInfo:
+        days = data.get("days")
+        return cls(
+            None if days is None else int(days),
+            float(data.get("penalty", 0.0)),
+            float(data.get("final_score", 0.0)),
+            str(data.get("why", "")),
+            str(data.get("due", "")),
+            bool(data.get("zeroed", False)),
+        )
+
+
+@dataclass(frozen=True)
 class GradingResults:
     submission: str
     questions: tuple[QuestionResult, ...]
@@ -246,6 +330,9 @@ class GradingResults:
     # contract's format): whoever reads a report back knows its lab and says so (`from_dict`).
     lab: str = field(default="", compare=False)
     lab_title: str = field(default="", compare=False)
+    # Who submitted it, and the late policy applied (a course's batch: grader/course).
+    student: StudentInfo | None = None
+    late: LateInfo | None = None
 
     @property
     def score(self) -> float:
@@ -275,6 +362,10 @@ class GradingResults:
         }
         if self.grader_version:
             out["grader_version"] = self.grader_version
+        if self.student is not None:
+            out["student"] = self.student.to_dict()
+        if self.late is not None:
+            out["late"] = self.late.to_dict()
         return out
 
     @classmethod
@@ -323,6 +414,8 @@ class GradingResults:
             dict(data.get("environment", {})),
             lab,
             lab_title,
+            StudentInfo.from_dict(data["student"]) if data.get("student") else None,
+            LateInfo.from_dict(data["late"]) if data.get("late") else None,
         )
 
     def to_gradescope_dict(self) -> dict[str, Any]:

@@ -17,7 +17,13 @@ from grader.model.results import (
     TestResult,
     WrittenAnswer,
 )
-from grader.reports.render import NO_ISOLATION, answers_count, environment_text
+from grader.reports.render import (
+    NO_ISOLATION,
+    answers_count,
+    course_lines,
+    environment_text,
+    submission_title,
+)
 from grader.reports.safe_markdown import markdown_as_safe_html
 
 STYLE = """
@@ -38,6 +44,7 @@ figcaption { color: #444; font-size: .9rem; }
 .answer-text { border-left: 4px solid #1f77b4; padding: .1rem .8rem; background: #f8fafc; }
 .flag { color: #a1260d; font-weight: bold; }
 .math { font-family: ui-monospace, monospace; }
+.course { border-left: 4px solid #a1260d; padding: .1rem .8rem; }
 .environment { color: #555; font-size: .85rem; margin-top: 2rem; border-top: 1px solid #ccc;
                padding-top: .5rem; }
 """
@@ -206,6 +213,38 @@ def _answers_section(answers: tuple[WrittenAnswer, ...]) -> str:
     )
 
 
+# The page's heading (title, score, who submitted, the late policy's verdict) sits between these
+# marks, so that a batch that learns the students and times after grading can restate it without
+# rendering the rest again (grader/course/stamp.py).
+HEADING_START, HEADING_END = "<!-- heading -->", "<!-- /heading -->"
+
+
+def page_title(results: GradingResults) -> str:
+    return f"{_text(results.lab_title)} feedback: {_text(submission_title(results))}"
+
+
+def heading_html(results: GradingResults) -> str:
+    """The heading: the title, the score, and the course's lines (who, when, late penalty)."""
+    course = "".join(f'<p class="course">{_text(line)}</p>\n' for line in course_lines(results))
+    return (
+        f"{HEADING_START}\n<h1>{page_title(results)}</h1>\n"
+        f'<p class="score">Score: {_points(results.score, results.max_score)}</p>\n'
+        f"{course}{HEADING_END}"
+    )
+
+
+def restated_page(page: str, results: GradingResults) -> str | None:
+    """A feedback page with its title and heading restated from `results`; None when the page
+    has no heading marks (then render it anew)."""
+    start, end = page.find(HEADING_START), page.find(HEADING_END)
+    title_start, title_end = page.find("<title>"), page.find("</title>")
+    if min(start, end, title_start, title_end) < 0 or end < start:
+        return None
+    page = page[:start] + heading_html(results) + page[end + len(HEADING_END) :]
+    title_start, title_end = page.find("<title>"), page.find("</title>")
+    return page[: title_start + len("<title>")] + page_title(results) + page[title_end:]
+
+
 def feedback_html(results: GradingResults) -> str:
     """One page per submission: the score, how the notebook ran, a question table, every test."""
     execution = results.execution
@@ -234,7 +273,7 @@ def feedback_html(results: GradingResults) -> str:
         if results.environment
         else ""
     )
-    title = f"{_text(results.lab_title)} feedback: {_text(results.submission)}"
+    title = page_title(results)
     return f"""<!DOCTYPE html>
 <html lang="en">
 <head>
@@ -244,8 +283,7 @@ def feedback_html(results: GradingResults) -> str:
 <style>{STYLE}</style>
 </head>
 <body>
-<h1>{title}</h1>
-<p class="score">Score: {_points(results.score, results.max_score)}</p>
+{heading_html(results)}
 <p>Notebook run: <code>{_text(execution.status)}</code>. {_text(execution.message)}</p>
 {f"<ul>{errors}</ul>" if errors else ""}
 {warning}

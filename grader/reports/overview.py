@@ -26,7 +26,7 @@ from grader.model.lab import Lab
 
 BINS = 10  # the histogram's bars, over 0 .. the maximum score
 TOP = 10  # the slowest and heaviest submissions shown
-MISTAKE_LENGTH = 160  # a mistake's label is cut after this many characters
+MISTAKE_LENGTH = 400  # a mistake's label is cut after this many characters (its fix comes last)
 SHOWN_LINKS = 30  # links per mistake or status before "and N more"
 GOOD_ISOLATION = "bwrap"
 

@@ -41,6 +41,42 @@ def answers_count(answers: Iterable[WrittenAnswer]) -> str:
     return ", ".join(counts)
 
 
+MTIME_NOTE = (
+    "the time is the file's modification time, taken on the TA's --submitted-from-mtime flag, "
+    "not a time the submission recorded"
+)
+
+
+def submission_title(results: GradingResults) -> str:
+    """The submission as its pages name it: its path in the class (its folder too), and its
+    students' names where known."""
+    names = results.student.names if results.student is not None else ""
+    return f"{results.submission} ({names})" if names else results.submission
+
+
+def course_lines(results: GradingResults) -> list[str]:
+    """Who submitted, when, and the late policy's verdict with its reason, as sentences."""
+    lines = []
+    student, late = results.student, results.late
+    if student is not None and student.names:
+        lines.append(f"Submitted by: {student.names}.")
+    if student is not None and student.submitted_at:
+        note = f" ({MTIME_NOTE})" if student.time_source == "mtime" else ""
+        lines.append(f"Submitted at: {student.submitted_at}{note}.")
+    if late is not None:
+        why = late.why[:1].upper() + late.why[1:] + ("" if late.why.endswith(".") else ".")
+        if late.days is None:
+            lines.append(f"Late policy: {why}")
+        elif late.penalty or late.zeroed:
+            lines.append(
+                f"Late penalty: -{late.penalty:g} points; score after the penalty: "
+                f"{late.final_score:g} / {results.max_score:g}. {why}"
+            )
+        else:
+            lines.append(f"Late policy: no penalty. {why}")
+    return lines
+
+
 def _code_block(text: str) -> str:
     """`text` as a fenced code block: inert in every Markdown viewer, shown exactly as typed."""
     fence = "`" * max(3, max((len(run) for run in re.findall(r"`+", text)), default=0) + 1)
@@ -86,9 +122,11 @@ def _feedback_line(test: TestResult) -> str:
 
 def feedback_markdown(results: GradingResults) -> str:
     """The student's feedback: scores, what failed and why; hidden tests show pass/fail only."""
-    out = [f"# {results.lab_title} feedback: {results.submission}", ""]
+    out = [f"# {results.lab_title} feedback: {submission_title(results)}", ""]
     out.append(f"**Score: {results.score:g} / {results.max_score:g}**")
     out.append("")
+    for line in course_lines(results):
+        out += [line, ""]
     execution = results.execution
     out.append(f"Notebook run: `{execution.status}`. {execution.message}")
     for error in execution.errors[:10]:

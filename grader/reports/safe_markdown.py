@@ -2,8 +2,9 @@
 
 CommonMark through markdown-it-py with raw HTML off, so `<script>` or `<img onerror=...>` in an
 answer is shown as text; markdown-it's own link check drops `javascript:`, `vbscript:` and `data:`
-links (but images). Math is shown as typed: `$...$` and `$$...$$` spans are kept verbatim
-(escaped), never read as emphasis.
+links (but images). GitHub-style tables (markdown-it's own `table` rule) are rendered as
+tables, their cells escaped like any text. Math is shown as typed: `$...$` and `$$...$$` spans
+are kept verbatim (escaped), never read as emphasis.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ from html import escape
 
 from markdown_it import MarkdownIt
 
-_MD = MarkdownIt("commonmark", {"html": False, "linkify": False, "typographer": False})
+_MD = MarkdownIt("commonmark", {"html": False, "linkify": False, "typographer": False}).enable(
+    "table"
+)
 _MATH = re.compile(r"\$\$.+?\$\$|\$[^$\n]+?\$", re.S)
 _TOKEN = "\x00math{}\x00"
 

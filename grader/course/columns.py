@@ -1,0 +1,53 @@
+"""The gradebook's columns for what a course adds: the students' names, ids and emails (after
+`file`), and the late policy's `submitted_at`, `late_days`, `penalty` and `final` (at the end).
+They appear when some report has a `student` or a `late`; a group's submission names its
+students in one cell, separated by "; "."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+STUDENT_COLUMNS = ("student", "student_id", "email")
+LATE_COLUMNS = ("submitted_at", "late_days", "penalty", "final")
+UNKNOWN_TIME = "unknown"  # late_days when no submission time is known (no penalty applied)
+
+
+def course_header(columns: tuple[str, ...], reports: Iterable[dict[str, Any]]) -> tuple[str, ...]:
+    """The gradebook's columns, with the course's where some report carries them."""
+    reports = list(reports)
+    students = any(isinstance(r.get("student"), dict) for r in reports)
+    late = any(isinstance(r.get("late"), dict) for r in reports)
+    out = list(columns)
+    if students:
+        at = out.index("file") + 1 if "file" in out else 0
+        out[at:at] = STUDENT_COLUMNS
+    if late or students:
+        out += [c for c in LATE_COLUMNS if late or c == "submitted_at"]
+    return tuple(out)
+
+
+def course_cells(report: dict[str, Any], written: float | None) -> dict[str, str]:
+    """A report's course cells. `final` is the automatic score plus the TA's written scores
+    (`written`, None until merged), less the late penalty; 0 past the policy's last day; empty
+    when no submission time is known (the TA decides)."""
+    cells: dict[str, str] = {}
+    student = report.get("student")
+    if isinstance(student, dict):
+        cells["student"] = str(student.get("name") or "")
+        cells["student_id"] = str(student.get("id") or "")
+        cells["email"] = str(student.get("email") or "")
+        cells["submitted_at"] = str(student.get("submitted_at") or "")
+    late = report.get("late")
+    if isinstance(late, dict):
+        cells["submitted_at"] = cells.get("submitted_at", "")
+        if late.get("days") is None:
+            cells.update(late_days=UNKNOWN_TIME, penalty="", final="")
+        else:
+            penalty = float(late.get("penalty", 0.0))
+            total = float(report.get("score", 0.0)) + (written or 0.0)
+            final = 0.0 if late.get("zeroed") else max(0.0, total - penalty)
+            cells["late_days"] = str(late["days"])
+            cells["penalty"] = f"{penalty:g}"
+            cells["final"] = f"{round(final, 6):g}"
+    return cells
