@@ -49,6 +49,7 @@ def main() -> None:
     parser.add_argument("--class-size", type=int, default=1000)
     args = parser.parse_args()
     lab = load_lab()
+    _ = lab.questions  # (imports the question modules: not the page's time)
     with tempfile.TemporaryDirectory(prefix="overview-") as name:
         tmp = Path(name)
         report = graded_report(tmp)

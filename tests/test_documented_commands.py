@@ -138,42 +138,55 @@ def test_every_documented_command_is_run_here_or_said_why_not():
     assert "source .venv/bin/activate" in shown  # the docs say how to get the commands
 
 
-# The documented commands, in an order a TA could type them (each after the files the ones before
-# it wrote), and what each must leave.
-RUN = {
-    "make grade": "videos/solution-report.json",
-    "python -m grader --help": "",
-    "python -m grader build --check": "",
-    "python -m grader build": "notebooks/lab3.ipynb",
-    "python -m grader grade notebooks/lab3.ipynb": "",
-    "python -m grader grade submission.ipynb --json report.json --feedback feedback.md "
-    "--html feedback.html": "feedback.html",
-    "python -m grader batch submissions/ --out graded/ -j 2": "graded/gradebook.csv",
-    "python -m grader batch submissions/ --out graded/": "graded/manual-scores.csv",
-    "python -m grader batch submissions/ --out graded/ -j 4": "graded/gradebook.csv",
-    "python -m grader batch 'export/*/lab3*.ipynb' --out graded/": "graded/gradebook.csv",
-    "python -m grader gradebook graded/ --manual graded/manual-scores.csv": "graded/gradebook.csv",
-    "python -m grader gradebook graded/": "graded/gradebook.csv",
-    "python -m grader batch submissions/ --out graded/ --similarity": "graded/similarity.html",
-    "python -m grader similarity graded/": "graded/similarity.csv",
-    "python -m grader gradescope-zip autograder.zip": "autograder.zip",
-    "python -m grader student-kit lab3-student-kit.zip": "lab3-student-kit.zip",
+# The documented commands, in three groups that need nothing of each other (so that they run side
+# by side), each in an order a TA could type them (each after the files the ones before it wrote),
+# and what each must leave.
+RUN_GROUPS = {
+    "one notebook": {
+        "make grade": "videos/solution-report.json",
+        "python -m grader --help": "",
+        "python -m grader build --check": "",
+        "python -m grader build": "notebooks/lab3.ipynb",
+        "python -m grader grade notebooks/lab3.ipynb": "",
+        "python -m grader grade submission.ipynb --json report.json --feedback feedback.md "
+        "--html feedback.html": "feedback.html",
+    },
+    "a class": {
+        "python -m grader batch submissions/ --out graded/ -j 2": "graded/gradebook.csv",
+        "python -m grader batch submissions/ --out graded/": "graded/manual-scores.csv",
+        "python -m grader batch submissions/ --out graded/ -j 4": "graded/gradebook.csv",
+        "python -m grader batch 'export/*/lab3*.ipynb' --out graded/": "graded/gradebook.csv",
+        "python -m grader gradebook graded/ --manual graded/manual-scores.csv": (
+            "graded/gradebook.csv"
+        ),
+        "python -m grader gradebook graded/": "graded/gradebook.csv",
+        "python -m grader batch submissions/ --out graded/ --similarity": "graded/similarity.html",
+        "python -m grader similarity graded/": "graded/similarity.csv",
+    },
+    "the kits": {
+        "python -m grader gradescope-zip autograder.zip": "autograder.zip",
+        "python -m grader student-kit lab3-student-kit.zip": "lab3-student-kit.zip",
+    },
 }
+RUN = {command: leaves for group in RUN_GROUPS.values() for command, leaves in group.items()}
 
 
-def test_the_documented_commands_run_in_a_fresh_copy(clone):
-    for command, leaves in RUN.items():
+@pytest.mark.parametrize("group", RUN_GROUPS)
+def test_the_documented_commands_run_in_a_fresh_copy(clone, group):
+    for command, leaves in RUN_GROUPS[group].items():
         done = shell(clone, command)
         assert done.returncode == 0, f"{command}\n{done.stdout[-2000:]}\n{done.stderr[-2000:]}"
         assert not leaves or (clone / leaves).is_file(), f"{command} left no {leaves}"
-    report = json.loads((clone / "report.json").read_text())
-    assert report["score"] == report["max_score"] == 10
-    with (clone / "graded" / "gradebook.csv").open() as gradebook:
-        rows = gradebook.read().splitlines()[1:]
-    # ann and ben (from submissions/, then regraded from export/ under the same names)
-    assert [row.split(",")[:6] for row in rows] == [
-        [f"{name}/lab3.ipynb", "2", "2", "4", "2", "10"] for name in ("ann", "ben")
-    ]
+    if group == "one notebook":
+        report = json.loads((clone / "report.json").read_text())
+        assert report["score"] == report["max_score"] == 10
+    if group == "a class":
+        with (clone / "graded" / "gradebook.csv").open() as gradebook:
+            rows = gradebook.read().splitlines()[1:]
+        # ann and ben (from submissions/, then regraded from export/ under the same names)
+        assert [row.split(",")[:6] for row in rows] == [
+            [f"{name}/lab3.ipynb", "2", "2", "4", "2", "10"] for name in ("ann", "ben")
+        ]
 
 
 def test_the_program_lists_its_verbs(clone):

@@ -43,7 +43,8 @@ def test_a_late_submission_moves_no_other():
 
 def test_the_parts_are_disjoint_cover_the_class_and_are_balanced():
     paths = class_paths(10_000)
-    parts = [[p for p in paths if part_of(p, 50) == k] for k in range(50)]
+    owner = {p: part_of(p, 50) for p in paths}
+    parts = [[p for p in paths if owner[p] == k] for k in range(50)]
     assert sorted(p for part in parts for p in part) == sorted(paths)
     sizes = [len(part) for part in parts]
     # 200 each on average: a hash's parts differ by a few standard deviations (sqrt(200) = 14)
