@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 from answer_fakes import run, submission
 from lab3 import max_score
+from test_course_policy import COURSE  # the contract's course.toml
 
 from grader.cli import gradebook as gradebook_cli
 from grader.course import CourseError, load_course
@@ -74,17 +75,6 @@ def canvas_export(points: str, students: list[list[str]] = STUDENTS) -> str:
     )
     writer.writerows(row + [""] * (1 + len(READ_ONLY)) for row in students)
     return sink.getvalue()
-
-
-COURSE = """\
-[due]
-at = "2026-12-12T23:59:00"
-timezone = "Europe/London"
-grace_minutes = 15
-[late]
-penalty_per_day = 0.10
-max_days = 5
-"""
 
 
 def graded_class(tmp_path: Path, *, late: bool = False, stray: bool = False) -> Path:

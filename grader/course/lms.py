@@ -166,16 +166,23 @@ def _write(header: list[str], rows: Iterable[list[str]]) -> str:
     return sink.getvalue()
 
 
+def _uploadable(entry: GradedEntry, result: LmsResult) -> bool:
+    """Whether `entry` has a student and a score to upload; what it lacks goes to `result`."""
+    if not entry.submitters:
+        result.problems.append(f"{entry.file}: no student known for this submission")
+        return False
+    if entry.score is None:
+        result.problems.append(f"{entry.file}: no score to upload: {entry.why}")
+        return False
+    return True
+
+
 def canvas_import(roster: CanvasRoster, entries: Iterable[GradedEntry], points: float) -> LmsResult:
     """Canvas's import CSV: the roster's students, each with their submission's score."""
     result = LmsResult()
     scores: dict[int, tuple[str, str]] = {}  # roster line -> (score, file)
     for entry in entries:
-        if not entry.submitters:
-            result.problems.append(f"{entry.file}: no student known for this submission")
-            continue
-        if entry.score is None:
-            result.problems.append(f"{entry.file}: no score to upload: {entry.why}")
+        if not _uploadable(entry, result):
             continue
         for person in entry.submitters:
             found = _canvas_match(roster, person)
@@ -223,11 +230,7 @@ def moodle_import(entries: Iterable[GradedEntry], item: str) -> LmsResult:
     result = LmsResult()
     rows, seen = [], {}
     for entry in entries:
-        if not entry.submitters:
-            result.problems.append(f"{entry.file}: no student known for this submission")
-            continue
-        if entry.score is None:
-            result.problems.append(f"{entry.file}: no score to upload: {entry.why}")
+        if not _uploadable(entry, result):
             continue
         for person in entry.submitters:
             if not person.email and not person.id:
