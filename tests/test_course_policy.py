@@ -18,8 +18,8 @@ import pytest
 from answer_fakes import run, submission
 from lab3 import max_score
 
+from grader.batch.stamp import CourseContext
 from grader.course import CourseError, late_verdict, load_course
-from grader.course.stamp import CourseContext
 from grader.model.results import Submitter
 
 LONDON = ZoneInfo("Europe/London")

@@ -16,6 +16,7 @@ import pytest
 from answer_fakes import run, submission
 
 from grader.batch import discover
+from grader.batch.stamp import CourseContext
 from grader.cli import batch as batch_cli
 from grader.course import CourseError, load_course
 from grader.course.gradescope_export import (
@@ -25,7 +26,6 @@ from grader.course.gradescope_export import (
     parse_metadata,
     prepare_input,
 )
-from grader.course.stamp import CourseContext
 
 # As an export writes it: symbol keys, quoted sids, a Ruby time with nanoseconds and an offset,
 # a `...` document end between entries (seen in real exports), a group of three.

@@ -17,11 +17,11 @@ from answer_fakes import run, submission
 from lab3 import max_score
 from test_course_policy import COURSE  # the contract's course.toml
 
+from grader.batch.stamp import CourseContext
 from grader.cli import gradebook as gradebook_cli
 from grader.course import CourseError, load_course
 from grader.course.gradescope_export import METADATA, prepare_input
 from grader.course.lms import read_canvas_roster
-from grader.course.stamp import CourseContext
 
 METADATA_TEXT = """\
 submission_1001:

@@ -12,8 +12,10 @@ when it is missing, `manual-scores.csv`; a TA's existing one only gains rows for
 
 One module per job: `discovery` (finding submissions, naming their outputs), `resume` (the meta
 beside each report), `workers` (running the graders, through a preloaded forkserver, and the report
-for one that left none), `gradebook` (`gradebook.csv`, a graded folder read back), `answers` (the
-written answers' pages and `manual-scores.csv`) and `run` (`BatchConfig`, `run_batch`). What the
+for one that left none), `stamp` (each report's students, time and late penalty), `gradebook`
+(`gradebook.csv`, the class, a graded folder read back), `answers` (the written answers' pages and
+`manual-scores.csv`), `overview` (`index.html`), `similarity`, `shards` (`--shard`, the merge) and
+`run` (`BatchConfig`, `run_batch`). What the
 rest of the grader uses is imported from here.
 
 Importing it skips the slow optional imports (`grader.execution.imports`), as the command line

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from grader.answers import manual
-from grader.atomic import replacing
+from grader.atomic import replacing, write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, current_meta, read_json
 from grader.course.columns import course_cells, course_header
@@ -110,36 +110,45 @@ def current_reports(
 
 
 def write_gradebook(
-    submissions: Iterable[Submission],
     out: Path,
-    full: bool,
+    graded: list[tuple[str, dict[str, Any]]],
     lab: Lab,
     notes: list[str] | None = None,
-) -> list[str]:
-    """One row per submission that has a current report, sorted by file, with the TA's merged
-    scores re-applied; returns the others. What of the merged scores no longer fits goes to
+) -> None:
+    """gradebook.csv for (relative path, report) pairs with the TA's merged scores re-applied
+    (a batch's current reports, a merge's); what of those scores no longer fits goes to
     `notes`."""
-    graded, missing = current_reports(submissions, out, full)
-    pairs = [(sub.relative, report) for sub, report in graded]
-    scores = saved_scores(out, [relative for relative, _ in pairs], lab)
+    scores = saved_scores(out, [relative for relative, _ in graded], lab)
     if notes is not None:
         notes += [f"left out of the gradebook: {p}" for p in scores.problems]
-    write_gradebook_rows(out, pairs, scores, lab)
-    return missing
+    write_gradebook_rows(out, graded, scores, lab)
 
 
 def graded_folder(out: Path) -> list[tuple[str, dict[str, Any]]]:
     """(relative path, report) for every report in a batch's output folder that has its meta,
     of the submissions in the class as the last batch found it (`class_of`)."""
+    pairs = []
+    for source, stem in class_outputs(out):
+        report = read_json(out / f"{stem}.json")
+        if isinstance(report, dict):
+            pairs.append((source, report))
+    return pairs
+
+
+def class_outputs(out: Path) -> list[tuple[str, str]]:
+    """(relative path, output stem) of each submission graded in `out` (it has its meta) and in
+    the class as the last batch found it, by path."""
     members = class_of(out)
-    return [pair for pair in _all_reports(out) if members is None or pair[0] in members]
+    return [(s, stem) for s, stem in _sources(out) if members is None or s in members]
 
 
 def left_the_class(out: Path) -> list[str]:
     """The submissions that have a report in `out` but were not in the input folder when the
     last batch ran: they stay in `out`, out of the gradebook and the pages."""
     members = class_of(out)
-    return [] if members is None else [r for r, _ in _all_reports(out) if r not in members]
+    if members is None:
+        return []
+    return [s for s, stem in _sources(out) if s not in members and (out / f"{stem}.json").is_file()]
 
 
 CLASS = "class.json"  # the submissions the last batch found in its input folder
@@ -147,9 +156,7 @@ CLASS = "class.json"  # the submissions the last batch found in its input folder
 
 def write_class(out: Path, relatives: Iterable[str]) -> None:
     """Record the class: one rule for `batch`, `gradebook` and `merge` alike."""
-    record = {"submissions": sorted(relatives)}
-    with replacing(out / CLASS) as tmp:
-        tmp.write_text(json.dumps(record, indent=1) + "\n", encoding="utf-8")
+    write_atomically(out / CLASS, json.dumps({"submissions": sorted(relatives)}, indent=1) + "\n")
 
 
 def class_of(out: Path) -> set[str] | None:
@@ -160,16 +167,11 @@ def class_of(out: Path) -> set[str] | None:
     return {s for s in record["submissions"] if isinstance(s, str)}
 
 
-def _all_reports(out: Path) -> list[tuple[str, dict[str, Any]]]:
-    pairs = []
-    for meta_path in sorted(out.glob(f"*{META}")):
+def _sources(out: Path) -> list[tuple[str, str]]:
+    """(relative path, output stem) of every submission whose meta `out` holds, by path."""
+    found = []
+    for meta_path in out.glob(f"*{META}"):
         meta = read_json(meta_path)
-        stem = meta_path.name[: -len(META)]
-        report = read_json(out / f"{stem}.json")
-        if (
-            isinstance(meta, dict)
-            and isinstance(meta.get("source"), str)
-            and isinstance(report, dict)
-        ):
-            pairs.append((meta["source"], report))
-    return sorted(pairs, key=lambda pair: pair[0])
+        if isinstance(meta, dict) and isinstance(meta.get("source"), str):
+            found.append((meta["source"], meta_path.name[: -len(META)]))
+    return sorted(found)

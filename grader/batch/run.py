@@ -13,7 +13,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 from tqdm import tqdm
 
@@ -24,6 +24,7 @@ from grader.batch.gradebook import current_reports, left_the_class, write_class,
 from grader.batch.overview import write_overview
 from grader.batch.resume import is_up_to_date, write_meta
 from grader.batch.similarity import CODE, record_code
+from grader.batch.stamp import CourseContext, stamp_reports
 from grader.batch.workers import (
     Workers,
     grade_command,
@@ -45,9 +46,6 @@ from grader.model.results import Isolation
 from grader.pipeline import GradingConfig
 from grader.reports.html import feedback_html
 
-if TYPE_CHECKING:
-    from grader.course.stamp import CourseContext
-
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 # A worker command: (submission, json report, markdown feedback, the batch's config) -> argv.
 Command = Callable[[Submission, Path, Path, "BatchConfig"], list[str]]
@@ -66,7 +64,7 @@ class BatchConfig:
     anonymous: bool = False  # the answer pages show keys only, no file names
     worker_options: tuple[str, ...] = ()  # what every worker's `grade` gets too (the limits)
     lab: Lab = field(default_factory=load_lab)  # the lab every submission is graded as
-    course: CourseContext | None = None  # students, times, late policy (grader/course/stamp.py)
+    course: CourseContext | None = None  # students, times, late policy (grader/batch/stamp.py)
 
     def worker_timeout(self) -> float:
         """The notebook's budget, every question's probe time, and a margin."""
@@ -192,26 +190,25 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         with contextlib.suppress(OSError):
             (config.out / STAGING).rmdir()  # (empty once every submission's was removed)
     # Each report named by its folder, with its students, time and late penalty where known.
-    from grader.course.stamp import stamp_reports  # (imports grader.batch: not at the top)
-
     summary.notes += stamp_reports(submissions, config.out, config.lab, config.course)
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the
     # written answers' pages and manual-scores.csv. Neither may cost the batch its reports.
     lab = config.lab
-    summary.missing = write_gradebook(submissions, config.out, config.full, lab, summary.notes)
+    current, summary.missing = current_reports(submissions, config.out, config.full)
+    graded = [(sub.relative, report) for sub, report in current]
+    write_gradebook(config.out, graded, lab, summary.notes)
     if gone := left_the_class(config.out):
         summary.notes.append(
             f"left the class (no longer in the input folder): {', '.join(gone)}; "
             "their reports stay in the output folder, out of the gradebook and the pages"
         )
-    graded, _ = current_reports(submissions, config.out, config.full)
     try:
-        answers = graded_answers(((sub.relative, report) for sub, report in graded), lab)
+        answers = graded_answers(graded, lab)
         write_answer_outputs(answers, config.out, config.anonymous, lab, summary.notes)
     except OSError as error:
         summary.notes.append(f"cannot write the written answers' pages: {error}")
     try:
-        write_overview(config.out, ((sub.relative, report) for sub, report in graded), lab)
+        write_overview(config.out, graded, lab)
     except OSError as error:
         summary.notes.append(f"cannot write the class overview: {error}")
     return summary

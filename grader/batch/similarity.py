@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from grader.atomic import write_atomically
-from grader.batch.gradebook import class_of
+from grader.batch.gradebook import class_outputs
 from grader.batch.resume import META, read_json
 from grader.checks.source import function_source
 from grader.model.lab import Lab
@@ -159,19 +159,12 @@ def graded_code(out: Path) -> tuple[list[Entry], list[str]]:
     if not out.is_dir():
         raise SimilarityError(f"{out}: no such folder")
     entries, without = [], []
-    members = class_of(out)  # (those that left the class are not compared)
-    for meta_path in sorted(out.glob(f"*{META}")):
-        meta = read_json(meta_path)
-        if not isinstance(meta, dict) or not isinstance(meta.get("source"), str):
-            continue
-        if members is not None and meta["source"] not in members:
-            continue
-        stem = meta_path.name[: -len(META)]
+    for source, stem in class_outputs(out):  # (those that left the class are not compared)
         code = read_json(out / f"{stem}{CODE}")
         if isinstance(code, dict):
-            entries.append(Entry(meta["source"], stem, {str(k): str(v) for k, v in code.items()}))
+            entries.append(Entry(source, stem, {str(k): str(v) for k, v in code.items()}))
         else:
-            without.append(meta["source"])
+            without.append(source)
     if not entries and not without:
         raise SimilarityError(
             f"{out}: not a graded folder (no <stem>{META} of a batch): run `batch ... --out {out}`"

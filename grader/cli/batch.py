@@ -20,11 +20,11 @@ from grader.batch import (
 )
 from grader.batch.shards import K8S_INDEX, SLURM_COUNT, SLURM_ID, ShardError, shard_of, write_record
 from grader.batch.similarity import MIN_SHARED, SHOWN, THRESHOLD, record_missing_code
+from grader.batch.stamp import CourseContext
 from grader.cli.grade import add_limit_options, limit_arguments
 from grader.cli.similarity import run as run_similarity
 from grader.course import CourseError, load_course
 from grader.course.gradescope_export import prepare_input
-from grader.course.stamp import CourseContext
 from grader.execution.isolation import (
     ISOLATION_CHOICES,
     IsolationUnavailable,

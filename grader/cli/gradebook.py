@@ -78,7 +78,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             f"gradebook: no reports in {out} (run `python -m grader batch` first)", file=sys.stderr
         )
         return EXIT_USAGE
-    for gone in left_the_class(out):
+    departed = left_the_class(out)
+    for gone in departed:
         print(
             f"gradebook: {gone} left the class at the last batch: not in the gradebook",
             file=sys.stderr,
@@ -90,7 +91,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             print(f"gradebook: left out: {problem}", file=sys.stderr)
         write_gradebook_rows(out, graded, scores, lab)
         print(f"gradebook: {out / GRADEBOOK}: {len(graded)} rows")
-        return lms_files(args, out, lab)
+        return lms_files(args, out, lab, graded)
     if not args.manual.is_file():
         print(f"gradebook: no such file: {args.manual}", file=sys.stderr)
         return EXIT_USAGE
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         print(f"gradebook: cannot read {args.manual}: {error}", file=sys.stderr)
         return EXIT_USAGE
     keys = keys_for(known, lab)
-    scores = manual.read(text, known, lab, str(args.manual), keys, left_the_class(out))
+    scores = manual.read(text, known, lab, str(args.manual), keys, departed)
     for note in scores.notes:
         print(f"gradebook: {note}", file=sys.stderr)
     if scores.problems:
@@ -133,16 +134,16 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         f"gradebook: {out / GRADEBOOK}: {len(graded)} rows, {scored} written scores merged "
         f"from {len(scores.rows)} rows of {args.manual}; kept in {out / manual.MERGED}"
     )
-    return lms_files(args, out, lab)
+    return lms_files(args, out, lab, graded)
 
 
-def lms_files(args: argparse.Namespace, out: Path, lab: Lab) -> int:
+def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[str, dict]]) -> int:
     """The LMS's import files asked for, from the gradebook just written: every problem (a
     submission with no student, a student the roster lacks) printed and nothing written (exit 1);
     students with no submission listed."""
     if args.canvas is None and args.moodle is None:
         return 0
-    reports = dict(graded_folder(out))
+    reports = dict(graded)
     with (out / GRADEBOOK).open(encoding="utf-8", newline="") as source:
         rows = list(csv.DictReader(source))
     entries = [entry_of(row["file"], row, reports.get(row["file"], {})) for row in rows]

@@ -16,10 +16,9 @@ from grader.batch import (
     graded_answers,
     graded_folder,
     left_the_class,
-    saved_scores,
     write_answer_outputs,
     write_class,
-    write_gradebook_rows,
+    write_gradebook,
 )
 from grader.batch.overview import write_overview
 from grader.batch.shards import ShardError, merge_shards, progress, shard_states
@@ -67,9 +66,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     graded = [(relative, report) for relative, report in graded_folder(out) if relative in merged]
     if gone := left_the_class(out):
         notes.append(f"left the class (no shard owns them): {', '.join(gone)}; their reports stay")
-    scores = saved_scores(out, [relative for relative, _ in graded], lab)
-    notes += [f"left out of the gradebook: {problem}" for problem in scores.problems]
-    write_gradebook_rows(out, graded, scores, lab)
+    write_gradebook(out, graded, lab, notes)
     try:
         write_answer_outputs(graded_answers(graded, lab), out, anonymous, lab, notes)
     except OSError as error:

@@ -215,7 +215,7 @@ def _answers_section(answers: tuple[WrittenAnswer, ...]) -> str:
 
 # The page's heading (title, score, who submitted, the late policy's verdict) sits between these
 # marks, so that a batch that learns the students and times after grading can restate it without
-# rendering the rest again (grader/course/stamp.py).
+# rendering the rest again (grader/batch/stamp.py).
 HEADING_START, HEADING_END = "<!-- heading -->", "<!-- /heading -->"
 
 

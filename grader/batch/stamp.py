@@ -88,15 +88,18 @@ def stamped(
     return new
 
 
-def stamp_one(submission: Submission, out: Path, lab: Lab, context: CourseContext) -> bool:
-    """Stamp one submission's report and feedback in `out`; True when they changed."""
+def stamp_one(
+    submission: Submission, out: Path, lab: Lab, context: CourseContext
+) -> dict[str, Any] | None:
+    """Stamp one submission's report and feedback in `out` (rewritten only when they change);
+    returns the report as stamped, None when it has none that can be read."""
     path = submission.output(out, ".json")
     report = read_json(path)
     if not isinstance(report, dict) or "score" not in report:
-        return False
+        return None
     new = stamped(report, submission, context)
     if new == report:
-        return False
+        return report
     results = GradingResults.from_dict(new, lab.name, lab.title)
     write_atomically(path, json.dumps(new, indent=2) + "\n")
     write_atomically(submission.output(out, ".md"), feedback_markdown(results))
@@ -106,7 +109,7 @@ def stamp_one(submission: Submission, out: Path, lab: Lab, context: CourseContex
     except OSError:
         old = ""
     write_atomically(page, restated_page(old, results) or feedback_html(results))
-    return True
+    return new
 
 
 def stamp_reports(
@@ -121,12 +124,11 @@ def stamp_reports(
     subs = list(submissions)
     for sub in subs:
         try:
-            stamp_one(sub, out, lab, context)
+            report = stamp_one(sub, out, lab, context)
         except (OSError, ValueError, KeyError, TypeError) as error:
             notes.append(f"{sub.relative}: its report could not be stamped: {error}")
             continue
-        report = read_json(sub.output(out, ".json"))
-        late = report.get("late") if isinstance(report, dict) else None
+        late = report.get("late") if report is not None else None
         if isinstance(late, dict) and late.get("days") is None:
             untimed.append(sub.relative)
         if context.export is not None and context.export.entry_for(sub.relative) is None:
