@@ -14,6 +14,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from corpus import replace_function
 from test_gradescope import run_autograder
 
 pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
@@ -43,10 +44,8 @@ def grader(
 def submission(path: Path, **functions: str) -> Path:
     """The solution notebook with some functions replaced by other code."""
     nb = nbformat.read(SOLUTION, as_version=4)
-    for cell in nb.cells:
-        for name, source in functions.items():
-            if cell.cell_type == "code" and cell.source.startswith(f"def {name}("):
-                cell.source = source
+    for name, source in functions.items():
+        replace_function(nb, name, source)
     path.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(nb, path)
     return path

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from corpus import replace_function
 from needs import skip_unless_available
 from slurm_cluster import PACKAGES, SlurmCluster, slurm_problem
 
@@ -54,10 +55,8 @@ HANGS = (
 def notebook(path: Path, **functions: str) -> None:
     """The mini lab's solution notebook with some functions replaced."""
     nb = nbformat.read(MINI / "mini_solution.ipynb", as_version=4)
-    for cell in nb.cells:
-        for name, source in functions.items():
-            if cell.cell_type == "code" and cell.source.startswith(f"def {name}("):
-                cell.source = source
+    for name, source in functions.items():
+        replace_function(nb, name, source)
     path.parent.mkdir(parents=True, exist_ok=True)
     nbformat.write(nb, path)
 
