@@ -19,8 +19,9 @@ from __future__ import annotations
 import os
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from grader import kernel_side
 from grader.checks import grading
@@ -64,21 +65,41 @@ def run_selfcheck(question: str, namespace: dict[str, Any], lab: Lab) -> tuple[T
 
 NOT_DEFINED = " is not defined: keep the function's name and define it at the top level"
 NOT_DONE = " is not implemented yet (it raises NotImplementedError)"
+STUB_MESSAGE = "[Action required] {name}"  # what a stub raises (authoring.build.STUB_MESSAGE)
+
+
+@dataclass(frozen=True)
+class Callee:
+    """The student's helper that a question's function calls (the one the grader `lends`), when
+    it is why the caller fails here: `missing` (not defined in this kernel), `not_done` (still
+    its stub) or `failing` (it fails its own public check)."""
+
+    name: str
+    why: Literal["missing", "not_done", "failing"]
+
+
+def _missing_name(feedback: str, name: str) -> bool:
+    return f"NameError: name '{name}' is not defined" in feedback
 
 
 def summary(
     question: str,
     tests: tuple[TestResult, ...],
     lab: Lab,
-    callee_failing: str | None = None,
+    callee_failing: Callee | str | None = None,
     defined_in: dict[str, str] | None = None,
 ) -> str:
-    """What check(question) prints. `callee_failing` names the student's own helper that the
-    question's function calls (the one it `lends`) when that helper fails its own public check:
-    where the function itself ran, each of its failing lines then says first that the helper is
-    the likely cause. A function that is not written yet (it still raises NotImplementedError)
-    or not defined in this kernel is said once, not under each of its tests; `defined_in` names
-    the cell that defines each function ("the cell under "Question 2", cell 11")."""
+    """What check(question) prints. `callee_failing` is the student's own helper that the
+    question's function calls (the one it `lends`) when that helper is why it fails
+    (`failing_callee`; a bare name means it fails its own check): where the function itself ran,
+    each of its failing lines then says first that the helper is the likely cause. A helper not
+    defined in this kernel, or not written yet, is said once instead, as is a function of the
+    question that is not written yet (it still raises NotImplementedError) or not defined in this
+    kernel; `defined_in` names the cell that defines each function ("the cell under "Question
+    2", cell 11")."""
+    if isinstance(callee_failing, str):
+        callee_failing = Callee(callee_failing, "failing")
+    callee = callee_failing
     public = [t for t in tests if not t.hidden]
     passed = sum(t.status == "passed" for t in public)
     hidden = len(tests) - len(public)
@@ -90,6 +111,16 @@ def summary(
         for t in public
         if t.status != "passed" and t.feedback.endswith((NOT_DEFINED, NOT_DONE))
     }
+    # The caller's failures that are only its helper's absence: said once, under the list.
+    helper_missing = {
+        t.name
+        for t in public
+        if callee is not None
+        and callee.why == "missing"
+        and function[t.name] == caller
+        and t.status != "passed"
+        and _missing_name(t.feedback, callee.name)
+    }
     lines = [f"{question} self-check: {passed} of {len(public)} tests passed"]
     if hidden:
         lines[0] += f" ({hidden} more, hidden, run when you are graded)"
@@ -97,16 +128,35 @@ def summary(
         lines.append(f"  {'ok  ' if test.status == 'passed' else 'FAIL'} {test.name}")
         if test.status == "passed" or function[test.name] in unwritten:
             continue
-        if callee_failing and caller and function[test.name] == caller:
-            home = question_of(lab, callee_failing)
+        if test.name in helper_missing:
+            continue
+        if callee and callee.why == "failing" and caller and function[test.name] == caller:
+            home = question_of(lab, callee.name)
             where = "above" if home == question else f'check("{home}")'
             lines.append(
-                f"         likely cause: your {callee_failing}, which fails its own check ({where}); "
+                f"         likely cause: your {callee.name}, which fails its own check ({where}); "
                 f"mend it first. What {caller} gave:"
             )
         lines.extend(f"         {line}" for line in test.feedback.splitlines())
+    helper_said = False
+    if helper_missing and callee is not None:
+        cell = (defined_in or {}).get(callee.name)
+        lines.append(
+            f"  {callee.name} is not defined yet: run its cell first"
+            + (f": {cell}" if cell else "")
+            + f". Then run this check again ({caller} calls {callee.name})."
+        )
+        helper_said = True
     for name, why in unwritten.items():
-        if why.endswith(NOT_DONE):
+        if why.endswith(NOT_DONE) and callee and callee.why == "not_done" and name == caller:
+            home = question_of(lab, callee.name)
+            lines.append(
+                f"  {callee.name} is not done yet: it still raises NotImplementedError, and "
+                f'{caller} calls it. Complete {callee.name} (check("{home}")), run its cell, '
+                "then this check again."
+            )
+            helper_said = True
+        elif why.endswith(NOT_DONE):
             lines.append(
                 f"  {name} is not done yet: it still raises NotImplementedError. Replace the "
                 "stub's raise with your code, run its cell, then this check again."
@@ -119,12 +169,17 @@ def summary(
                 "at the top level of a cell."
             )
     # A function that calls another of the student's: here it calls theirs, the grader lends its own.
-    if passed < len(public) and lent is not None and lent.caller not in unwritten:
-        caller, callee = lent.caller, lent.callee
+    if (
+        passed < len(public)
+        and lent is not None
+        and lent.caller not in unwritten
+        and not helper_said
+    ):
+        caller, callee_name = lent.caller, lent.callee
         lines.append(
-            f"  (here {caller} calls your own {callee}: if {callee}'s own check fails, mend it "
-            f"first. When you are graded {caller} gets a correct {callee}, so a mistake in "
-            f"{callee} costs its own points only.)"
+            f"  (here {caller} calls your own {callee_name}: if {callee_name}'s own check fails, "
+            f"mend it first. When you are graded {caller} gets a correct {callee_name}, so a "
+            f"mistake in {callee_name} costs its own points only.)"
         )
     return "\n".join(lines)
 
@@ -173,11 +228,19 @@ def question_of(lab: Lab, function: str) -> str | None:
     return home.id if home else None
 
 
+def is_stub(function: object, name: str) -> bool:
+    """Whether `function` is still the student notebook's stub of `name` (it raises
+    NotImplementedError with the stub's message)."""
+    code = getattr(function, "__code__", None)
+    return code is not None and STUB_MESSAGE.format(name=name) in code.co_consts
+
+
 def failing_callee(
     question: str, tests: tuple[TestResult, ...], namespace: dict[str, Any], lab: Lab
-) -> str | None:
+) -> Callee | None:
     """The student's helper that `question`'s function calls, if the caller fails a public test
-    and the helper fails its own public check (its own question's, run here too if need be)."""
+    and the helper is why: it is not defined in this kernel, is still its stub, or fails its own
+    public check (its own question's, run here too if need be)."""
     lent = next(iter(lab.question(question).lends), None)
     if lent is None:
         return None
@@ -188,6 +251,10 @@ def failing_callee(
         if not t.hidden and function_of(lab, question, t.name) == caller
     ):
         return None
+    if not callable(namespace.get(callee)):
+        return Callee(callee, "missing")
+    if is_stub(namespace[callee], callee) and not is_stub(namespace.get(caller), caller):
+        return Callee(callee, "not_done")
     home = question_of(lab, callee)
     if home is None:
         return None
@@ -197,7 +264,7 @@ def failing_callee(
         for t in own
         if not t.hidden and function_of(lab, home, t.name) == callee
     )
-    return callee if failing else None
+    return Callee(callee, "failing") if failing else None
 
 
 def notebook_path(lab: Lab, environ: dict[str, str] | None = None) -> Path:
@@ -310,6 +377,8 @@ def check(question: str) -> None:
         callee = failing_callee(question, tests, namespace, lab)
         missing = [t for t in tests if t.feedback.endswith(NOT_DEFINED)]
         functions = lab.question(question).functions
+        if callee is not None and callee.why == "missing":
+            functions, missing = (*functions, callee.name), True
         cells = defining_cells(functions, notebook_path(lab)) if missing else {}
     except Exception as error:  # noqa: BLE001 - a fault of the self-check's own, not the student's
         print(f"{question} self-check could not run ({type(error).__name__}: {error}); tell a TA.")

@@ -9,12 +9,22 @@ from typing import Any
 
 import nbformat
 import pytest
+from corpus import solution_function
 from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, LAB
 
 import grader
+from grader.authoring.build import CODE_STUB, STUB_MESSAGE
 from grader.execution.environment import fingerprint
 from grader.reference import load_reference
-from grader.selfcheck import check, defining_cells, failing_callee, run_selfcheck, summary
+from grader.selfcheck import STUB_MESSAGE as SELFCHECK_STUB_MESSAGE
+from grader.selfcheck import (
+    Callee,
+    check,
+    defining_cells,
+    failing_callee,
+    run_selfcheck,
+    summary,
+)
 
 
 def reference_namespace() -> dict:
@@ -299,3 +309,57 @@ def test_a_function_not_written_yet_is_said_once_and_blames_no_helper():
     assert "likely cause" not in text and "calls your own simple_policy" not in text
     assert text.count("NotImplementedError") == 1
     assert "collect_data is not done yet: it still raises NotImplementedError" in text
+
+
+def test_a_helper_not_defined_yet_is_said_once_with_its_cell_and_blamed_nowhere_else(
+    student_folder,
+):
+    # collect_data checked in a kernel where simple_policy's cell has not run: each of its five
+    # tests fails with the same NameError. Said once, with the cell to run, not five times.
+    namespace = reference_namespace()
+    del namespace["simple_policy"]
+    tests = run_selfcheck("Q4", namespace, LAB)
+    callee = failing_callee("Q4", tests, namespace, LAB)
+    assert callee == Callee("simple_policy", "missing")
+    cells = defining_cells(("simple_policy",), student_folder / "lab3.ipynb")
+    text = summary("Q4", tests, LAB, callee, defined_in=cells)
+    assert "likely cause" not in text and "fails its own check" not in text
+    assert text.count("simple_policy is not defined yet: run its cell first") == 1
+    assert f"run its cell first: {cells['simple_policy']}" in text
+    assert text.count("NameError") == 0  # the five identical tracebacks are not repeated
+    assert "calls your own simple_policy" not in text  # nor the cascade note
+
+
+def test_check_names_the_missing_helpers_cell_from_the_saved_notebook(
+    student_folder, monkeypatch, capsys
+):
+    main = types.ModuleType("__main__")  # a fresh kernel that ran collect_data's cell only
+    main.__dict__.update(reference_namespace())
+    del main.__dict__["simple_policy"]
+    exec(solution_function("collect_data"), main.__dict__)
+    monkeypatch.setitem(sys.modules, "__main__", main)
+    check("Q4")
+    out = capsys.readouterr().out
+    assert out.startswith("Q4 self-check: 0 of 5 tests passed")
+    said = 'simple_policy is not defined yet: run its cell first: the cell under "Question 2'
+    assert out.count(said) == 1, out
+
+
+def test_a_helper_still_its_stub_is_named_not_the_caller():
+    # collect_data written, simple_policy still the stub: collect_data is not "not done".
+    namespace = reference_namespace()
+    stub = "def simple_policy(state, p_random):\n" + CODE_STUB.format(
+        indent="    ", name="simple_policy"
+    )
+    exec(stub, namespace)
+    tests = run_selfcheck("Q4", namespace, LAB)
+    callee = failing_callee("Q4", tests, namespace, LAB)
+    assert callee == Callee("simple_policy", "not_done")
+    text = summary("Q4", tests, LAB, callee)
+    assert "collect_data is not done yet" not in text
+    assert text.count("simple_policy is not done yet") == 1
+    assert 'Complete simple_policy (check("Q2"))' in text
+
+
+def test_the_self_check_knows_the_stub_the_build_writes():
+    assert SELFCHECK_STUB_MESSAGE == STUB_MESSAGE
