@@ -1,7 +1,8 @@
-"""The class overview page, `OUT/index.html`: the score distribution, pass rates, the mistakes the
-checks named ranked by how many made them (linking to their feedback pages), what went wrong in
-running the notebooks, and the slowest and heaviest submissions. Reports are made up here: the
-page reads nothing but them."""
+"""The class overview page, `OUT/index.html`: the score distribution (the final score where a
+course file gives one), pass rates, the submissions not attempted or not graded apart, the
+mistakes the checks named ranked by how many submissions made them (linking to their feedback
+pages), what went wrong in running the notebooks, and the slowest and heaviest submissions.
+Reports are made up here: the page reads nothing but them (and the TA's merged scores)."""
 
 from __future__ import annotations
 
@@ -12,7 +13,8 @@ from typing import Any
 
 from lab3 import LAB
 
-from grader.batch import output_stem
+from grader.answers import manual
+from grader.batch import gradebook_row, output_stem
 from grader.batch.overview import write_overview
 from grader.reports.overview import ClassEntry, histogram_svg, mistake_of, overview_html
 
@@ -81,8 +83,8 @@ def test_a_mistake_is_its_feedback_without_the_particulars():
     two = "with p_random=0.5 your policy differed from the rule in 17 of 4000 calls"
     assert mistake_of(one) == mistake_of(two)
     assert "503" not in mistake_of(one) and "differed from the rule" in mistake_of(one)
-    row = "e.g. row 3: from [0.1, -0.2, 0.3, 0.4] action 1 leads to 'x'"
-    assert mistake_of(row) == "e.g. row …: from … action … leads to …"
+    row = "e.g. row 3: from [0.1, -0.2, 0.3, 0.4] action 1 leads to '<b>' and (1.5, 2)"
+    assert mistake_of(row) == "e.g. row …: from … action … leads to … and …"
     assert mistake_of(SIGN) != mistake_of("collect_data must pass its own p_random on")
 
 
@@ -156,3 +158,158 @@ def test_the_batch_writes_it_beside_the_reports_and_its_links_resolve(tmp_path: 
     assert max(page.bars) > 0
     feedback = {link for link in page.links if not link.startswith(("answers/", "gradebook"))}
     assert feedback == {f"{output_stem(name)}.html" for name, _ in graded}
+
+
+def every_test(feedback: str) -> dict[str, str]:
+    """Every test of the lab failed with `feedback` ("{function}" is each test's function)."""
+    return {t.name: feedback.format(function=t.function) for q in LAB.questions for t in q.tests}
+
+
+NOT_DONE = "{function} is not implemented yet (it raises NotImplementedError)"
+PDF = "lab3.pdf is not a notebook (.ipynb): submit the notebook itself"
+Q5 = LAB.question("Q5")
+STEP_TESTS = [t.name for t in Q5.tests if t.function == "train_step"]
+
+
+def section(html: str, heading: str) -> str:
+    start = html.index(f"<h2>{heading}")
+    return html[start : html.index("<h2>", start + 1)]
+
+
+def rows(part: str) -> list[str]:
+    return re.findall(r"<tr>(.*?)</tr>", part)[1:]  # (the header left out)
+
+
+def swamped_class() -> list[ClassEntry]:
+    """A blank, a file that is not a notebook and a grader's failure beside real mistakes: three
+    made the same mistake in two tests each, one left train_step a stub, one is right."""
+    pdf = every_test(f"not graded: {PDF}")
+    wrong_step = {name: "train_step returns None: return the batch loss" for name in STEP_TESTS}
+    return [
+        entry("blank/lab3.ipynb", report(0, every_test(NOT_DONE), status="cell_errors")),
+        entry(
+            "pdf/lab3.pdf", report(0, pdf, status="invalid_notebook", message=PDF, isolation="none")
+        ),
+        entry(
+            "broke/lab3.ipynb",
+            report(
+                0,
+                every_test("not graded: internal grader error"),
+                status="grader_error",
+                message="internal grader error (KeyError: 'x'); tell a TA",
+            ),
+        ),
+        *(entry(f"s{i}/lab3.ipynb", report(8.5, wrong_step)) for i in range(3)),
+        entry(
+            "stub/lab3.ipynb",
+            report(8.25, {n: NOT_DONE.format(function="train_step") for n in STEP_TESTS}),
+        ),
+        entry("right/lab3.ipynb", report(10)),
+    ]
+
+
+def test_the_blank_and_the_ungraded_are_a_short_list_apart_from_the_mistakes():
+    html = overview_html(swamped_class(), LAB)
+    apart = section(html, "Not attempted or not graded")
+    listed = {row.split("</td>")[0]: Page(row).links for row in rows(apart)}
+    assert len(listed) == 3, listed  # one row a reason: not 40 rows, one a test
+    assert {tuple(links) for links in listed.values()} == {
+        ("blank__lab3.ipynb.html",),
+        ("pdf__lab3.pdf.html",),
+        ("broke__lab3.ipynb.html",),
+    }
+    why = " ".join(listed)
+    assert "not attempted" in why and "not a notebook" in why and "grader_error" in why
+    assert "the file is not a notebook (.ipynb)" in why  # one reason, whatever the file's name
+    mistakes = section(html, "Mistakes")
+    for page in ("blank__", "pdf__", "broke__", "right__"):
+        assert page not in mistakes, page
+
+
+def test_a_mistake_is_one_row_counted_in_submissions_however_many_tests_it_failed():
+    mistakes = section(overview_html(swamped_class(), LAB), "Mistakes")
+    table = rows(mistakes)
+    assert len(table) == 2, table  # two causes, though each failed three tests
+    first, second = table
+    assert "train_step returns None" in first and first.startswith('<td class="number">3</td>')
+    assert Page(first).links == [f"s{i}__lab3.ipynb.html" for i in range(3)]
+    assert all(name in first for name in STEP_TESTS)  # the tests it failed, named once each
+    assert "train_step is not implemented yet" in second  # a stub among written code: a mistake
+    assert second.startswith('<td class="number">1</td>') and Page(second).links == [
+        "stub__lab3.ipynb.html"
+    ]
+
+
+def test_a_submission_with_a_written_answer_was_attempted():
+    answered = report(0, every_test(NOT_DONE))
+    answered["answers"] = [{"id": "Q5.believable", "text": "it drifts", "status": "answered"}]
+    html = overview_html([entry("wrote/lab3.ipynb", answered)], LAB)
+    assert "wrote__" not in section(html, "Not attempted")
+    assert "wrote__" in section(html, "Mistakes")
+
+
+def test_names_keep_their_digits_when_the_numbers_are_taken_out():
+    kept = (
+        "lab3.ipynb",
+        "Q2",
+        "mse_loss",
+        "x_dot",
+        "float32",
+        "next_states[i]",
+        "log1p",
+        "the model's predictions and the student's code",
+        "'theta_dot'",
+    )
+    for name in kept:
+        assert name in mistake_of(f"{name} went wrong in 3 of 40 rows, by 1.5e-3"), name
+    assert (
+        mistake_of("lab3.ipynb has 12 cells; Q2 needs 4.") == "lab3.ipynb has … cells; Q2 needs …."
+    )
+    html = overview_html(
+        [entry("a/lab3.ipynb", report(9, {FIRST_TEST: "in lab3.ipynb cell 7"}))], LAB
+    )
+    assert "in lab3.ipynb cell …" in section(html, "Mistakes")
+
+
+def test_a_file_that_never_ran_is_not_listed_as_run_without_bubblewrap():
+    html = overview_html(swamped_class() + [entry("open.ipynb", report(10, isolation="none"))], LAB)
+    running = html[html.index("<h2>Running") : html.index("<h3>Slowest")]
+    isolation = running[running.index("isolation: none") :]
+    assert Page(isolation[: isolation.index("</tr>")]).links == ["open.ipynb.html"]
+    assert "pdf__" not in running and "broke__" not in running  # never ran / not graded
+
+
+LATE = {"days": 1, "penalty": 1.0, "zeroed": False, "why": "one day late"}
+
+
+def test_with_a_course_file_the_overview_shows_the_gradebooks_final(tmp_path: Path):
+    graded = [
+        ("late/lab3.ipynb", dict(report(8), late=LATE)),
+        ("on-time/lab3.ipynb", dict(report(10), late={"days": 0, "penalty": 0.0})),
+        ("too-late/lab3.ipynb", dict(report(9), late={"days": 9, "penalty": 9.0, "zeroed": True})),
+        ("unknown/lab3.ipynb", dict(report(7), late={"days": None})),
+    ]
+    scored = {"Q5.believable": "1", "Q5.p_random": "1", "Q5.uses": "0.5", "Q6.best_loss": "1"}
+    header = manual.columns(LAB)
+    lines = [",".join(header)]
+    lines.append(",".join({"file": "on-time/lab3.ipynb", **scored}.get(c, "") for c in header))
+    (tmp_path / manual.MERGED).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    html = write_overview(tmp_path, graded, LAB).read_text(encoding="utf-8")
+    scores = section(html, "Scores")
+    written_max = sum(manual.points_of(LAB).values())
+    # The gradebook's own finals: 8 - 1 (written unscored, 0), 10 + 3.5, zeroed; none unknown.
+    saved = manual.read(lines[0] + "\n" + lines[1] + "\n", [g[0] for g in graded], LAB)
+    finals = [gradebook_row(f, r, LAB, saved.rows.get(f))["final"] for f, r in graded]
+    assert finals == ["7", "13.5", "0", ""]
+    assert f"mean {(7 + 13.5 + 0) / 3:.2f}, median 7 of {LAB.max_score + written_max:g}" in scores
+    assert f"the final score (of {LAB.max_score + written_max:g})" in scores  # the caption
+    assert "The automatic score alone: mean 8.50" in scores
+    assert "1 have no final" in scores and "2 have written answers not scored yet" in scores
+    bars = re.findall(r"<title>[^<]*: (\d+)</title>", scores)
+    assert sum(int(n) for n in bars) == 3  # the three finals, not the automatic four
+
+
+def test_without_a_course_file_it_says_it_shows_the_automatic_score(tmp_path: Path):
+    html = write_overview(tmp_path, [("a.ipynb", report(8)), ("b.ipynb", report(10))], LAB)
+    scores = section(html.read_text(encoding="utf-8"), "Scores")
+    assert "The automatic score: mean 9.00" in scores and "final" not in scores

@@ -1,5 +1,7 @@
 """The class overview, `OUT/index.html` (grader/reports/overview.py), for a batch's or a merge's
-graded submissions: each entry links to the feedback page beside its report."""
+graded submissions: each entry links to the feedback page beside its report and, where a course
+file gives one, carries its `final` score as the gradebook has it (`gradebook_row`, with the TA's
+last merged scores of the written answers)."""
 
 from __future__ import annotations
 
@@ -7,19 +9,46 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from grader.answers import manual
 from grader.atomic import write_atomically
 from grader.batch.discovery import output_stem
+from grader.batch.gradebook import gradebook_row, saved_scores
 from grader.model.lab import Lab
 from grader.reports.overview import ClassEntry, overview_html
 
 OVERVIEW = "index.html"
 
 
+def class_entries(
+    out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab
+) -> tuple[list[ClassEntry], float | None]:
+    """The overview's entries for (relative path, report) pairs, and the final score's maximum
+    (None when no report carries a late policy's verdict: no course file, no `final`)."""
+    graded = list(graded)
+    entries = [ClassEntry(relative, f"{output_stem(relative)}.html", r) for relative, r in graded]
+    if not any(isinstance(report.get("late"), dict) for _, report in graded):
+        return entries, None
+    scores = saved_scores(out, [relative for relative, _ in graded], lab)
+    scored = manual.scored_ids(lab)
+    final_max = None
+    with_finals = []
+    for entry in entries:
+        given = scores.rows.get(entry.file)
+        row = gradebook_row(entry.file, entry.report, lab, given)
+        final = row.get("final", "")
+        unscored = [q for q in scored if given is None or given.scores.get(q) is None]
+        with_finals.append(
+            ClassEntry(
+                entry.file, entry.page, entry.report, float(final) if final else None, len(unscored)
+            )
+        )
+        final_max = final_max or float(row["max"]) + float(row["written_max"])
+    return with_finals, final_max
+
+
 def write_overview(out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab) -> Path:
     """`OUT/index.html` for (relative path, report) pairs; returns its path."""
-    entries = [
-        ClassEntry(relative, f"{output_stem(relative)}.html", report) for relative, report in graded
-    ]
+    entries, final_max = class_entries(out, graded, lab)
     path = out / OVERVIEW
-    write_atomically(path, overview_html(entries, lab))
+    write_atomically(path, overview_html(entries, lab, final_max))
     return path

@@ -1,16 +1,22 @@
 """The class overview, `OUT/index.html`: what a lecturer reads before the next lecture.
 
-Pure: the graded submissions (their file, the name of their feedback page, their report as JSON)
-in, one self-contained HTML page out; the batch and the merge write it. The page shows the score
-distribution (an SVG histogram: no script, no server; it opens from the folder), each question's
-and each test's pass rate, the mistakes the checks named, ranked by how many submissions made
-them, each with links to those submissions' feedback pages, what went wrong in running them
-(timeouts, crashes, skipped cells, a weaker sandbox) and the slowest and heaviest submissions.
+Pure: the graded submissions (their file, the name of their feedback page, their report as JSON,
+their final score where a course file gives one) in, one self-contained HTML page out; the batch
+and the merge write it. The page shows the score distribution (an SVG histogram: no script, no
+server; it opens from the folder) of the final score where there is one, else of the automatic
+score, and says which; each question's and each test's pass rate; the submissions that were not
+attempted (every graded function still the starter's stub, or missing, and no written answer) or
+could not be graded (not a notebook, the grader's own failure), in a short list of their own; the
+mistakes the checks named in the others, one row per mistake ranked by how many submissions made
+it, each with links to those submissions' feedback pages; what went wrong in running the
+notebooks that ran (timeouts, crashes, skipped cells, a weaker sandbox) and the slowest and
+heaviest submissions.
 
-A mistake is a test's feedback with its particulars taken out: numbers, arrays and quoted values
-become `…`, so "in 503 of 4000 calls" and "in 17 of 4000 calls" count as one. Hidden tests'
-feedback is already the kind of failure only (checks/common.py). Everything that comes from a
-submission is escaped.
+A mistake is a test's feedback with its particulars taken out: standalone numbers, lists of them
+and quoted values become `…`, so "in 503 of 4000 calls" and "in 17 of 4000 calls" count as one;
+names keep their digits ("lab3.ipynb", "Q2", "float32"). A mistake that fails several tests of a
+submission counts that submission once. Hidden tests' feedback is already the kind of failure only
+(checks/common.py). Everything that comes from a submission is escaped.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from collections import Counter, defaultdict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from html import escape
+from pathlib import PurePosixPath
 from typing import Any
 
 from grader.model.lab import Lab
@@ -52,21 +59,61 @@ class ClassEntry:
     file: str  # its path relative to the class folder
     page: str  # its feedback page, relative to the overview (`<stem>.html`)
     report: dict[str, Any]  # its JSON report
+    final: float | None = None  # its `final` in gradebook.csv; None: it has none (yet)
+    unscored: int = 0  # its written answers that the TA has not scored yet
 
 
-_PARTICULARS = re.compile(
-    r"\[[^\[\]]*\]"  # an array or list shown: [0.26, -1.19, ...]
-    r"|'[^']*'|\"[^\"]*\""  # a quoted value
-    r"|-?\d+(?:\.\d+)?(?:e[+-]?\d+)?",  # a number
-    re.IGNORECASE,
-)
+# A number standing alone: not a part of a name (lab3, Q2, float32, x_1) or of a file's name.
+_NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?:e[+-]?\d+)?(?!\.?\w)", re.IGNORECASE)
+# A quoted value (not an apostrophe: "the model's"), unless what it quotes is a name.
+_QUOTED = re.compile(r"""(?<!\w)('[^'\n]*'|"[^"\n]*")(?!\w)""")
+_NAME = re.compile(r"[A-Za-z_][\w.\-]*")
+# A list or array of values once its numbers are out: […, …, …], [[…], […]], (…, …).
+_VALUES = re.compile(r"(?<!\w)(?:\[[…\s,.]*\]|\([…\s,.]*,[…\s,.]*\))")
+
+
+def _unquoted(match: re.Match[str]) -> str:
+    return match.group(0) if _NAME.fullmatch(match.group(0)[1:-1]) else "…"
 
 
 def mistake_of(feedback: str) -> str:
     """A test's feedback with its particulars replaced by `…`: one label for one mistake."""
-    text = _PARTICULARS.sub("…", feedback.strip().splitlines()[0] if feedback.strip() else "")
-    text = re.sub(r"(…[\s,]*)+…", "…", text)
+    text = feedback.strip().splitlines()[0] if feedback.strip() else ""
+    text = _NUMBER.sub("…", _QUOTED.sub(_unquoted, text))
+    while (shorter := _VALUES.sub("…", text)) != text:
+        text = shorter
+    text = re.sub(r"…(?:[\s,]*…)+", "…", text)
     return text if len(text) <= MISTAKE_LENGTH else text[: MISTAKE_LENGTH - 1] + "…"
+
+
+# What a test that could not judge an unwritten function says (checks/common.py, failed_call).
+_UNWRITTEN = re.compile(
+    r"^\w+ is not (?:implemented yet \(it raises NotImplementedError\)|defined: keep the)"
+)
+NOT_GRADED = {  # execution statuses of a submission the grader could not grade
+    "invalid_notebook": "not a notebook the grader can read",
+    "grader_error": "the grader failed on it",
+}
+
+
+def not_graded(report: dict[str, Any]) -> bool:
+    """True for a submission the grader could not grade: it never ran (not a notebook), or the
+    grader failed on it."""
+    return str(report.get("execution", {}).get("status", "")) in NOT_GRADED
+
+
+def not_attempted(report: dict[str, Any]) -> bool:
+    """True for a blank submission: no test passed, every test failed only because its function
+    is still the starter's stub (or not defined), and no written answer is written."""
+    if not_graded(report) or any(
+        a.get("status") == "answered" for a in report.get("answers", []) if isinstance(a, dict)
+    ):
+        return False
+    tests = [t for q in report.get("questions", []) for t in q.get("tests", [])]
+    return bool(tests) and all(
+        t.get("status") != "passed" and _UNWRITTEN.match(str(t.get("feedback") or ""))
+        for t in tests
+    )
 
 
 def _text(value: object) -> str:
@@ -164,31 +211,76 @@ def _questions_table(entries: Sequence[ClassEntry], lab: Lab) -> str:
 
 
 def _mistakes(entries: Sequence[ClassEntry]) -> str:
-    made: defaultdict[tuple[str, str, str], list[ClassEntry]] = defaultdict(list)
+    made: defaultdict[str, list[ClassEntry]] = defaultdict(list)
+    where: defaultdict[str, set[tuple[str, str]]] = defaultdict(set)
     for entry in entries:
-        seen = set()
         for question in entry.report.get("questions", []):
+            qid = str(question.get("id", ""))
             for test in question.get("tests", []):
                 if test.get("status") == "passed":
                     continue
-                label = mistake_of(str(test.get("feedback") or test.get("status", "")))
-                key = (str(question.get("id", "")), str(test.get("name", "")), label)
-                if key not in seen:
-                    seen.add(key)
-                    made[key].append(entry)
+                name = str(test.get("name", ""))
+                feedback = str(test.get("feedback") or "")
+                label = (
+                    mistake_of(feedback) if feedback.strip() else f"{name}: {test.get('status')}"
+                )
+                where[label].add((qid, name))
+                if not made[label] or made[label][-1] is not entry:  # a submission counts once
+                    made[label].append(entry)
     if not made:
         return "<p>No test failed.</p>"
     ranked = sorted(made.items(), key=lambda item: (-len(item[1]), item[0]))
     rows = "".join(
-        f'<tr><td class="number">{len(subs)}</td><td>{_text(qid)}</td><td>{_text(test)}</td>'
-        f'<td class="mistake">{_text(label)}</td><td>{_links(subs)}</td></tr>'
-        for (qid, test, label), subs in ranked
+        f'<tr><td class="number">{len(subs)}</td><td class="mistake">{_text(label)}</td>'
+        f"<td>{_tests(where[label])}</td><td>{_links(subs)}</td></tr>"
+        for label, subs in ranked
     )
-    head = "<tr><th>submissions</th><th>question</th><th>test</th><th>mistake</th><th></th></tr>"
+    head = "<tr><th>submissions</th><th>mistake</th><th>tests it failed</th><th></th></tr>"
     return f"<table>{head}{rows}</table>"
 
 
+def _tests(where: set[tuple[str, str]]) -> str:
+    by_question: defaultdict[str, list[str]] = defaultdict(list)
+    for qid, name in sorted(where):
+        by_question[qid].append(name)
+    return "<br>".join(
+        f"{_text(qid)}: {'; '.join(_text(n) for n in names)}" for qid, names in by_question.items()
+    )
+
+
+def _reason(entry: ClassEntry) -> str:
+    """Why a submission could not be graded, its own file's name taken out (so that one reason
+    is one row)."""
+    execution = entry.report.get("execution", {})
+    status = str(execution.get("status", ""))
+    message = str(execution.get("message") or "").replace(
+        PurePosixPath(entry.file).name, "the file"
+    )
+    return f"not graded, {NOT_GRADED.get(status, status)} ({status}): {mistake_of(message)}"
+
+
+NOT_ATTEMPTED = (
+    "not attempted: every graded function is still the starter's stub (or not defined) and no "
+    "written answer is written"
+)
+
+
+def _set_aside(entries: Sequence[ClassEntry]) -> str:
+    groups: defaultdict[str, list[ClassEntry]] = defaultdict(list)
+    for entry in entries:
+        groups[_reason(entry) if not_graded(entry.report) else NOT_ATTEMPTED].append(entry)
+    if not groups:
+        return "<p>Every submission was attempted and graded.</p>"
+    rows = "".join(
+        f'<tr><td>{_text(what)}</td><td class="number">{len(subs)}</td><td>{_links(subs)}</td></tr>'
+        for what, subs in sorted(groups.items(), key=lambda item: (-len(item[1]), item[0]))
+    )
+    return f"<table><tr><th>what</th><th>submissions</th><th></th></tr>{rows}</table>"
+
+
 def _execution(entries: Sequence[ClassEntry]) -> str:
+    """What went wrong in running the notebooks that ran (not those the grader could not grade:
+    they never ran, or their run is not known, and the list above has them)."""
     groups: defaultdict[str, list[ClassEntry]] = defaultdict(list)
     for entry in entries:
         execution = entry.report.get("execution", {})
@@ -238,37 +330,90 @@ def _heaviest(entries: Sequence[ClassEntry]) -> str:
     return "".join(parts)
 
 
-def overview_html(entries: Sequence[ClassEntry], lab: Lab) -> str:
-    """The class overview page for the graded submissions `entries`."""
-    entries = sorted(entries, key=lambda e: e.file)
-    scores = [_number(e.report.get("score")) for e in entries]
-    n = len(entries)
-    mean = sum(scores) / n if n else 0.0
-    ordered = sorted(scores)
-    median = (ordered[(n - 1) // 2] + ordered[n // 2]) / 2 if n else 0.0
-    title = f"{lab.title}: class overview"
-    summary = (
-        f"<p>{n} submissions graded; mean {mean:.2f}, median {median:g} of {lab.max_score:g} "
-        "(the automatic score; written answers are scored by hand, in "
-        '<a href="answers/index.html">the answers\' pages</a>, and totalled in '
-        '<a href="gradebook.csv">gradebook.csv</a>).</p>'
+def _mean_median(scores: Sequence[float]) -> tuple[float, float]:
+    n, ordered = len(scores), sorted(scores)
+    if not n:
+        return 0.0, 0.0
+    return sum(ordered) / n, (ordered[(n - 1) // 2] + ordered[n // 2]) / 2
+
+
+def _scores(
+    entries: Sequence[ClassEntry], lab: Lab, final_max: float | None, set_aside: int
+) -> list[str]:
+    """The summary and the histogram: of the final score where the course gives one
+    (`final_max`, its maximum), else of the automatic score; each says which it shows."""
+    automatic = [_number(e.report.get("score")) for e in entries]
+    mean, median = _mean_median(automatic)
+    counted = f" ({set_aside} not attempted or not graded, at 0)" if set_aside else ""
+    pages = (
+        'written answers are scored by hand, in <a href="answers/index.html">the answers\' '
+        'pages</a>, and totalled in <a href="gradebook.csv">gradebook.csv</a>'
     )
+    if final_max is None:
+        summary = (
+            f"<p>{len(entries)} submissions{counted}. The automatic score: mean {mean:.2f}, "
+            f"median {median:g} of {lab.max_score:g} ({pages}).</p>"
+        )
+        caption = "How many submissions scored in each band of the automatic score."
+        return [
+            summary,
+            f"<figure>{histogram_svg(automatic, lab.max_score)}"
+            f"<figcaption>{caption}</figcaption></figure>",
+        ]
+    finals = [e.final for e in entries if e.final is not None]
+    final_mean, final_median = _mean_median(finals)
+    notes = []
+    if missing := len(entries) - len(finals):
+        notes.append(
+            f"{missing} have no final in gradebook.csv (no submission time known: the TA "
+            "decides) and are not in the histogram"
+        )
+    if unscored := sum(1 for e in entries if e.final is not None and e.unscored):
+        notes.append(
+            f"{unscored} have written answers not scored yet, counted as 0 in their final until "
+            "they are"
+        )
+    summary = (
+        f"<p>{len(entries)} submissions{counted}. The final score, as gradebook.csv has it (the "
+        "automatic score plus the TA's scores of the written answers, less the late penalty): "
+        f"mean {final_mean:.2f}, median {final_median:g} of {final_max:g}. The automatic score "
+        f"alone: mean {mean:.2f}, median {median:g} of {lab.max_score:g} ({pages}).</p>"
+    )
+    if notes:
+        summary += f'<p class="note">{"; ".join(notes)}.</p>'
+    caption = f"How many submissions scored in each band of the final score (of {final_max:g})."
+    return [
+        summary,
+        f"<figure>{histogram_svg(finals, final_max)}<figcaption>{caption}</figcaption></figure>",
+    ]
+
+
+def overview_html(entries: Sequence[ClassEntry], lab: Lab, final_max: float | None = None) -> str:
+    """The class overview page for the graded submissions `entries`; `final_max`, the maximum of
+    the final score, when a course file gives each its final (`ClassEntry.final`)."""
+    entries = sorted(entries, key=lambda e: e.file)
+    aside = [not_graded(e.report) or not_attempted(e.report) for e in entries]
+    set_aside = [e for e, out in zip(entries, aside, strict=True) if out]
+    others = [e for e, out in zip(entries, aside, strict=True) if not out]
+    ran = [e for e in entries if not not_graded(e.report)]
+    title = f"{lab.title}: class overview"
     body = [
         f"<h1>{_text(title)}</h1>",
-        summary,
         "<h2>Scores</h2>",
-        f"<figure>{histogram_svg(scores, lab.max_score)}"
-        f"<figcaption>How many submissions scored in each band of the automatic score."
-        "</figcaption></figure>",
+        *_scores(entries, lab, final_max, len(set_aside)),
         "<h2>Questions and tests</h2>",
         _questions_table(entries, lab),
+        "<h2>Not attempted or not graded</h2>",
+        '<p class="note">These score 0 and are left out of the mistakes below.</p>',
+        _set_aside(set_aside),
         "<h2>Mistakes, most common first</h2>",
-        '<p class="note">Each failed test\'s feedback, its numbers and values left out; the '
-        "links open those submissions' feedback pages.</p>",
-        _mistakes(entries),
+        '<p class="note">Each failed test\'s feedback, its numbers and values left out, one row '
+        "per mistake however many tests it failed, counted in submissions; the links open those "
+        "submissions' feedback pages.</p>",
+        _mistakes(others),
         "<h2>Running the notebooks</h2>",
-        _execution(entries),
-        _heaviest(entries),
+        _execution(ran),
+        _heaviest(ran),
     ]
     return (
         '<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8">'
