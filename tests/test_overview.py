@@ -219,7 +219,9 @@ def test_the_blank_and_the_ungraded_are_a_short_list_apart_from_the_mistakes():
         ("broke__lab3.ipynb.html",),
     }
     why = " ".join(listed)
-    assert "not attempted" in why and "not a notebook" in why and "grader_error" in why
+    assert "not attempted" in why and "status: invalid_notebook" in why
+    assert "status: grader_error" in why and "not a notebook" in why
+    assert "8 submissions graded (3 of them not attempted or not gradable" in html
     assert "the file is not a notebook (.ipynb)" in why  # one reason, whatever the file's name
     mistakes = section(html, "Mistakes")
     for page in ("blank__", "pdf__", "broke__", "right__"):

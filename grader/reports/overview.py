@@ -256,7 +256,7 @@ def _reason(entry: ClassEntry) -> str:
     message = str(execution.get("message") or "").replace(
         PurePosixPath(entry.file).name, "the file"
     )
-    return f"not graded, {NOT_GRADED.get(status, status)} ({status}): {mistake_of(message)}"
+    return f"not graded, {NOT_GRADED.get(status, status)} (status: {status}): {mistake_of(message)}"
 
 
 NOT_ATTEMPTED = (
@@ -344,47 +344,47 @@ def _scores(
     (`final_max`, its maximum), else of the automatic score; each says which it shows."""
     automatic = [_number(e.report.get("score")) for e in entries]
     mean, median = _mean_median(automatic)
-    counted = f" ({set_aside} not attempted or not graded, at 0)" if set_aside else ""
+    summary = f"<p>{len(entries)} submissions graded"
+    if set_aside:
+        summary += f" ({set_aside} of them not attempted or not gradable: they score 0)"
     pages = (
         'written answers are scored by hand, in <a href="answers/index.html">the answers\' '
         'pages</a>, and totalled in <a href="gradebook.csv">gradebook.csv</a>'
     )
-    if final_max is None:
-        summary = (
-            f"<p>{len(entries)} submissions{counted}. The automatic score: mean {mean:.2f}, "
-            f"median {median:g} of {lab.max_score:g} ({pages}).</p>"
-        )
-        caption = "How many submissions scored in each band of the automatic score."
-        return [
-            summary,
-            f"<figure>{histogram_svg(automatic, lab.max_score)}"
-            f"<figcaption>{caption}</figcaption></figure>",
-        ]
-    finals = [e.final for e in entries if e.final is not None]
-    final_mean, final_median = _mean_median(finals)
     notes = []
-    if missing := len(entries) - len(finals):
-        notes.append(
-            f"{missing} have no final in gradebook.csv (no submission time known: the TA "
-            "decides) and are not in the histogram"
+    if final_max is None:
+        scores, top, shown = automatic, lab.max_score, "the automatic score"
+        summary += f". The automatic score: mean {mean:.2f}, median {median:g} of {top:g}"
+    else:
+        scores, top, shown = (
+            [e.final for e in entries if e.final is not None],
+            final_max,
+            "the final score",
         )
-    if unscored := sum(1 for e in entries if e.final is not None and e.unscored):
-        notes.append(
-            f"{unscored} have written answers not scored yet, counted as 0 in their final until "
-            "they are"
+        final_mean, final_median = _mean_median(scores)
+        summary += (
+            ". The final score, as gradebook.csv has it (the automatic score plus the TA's "
+            f"scores of the written answers, less the late penalty): mean {final_mean:.2f}, "
+            f"median {final_median:g} of {top:g}. The automatic score alone: mean {mean:.2f}, "
+            f"median {median:g} of {lab.max_score:g}"
         )
-    summary = (
-        f"<p>{len(entries)} submissions{counted}. The final score, as gradebook.csv has it (the "
-        "automatic score plus the TA's scores of the written answers, less the late penalty): "
-        f"mean {final_mean:.2f}, median {final_median:g} of {final_max:g}. The automatic score "
-        f"alone: mean {mean:.2f}, median {median:g} of {lab.max_score:g} ({pages}).</p>"
-    )
+        if missing := len(entries) - len(scores):
+            notes.append(
+                f"{missing} have no final in gradebook.csv (no submission time known: the TA "
+                "decides) and are not in the histogram"
+            )
+        if unscored := sum(1 for e in entries if e.final is not None and e.unscored):
+            notes.append(
+                f"{unscored} have written answers not scored yet, counted as 0 in their final "
+                "until they are"
+            )
+    summary += f" ({pages}).</p>"
     if notes:
         summary += f'<p class="note">{"; ".join(notes)}.</p>'
-    caption = f"How many submissions scored in each band of the final score (of {final_max:g})."
+    caption = f"How many submissions scored in each band of {shown} (of {top:g})."
     return [
         summary,
-        f"<figure>{histogram_svg(finals, final_max)}<figcaption>{caption}</figcaption></figure>",
+        f"<figure>{histogram_svg(scores, top)}<figcaption>{caption}</figcaption></figure>",
     ]
 
 
