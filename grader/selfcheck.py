@@ -284,7 +284,7 @@ def answers_summary(path: Path, lab: Lab) -> str:
     """Which written questions of the notebook saved at `path` are still unanswered or not found."""
     import nbformat
 
-    from grader.answers.declared import specs_from_index
+    from grader.answers.declared import specs_from_index, word_count
     from grader.answers.extract import extract_answers
 
     try:
@@ -315,12 +315,22 @@ def answers_summary(path: Path, lab: Lab) -> str:
     if extra:
         head += f"; optional: {sum(a.status == 'answered' for a in extra)} of {len(extra)}"
     lines = [head]
+    least = {spec.id: spec.min_words for spec in specs}
+    short = 0
     for answer in answers:
         is_optional = answer.id in optional
         mark, label = ("-   " if is_optional else "TODO"), answer.id
         if is_optional:
             label += " (optional, not graded)"
-        if answer.status == "answered":
+        words = word_count(answer.text)
+        if answer.status == "answered" and words < least.get(answer.id, 0):
+            short += 1
+            lines.append(
+                f"  short {label}: {words} word{'s' if words != 1 else ''} "
+                f"({_preview(answer.text)}): likely too short to earn its marks; this question "
+                f"takes {least[answer.id]} words or more (say what you saw, and why)"
+            )
+        elif answer.status == "answered":
             lines.append(f"  ok    {label}")
         elif answer.status == "unanswered":
             lines.append(f"  {mark}  {label}: unanswered: still the placeholder")
@@ -331,8 +341,21 @@ def answers_summary(path: Path, lab: Lab) -> str:
             )
     if all(a.status == "answered" for a in required):
         lines.append("  Every required question has an answer.")
+    if short:
+        lines.append(
+            f"  {short} answer{' looks' if short == 1 else 's look'} too short to earn "
+            f"{'its' if short == 1 else 'their'} marks: "
+            f"{'it counts' if short == 1 else 'they count'} as answered, but a TA marks what "
+            f"{'it says' if short == 1 else 'they say'}."
+        )
     lines.append(f"  ({SAVE_HINT}.)")
     return "\n".join(lines)
+
+
+def _preview(text: str, width: int = 40) -> str:
+    """An answer's start, on one line and quoted: '"yes"', '"It drifts after a whi..."'."""
+    flat = " ".join(text.split())
+    return '"' + (flat if len(flat) <= width else flat[: width - 3] + "...") + '"'
 
 
 def environment_line(lab: Lab) -> str:

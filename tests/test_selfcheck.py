@@ -112,6 +112,11 @@ def test_the_kernel_side_loads_without_the_kernel_machinery():
 # ---- check("answers") and check("env") ----------------------------------------------------
 
 PARTLY_ANSWERED = ("Q5.believable", "Q5.p_random")
+# An answer long enough for any question's declared length (lab.min_words): 24 words.
+OWN_ANSWER = (
+    "My own answer: the prediction follows the true episode for a while, then it drifts away "
+    "because each step starts from the previous prediction."
+)
 
 
 def partly_answered_notebook() -> nbformat.NotebookNode:
@@ -123,7 +128,7 @@ def partly_answered_notebook() -> nbformat.NotebookNode:
     assert [a["id"] for a in lab["answers"]] == [*PARTLY_ANSWERED, "Q5.uses", "Q6.best_loss"]
     for cell in nb.cells:
         if cell.get("metadata", {}).get("lab", {}).get("answer") in PARTLY_ANSWERED:
-            cell.source = "My own answer: it drifts after a while."
+            cell.source = OWN_ANSWER
     nb.cells = [c for c in nb.cells if c.get("id") != "answer-Q6-best_loss"]
     return nb
 
@@ -155,7 +160,7 @@ def test_check_answers_reads_the_notebook_jupyter_names(student_folder, monkeypa
     nb = partly_answered_notebook()
     for cell in nb.cells:
         if cell.get("id") == "answer-Q5-uses":
-            cell.source = "Planning, where real interaction is costly."
+            cell.source = OWN_ANSWER.replace("My own answer", "Planning, where it is costly")
     nbformat.write(nb, elsewhere)
     monkeypatch.setenv("JPY_SESSION_NAME", str(elsewhere))
     check("answers")
@@ -186,7 +191,7 @@ def test_check_answers_tells_the_optional_questions_apart(student_folder, capsys
     for cell in nb.cells:
         answer = cell.get("metadata", {}).get("lab", {}).get("answer", "")
         if answer and not answer.startswith("Ext."):
-            cell.source = "My own answer."
+            cell.source = OWN_ANSWER
     nbformat.write(nb, student_folder / "lab3.ipynb")
     check("answers")
     out = capsys.readouterr().out
@@ -363,3 +368,43 @@ def test_a_helper_still_its_stub_is_named_not_the_caller():
 
 def test_the_self_check_knows_the_stub_the_build_writes():
     assert SELFCHECK_STUB_MESSAGE == STUB_MESSAGE
+
+
+def test_check_answers_says_which_answers_look_too_short_without_blocking(student_folder, capsys):
+    # "yes" is an answer (it counts), but one that earns no marks: said, with the length the
+    # question declares (its answer cell's lab.min_words), and the rest stays as it was.
+    nb = partly_answered_notebook()
+    declared = {a["id"]: a["min_words"] for a in nb.metadata["lab"]["answers"]}
+    assert all(words >= 10 for words in declared.values()), declared
+    for cell in nb.cells:
+        if cell.get("metadata", {}).get("lab", {}).get("answer") == "Q5.p_random":
+            cell.source = "yes"
+        if cell.get("id") == "answer-Q5-uses":
+            cell.source = "Planning ahead. " * 2 + "Dyna."  # 5 words
+    nbformat.write(nb, student_folder / "lab3.ipynb")
+    check("answers")
+    out = capsys.readouterr().out
+    assert "3 of 4 required answered" in out  # "yes" counts as answered
+    assert "ok    Q5.believable" in out
+    least = declared["Q5.p_random"]
+    assert (
+        f'short Q5.p_random: 1 word ("yes"): likely too short to earn its marks; this question '
+        f"takes {least} words or more" in out
+    )
+    assert 'short Q5.uses: 5 words ("Planning ahead. Planning ahead. Dyna.")' in out
+    assert "2 answers look too short to earn their marks: they count as answered" in out
+    assert "TODO  Q6.best_loss: not found" in out
+
+
+def test_a_notebook_that_declares_no_length_flags_no_answer(student_folder, capsys):
+    # A student notebook built before lengths were declared: "yes" is simply answered.
+    nb = partly_answered_notebook()
+    for entry in nb.metadata["lab"]["answers"]:
+        del entry["min_words"]
+    for cell in nb.cells:
+        if cell.get("metadata", {}).get("lab", {}).get("answer") == "Q5.p_random":
+            cell.source = "yes"
+    nbformat.write(nb, student_folder / "lab3.ipynb")
+    check("answers")
+    out = capsys.readouterr().out
+    assert "ok    Q5.p_random" in out and "short" not in out

@@ -30,6 +30,9 @@ class AnswerSpec:
     notes: str = ""  # marking notes, solution only
     after_code: bool = False  # a code cell stands between the question and the answer cell
     optional: bool = False  # in an optional part of the lab (metadata lab.optional)
+    # Fewer words than this is unlikely to earn the question's marks (metadata lab.min_words):
+    # check("answers") says so, without counting the answer as missing. 0: no such length.
+    min_words: int = 0
 
     def public(self) -> dict[str, Any]:
         """What the student notebook may carry of it (no model answer, no notes)."""
@@ -39,7 +42,18 @@ class AnswerSpec:
             "cell_id": self.cell_id,
             "after_code": self.after_code,
             "optional": self.optional,
+            "min_words": self.min_words,
         }
+
+
+def _count(value: object) -> int:
+    """A declared length as a count: a whole number of at least 0, else 0 (no length)."""
+    return value if isinstance(value, int) and not isinstance(value, bool) and value > 0 else 0
+
+
+def word_count(text: str) -> int:
+    """The words of an answer as a reader counts them: runs of letters or digits."""
+    return len(re.findall(r"[^\W_]+(?:['’-][^\W_]+)*", text))
 
 
 def _meta(cell: nbformat.NotebookNode) -> dict[str, Any]:
@@ -73,6 +87,7 @@ def declared_answers(nb: nbformat.NotebookNode) -> tuple[AnswerSpec, ...]:
                 notes=str(meta.get("notes", "")),
                 after_code=before is not None and before.cell_type == "code",
                 optional=bool(meta.get("optional", False)),
+                min_words=_count(meta.get("min_words")),
             )
         )
     return tuple(specs)
@@ -105,6 +120,7 @@ def specs_from_index(metadata: dict[str, Any]) -> tuple[tuple[AnswerSpec, ...], 
             str(e["cell_id"]),
             after_code=bool(e.get("after_code")),
             optional=bool(e.get("optional")),
+            min_words=_count(e.get("min_words")),
         )
         for e in entries
         if isinstance(e, dict) and {"id", "question", "cell_id"} <= e.keys()
