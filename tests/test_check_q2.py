@@ -52,7 +52,37 @@ WRONG = {
             return sensible
         """,
         {
-            "uniformly random when p_random = 1": "differed from its own p_random=0 choice in 4000",
+            "uniformly random when p_random = 1": "the opposite of the sensible action in all 4000",
+            "random with probability p_random": "hidden",
+        },
+    ),
+    # Random at p_random = 0 and never at 1: judged against the contract's sensible action, not
+    # against its own (random) choice at p_random = 0, the p_random = 1 test fails it too.
+    "branches-swapped.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            if random.random() > p_random:
+                return random.randint(0, 1)
+            theta = state[2]
+            return 1 if theta > 0 else 0
+        """,
+        {
+            "sensible action when p_random = 0": "with no randomness at p_random=0",
+            "uniformly random when p_random = 1": "are the two branches swapped? Return the "
+            "random action when random.random() < p_random",
+            "random with probability p_random": "hidden",
+        },
+    ),
+    # A body that is gone passes no test of the function.
+    "no-body.ipynb": (
+        """
+        def simple_policy(state, p_random):
+            pass
+        """,
+        {
+            "returns an action, 0 or 1": "simple_policy returned NoneType None",
+            "sensible action when p_random = 0": "returned no action (0 or 1) in 400 of 400",
+            "uniformly random when p_random = 1": "returned no action (0 or 1) in 4000 of 4000",
             "random with probability p_random": "hidden",
         },
     ),
@@ -90,6 +120,12 @@ def test_each_mistake_loses_its_own_points(tmp_path, filename):
             assert words in q2_lost[name]
     # the other questions are graded as usual: nothing else lost
     assert not {k for k in lost(results) if not k.startswith(Q2)}
+
+
+@pytest.mark.kernel
+def test_the_solution_gets_full_marks(tmp_path):
+    results = grade_in_process(make_submission(tmp_path, "solution.ipynb"), only="Q2")
+    assert results.question("Q2").score == results.question("Q2").max_score, lost(results)
 
 
 RIGHT = {

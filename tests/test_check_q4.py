@@ -215,6 +215,29 @@ WRONG = {
         loop(setup="env = gym.make(ENV_ID)"),
         {EPISODES: "did not use the env it was given"},
     ),
+    # Every episode starts from the same state (the notebook says: do not seed the env). The
+    # probe's env is seeded by its caller; a seeded reset per episode repeats the first state.
+    "seeded-reset.ipynb": (
+        loop(reset="state, info = env.reset(seed=SEED)"),
+        {
+            EPISODES: (
+                "every episode starts from the same state ([",
+                "]): env.reset() given a fixed seed? Call env.reset() without a seed",
+            )
+        },
+    ),
+    # Seeded once, before the first episode: each call's episodes differ, but two calls on
+    # differently seeded envs start alike.
+    "seeds-once.ipynb": (
+        loop(setup="env.reset(seed=SEED)"),
+        {EPISODES: "although their caller seeded their envs differently"},
+    ),
+    # A few seeds in turn: some episodes of one call start alike (at p_random = 0 every episode
+    # has 25 steps, so the seeds are 0, 1, 2, 0, ...).
+    "seeds-in-turn.ipynb": (
+        loop(reset="state, info = env.reset(seed=len(states) % 3)"),
+        {EPISODES: ("episodes 1 and 4 start from the same state", "env.reset() given a seed?")},
+    ),
 }
 
 
@@ -228,7 +251,14 @@ def test_each_mistake_loses_its_own_points(tmp_path, filename):
     q4_lost = {k[len(Q4) :]: v for k, v in lost(results).items() if k.startswith(Q4)}
     assert set(q4_lost) == set(expected), q4_lost
     for name, words in expected.items():
-        assert words in q4_lost[name]
+        for fragment in (words,) if isinstance(words, str) else words:
+            assert fragment in q4_lost[name]
+
+
+@pytest.mark.kernel
+def test_the_solution_gets_full_marks(tmp_path):
+    results = grade_in_process(make_submission(tmp_path, "solution.ipynb"), only="Q4")
+    assert results.question("Q4").score == results.question("Q4").max_score, lost(results)
 
 
 RIGHT = {

@@ -52,6 +52,10 @@ MSE_SUM = """
     def mse_loss(pred, target):
         return ((pred - target) ** 2).sum()
     """
+MSE_NO_BODY = """
+    def mse_loss(pred, target):
+        pass
+    """
 MSE_ITEM = """
     def mse_loss(pred, target):
         return ((pred - target) ** 2).mean().item()
@@ -163,13 +167,28 @@ def test_the_solution_gets_full_marks():
 UNIT_CASES = {
     "mse with F.mse_loss": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "uses F.mse_loss"}),
     "mse with nn.MSELoss": ({"mse_loss": MSE_MODULE}, {q6.MSE_TENSOR_OPS: "uses nn.MSELoss"}),
-    "mse sums": ({"mse_loss": MSE_SUM}, {q6.MSE_VALUE: "yours is the sum"}),
+    "mse sums": (
+        {"mse_loss": MSE_SUM},
+        # its gradient points the MSE's way, pred.numel() times as long: judged by its value
+        {q6.MSE_VALUE: "yours is the sum", q6.MSE_GRADIENT: "32 times that of the mean squared"},
+    ),
+    "mse body gone": (
+        {"mse_loss": MSE_NO_BODY},
+        {
+            q6.MSE_VALUE: "mse_loss returned None",
+            q6.MSE_GRADIENT: "mse_loss returned None",
+            q6.MSE_TENSOR_OPS: "mse_loss returned None, not a loss",
+        },
+    ),
     "mse .item()": ({"mse_loss": MSE_ITEM}, {q6.MSE_GRADIENT: "returned a float, not a tensor"}),
     "mse torch.tensor": (
         {"mse_loss": MSE_NEW_TENSOR},
         {q6.MSE_GRADIENT: "has no gradient with respect to pred"},
     ),
-    "mse with a square root": ({"mse_loss": MSE_ROOT}, {q6.MSE_VALUE: "the mean squared error is"}),
+    "mse with a square root": (
+        {"mse_loss": MSE_ROOT},
+        {q6.MSE_VALUE: "the mean squared error is", q6.MSE_GRADIENT: "it points the right way"},
+    ),
     "mse of absolute errors": (
         {"mse_loss": MSE_ABSOLUTE},
         {q6.MSE_VALUE: "the mean squared error is", q6.MSE_GRADIENT: "2 * (pred - target)"},
@@ -305,7 +324,19 @@ def test_library_calls_are_found_in_the_source():
 
 WRONG = {
     "mse-uses-f-mse-loss.ipynb": ({"mse_loss": MSE_LIBRARY}, {q6.MSE_TENSOR_OPS: "F.mse_loss"}),
-    "mse-sum-not-mean.ipynb": ({"mse_loss": MSE_SUM}, {q6.MSE_VALUE: "the sum"}),
+    "mse-sum-not-mean.ipynb": (
+        {"mse_loss": MSE_SUM},
+        {q6.MSE_VALUE: "the sum", q6.MSE_GRADIENT: "it is the sum's gradient"},
+    ),
+    # A body that is gone passes no test of the function, "written with tensor operations" neither.
+    "mse-no-body.ipynb": (
+        {"mse_loss": MSE_NO_BODY},
+        {
+            q6.MSE_VALUE: "returned None",
+            q6.MSE_GRADIENT: "returned None",
+            q6.MSE_TENSOR_OPS: "mse_loss returned None, not a loss",
+        },
+    ),
     "mse-item-no-gradient.ipynb": ({"mse_loss": MSE_ITEM}, {q6.MSE_GRADIENT: "no gradient"}),
     "custom-loss-negative.ipynb": (
         {"custom_loss": CUSTOM_MEAN_ERROR},

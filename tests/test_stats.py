@@ -12,7 +12,9 @@ from grader.labs.lab3.stats import FALSE_FAIL_RATE, PER_DECISION, STATISTICAL_DE
 # (rows, the rate a correct answer has, rates that wrong answers have), as the checks use them
 DECISIONS = {
     "Q2 p_random=1: share of 1s": (q2.NUM_RANDOM_CALLS, 0.5, [0.0, 1.0, 0.4, 0.6]),
-    "Q2 p_random=1: changed actions": (q2.NUM_RANDOM_CALLS, 0.5, [0.0, 0.25, 0.4]),
+    # against the contract's sensible action: never random (0), random with the wrong rate, or
+    # always the opposite action (1)
+    "Q2 p_random=1: changed actions": (q2.NUM_RANDOM_CALLS, 0.5, [0.0, 0.25, 0.4, 1.0]),
     # p_random/2 of the actions differ from the sensible one; forgetting the /2 or using p twice
     "Q2 p_random=0.5: changed actions": (q2.NUM_RANDOM_CALLS, 0.25, [0.0, 0.125, 0.5]),
     "Q4 p_random=0.5: random actions": (q4.MAX_POLICY_ROWS, 0.25, [0.0, 0.125, 0.5]),

@@ -11,6 +11,7 @@ from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes.records import Q2Inputs, Q2Outputs
 from grader.labs.lab3.questions.q2 import (
+    INVALID,
     NUM_RANDOM_CALLS,
     RANDOM_WITH_P,
     actions_of,
@@ -33,12 +34,21 @@ def make_inputs(
 
 def random_with_p_verdict(outputs: Q2Outputs) -> Verdict:
     """A random action half the time differs from the policy's own p_random = 0 choice a quarter
-    of the time."""
+    of the time. (Its own choice, not the contract's sensible action: against the sensible action
+    the rate at p_random = 0.5 depends on the policy's rule, and a wrong rule is the sensible
+    test's mistake. A policy that is random at p_random = 0 is caught by the public tests.)"""
     if failed := failed_at(RANDOM_WITH_P, outputs, ("p0", "p_half")):
         return failed
     n = NUM_RANDOM_CALLS
+    actions, own = actions_of(outputs, "p_half"), own_choices(outputs)
+    if (invalid := int(np.sum((actions == INVALID) | (own == INVALID)))) > 0:
+        return Verdict.failed(
+            RANDOM_WITH_P,
+            f"with p_random=0 or 0.5 your policy returned no action (0 or 1) in {invalid} of {n} "
+            "calls",
+        )
     low, high = bounds(n, 0.25)
-    off = int(np.sum(actions_of(outputs, "p_half") != own_choices(outputs)))
+    off = int(np.sum(actions != own))
     if low <= off <= high:
         return Verdict.passed(RANDOM_WITH_P)
     return Verdict.failed(

@@ -48,8 +48,9 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
         seed=int(rng.integers(2**31)),
         call_timeout={"simple_policy": CALL_TIMEOUT},
         p0_states=sensible_states,
-        # The random checks revisit the same states, so each call can be compared with what the
-        # policy itself does there at p_random = 0: a wrong rule then costs only the rule's test.
+        # The random calls revisit the same states: the hidden test compares each call at
+        # p_random = 0.5 with what the policy itself does there at p_random = 0, so that a wrong
+        # rule costs only the rule's test.
         p1_states=revisited(sensible_states),
     )
     return as_data(inputs)
@@ -134,7 +135,19 @@ def failed_at(name: str, outputs: Q2Outputs, keys: tuple[str, ...]) -> Verdict |
     return None
 
 
+def _no_action(actions: np.ndarray) -> str:
+    """What to say of calls that returned no action, 0 or 1 ("" when every call returned one)."""
+    invalid = int(np.sum(actions == INVALID))
+    if not invalid:
+        return ""
+    return (
+        f'returned no action (0 or 1) in {invalid} of {len(actions)} calls (see "{RETURNS_ACTION}")'
+    )
+
+
 def _sensible_feedback(states: np.ndarray, actions: np.ndarray) -> str:
+    if no_action := _no_action(actions):
+        return f"with p_random=0 your policy {no_action}"
     right = states[:, 2] > 0
     wrong_right = int(np.sum(right & (actions != 1)))
     wrong_left = int(np.sum(~right & (actions != 0)))
@@ -179,28 +192,60 @@ def check_policy(inputs: Q2Inputs, outputs: Q2Outputs) -> list[Verdict]:
     else:
         verdicts.append(Verdict.failed(name, _sensible_feedback(states, actions)))
 
+    verdicts.append(uniform_verdict(inputs, outputs))
+    return verdicts
+
+
+def uniform_verdict(inputs: Q2Inputs, outputs: Q2Outputs) -> Verdict:
+    """At p_random = 1 every action is random: 1 half the time, and the contract's sensible action
+    half the time, whatever the policy does at p_random = 0 (a uniform action differs from any rule
+    half the time, so a wrong rule costs this test nothing; and the policy's own p_random = 0 choice
+    is no yardstick: a policy with its branches swapped is random there)."""
     name = UNIFORM
-    if failed := failed_at(name, outputs, ("p0", "p1")):
-        verdicts.append(failed)
-        return verdicts
-    own = own_choices(outputs)
+    if failed := failed_at(name, outputs, ("p1",)):
+        return failed
     p1 = actions_of(outputs, "p1")
     n = NUM_RANDOM_CALLS
     low, high = bounds(n, 0.5)
     ones = int(np.sum(p1 == 1))
-    off = int(np.sum(p1 != own))
+    off = int(np.sum(p1 != sensible_actions(inputs.p1_states)))
     if low <= ones <= high and low <= off <= high:
-        verdicts.append(Verdict.passed(name))
-    else:
-        verdicts.append(
-            Verdict.failed(
-                name,
-                f"with p_random=1 your policy returned 1 in {ones} of {n} calls and differed from "
-                f"its own p_random=0 choice in {off}; a uniform random action gives about "
-                f"{n // 2} of each",
-            )
+        return Verdict.passed(name)
+    return Verdict.failed(
+        name, f"with p_random=1 your policy {_uniform_feedback(inputs, outputs, ones, off)}"
+    )
+
+
+def _uniform_feedback(inputs: Q2Inputs, outputs: Q2Outputs, ones: int, off: int) -> str:
+    n = NUM_RANDOM_CALLS
+    if no_action := _no_action(actions_of(outputs, "p1")):
+        return no_action
+    if off == 0:
+        text = (
+            f"returned the sensible action (1 if theta > 0 else 0) in all {n} calls: with "
+            "p_random=1 every action should be random"
         )
-    return verdicts
+        own = actions_of(outputs, "p0") if outputs.completed("p0") else None
+        if own is not None and not np.array_equal(own, sensible_actions(inputs.p0_states)):
+            text += (
+                ", and with p_random=0 it was not sensible: are the two branches swapped? "
+                "Return the random action when random.random() < p_random"
+            )
+        return text
+    if outputs.completed("p0") and np.array_equal(actions_of(outputs, "p1"), own_choices(outputs)):
+        return (
+            f"returned its own p_random=0 choice in all {n} calls: it is never random. With "
+            "probability p_random return random.randint(0, 1)"
+        )
+    if off == n:
+        return (
+            f"returned the opposite of the sensible action in all {n} calls: a random action is "
+            "0 or 1 with equal chance (random.randint(0, 1)), whatever the sensible one is"
+        )
+    return (
+        f"returned 1 in {ones} of {n} calls and differed from the sensible action (1 if theta > 0 "
+        f"else 0) in {off}; a uniform random action gives about {n // 2} of each"
+    )
 
 
 def judges(inputs: dict[str, Any]) -> Judges:

@@ -47,6 +47,10 @@ PHYSICS = "each next state follows from its state and action"
 CHAIN = "rows chain within an episode"
 EPISODES = "runs num_episodes episodes on env, from reset to end"
 POLICY = "actions follow simple_policy at the given p_random"
+UNSEEDED_RESET = (
+    "Call env.reset() without a seed: the caller seeds env once, and each reset then starts the "
+    "next episode from a new random state"
+)
 # collect_data calls simple_policy: the grader lends it the reference's (the self-check cannot).
 LENT = Lend("collect_data", "simple_policy")
 
@@ -321,6 +325,43 @@ def episodes_problem(run: Run, reading: Reading, time_limit: int) -> str:
     return ""
 
 
+def episode_starts(run: Run, reading: Reading) -> np.ndarray:
+    """The first state of each episode that starts as env.reset() starts one (where the row's
+    physics holds: else the states column is the physics test's mistake)."""
+    firsts = [a for a, _ in reading.episodes]
+    return np.array(
+        [run.states[a] for a in firsts if reading.physics_ok[a] and reset_like(run.states[a])]
+    ).reshape(-1, 4)
+
+
+def seeded_reset_problem(readings: list[tuple[Run, Reading]]) -> str:
+    """Why the episodes' first states show that collect_data seeds the env itself ("" when they
+    do not): an env seeded once by its caller starts every episode from a new random state, so two
+    episodes that start alike, within a call or across calls on differently seeded envs, were
+    reset with a seed of collect_data's own (the notebook asks for env.reset() without one)."""
+    starts = [(run, episode_starts(run, reading)) for run, reading in readings]
+    for run, first in starts:
+        if len(first) > 1 and same(first[1:], first[0]).all():
+            return (
+                f"{run.call}: every episode starts from the same state ({show(first[0])}): "
+                f"env.reset() given a fixed seed? {UNSEEDED_RESET}"
+            )
+        for j in range(1, len(first)):
+            if (earlier := np.flatnonzero(same(first[:j], first[j]))).size:
+                return (
+                    f"{run.call}: episodes {earlier[0] + 1} and {j + 1} start from the same "
+                    f"state ({show(first[j])}): env.reset() given a seed? {UNSEEDED_RESET}"
+                )
+    for (run, first), (other, other_first) in zip(starts, starts[1:], strict=False):
+        if len(first) and len(other_first) and same(first[0], other_first[0]):
+            return (
+                f"{run.call} and {other.call} start from the same state ({show(first[0])}) "
+                "although their caller seeded their envs differently: does collect_data seed env "
+                f"itself (env.reset(seed=...))? {UNSEEDED_RESET}"
+            )
+    return ""
+
+
 def _pre_step_states(run: Run, reading: Reading) -> np.ndarray:
     """The state each action was chosen in: states[i] where the row's physics holds, else the
     previous row's next state where that one leads on; NaN where neither is known."""
@@ -414,7 +455,9 @@ def check_collect_data(inputs: Q4Inputs, outputs: Q4Outputs) -> list[Verdict]:
         EPISODES: [(run, episodes_problem(run, reading, time_limit)) for run, reading in readings],
         POLICY: [(run, policy_problem(run, reading)) for run, reading in readings],
     }
-    return verdicts + [_verdict(name, _first(problems[name])) for name in others]
+    found = {name: _first(problems[name]) for name in others}
+    found[EPISODES] = found[EPISODES] or seeded_reset_problem(readings)
+    return verdicts + [_verdict(name, found[name]) for name in others]
 
 
 def judges(inputs: dict[str, Any]) -> Judges:

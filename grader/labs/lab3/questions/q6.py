@@ -29,6 +29,7 @@ CUSTOM_SCALES = (0.0, 0.25, 0.5, 1.0, 2.0, 4.0)  # the error is multiplied by ea
 ROUNDING = 1e-7  # float32 rounding allowed below zero, and at zero error
 LIBRARY_MSE = {"mse_loss", "MSELoss"}  # names whose call means PyTorch computes the MSE
 VALUE_TOL = {"rtol": 1e-4, "atol": 1e-7}
+GRADIENT_RTOL = 1e-4  # float32 gradients against float64 ones, relative to the largest
 # Seconds: one call of a loss takes microseconds, the hidden test's training (48 steps) well under
 # one. A hang in mse_loss, one in custom_loss and one in the training must fit in the question's
 # probe budget (60 s) together, so that each costs its own tests only.
@@ -119,6 +120,11 @@ def mse_value_problem(returned: dict[str, Any], pred: np.ndarray, target: np.nda
             "return a 0-dim tensor (one number, shape ())"
         )
     value = returned["value"]
+    if returned["type"] == "NoneType":
+        return (
+            f"mse_loss returned None {where}: return the loss, a 0-dim tensor (a function whose "
+            "return statement is missing returns None)"
+        )
     if value is None:
         return f"mse_loss returned {returned['type']} {where}: return a 0-dim tensor"
     if np.isclose(value, expected, **VALUE_TOL):
@@ -132,8 +138,9 @@ def mse_value_problem(returned: dict[str, Any], pred: np.ndarray, target: np.nda
 def mse_gradient_problem(
     returned: dict[str, Any], grad: np.ndarray, pred: np.ndarray, target: np.ndarray
 ) -> str:
-    """'' when the result is a tensor whose gradient with respect to pred is the MSE's (up to a
-    positive factor)."""
+    """'' when the result is a tensor whose gradient with respect to pred is the MSE's."""
+    if returned["type"] == "NoneType":
+        return "mse_loss returned None: there is no loss to back-propagate (see the value test)"
     if not returned["is_tensor"]:
         return (
             f"mse_loss returned a {returned['type']}, not a tensor: no gradient can flow back "
@@ -146,14 +153,29 @@ def mse_gradient_problem(
             "cut it off from pred"
         )
     expected = 2 * (pred.astype(np.float64) - target) / pred.size
-    # A wrong value (a sum, a square root) is the value test's business: here the gradient only has
-    # to point the way the MSE's does, some positive multiple c of it.
-    c = float(np.sum(grad * expected) / np.sum(expected**2))
-    if c > 0 and np.allclose(grad, c * expected, rtol=1e-4, atol=1e-6 * c):
+    # The gradient's value, not only its direction: a sum's gradient points the same way as the
+    # mean's, pred.numel() times as long, and a step with it is that many times too large.
+    if np.allclose(grad, expected, rtol=GRADIENT_RTOL, atol=GRADIENT_RTOL * np.abs(expected).max()):
         return ""
+    where = f"for pred of shape {shape_text(pred.shape)}"
+    c = float(np.sum(grad * expected) / np.sum(expected**2))
+    if c > 0 and np.allclose(
+        grad, c * expected, rtol=GRADIENT_RTOL, atol=GRADIENT_RTOL * c * np.abs(expected).max()
+    ):
+        if pred.size > 1 and np.isclose(c, pred.size, rtol=GRADIENT_RTOL):
+            return (
+                f"{where} the gradient of mse_loss with respect to pred is {pred.size} times that "
+                "of the mean squared error, 2 * (pred - target) / pred.numel(): it is the sum's "
+                "gradient; divide by the number of elements (or use .mean())"
+            )
+        return (
+            f"{where} the gradient of mse_loss with respect to pred is {c:.3g} times that of the "
+            "mean squared error, 2 * (pred - target) / pred.numel(): it points the right way, but "
+            "a training step with it would be that many times too large or too small"
+        )
     return (
-        f"for pred of shape {shape_text(pred.shape)} the gradient of mse_loss with respect to "
-        "pred is not that of the mean squared error, 2 * (pred - target) / pred.numel()"
+        f"{where} the gradient of mse_loss with respect to pred is not that of the mean squared "
+        "error, 2 * (pred - target) / pred.numel()"
     )
 
 
@@ -192,7 +214,15 @@ def mse_verdicts(inputs: Q6Inputs, outputs: Q6Outputs, source: str) -> list[Verd
     value = next((p for r, _, x, y in cases if (p := mse_value_problem(r, x, y))), "")
     gradient = next((p for r, g, x, y in cases if (p := mse_gradient_problem(r, g, x, y))), "")
     names = library_uses_in(source)
-    if names:
+    nothing = next((r for r, _, _, _ in cases if r["value"] is None and not r["is_tensor"]), None)
+    if nothing is not None:
+        # A function that returns nothing (its body gone, a missing return) is not written yet:
+        # there are no tensor operations to credit.
+        library = (
+            f"mse_loss returned {nothing.get('repr', nothing['type'])}, not a loss: compute the "
+            "mean squared error of pred and target with tensor operations and return it"
+        )
+    elif names:
         library = f"mse_loss uses {names[0]}: write it yourself with tensor operations"
     elif outputs.mse_library_calls:
         library = (
