@@ -23,6 +23,16 @@ from grader.course import CourseError, late_verdict, load_course
 from grader.model.results import Submitter
 
 LONDON = ZoneInfo("Europe/London")
+
+
+def written_max() -> float:
+    from lab3 import LAB
+
+    from grader.answers import manual
+
+    return sum(manual.points_of(LAB).values())
+
+
 COURSE = """\
 [due]
 at = "2026-12-12T23:59:00"
@@ -86,6 +96,31 @@ def test_the_penalty_never_takes_the_score_below_zero(policy):
     assert "capped at the score" in late.why
 
 
+def test_the_penalty_is_a_share_of_the_total_by_default_written_answers_included(tmp_path):
+    total = load_course(course(tmp_path))
+    assert total.penalty_of == "total"
+    late = late_verdict(total, at("2026-12-14T09:00:00"), 9.0, 10.0, written_max=4.0)  # 2 days
+    assert (late.days, late.penalty, late.final_score) == (2, 2.8, 6.2)
+    assert "10% a day of the total 14 (the automatic 10 and the written answers' 4)" in late.why
+    # Off the total, not capped at the automatic score: the written scores are still to come
+    heavy = late_verdict(total, at("2026-12-16T12:00:00"), 2.0, 10.0, written_max=4.0)  # 4 days
+    assert (heavy.penalty, heavy.final_score) == (5.6, 0.0)
+    automatic = load_course(course(tmp_path, COURSE + 'penalty_of = "automatic"\n'))
+    late = late_verdict(automatic, at("2026-12-14T09:00:00"), 9.0, 10.0, written_max=4.0)
+    assert (late.days, late.penalty, late.final_score) == (2, 2.0, 7.0)
+    assert "10% a day of the automatic maximum 10" in late.why
+    assert "written answers' scores are not penalised" in late.why
+
+
+def test_the_gradebook_s_final_takes_the_penalty_off_the_automatic_and_written_scores():
+    from grader.course.columns import course_cells
+
+    late = {"days": 4, "penalty": 5.6, "final_score": 0.0, "zeroed": False}
+    assert course_cells({"score": 2.0, "late": late}, 4.0)["final"] == "0.4"  # 6 - 5.6
+    capped = {"days": 4, "penalty": 2.0, "final_score": 0.0, "zeroed": False}  # "automatic"
+    assert course_cells({"score": 2.0, "late": capped}, 4.0)["final"] == "4"
+
+
 def test_a_time_with_another_offset_is_compared_as_the_same_instant(policy):
     new_york = datetime(2026, 12, 12, 19, 10, tzinfo=ZoneInfo("America/New_York"))  # 00:10 UK
     assert late_verdict(policy, new_york, 9.0, 10.0).days == 0
@@ -123,6 +158,8 @@ def test_an_extension_moves_the_due_date_for_that_student_and_a_group_gets_the_l
         (COURSE.replace("grace_minutes = 15", "grace_minutes = -1"), {}, "grace_minutes must be"),
         (COURSE.replace("grace_minutes", "grace_minute"), {}, "unknown key(s) grace_minute"),
         (COURSE.replace("[late]", "[lates]"), {}, "unknown table(s) lates"),
+        (COURSE + 'penalty_of = "written"\n', {}, 'penalty_of must be "total"'),
+        (COURSE + "penalty_of = 1\n", {}, "not 1"),
         ('[due]\nat = "2026-12-12T23:59:00"\ntimezone = "UTC"\n', {}, "missing the [late]"),
         (COURSE + 'extensions = "missing.csv"\n', {}, "missing.csv does not exist"),
         (
@@ -220,13 +257,15 @@ def test_batch_with_a_course_stamps_reports_feedback_and_gradebook(late_class):
     assert late["student"]["submitted_at"] == "2026-12-14T09:00:00+00:00"
     assert late["student"]["time_source"] == "manifest"
     assert late["late"]["days"] == 2
-    assert late["late"]["penalty"] == pytest.approx(0.2 * top)
-    assert late["late"]["final_score"] == pytest.approx(late["score"] - 0.2 * top)
+    total = top + written_max()  # the default base: the total, written answers included
+    assert late["late"]["penalty"] == pytest.approx(0.2 * total)
+    assert late["late"]["final_score"] == pytest.approx(late["score"] - 0.2 * total)
     assert "2 days late" in late["late"]["why"]
+    assert f"10% a day of the total {total:g}" in late["late"]["why"]
     assert report(out, "ontime")["late"]["days"] == 0
     book = rows(out)
     assert book["late.ipynb"]["late_days"] == "2"
-    assert float(book["late.ipynb"]["final"]) == pytest.approx(0.8 * top)
+    assert float(book["late.ipynb"]["final"]) == pytest.approx(top - 0.2 * total)
     assert book["ontime.ipynb"]["student"] == "O'Brien, Siobhán"
     assert book["untimed.ipynb"]["late_days"] == "unknown"
     assert book["untimed.ipynb"]["final"] == ""
@@ -234,6 +273,7 @@ def test_batch_with_a_course_stamps_reports_feedback_and_gradebook(late_class):
     for suffix in (".md", ".html"):
         text = page(out, "late", suffix)
         assert "Late penalty" in text and "2 days late" in text
+        assert f"of the total {total:g}" in text  # the feedback states the base
         assert "Zoë Ångström" in text
     assert "No submission time is known" in page(out, "untimed", ".html")
 

@@ -162,7 +162,9 @@ def test_the_export_s_times_meet_the_late_policy(tmp_path):
     # 09:30 in New York is 14:30 in London: 14 h 16 min past the grace, a started day.
     group = rows["submission_1002/lab3.ipynb"]
     assert group["late_days"] == "1"
-    assert float(group["final"]) == pytest.approx(0.9 * float(group["total"]))
+    # 10% of the total (the automatic maximum plus the written answers', 4) for the day
+    total = float(group["max"]) + float(group["written_max"])
+    assert float(group["final"]) == pytest.approx(float(group["total"]) - 0.1 * total)
 
 
 def test_a_zip_export_is_extracted_under_the_output_and_graded_alike(tmp_path):
@@ -278,7 +280,14 @@ def test_from_a_gradescope_zip_to_a_canvas_upload_with_real_kernels(tmp_path):
     page = path.with_suffix(".html").read_text(encoding="utf-8")
     assert "Late penalty" in page and "<figure>" in page  # the rollout figure kept
     done = grader("gradebook", "graded", "--canvas", "canvas.csv", "canvas-import.csv")
+    assert done.returncode == 1, done.stderr  # the written answers are not scored yet
+    assert "written answers not scored" in done.stderr
+    assert not (tmp_path / "canvas-import.csv").exists()
+    done = grader(
+        "gradebook", "graded", "--canvas", "canvas.csv", "canvas-import.csv", "--allow-unscored"
+    )
     assert done.returncode == 0, done.stderr
+    assert "holds the automatic part only" in done.stderr
     upload = csv_rows_of(tmp_path / "canvas-import.csv")
     assert upload[1][0] == "Points Possible"
     assert {row[0]: row[-1] for row in upload[2:]}["李, 小龍"] == group["final"]

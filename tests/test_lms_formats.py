@@ -4,7 +4,9 @@ import files from a graded class. The Canvas roster is shaped as Canvas exports 
 the Gradebook?": Student, ID, SIS User ID, SIS Login ID, Section, one "Title (id)" column per
 assignment, read-only totals, and a second "Points Possible" row); Moodle's as its grade import
 reads a CSV (MoodleDocs, "Grade import": users identified by email address or ID number, a column
-mapped to the grade item). Every student and submission is accounted for, never dropped."""
+mapped to the grade item). Every student and submission is accounted for, never dropped, and a
+written answer nobody scored never goes to the LMS as 0: the files are refused, naming what is
+unscored, unless `--allow-unscored` (then the automatic part only, less the late penalty)."""
 
 from __future__ import annotations
 
@@ -77,7 +79,11 @@ def canvas_export(points: str, students: list[list[str]] = STUDENTS) -> str:
     return sink.getvalue()
 
 
-def graded_class(tmp_path: Path, *, late: bool = False, stray: bool = False) -> Path:
+def graded_class(
+    tmp_path: Path, *, late: bool = False, stray: bool = False, scored: bool = True
+) -> Path:
+    """The export's class graded by the fake worker; `scored`: every written answer then scored
+    full marks by the TA and merged (`gradebook --manual`)."""
     root, out = tmp_path / "export", tmp_path / "graded"
     for folder in ("submission_1001", "submission_1002", "submission_1003"):
         submission(root / folder / "lab3.ipynb", {})
@@ -90,7 +96,29 @@ def graded_class(tmp_path: Path, *, late: bool = False, stray: bool = False) -> 
         policy = load_course(tmp_path / "course.toml")
     prepared = prepare_input(str(root), out)
     run(Path(prepared.target), out, course=CourseContext(policy, prepared.export))
+    if scored:
+        score_answers(out, lambda file, qid: "1")
     return out
+
+
+def score_answers(out: Path, score) -> None:
+    """The TA's scores typed into manual-scores.csv (`score(file, question)`: the cell's text)
+    and merged."""
+    from lab3 import LAB
+
+    from grader.answers import manual
+
+    path = out / manual.MANUAL
+    with path.open(encoding="utf-8", newline="") as source:
+        reader = csv.DictReader(source)
+        header, rows = list(reader.fieldnames or []), list(reader)
+    for row in rows:
+        row.update({qid: score(row["file"], qid) for qid in manual.scored_ids(LAB)})
+    with path.open("w", encoding="utf-8", newline="") as sink:
+        writer = csv.DictWriter(sink, fieldnames=header)
+        writer.writeheader()
+        writer.writerows(rows)
+    assert gradebook_cli.main([str(out), "--manual", str(path)]) == 0
 
 
 def roster(tmp_path: Path, text: str | None = None) -> Path:
@@ -119,7 +147,7 @@ def test_a_canvas_import_keeps_the_roster_and_fills_the_assignment(tmp_path, cap
     assert rows[0] == ["Student", "ID", "SIS User ID", "SIS Login ID", "Section", ASSIGNMENT]
     assert rows[1][0] == "Points Possible" and rows[1][-1] == f"{full():g}"
     by_name = {row[0]: row for row in rows[2:]}
-    score = f"{max_score():g}"  # the fake worker's full marks; no written score merged yet
+    score = f"{full():g}"  # the fake worker's full marks and the TA's for every written answer
     assert by_name["Ångström, Zoë"][-1] == score
     assert by_name["O'Brien, Siobhán"][-1] == score  # a group: every member
     assert by_name['Dupont-Lefèvre, Jean "JJ"'][-1] == score
@@ -135,8 +163,9 @@ def test_with_a_late_policy_the_import_carries_the_final_score(tmp_path):
     target = tmp_path / "canvas-import.csv"
     assert gradebook_cli.main([str(out), "--canvas", str(roster(tmp_path)), str(target)]) == 0
     by_name = {row[0]: row for row in csv_rows(target)[2:]}
-    assert float(by_name["O'Brien, Siobhán"][-1]) == pytest.approx(0.8 * max_score())  # 2 days
-    assert float(by_name["Ångström, Zoë"][-1]) == pytest.approx(max_score())
+    # 2 days late: 10% a day of the total (the automatic maximum plus the written answers')
+    assert float(by_name["O'Brien, Siobhán"][-1]) == pytest.approx(0.8 * full())
+    assert float(by_name["Ångström, Zoë"][-1]) == pytest.approx(full())
 
 
 def test_a_student_the_roster_lacks_stops_the_import_and_is_named(tmp_path, capsys):
@@ -181,7 +210,7 @@ def test_the_moodle_import_has_a_row_per_student_with_email_and_id_number(tmp_pa
     assert by_email["siobhan@example.edu"][1:] == [
         "20260002",
         "O'Brien, Siobhán",
-        f"{max_score():g}",
+        f"{full():g}",
     ]
     assert by_email["jose@example.edu"][1] == ""
 
@@ -259,3 +288,90 @@ def test_canvas_matches_a_name_in_either_order_but_not_an_ambiguous_one():
     )
     assert result.problems == ["y.ipynb: Sam Smith matches several students"]
     assert '"Núñez, José",1,,,A,5' in result.text
+
+
+# ---- written answers not scored yet ----------------------------------------------------------
+
+
+def partly_scored(tmp_path: Path, late: bool = False) -> Path:
+    """The class with submission_1001 fully scored, submission_1002 scored but for Q5.uses, and
+    submission_1003 not scored at all."""
+    out = graded_class(tmp_path, late=late, scored=False)
+
+    def score(file: str, qid: str) -> str:
+        if file.startswith("submission_1001"):
+            return "1"
+        return "1" if file.startswith("submission_1002") and qid != "Q5.uses" else ""
+
+    score_answers(out, score)
+    return out
+
+
+def test_unscored_written_answers_stop_both_lms_files_and_are_named_with_their_pages(
+    tmp_path, capsys
+):
+    from lab3 import LAB
+
+    from grader.answers import manual
+    from grader.answers.pages import answer_key
+
+    out = partly_scored(tmp_path)
+    capsys.readouterr()
+    canvas, moodle = tmp_path / "canvas.csv", tmp_path / "moodle.csv"
+    code = gradebook_cli.main(
+        [str(out), "--canvas", str(roster(tmp_path)), str(canvas), "--moodle", str(moodle)]
+    )
+    assert code == 1
+    assert not canvas.exists() and not moodle.exists()  # nothing written
+    err = capsys.readouterr().err
+    assert "2 of 3 submissions still have written answers not scored (5 answers)" in err
+    key = answer_key("submission_1002/lab3.ipynb", LAB)
+    assert f"submission_1002/lab3.ipynb (key {key}): Q5.uses (not found)\n" in err
+    every = ", ".join(f"{q} (not found)" for q in manual.scored_ids(LAB))
+    assert (
+        f"submission_1003/lab3.ipynb (key {answer_key('submission_1003/lab3.ipynb', LAB)}): {every}"
+        in err
+    )
+    assert "submission_1001" not in err  # fully scored: not named
+    assert str(out / "answers" / "Q5.uses.html") in err  # the page to read it on
+    assert "--allow-unscored" in err and "not written" in err
+
+
+def test_allow_unscored_uploads_the_automatic_part_only_and_says_so(tmp_path, capsys):
+    out = partly_scored(tmp_path, late=True)
+    capsys.readouterr()
+    canvas, moodle = tmp_path / "canvas.csv", tmp_path / "moodle.csv"
+    argv = [str(out), "--canvas", str(roster(tmp_path)), str(canvas), "--moodle", str(moodle)]
+    assert gradebook_cli.main([*argv, "--allow-unscored"]) == 0
+    err = capsys.readouterr().err
+    assert "2 of 3 submissions still have written answers not scored" in err  # still told
+    assert f"--allow-unscored: {canvas} holds the automatic part only" in err
+    assert "less the late penalty" in err
+    by_name = {row[0]: row for row in csv_rows(canvas)[2:]}
+    # Every row the automatic part, the fully scored submission's too (one rule for the file)
+    assert float(by_name["Ångström, Zoë"][-1]) == pytest.approx(max_score())
+    assert float(by_name["Núñez, José"][-1]) == pytest.approx(max_score())
+    # two days late: the penalty is the total's (automatic plus written maximum), as in `final`
+    assert float(by_name["O'Brien, Siobhán"][-1]) == pytest.approx(max_score() - 0.2 * full())
+    by_email = {row[0]: row for row in csv_rows(moodle)[1:]}
+    assert float(by_email["zoe@example.edu"][-1]) == pytest.approx(max_score())
+
+
+def test_once_every_answer_is_scored_the_files_carry_the_final_score_again(tmp_path, capsys):
+    out = partly_scored(tmp_path)
+    score_answers(out, lambda file, qid: "0.5")
+    capsys.readouterr()
+    target = tmp_path / "moodle.csv"
+    assert gradebook_cli.main([str(out), "--moodle", str(target)]) == 0
+    assert "not scored" not in capsys.readouterr().err
+    by_email = {row[0]: row for row in csv_rows(target)[1:]}
+    assert float(by_email["zoe@example.edu"][-1]) == pytest.approx(max_score() + 2.0)
+
+
+def test_the_gradebook_says_which_written_answers_are_not_scored_yet(tmp_path):
+    out = partly_scored(tmp_path)
+    with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
+        comment = {row["file"]: row["comment"] for row in csv.DictReader(source)}
+    assert comment["submission_1001/lab3.ipynb"] == ""
+    assert comment["submission_1002/lab3.ipynb"] == "not scored yet: Q5.uses"
+    assert comment["submission_1003/lab3.ipynb"] == "not scored yet"

@@ -100,8 +100,9 @@ def test_a_merge_fills_the_gradebook_and_a_regrade_keeps_it(graded, tmp_path, ca
     assert "merged" in capsys.readouterr().out
     expected = {
         "alice/lab3.ipynb": ("1", "1", "1", "1", "4", "all good"),
-        "bob/lab3.ipynb": ("0.5", "", "", "0", "0.5", ""),
-        "carol.ipynb": ("", "", "", "", "", ""),
+        # what is still to score is said in the comment (the TA guide's "not scored yet")
+        "bob/lab3.ipynb": ("0.5", "", "", "0", "0.5", "not scored yet: Q5.p_random, Q5.uses"),
+        "carol.ipynb": ("", "", "", "", "", "not scored yet"),
     }
 
     def book() -> dict[str, tuple[str, ...]]:
@@ -330,12 +331,16 @@ def test_a_resubmission_s_changed_answer_makes_its_score_stale_until_confirmed(
     fill(path, {"bob/lab3.ipynb": {"stale": "confirm"}})
     assert gradebook(graded, "--manual", str(path)) == 0
     assert "stale" not in capsys.readouterr().err
-    assert book_row(graded, "bob/lab3.ipynb")["comment"] == "good"
+    assert book_row(graded, "bob/lab3.ipynb")["comment"] == (
+        "not scored yet: Q5.p_random, Q5.uses, Q6.best_loss; good"  # no longer stale
+    )
     # the next batch takes the confirm in: the sheet and the page are clean again
     run(folder, graded)
     assert stale_cell(graded, "bob/lab3.ipynb") == ""
     assert 'class="stale"' not in article(graded, "Q5.believable", "bob/lab3.ipynb")
-    assert book_row(graded, "bob/lab3.ipynb")["comment"] == "good"
+    assert book_row(graded, "bob/lab3.ipynb")["comment"] == (
+        "not scored yet: Q5.p_random, Q5.uses, Q6.best_loss; good"  # no longer stale
+    )
     # and a second resubmission after the confirm is stale again
     submission(folder / "bob/lab3.ipynb", {"Q5.believable": "third try"})
     run(folder, graded)

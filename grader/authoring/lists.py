@@ -14,12 +14,14 @@ gradebook's columns (with two example rows, as `batch` and the merge of scores w
 
 from __future__ import annotations
 
+import csv
+import io
 import re
 from collections.abc import Callable
 from pathlib import Path
 
 from grader.answers import manual
-from grader.batch.gradebook import gradebook_columns
+from grader.batch.gradebook import NOT_SCORED, gradebook_columns
 from grader.model.lab import Lab
 
 REGION = re.compile(r"(<!-- lab:(?P<name>[\w-]+) -->)(?P<body>.*?)(<!-- /lab:(?P=name) -->)", re.S)
@@ -49,7 +51,11 @@ def rubric(lab: Lab) -> str:
 
 def _example(lab: Lab, rows: list[dict[str, str]], indent: str = "") -> str:
     columns = gradebook_columns(lab)
-    lines = [",".join(columns), *(",".join(row.get(c, "") for c in columns) for row in rows)]
+    sink = io.StringIO()  # quoted as the real file is (a comment may hold commas)
+    csv.writer(sink, lineterminator="\n").writerows(
+        [columns, *([row.get(c, "") for c in columns] for row in rows)]
+    )
+    lines = sink.getvalue().splitlines()
     body = "\n".join(indent + line for line in lines)
     return f"\n{indent}```\n{body}\n{indent}```\n{indent}"
 
@@ -74,6 +80,8 @@ def gradebook(lab: Lab) -> str:
         _row(lab, f"alice/{lab.notebook_name}", full, {}, status="ok", **usage),
         _row(lab, f"bob/{lab.notebook_name}", partial, {}, status="cell_errors", **usage),
     ]
+    for row in rows if manual.scored_ids(lab) else ():
+        row["comment"] = NOT_SCORED
     return _example(lab, rows)
 
 
@@ -84,14 +92,22 @@ def merged_gradebook(lab: Lab) -> str:
     usage = {"peak_memory_mib": "72", "peak_processes": "15", "cpu_seconds": "1.4"}
     first = {scored[0]: manual.points_of(lab)[scored[0]]} if scored else {}
     rows = [
-        _row(lab, f"alice/{lab.notebook_name}", full, first, status="ok", **usage),
+        _row(
+            lab,
+            f"alice/{lab.notebook_name}",
+            full,
+            first,
+            status="ok",
+            comment=f"{NOT_SCORED}: {', '.join(scored[1:])}" if len(scored) > 1 else "",
+            **usage,
+        ),
         _row(
             lab,
             f"bob/{lab.notebook_name}",
             full,
             {},
             status="ok",
-            comment="not scored yet",
+            comment=NOT_SCORED if scored else "",
             **usage,
         ),
     ]

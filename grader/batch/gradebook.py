@@ -18,6 +18,7 @@ from grader.course.columns import course_cells, course_header
 from grader.model.lab import Lab
 
 GRADEBOOK = "gradebook.csv"
+NOT_SCORED = "not scored yet"  # the comment of a row whose written answers are not all scored
 # What each grading used, from its cgroup's counters (empty where the machine keeps none).
 RESOURCES = ("peak_memory_mib", "peak_processes", "cpu_seconds")
 
@@ -54,11 +55,16 @@ def gradebook_row(
     row["written_max"] = f"{sum(manual.points_of(lab).values()):g}"
     row["status"] = report.get("execution", {}).get("status", "")
     row.update(_resources(report))
-    row["comment"] = scores.comment if scores is not None else ""
-    row.update(course_cells(report, round(sum(given.values()), 6) if given else None))
+    marks = []
     if stale := manual.stale_of(scores, manual.report_digests(report, lab)):
-        mark = f"STALE written score {', '.join(stale)}: answer changed since scored"
-        row["comment"] = f"{mark}; {row['comment']}" if row["comment"] else mark
+        marks.append(f"STALE written score {', '.join(stale)}: answer changed since scored")
+    if unscored := [qid for qid in manual.scored_ids(lab) if qid not in given]:
+        some = len(unscored) < len(manual.scored_ids(lab))
+        marks.append(NOT_SCORED + (f": {', '.join(unscored)}" if some else ""))
+    if scores is not None and scores.comment:
+        marks.append(scores.comment)
+    row["comment"] = "; ".join(marks)
+    row.update(course_cells(report, round(sum(given.values()), 6) if given else None))
     return row
 
 

@@ -14,6 +14,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
+from grader.answers import manual
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission, page_of
 from grader.batch.resume import read_json
@@ -29,11 +30,14 @@ from grader.reports.render import MTIME_NOTE, feedback_markdown
 class CourseContext:
     """What the batch knows beyond the notebooks: the course's policy (`--course`), the
     Gradescope export's metadata, and whether the TA allowed files' modification times
-    (`--submitted-from-mtime`)."""
+    (`--submitted-from-mtime`). `whole_class`: every submission's path in the class, where the
+    batch grades a part of it (`--shard`), so that the export's folders are checked against the
+    whole class, not the part."""
 
     policy: CoursePolicy | None = None
     export: GradescopeExport | None = None
     times_from_mtime: bool = False
+    whole_class: tuple[str, ...] = ()
 
 
 def student_of(submission: Submission, context: CourseContext) -> StudentInfo | None:
@@ -61,9 +65,10 @@ def student_of(submission: Submission, context: CourseContext) -> StudentInfo | 
 
 
 def stamped(
-    report: dict[str, Any], submission: Submission, context: CourseContext
+    report: dict[str, Any], submission: Submission, context: CourseContext, written_max: float = 0.0
 ) -> dict[str, Any]:
-    """The report with its name, `student` and `late` as this batch knows them."""
+    """The report with its name, `student` and `late` as this batch knows them (`written_max`:
+    the written answers' points, part of the late penalty's base under `penalty_of = "total"`)."""
     new = {k: v for k, v in report.items() if k not in ("student", "late")}
     new["submission"] = submission.relative
     student = student_of(submission, context)
@@ -83,6 +88,7 @@ def stamped(
             float(report["max_score"]),
             student.submitters if student else (),
             note,
+            written_max,
         )
         new["late"] = late.to_dict()
     return new
@@ -97,7 +103,7 @@ def stamp_one(
     report = read_json(path)
     if not isinstance(report, dict) or "score" not in report:
         return None
-    new = stamped(report, submission, context)
+    new = stamped(report, submission, context, sum(manual.points_of(lab).values()))
     if new == report:
         return report
     results = GradingResults.from_dict(new, lab.name, lab.title)
@@ -141,7 +147,8 @@ def stamp_reports(
     if unlisted:
         notes.append(f"not in the export's metadata (no student known): {', '.join(unlisted)}")
     if context.export is not None:
-        used = {sub.relative.split("/")[0] for sub in subs}
+        used = {relative.split("/")[0] for relative in context.whole_class}
+        used |= {sub.relative.split("/")[0] for sub in subs}
         empty = sorted(set(context.export.entries) - used)
         if empty:
             notes.append(f"export folders with no notebook (nothing graded): {', '.join(empty)}")

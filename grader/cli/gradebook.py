@@ -1,5 +1,6 @@
 """`python -m grader gradebook GRADED_DIR [--manual manual-scores.csv]`: rewrite `gradebook.csv` from
-the reports in a batch's output folder, with the TA's scores of the written answers merged in.
+the reports in a batch's output folder, with the TA's scores of the written answers merged in; with `--canvas`/`--moodle`, also the LMS's grade
+import file.
 
 With `--manual`, every row of the TA's file must fit (a file among the reports, once; each score a
 number from 0 to the question's points, or empty: not scored yet; the header naming `file` and every
@@ -10,6 +11,11 @@ copy is re-applied. A row's `key`, when given, must be its file's. A score given
 that has changed since (its digest in `answer_digests` is not the answer's now) is merged but
 stale: named on stderr and marked in the gradebook's comment, until the row's `stale` cell says
 `confirm`.
+
+Written answers not scored yet never reach an LMS file as 0: while some are, `--canvas` and
+`--moodle` name each such submission with its answers' pages and write nothing (exit 1), unless
+`--allow-unscored`; then every row holds the automatic part only (less the late penalty), and the
+message says so.
 """
 
 from __future__ import annotations
@@ -20,7 +26,7 @@ import sys
 from pathlib import Path
 
 from grader.answers import manual
-from grader.answers.pages import keys_for
+from grader.answers.pages import keys_for, page_name
 from grader.atomic import write_atomically
 from grader.batch import (
     GRADEBOOK,
@@ -29,8 +35,16 @@ from grader.batch import (
     saved_scores,
     write_gradebook_rows,
 )
+from grader.batch.gradebook import NOT_SCORED
 from grader.course import CourseError
-from grader.course.lms import canvas_import, entry_of, moodle_import, read_canvas_roster
+from grader.course.lms import (
+    Unscored,
+    canvas_import,
+    entry_of,
+    moodle_import,
+    read_canvas_roster,
+    unscored_answers,
+)
 from grader.model.lab import Lab, load_lab
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
@@ -58,6 +72,12 @@ def parser() -> argparse.ArgumentParser:
         type=Path,
         metavar="OUT.csv",
         help="also write Moodle's grade import CSV (email, ID number, grade) to OUT.csv",
+    )
+    p.add_argument(
+        "--allow-unscored",
+        action="store_true",
+        help="write the LMS files although some written answers are not scored yet: every row "
+        "then holds the automatic part only (less the late penalty), no written score",
     )
     return p
 
@@ -137,17 +157,67 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     return lms_files(args, out, lab, graded)
 
 
+LISTED = 20  # submissions with unscored answers named one by one; the rest are counted
+
+
+def _unscored_lines(
+    out: Path, unscored: list[Unscored], keys: dict[str, str], total: int
+) -> list[str]:
+    """What the TA is told of the submissions whose written answers are not all scored: each
+    one's file, key and unscored questions, then the pages to read them on."""
+    answers = sum(len(u.questions) for u in unscored)
+    lines = [
+        f"{len(unscored)} of {total} submissions still have written answers not scored "
+        f"({answers} answers); an LMS file would count each of them as 0:"
+    ]
+    for entry in unscored[:LISTED]:
+        parts = [
+            qid + ("" if status == "answered" else f" ({status.replace('_', ' ')})")
+            for qid, status in entry.questions
+        ]
+        lines.append(f"  {entry.file} (key {keys.get(entry.file, '?')}): {', '.join(parts)}")
+    if len(unscored) > LISTED:
+        lines.append(
+            f"  ... and {len(unscored) - LISTED} more: their rows in {out / GRADEBOOK} say "
+            f"{NOT_SCORED!r} in `comment`"
+        )
+    questions = dict.fromkeys(qid for u in unscored for qid, _ in u.questions)
+    pages = ", ".join(str(out / "answers" / page_name(qid)) for qid in questions)
+    lines.append(f"read them on {pages} (each answer under its key; PAGE#KEY jumps to it)")
+    return lines
+
+
 def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[str, dict]]) -> int:
     """The LMS's import files asked for, from the gradebook just written: every problem (a
     submission with no student, a student the roster lacks) printed and nothing written (exit 1);
-    students with no submission listed."""
+    students with no submission listed. Written answers not all scored: named, and nothing
+    written (exit 1) unless `--allow-unscored` (then the automatic part only, said so)."""
     if args.canvas is None and args.moodle is None:
         return 0
     reports = dict(graded)
     with (out / GRADEBOOK).open(encoding="utf-8", newline="") as source:
         rows = list(csv.DictReader(source))
-    entries = [entry_of(row["file"], row, reports.get(row["file"], {})) for row in rows]
-    points = sum(float(rows[0].get(k) or 0.0) for k in ("max", "written_max")) if rows else 0.0
+    unscored = unscored_answers(rows, reports, manual.scored_ids(lab))
+    if unscored:
+        keys = keys_for(reports, lab)
+        for line in _unscored_lines(out, unscored, keys, len(rows)):
+            print(f"gradebook: {line}", file=sys.stderr)
+        if not args.allow_unscored:
+            targets = [t for t in (args.canvas[1] if args.canvas else None, args.moodle) if t]
+            print(
+                f"gradebook: {' and '.join(map(str, targets))} not written: score those answers "
+                f"in {out / manual.MANUAL} and merge them (`python -m grader gradebook {out} "
+                f"--manual {out / manual.MANUAL}`), or give --allow-unscored to upload the "
+                "automatic part only",
+                file=sys.stderr,
+            )
+            return EXIT_MISFIT
+    automatic_only = bool(unscored)
+    entries = [
+        entry_of(row["file"], row, reports.get(row["file"], {}), automatic_only) for row in rows
+    ]
+    columns = ("max",) if automatic_only else ("max", "written_max")
+    points = sum(float(rows[0].get(k) or 0.0) for k in columns) if rows else 0.0
     results = []
     try:
         if args.canvas is not None:
@@ -165,6 +235,7 @@ def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[
         print(f"gradebook: {error}", file=sys.stderr)
         return EXIT_USAGE
     status = 0
+    late = any(isinstance(report.get("late"), dict) for report in reports.values())
     for target, result in results:
         for problem in result.problems:
             print(f"gradebook: {target}: {problem}", file=sys.stderr)
@@ -179,4 +250,12 @@ def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[
             continue
         write_atomically(target, result.text)
         print(f"gradebook: {target}: {len(result.text.splitlines()) - 1} rows")
+        if automatic_only:
+            less = ", less the late penalty" if late else ""
+            print(
+                f"gradebook: --allow-unscored: {target} holds the automatic part only, for "
+                f"every student (the automatic score{less}, out of {points:g}); no written "
+                "answer's score is in it, scored or not: add them in the LMS once all are scored",
+                file=sys.stderr,
+            )
     return status

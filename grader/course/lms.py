@@ -248,9 +248,42 @@ def moodle_import(entries: Iterable[GradedEntry], item: str) -> LmsResult:
     return result
 
 
-def entry_of(file: str, row: dict[str, str], report: dict) -> GradedEntry:
+@dataclass(frozen=True)
+class Unscored:
+    """A submission whose written answers are not all scored: its file, and each unscored
+    question with its answer's status (answered, unanswered, not_found)."""
+
+    file: str
+    questions: tuple[tuple[str, str], ...]
+
+
+def unscored_answers(
+    rows: Iterable[dict[str, str]], reports: dict[str, dict], scored: Iterable[str]
+) -> list[Unscored]:
+    """The gradebook's rows (file -> their reports) with a scored written question left empty."""
+    scored = tuple(scored)
+    found = []
+    for row in rows:
+        missing = [q for q in scored if not (row.get(q) or "").strip()]
+        if not missing:
+            continue
+        answers = reports.get(row["file"], {}).get("answers")
+        status = {
+            str(a.get("id")): str(a.get("status", "not_found"))
+            for a in (answers if isinstance(answers, list) else [])
+            if isinstance(a, dict)
+        }
+        found.append(Unscored(row["file"], tuple((q, status.get(q, "not_found")) for q in missing)))
+    return found
+
+
+def entry_of(
+    file: str, row: dict[str, str], report: dict, automatic_only: bool = False
+) -> GradedEntry:
     """A gradebook row (and its report's students) as the LMS files use it: `final` where the
-    late policy applied, else the automatic total plus the TA's written scores."""
+    late policy applied, else the automatic total plus the TA's written scores. `automatic_only`
+    (written answers not all scored, `--allow-unscored`): the automatic total less the late
+    penalty, no written score in it."""
     student = report.get("student") if isinstance(report.get("student"), dict) else None
     people: tuple[Submitter, ...] = ()
     if student is not None:
@@ -258,6 +291,16 @@ def entry_of(file: str, row: dict[str, str], report: dict) -> GradedEntry:
     if "final" in row and "late_days" in row:
         if not row["final"]:
             return GradedEntry(file, people, None, "its submission time is unknown (late_days)")
-        return GradedEntry(file, people, float(row["final"]))
-    total = float(row.get("total") or 0.0) + float(row.get("written") or 0.0)
+        late = report.get("late")
+        if not automatic_only:
+            return GradedEntry(file, people, float(row["final"]))
+        if not isinstance(late, dict):
+            return GradedEntry(file, people, float(row.get("total") or 0.0))
+        if late.get("zeroed"):
+            return GradedEntry(file, people, 0.0)
+        automatic = float(row.get("total") or 0.0) - float(late.get("penalty") or 0.0)
+        return GradedEntry(file, people, round(max(0.0, automatic), 6))
+    total = float(row.get("total") or 0.0)
+    if not automatic_only:
+        total += float(row.get("written") or 0.0)
     return GradedEntry(file, people, total)

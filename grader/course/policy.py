@@ -7,6 +7,7 @@ timezone = "Europe/London"
 grace_minutes = 15
 [late]
 penalty_per_day = 0.10          # a share of the maximum score
+penalty_of = "total"            # "total" (automatic plus written answers, the default) or "automatic"
 max_days = 5                    # after this many days late the submission scores 0
 extensions = "extensions.csv"   # columns: student, due (ISO 8601, same time zone)
 [submissions]                   # optional: where times come from when the input has none
@@ -15,8 +16,11 @@ manifest = "manifest.csv"       # columns: file, submitted_at (and name, id, ema
 
 Days late are counted from the due date plus the grace period, and a started day counts as a whole
 day (one minute past the grace is one day late). The penalty is `penalty_per_day` times the
-maximum score for each day, never more than the score; past `max_days` the score is 0. Relative
-paths in the file are relative to the file's folder."""
+maximum score for each day; past `max_days` the score is 0. The maximum is the total's (the
+automatic maximum plus the written answers' points: `penalty_of = "total"`, the default) or the
+automatic part's alone (`penalty_of = "automatic"`, which leaves the written answers' scores
+untouched). Either way the penalty never takes the score below 0. Relative paths in the file are
+relative to the file's folder."""
 
 from __future__ import annotations
 
@@ -38,6 +42,7 @@ else:  # pragma: no cover (Python 3.10: the same parser, as a package)
     import tomli as tomllib
 
 DAY = timedelta(days=1)
+PENALTY_BASES = ("total", "automatic")  # what `penalty_of` may say; the first is the default
 
 
 class CourseError(ValueError):
@@ -63,6 +68,7 @@ class CoursePolicy:
     extensions: dict[str, datetime] = field(default_factory=dict)  # student (id/email/name) -> due
     manifest: dict[str, ManifestRow] = field(default_factory=dict)  # file -> row
     source: str = "course.toml"
+    penalty_of: str = PENALTY_BASES[0]  # "total" (automatic plus written) or "automatic"
 
     @property
     def zone(self) -> ZoneInfo:
@@ -181,7 +187,7 @@ def load_course(path: Path) -> CoursePolicy:
     due, late = _table(data, "due", where), _table(data, "late", where)
     for table, name, keys in (
         (due, "due", {"at", "timezone", "grace_minutes"}),
-        (late, "late", {"penalty_per_day", "max_days", "extensions"}),
+        (late, "late", {"penalty_per_day", "penalty_of", "max_days", "extensions"}),
     ):
         extra = sorted(set(table) - keys)
         if extra:
@@ -204,6 +210,13 @@ def load_course(path: Path) -> CoursePolicy:
     moment = parse_time(at, zone, f"{where}: [due] at")
     grace = _number(due, "grace_minutes", where, 0, None) if "grace_minutes" in due else 0.0
     share = _number(late, "penalty_per_day", where, 0, 1)
+    penalty_of = late.get("penalty_of", PENALTY_BASES[0])
+    if penalty_of not in PENALTY_BASES:
+        raise CourseError(
+            f'{where}: [late] penalty_of must be "total" (the automatic maximum plus the written '
+            'answers\' points, the default) or "automatic" (the automatic maximum alone), '
+            f"not {penalty_of!r}"
+        )
     max_days = late.get("max_days")
     if isinstance(max_days, bool) or not isinstance(max_days, int) or max_days < 0:
         raise CourseError(
@@ -232,6 +245,7 @@ def load_course(path: Path) -> CoursePolicy:
         extensions,
         manifest,
         where,
+        penalty_of,
     )
 
 
@@ -251,6 +265,19 @@ def _span(delta: timedelta) -> str:
     return " ".join(parts) or "0 min"
 
 
+def penalty_base(policy: CoursePolicy, max_score: float, written_max: float) -> tuple[float, str]:
+    """The maximum the penalty is a share of, and how the feedback names it."""
+    if policy.penalty_of == "automatic" or not written_max:
+        name = "automatic maximum" if written_max else "maximum"
+        note = " (the written answers' scores are not penalised)" if written_max else ""
+        return max_score, f"of the {name} {max_score:g}{note}"
+    total = max_score + written_max
+    return total, (
+        f"of the total {total:g} (the automatic {max_score:g} and the written answers' "
+        f"{written_max:g})"
+    )
+
+
 def late_verdict(
     policy: CoursePolicy,
     submitted_at: datetime | None,
@@ -258,9 +285,15 @@ def late_verdict(
     max_score: float,
     submitters: tuple[Submitter, ...] = (),
     time_note: str = "",
+    written_max: float = 0.0,
 ) -> LateInfo:
     """The late policy applied to one submission's score: days late (a started day counts),
-    the penalty and the score after it, and why. No known time: no penalty, said so."""
+    the penalty and the score after it, and why. No known time: no penalty, said so.
+
+    `score`/`max_score` are the automatic part; `written_max` the written answers' points, which
+    the penalty's base includes under `penalty_of = "total"`. There the penalty comes off the
+    automatic score plus the written scores (the gradebook's `final`), so it is not capped at the
+    automatic score, and `final_score` is the automatic score less it (never below 0)."""
     due, whose = policy.due_for(submitters)
     zone = policy.zone
     due_text = _when(due, zone) + (f" (extended for {whose})" if whose else "")
@@ -296,14 +329,17 @@ def late_verdict(
             due.isoformat(),
             zeroed=True,
         )
-    raw = round(policy.penalty_per_day * max_score * days, 6)
-    penalty = min(raw, score)
+    base, base_text = penalty_base(policy, max_score, written_max)
+    raw = round(policy.penalty_per_day * base * days, 6)
+    on_total = base != max_score  # the written answers are in the base
+    penalty = raw if on_total else min(raw, score)
     capped = " (capped at the score)" if penalty < raw else ""
+    taken = " off the automatic score plus the written answers' scores" if on_total else ""
     return LateInfo(
         days,
         penalty,
-        round(score - penalty, 6),
-        f"{past}: {counted}, {policy.penalty_per_day:.0%} of the maximum {max_score:g} a day: "
-        f"-{penalty:g} points{capped}",
+        round(max(0.0, score - penalty), 6),
+        f"{past}: {counted}, {policy.penalty_per_day:.0%} a day {base_text}: "
+        f"-{penalty:g} points{taken}{capped}",
         due.isoformat(),
     )

@@ -69,7 +69,7 @@ def course_lines(results: GradingResults) -> list[str]:
             lines.append(f"Late policy: {why}")
         elif late.penalty or late.zeroed:
             lines.append(
-                f"Late penalty: -{late.penalty:g} points; score after the penalty: "
+                f"Late penalty: -{late.penalty:g} points; automatic score after the penalty: "
                 f"{late.final_score:g} / {results.max_score:g}. {why}"
             )
         else:
