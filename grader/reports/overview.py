@@ -363,8 +363,9 @@ def _scores(
         )
         final_mean, final_median = _mean_median(scores)
         summary += (
-            ". The final score, as gradebook.csv has it (the automatic score plus the TA's "
-            f"scores of the written answers, less the late penalty): mean {final_mean:.2f}, "
+            ". The final score, as gradebook.csv had it when this page was written (the "
+            "automatic score plus the TA's scores of the written answers merged so far, less the "
+            f"late penalty): mean {final_mean:.2f}, "
             f"median {final_median:g} of {top:g}. The automatic score alone: mean {mean:.2f}, "
             f"median {median:g} of {lab.max_score:g}"
         )
