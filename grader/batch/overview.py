@@ -13,6 +13,7 @@ from grader.answers import manual
 from grader.atomic import write_atomically
 from grader.batch.discovery import output_stem
 from grader.batch.gradebook import gradebook_row, saved_scores
+from grader.course.lms import unscored_answers
 from grader.model.lab import Lab
 from grader.reports.overview import ClassEntry, overview_html
 
@@ -36,10 +37,12 @@ def class_entries(
         given = scores.rows.get(entry.file)
         row = gradebook_row(entry.file, entry.report, lab, given)
         final = row.get("final", "")
-        unscored = [q for q in scored if given is None or given.scores.get(q) is None]
+        unscored = sum(
+            len(u.questions) for u in unscored_answers([row], {entry.file: entry.report}, scored)
+        )
         with_finals.append(
             ClassEntry(
-                entry.file, entry.page, entry.report, float(final) if final else None, len(unscored)
+                entry.file, entry.page, entry.report, float(final) if final else None, unscored
             )
         )
         final_max = final_max or float(row["max"]) + float(row["written_max"])
