@@ -60,6 +60,17 @@ NO_STEP = """
         loss.backward()
         return loss.item()
     """
+NO_BACKWARD = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        optimiser.zero_grad()
+        loss = loss_fn(model(inputs), targets)
+        optimiser.step()
+        return loss.item()
+    """
+NO_BODY = """
+    def train_step(model, optimiser, loss_fn, inputs, targets):
+        pass
+    """
 ZERO_GRAD_BEFORE_STEP = """
     def train_step(model, optimiser, loss_fn, inputs, targets):
         loss = loss_fn(model(inputs), targets)
@@ -258,6 +269,15 @@ def test_the_solution_gets_full_marks(solution_outputs):
 UNIT_CASES = {
     "no zero_grad": ({"train_step": NO_ZERO_GRAD}, {q5.SECOND_STEP: "call optimiser.zero_grad()"}),
     "no step": ({"train_step": NO_STEP}, {q5.FIRST_STEP: "call optimiser.step() after"}),
+    "no backward": ({"train_step": NO_BACKWARD}, {q5.FIRST_STEP: "call loss.backward() before"}),
+    "body gone": (
+        {"train_step": NO_BODY},
+        {
+            q5.FIRST_STEP: "it never called loss_fn",
+            q5.SECOND_STEP: "the second call of train_step did nothing",
+            q5.RETURNS_LOSS: "returned NoneType None",
+        },
+    ),
     "zero_grad before step": (
         {"train_step": ZERO_GRAD_BEFORE_STEP},
         {q5.FIRST_STEP: "between loss.backward() and optimiser.step()"},
@@ -426,6 +446,19 @@ def test_the_probe_is_reproducible(solution_outputs):
 WRONG = {
     "train-step-no-zero-grad.ipynb": ({"train_step": NO_ZERO_GRAD}, {q5.SECOND_STEP: "zero_grad"}),
     "train-step-no-step.ipynb": ({"train_step": NO_STEP}, {q5.FIRST_STEP: "optimiser.step()"}),
+    "train-step-no-backward.ipynb": (
+        {"train_step": NO_BACKWARD},
+        {q5.FIRST_STEP: "computed the loss but never back-propagated it"},
+    ),
+    # A body that is gone passes no test of the function, "gradients reset" neither.
+    "train-step-no-body.ipynb": (
+        {"train_step": NO_BODY},
+        {
+            q5.FIRST_STEP: "never called loss_fn",
+            q5.SECOND_STEP: "did nothing",
+            q5.RETURNS_LOSS: "returned NoneType None",
+        },
+    ),
     "train-step-zero-grad-before-step.ipynb": (
         {"train_step": ZERO_GRAD_BEFORE_STEP},
         {q5.FIRST_STEP: "zero_grad() seems to run between loss.backward() and optimiser.step()"},

@@ -30,20 +30,41 @@ def describe_value(value: Any) -> dict[str, Any]:
     return described
 
 
+class LossCounter:
+    """The MSE as a loss function that counts its calls, and how many of the losses it returned
+    were back-propagated (a hook on each: it runs when backward() reaches that loss)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+        self.backwards = 0
+
+    def __call__(self, *args: Any, **kwargs: Any) -> torch.Tensor:
+        loss = F.mse_loss(*args, **kwargs)
+        self.calls += 1
+        if loss.requires_grad:
+            loss.register_hook(self._back_propagated)
+        return loss
+
+    def _back_propagated(self, grad: torch.Tensor) -> None:
+        self.backwards += 1
+
+
 def probe_train_step(namespace: dict[str, Any], data: dict[str, Any]) -> dict[str, Any]:
-    """Two calls on one model and one SGD optimiser: the parameters, gradients and returned values."""
+    """Two calls on one model and one SGD optimiser: the parameters, gradients and returned values,
+    and how many losses each call computed with loss_fn and back-propagated."""
     inputs = as_record(Q5Inputs, data)
     model = models.model_of(inputs.step_init)
     optimiser = torch.optim.SGD(model.parameters(), lr=float(inputs.step_lr))
     outputs = Q5Outputs()
     batches = ((inputs.step_x1, inputs.step_y1), (inputs.step_x2, inputs.step_y2))
     for step, (x, y) in enumerate(batches, start=1):
+        counter = LossCounter()
         result = call(
             namespace,
             "train_step",
             model,
             optimiser,
-            F.mse_loss,
+            counter,
             torch.as_tensor(x),
             torch.as_tensor(y),
             timeout=inputs.call_timeout.get("train_step"),
@@ -54,8 +75,10 @@ def probe_train_step(namespace: dict[str, Any], data: dict[str, Any]) -> dict[st
         observed = describe_value(result.value), models.parameters(model), models.gradients(model)
         if step == 1:
             outputs.returned1, outputs.step1, outputs.grad1 = observed
+            outputs.loss_calls1, outputs.backwards1 = counter.calls, counter.backwards
         else:
             outputs.returned2, outputs.step2, outputs.grad2 = observed
+            outputs.loss_calls2, outputs.backwards2 = counter.calls, counter.backwards
     return as_data(outputs)
 
 

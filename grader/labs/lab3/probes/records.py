@@ -168,6 +168,11 @@ class Q5Outputs:
     step2: Weights | None = None
     grad1: Weights | None = None
     grad2: Weights | None = None
+    # ... and in each call, how many losses loss_fn computed and how many were back-propagated
+    loss_calls1: int | None = None
+    loss_calls2: int | None = None
+    backwards1: int | None = None
+    backwards2: int | None = None
     # train_model: what it returned, what its loss function saw, the weights it left
     returned_type: str | None = None
     losses: np.ndarray | None = None

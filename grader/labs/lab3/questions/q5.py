@@ -97,11 +97,40 @@ def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[s
 # ---- train_step ------------------------------------------------------------------------------
 
 
-def first_step_verdict(start: Weights, after: Weights, grads: Weights, expected: Step) -> Verdict:
+@dataclass(frozen=True)
+class StepCall:
+    """What one call of train_step did, as the kernel saw it: the weights and gradients after it,
+    and how many losses it computed with loss_fn and back-propagated (None: not recorded)."""
+
+    after: Weights
+    grads: Weights
+    loss_calls: int | None = None
+    backwards: int | None = None
+
+    def did_nothing(self, start: Weights) -> bool:
+        """No parameter changed, no gradient is left and loss_fn was never called: the body is
+        gone (or returns before its work)."""
+        return self.loss_calls == 0 and cleared(self.grads) and close(self.after, start)
+
+
+def first_step_verdict(start: Weights, call: StepCall, expected: Step) -> Verdict:
+    after, grads = call.after, call.grads
     if close(after, expected.weights):
         return Verdict.passed(FIRST_STEP)
     if close(after, start):
-        if cleared(grads):
+        if not cleared(grads):  # back-propagated, not stepped
+            why = "call optimiser.step() after loss.backward()"
+        elif call.loss_calls == 0:
+            why = (
+                "it never called loss_fn. Compute loss = loss_fn(model(inputs), targets), then "
+                "loss.backward() and optimiser.step()"
+            )
+        elif call.backwards == 0:
+            why = (
+                "it computed the loss but never back-propagated it, so there were no gradients "
+                "to step with: call loss.backward() before optimiser.step()"
+            )
+        else:
             return Verdict.failed(
                 FIRST_STEP,
                 "train_step did not change the model's parameters and left no gradients: "
@@ -109,9 +138,7 @@ def first_step_verdict(start: Weights, after: Weights, grads: Weights, expected:
                 "which erases the gradients before the step can use them; call it first",
             )
         return Verdict.failed(
-            FIRST_STEP,
-            "train_step did not change the model's parameters: call optimiser.step() after "
-            "loss.backward()",
+            FIRST_STEP, f"train_step did not change the model's parameters: {why}"
         )
     return Verdict.failed(
         FIRST_STEP,
@@ -122,11 +149,20 @@ def first_step_verdict(start: Weights, after: Weights, grads: Weights, expected:
 
 
 def second_step_verdict(
-    start: Weights, after: Weights, old_grads: Weights, grads: Weights, expected: Step
+    start: Weights, call: StepCall, old_grads: Weights, expected: Step
 ) -> Verdict:
-    """From the student's own first-step weights: did the second call use only its own batch?"""
+    """From the student's own first-step weights: did the second call use only its own batch? A
+    call that does not step at all passes (the first test has that mistake), unless it did
+    nothing whatever: a body that is gone passes no test."""
+    after, grads = call.after, call.grads
     fresh = cleared(grads) or close(grads, expected.grads)
     moved = not close(after, start)
+    if call.did_nothing(start):
+        return Verdict.failed(
+            SECOND_STEP,
+            "the second call of train_step did nothing: it called no loss_fn, left no gradients "
+            "and changed no parameter",
+        )
     if fresh and (not moved or close(after, expected.weights)):
         return Verdict.passed(SECOND_STEP)
     if close(grads, plus(old_grads, expected.grads)):
@@ -178,9 +214,11 @@ def check_train_step(inputs: Q5Inputs, outputs: Q5Outputs) -> list[Verdict]:
     lr = float(inputs.step_lr)
     expected1 = expected_step(start, *batch1, lr)
     expected2 = expected_step(after1, *batch2, lr)
+    call1 = StepCall(after1, grads1, outputs.loss_calls1, outputs.backwards1)
+    call2 = StepCall(after2, grads2, outputs.loss_calls2, outputs.backwards2)
     verdicts = [
-        first_step_verdict(start, after1, grads1, expected1),
-        second_step_verdict(after1, after2, grads1, grads2, expected2),
+        first_step_verdict(start, call1, expected1),
+        second_step_verdict(after1, call2, grads1, expected2),
     ]
     problems = [
         returned_loss_feedback(outputs.returned1, expected1.loss, batch_loss(after1, *batch1)),
