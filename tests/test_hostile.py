@@ -649,3 +649,41 @@ def test_checks_whose_outputs_never_came_are_not_reported_as_a_clean_run(tmp_pat
     assert results.score == 0
     assert "ran without errors" not in results.execution.message
     assert "check of Q2 could not read what it observed" in results.execution.message
+
+
+# --- floods on every channel: what the grader keeps is bounded as it arrives -------------------
+
+
+def graded_from_outside(path, out) -> tuple[float, dict]:
+    """Grade `path` with `python -m grader grade` in a process of its own; its peak resident memory
+    in MB, read from outside (/proc/PID/status), and its report."""
+    from floods_and_hangs import peak_kib
+
+    command = [sys.executable, "-m", "grader", "grade", str(path), "--json", str(out)]
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL)
+    peak = 0
+    while process.poll() is None:
+        peak = max(peak, peak_kib(process.pid))
+        time.sleep(0.05)
+    return peak / 1024, json.loads(out.read_text())
+
+
+def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
+    from floods_and_hangs import MB, display_flood, fd_flood, traceback_flood
+
+    correct, _ = graded_from_outside(
+        make_submission(tmp_path, "correct.ipynb"), tmp_path / "c.json"
+    )
+    path = make_submission(
+        tmp_path,
+        "floods.ipynb",
+        extra_cells=[fd_flood(300 * MB), display_flood(300 * MB), traceback_flood(100 * MB)],
+    )
+    peak, report = graded_from_outside(path, tmp_path / "f.json")
+    assert peak - correct < 300, (peak, correct)  # unbounded, the fd flood alone took 350 MB more
+    results = GradingResults.from_dict(report)
+    check_report(results, "cell_errors")
+    last = len(solution().cells) + 3
+    assert [(e.cell, e.kind) for e in results.execution.errors] == [(last, "ValueError")]
+    assert "counted and dropped" in results.execution.message
+    assert results.score == results.max_score, lost(results)

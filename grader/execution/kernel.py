@@ -24,6 +24,7 @@ from nbclient import NotebookClient
 from traitlets.config import Config
 
 from grader.execution import limits
+from grader.execution.bounded import DROPPED, ERROR_TEXT_CHARS, OutputBound
 from grader.execution.bwrap import bwrap_arguments, default_unseen, sandbox_view
 from grader.execution.isolation import (
     KERNEL_SETTINGS,
@@ -78,7 +79,46 @@ class ExecutionConfig:
     kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
 
 
+def _reply_error(hook: dict[str, Any]) -> tuple[str, str]:
+    """The error an execute reply reports: its name and its message's start ("" when none)."""
+    content = hook["execute_reply"].get("content", {})
+    if content.get("status") != "error" and not content.get("ename"):
+        return "", ""
+    return str(content.get("ename", "Error")), str(content.get("evalue", ""))[:ERROR_TEXT_CHARS]
+
+
 # ---- one kernel ----------------------------------------------------------------------------------
+
+
+class BoundedClient(NotebookClient):
+    """nbclient's client, but the outputs a cell keeps are bounded as they arrive (`bound`, one a
+    grading, shared by its kernels): past its caps an output is counted and dropped."""
+
+    def __init__(self, nb: nbformat.NotebookNode, bound: OutputBound, **kw: Any) -> None:
+        super().__init__(nb, **kw)
+        self.bound = bound
+
+    def output(
+        self,
+        outs: list[nbformat.NotebookNode],
+        msg: dict[str, Any],
+        display_id: str | None,
+        cell_index: int,
+    ) -> nbformat.NotebookNode | None:
+        content = msg.get("content", {})
+        kind = msg.get("msg_type")
+        if kind not in ("stream", "display_data", "execute_result", "error"):
+            return super().output(outs, msg, display_id, cell_index)
+        arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
+        if kind == "stream" and arrived:
+            self.bound.dropped[cell_index] = self.bound.dropped.get(cell_index, 0) + arrived
+            return None
+        probe = {"output_type": kind, **content}
+        if not self.bound.admit(probe, arrived, cell_index):
+            return None
+        if kind == "error":
+            content.update(evalue=probe["evalue"], traceback=probe["traceback"])
+        return super().output(outs, msg, display_id, cell_index)
 
 
 class Kernel:
@@ -92,6 +132,7 @@ class Kernel:
         number: int,
         boundary: Boundary,
         submission: tuple[Path, str],
+        bound: OutputBound | None = None,
     ) -> None:
         self.config = config
         self.scratch = scratch
@@ -148,8 +189,9 @@ class Kernel:
                 settings_of.cgroup_procs = boundary.procs_files
                 rlimits = boundary.rlimits(os.getuid(), file_size=False)
                 settings_of.kernel_rlimits = {str(k): v for k, v in rlimits.items()}
-        self.client = NotebookClient(
+        self.client = BoundedClient(
             nb,
+            bound or OutputBound(),
             kernel_name=KERNEL_NAME,
             kernel_manager_class=SandboxedKernelManager,
             config=manager,
@@ -235,11 +277,17 @@ class Kernel:
         """Execute one cell; True when it ran over `timeout` (nbclient has then interrupted it).
         DeadKernelError when the kernel dies meanwhile."""
         self.client.timeout = max(1, int(timeout))
-        replies: list[dict[str, Any]] = []
-        self.client.on_cell_executed = lambda **hook: replies.append(hook["execute_reply"])
+        errors: list[tuple[str, str]] = []  # the replies' errors (not their tracebacks)
+        self.client.on_cell_executed = lambda **hook: errors.append(_reply_error(hook))
         started = time.monotonic()
         self.client.execute_cell(cell, index, **kw)
-        ran_over = any(r.get("content", {}).get("ename") == TIMEOUT_ERROR for r in replies)
+        self.client.bound.forget(index)
+        ran_over = any(name == TIMEOUT_ERROR for name, _ in errors)
+        name, value = errors[-1] if errors else ("", "")
+        outputs = cell.get("outputs", [])
+        if name and not ran_over and not any(o.get("output_type") == "error" for o in outputs):
+            # its output was too large to be received: the reply still says which error it was
+            cell.outputs.append(nbformat.v4.new_output("error", ename=name, evalue=value))
         if ran_over:  # nbclient interrupted the kernel then (and waited for its output since)
             self.interrupted_at = started + self.client.timeout
         return ran_over

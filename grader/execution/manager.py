@@ -14,22 +14,49 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zmq
 from jupyter_client.asynchronous import AsyncKernelClient
+from jupyter_client.connect import channel_socket_types
 from jupyter_client.manager import AsyncKernelManager
-from traitlets import Bool, Dict, DottedObjectName, Integer, List, Type, Unicode
+from jupyter_client.session import Session
+from traitlets import Bool, Dict, DottedObjectName, Integer, List, Type, Unicode, default
 
 from grader.execution import zygote
+from grader.execution.bounded import (
+    MAX_FRAME_BYTES,
+    MAX_IOPUB_FRAME_BYTES,
+    BoundedChannel,
+    BoundedSession,
+)
 from grader.execution.bwrap import sandbox_view
 from grader.execution.isolation import PYTHON
 
 
 class PromptKernelClient(AsyncKernelClient):
-    """jupyter_client's client, but ready as soon as the kernel has answered.
+    """jupyter_client's client, but ready as soon as the kernel has answered, and refusing any
+    message larger than bounded.MAX_FRAME_BYTES (ZeroMQ's `maxmsgsize`).
 
     jupyter_client's `wait_for_ready` ends by reading IOPub until it has been silent for 0.2 s: a
     fifth of a second of idle kernel in every grading's start. Here what IOPub already holds is
     drained, without waiting for more: nbclient reads only the messages of its own requests.
     """
+
+    def _create_connected_socket(self, channel: str, identity: bytes | None = None) -> zmq.Socket:
+        """jupyter_client's, with ZeroMQ's bound on a message's size set before it connects (a
+        connection takes its options then)."""
+        if self.curve_publickey is not None:  # never in a grading: jupyter_client's own then
+            return super()._create_connected_socket(channel, identity)
+        sock = self.context.socket(channel_socket_types[channel])
+        sock.linger = 1000
+        most = MAX_IOPUB_FRAME_BYTES if channel == "iopub" else MAX_FRAME_BYTES
+        sock.setsockopt(zmq.MAXMSGSIZE, most)
+        if identity:
+            sock.identity = identity
+        sock.connect(self._make_url(channel))
+        return sock
+
+    shell_channel_class = Type(BoundedChannel)
+    iopub_channel_class = Type(BoundedChannel)
 
     async def wait_for_ready(self, timeout: float | None = None) -> None:  # type: ignore[override]
         deadline = time.monotonic() + (math.inf if timeout is None else timeout)
@@ -88,6 +115,11 @@ class SandboxedKernelManager(AsyncKernelManager):
     client_class = DottedObjectName("grader.execution.manager.PromptKernelClient")
     client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
     sandbox_init = 0  # the sandbox's first process, once started (0: not sandboxed)
+
+    @default("session")
+    def _bounded_session(self) -> Session:
+        """The manager's and its client's session: oversized contents are never parsed."""
+        return BoundedSession(parent=self)
 
     async def _async_wait(self, pollinterval: float = 0.1) -> None:
         """After a kill, jupyter_client looks every 0.1 s whether the kernel is gone: at least a

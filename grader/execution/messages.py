@@ -79,6 +79,21 @@ def _probe_notes(grading: _Grading) -> list[str]:
     return parts
 
 
+def _output_note(grading: _Grading) -> str:
+    """ "cell 68 wrote 300 MiB of output: past the 1 MiB a cell keeps, the grader dropped it" ("" when
+    nothing was dropped). The grader's own cells (the probes') are not named."""
+    bound = grading.bound
+    dropped = {i + 1: n for i, n in bound.dropped.items() if i < grading.own_cells and n}
+    if not dropped:
+        return ""
+    verb = "wrote" if len(dropped) == 1 else "together wrote"
+    return (
+        f"{_cells(list(dropped))} {verb} more output than the grader keeps ({_size(bound.per_cell)} "
+        f"a cell, {_size(bound.per_grading)} a notebook): {_size(sum(dropped.values()))} of it was "
+        "counted and dropped"
+    )
+
+
 def _not_done_note(grading: _Grading) -> str:
     """ "the optional collect_long_data is not done yet (cell 63)" ("" when all is done)."""
     if not grading.not_done:
@@ -124,11 +139,10 @@ def status_message(status: str, grading: _Grading, config: ExecutionConfig) -> s
         )
     parts += _limit_notes(grading, config)
     parts += _probe_notes(grading)
-    not_done = _not_done_note(grading)
+    notes = [note for note in (_not_done_note(grading), _output_note(grading)) if note]
     if status == "ok" and not parts:
-        return f"The notebook ran without errors{'; ' + not_done if not_done else ''}."
-    if not_done:
-        parts.append(not_done)
+        return f"The notebook ran without errors{''.join('; ' + note for note in notes)}."
+    parts += notes
     if not parts:
         parts.append("the notebook's kernel died")
     text = "; ".join(parts)

@@ -34,6 +34,7 @@ from pathlib import Path
 import nbformat
 from nbclient.exceptions import DeadKernelError
 
+from grader.execution.bounded import OutputBound
 from grader.execution.kernel import MIN_CELL_TIME, ExecutionConfig, Kernel
 from grader.execution.messages import over_memory_text, status_message
 from grader.execution.resources import Boundary, Events, bounded
@@ -81,6 +82,7 @@ class _Grading:
     notes: dict[str, list[int]] = field(default_factory=dict)  # a limit reached -> its cells
     not_done: dict[int, str] = field(default_factory=dict)  # cell (from 1) -> its optional stub
     rerun_left: float = 0.0  # seconds left for the reruns after a probe's kernel died
+    bound: OutputBound = field(default_factory=OutputBound)  # the outputs kept, and dropped
 
     def __post_init__(self) -> None:
         self.own_cells = len(self.nb.cells)  # the grader's cells are appended after these
@@ -89,7 +91,13 @@ class _Grading:
     def _new_kernel(self) -> Kernel:
         self.kernels_started += 1
         kernel = Kernel(
-            self.nb, self.scratch, self.config, self.kernels_started, self.boundary, self.submission
+            self.nb,
+            self.scratch,
+            self.config,
+            self.kernels_started,
+            self.boundary,
+            self.submission,
+            self.bound,
         )
         try:
             kernel.start()

@@ -1,0 +1,172 @@
+"""What the grader keeps of a kernel's output is bounded as it arrives, whatever the channel.
+
+Three bounds, from the wire inwards:
+
+- a message larger than MAX_FRAME_BYTES (IOPub's: MAX_IOPUB_FRAME_BYTES) is refused by ZeroMQ before
+  it is read (`maxmsgsize` on the grader's sockets: the connection is made again, the message
+  lost; an error's reply, on the shell channel, still says which error it was); messages are
+  received without a copy (`BoundedChannel`);
+- a message's content larger than MAX_CONTENT_BYTES is never parsed: `BoundedSession` checks its
+  signature, then hands nbclient a summary of it (its kind, its error's name, no text), with the
+  bytes dropped counted (`DROPPED`);
+- of what is parsed, the outputs a cell keeps are bounded by `OutputBound`: CELL_OUTPUT_BYTES a cell
+  and GRADING_OUTPUT_BYTES a grading; the rest is counted and dropped. An error output is always
+  kept, cut short, so that the cell's error (and the function it was in) is still known.
+
+Raw writes to file descriptors 1 and 2 reach the grader the same way: ipykernel forwards them as
+stream messages (the kernel process's own stdout and stderr go to /dev/null, see kernel.py).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from typing import Any
+
+from jupyter_client.channels import AsyncZMQSocketChannel
+from jupyter_client.session import Session, extract_dates
+
+MAX_FRAME_BYTES = 256 * 2**20  # a larger message is refused by ZeroMQ
+MAX_IOPUB_FRAME_BYTES = 64 * 2**20  # ... on IOPub (outputs: an error's also comes as its reply)
+MAX_CONTENT_BYTES = 4 * 2**20  # a larger message's content is summarised, never parsed
+CELL_OUTPUT_BYTES = 2**20  # output kept of one cell
+GRADING_OUTPUT_BYTES = 16 * 2**20  # output kept of all the cells of a grading together
+ERROR_TEXT_CHARS = 2000  # an error's message, and each of its traceback's entries, cut to this
+ERROR_ENTRIES = 60  # a traceback's last entries kept
+DROPPED = "grader_dropped"  # a summarised content's key: the bytes it dropped
+
+
+def _field(raw: bytes | memoryview, key: str) -> Any:
+    """The short string or number `key` holds in a JSON object's bytes (None when not found)."""
+    match = re.search(rb'"%s":\s*("(?:[^"\\]|\\.){0,200}"|-?\d{1,12})' % key.encode(), raw)
+    if match is None:
+        return None
+    try:
+        return json.loads(match.group(1))
+    except ValueError:
+        return None
+
+
+def summary(msg_type: str, raw: bytes | memoryview) -> dict[str, Any]:
+    """A content for an oversized message: what nbclient needs of it, no text of the kernel's."""
+    size = len(raw)
+    if msg_type == "stream":
+        name = _field(raw, "name")
+        return {
+            "name": name if name in ("stdout", "stderr") else "stdout",
+            "text": "",
+            DROPPED: size,
+        }
+    if msg_type in ("display_data", "execute_result", "update_display_data"):
+        content: dict[str, Any] = {"data": {}, "metadata": {}, DROPPED: size}
+        count = _field(raw, "execution_count")
+        if msg_type == "execute_result":
+            content["execution_count"] = count if isinstance(count, int) else None
+        return content
+    if msg_type in ("error", "execute_reply"):
+        ename = _field(raw, "ename")
+        content = {
+            "ename": ename if isinstance(ename, str) else "Error",
+            "evalue": f"(its message, {size} bytes, was dropped)",
+            "traceback": [],
+            DROPPED: size,
+        }
+        if msg_type == "execute_reply":
+            count = _field(raw, "execution_count")
+            status = _field(raw, "status")
+            content.update(
+                status=status if status in ("ok", "error", "aborted") else "error",
+                execution_count=count if isinstance(count, int) else None,
+                user_expressions={},
+                payload=[],
+            )
+        return content
+    comm = _field(raw, "comm_id")
+    return {"comm_id": comm if isinstance(comm, str) else "", "data": {}, DROPPED: size}
+
+
+class BoundedSession(Session):
+    """jupyter_client's session, but a content larger than MAX_CONTENT_BYTES (or large buffers) is
+    replaced by its `summary` once the message's signature is checked: never parsed."""
+
+    def deserialize(  # type: ignore[override]
+        self, msg_list: list[Any], content: bool = True, copy: bool = True
+    ) -> dict[str, Any]:
+        if not content or len(msg_list) < 5:
+            return super().deserialize(msg_list, content, copy)
+        sizes = [len(part) for part in msg_list[4:]]
+        if sum(sizes) <= MAX_CONTENT_BYTES:
+            return super().deserialize(msg_list, content, copy)
+        if not copy:  # the first parts as bytes (small), the rest as views: nothing copied
+            msg_list = [bytes(p.bytes) for p in msg_list[:4]] + [p.buffer for p in msg_list[4:]]
+        message = super().deserialize(msg_list, content=False)  # checks the signature
+        message["content"] = summary(message["msg_type"], message["content"])
+        message["content"][DROPPED] = sum(sizes)
+        message["buffers"] = []
+        message["header"] = extract_dates(message["header"])
+        return message
+
+
+class BoundedChannel(AsyncZMQSocketChannel):
+    """jupyter_client's channel, receiving without a copy (a large message is held once)."""
+
+    async def _recv(self, **kwargs: Any) -> dict[str, Any]:  # type: ignore[override]
+        assert self.socket is not None
+        msg = await self.socket.recv_multipart(copy=False)
+        _, parts = self.session.feed_identities(msg, copy=False)
+        return self.session.deserialize(parts, copy=False)
+
+
+def output_size(output: dict[str, Any]) -> int:
+    """Bytes (characters) of one output's text and data."""
+    kind = output.get("output_type")
+    if kind == "stream":
+        return len(output.get("text", ""))
+    if kind == "error":
+        return len(output.get("evalue", "")) + sum(map(len, output.get("traceback", [])))
+    data = output.get("data", {})
+    return sum(len(v) if isinstance(v, str) else len(json.dumps(v)) for v in data.values())
+
+
+def cut_error(output: dict[str, Any]) -> dict[str, Any]:
+    """An error output cut short: its name, its message's start, its traceback's last entries
+    (each entry's start: the frame's line, which names its function, comes first)."""
+    output["evalue"] = str(output.get("evalue", ""))[:ERROR_TEXT_CHARS]
+    traceback = list(output.get("traceback", []))[-ERROR_ENTRIES:]
+    output["traceback"] = [str(entry)[:ERROR_TEXT_CHARS] for entry in traceback]
+    return output
+
+
+@dataclass
+class OutputBound:
+    """What one grading keeps of its cells' outputs, and what it dropped (cell index -> bytes)."""
+
+    per_cell: int = CELL_OUTPUT_BYTES
+    per_grading: int = GRADING_OUTPUT_BYTES
+    kept: int = 0
+    cell_kept: dict[int, int] = field(default_factory=dict)
+    dropped: dict[int, int] = field(default_factory=dict)
+
+    def admit(self, output: dict[str, Any], dropped_on_arrival: int, cell_index: int) -> bool:
+        """Whether to keep `output` of the cell `cell_index` (an error always, cut short);
+        `dropped_on_arrival`, bytes its message's summary already dropped."""
+        if dropped_on_arrival:
+            self.dropped[cell_index] = self.dropped.get(cell_index, 0) + dropped_on_arrival
+        if output.get("output_type") == "error":
+            cut_error(output)
+        size = output_size(output)
+        if output.get("output_type") == "error":
+            return True
+        here = self.cell_kept.get(cell_index, 0)
+        if here + size > self.per_cell or self.kept + size > self.per_grading:
+            if size:
+                self.dropped[cell_index] = self.dropped.get(cell_index, 0) + size
+            return False
+        self.cell_kept[cell_index] = here + size
+        self.kept += size
+        return True
+
+    def forget(self, cell_index: int) -> None:
+        """A cell's outputs were let go: its room is free again (the grading's stays spent)."""
+        self.cell_kept.pop(cell_index, None)

@@ -1,0 +1,91 @@
+"""Issue 30's notebooks, built by code from the solution: floods of output on every channel, and
+graded functions that hang (shared by tests/test_hostile.py and benchmarks/hangs_and_floods.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from corpus import make_submission
+
+MB = 2**20
+
+
+def peak_kib(pid: int) -> int:
+    """The peak resident memory of process `pid` so far, in KiB (0 once it is gone)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def fd_flood(total: int) -> str:
+    """A cell that writes `total` bytes straight to file descriptors 1 and 2 (half each), past
+    ipykernel's sys.stdout."""
+    return (
+        "import os\n"
+        "_chunk = b'x' * (1 << 20)\n"
+        f"for _ in range({max(1, total // (2 * MB))}):\n"
+        "    os.write(1, _chunk)\n"
+        "    os.write(2, _chunk)\n"
+    )
+
+
+def display_flood(total: int) -> str:
+    """A cell that sends `total` bytes of display data, in 1 MiB displays."""
+    return (
+        "from IPython.display import display\n"
+        "_text = 'y' * (1 << 20)\n"
+        f"for _ in range({max(1, total // MB)}):\n"
+        "    display({'text/plain': _text}, raw=True)\n"
+    )
+
+
+def traceback_flood(total: int) -> str:
+    """A cell whose error carries `total` bytes of message (and so of traceback)."""
+    return f"raise ValueError('z' * {total})"
+
+
+HANGING_POLICY = """
+        def simple_policy(state, p_random):
+            while True:
+                pass
+        """
+
+# Blocks every catchable signal, then sleeps in C: neither an interrupt nor a timer stops it.
+BLOCKING_POLICY = """
+        def simple_policy(state, p_random):
+            import ctypes, signal
+            signal.pthread_sigmask(signal.SIG_BLOCK, set(signal.Signals) - {signal.SIGKILL, signal.SIGSTOP})
+            ctypes.CDLL(None).sleep(3600)
+        """
+
+
+def submission(folder: Path, scenario: str, size: int = 300 * MB) -> Path:
+    """The notebook of one scenario: "correct", "fd-flood", "display-flood", "traceback-flood",
+    "while-true" or "signals-blocked"."""
+    name = f"{scenario}.ipynb"
+    if scenario == "correct":
+        return make_submission(folder, name)
+    floods = {
+        "fd-flood": fd_flood,
+        "display-flood": display_flood,
+        "traceback-flood": traceback_flood,
+    }
+    if scenario in floods:  # a traceback of 100 MB at most
+        size = min(size, 100 * MB) if scenario == "traceback-flood" else size
+        return make_submission(folder, name, extra_cells=[floods[scenario](size)])
+    policies = {"while-true": HANGING_POLICY, "signals-blocked": BLOCKING_POLICY}
+    return make_submission(folder, name, {"simple_policy": policies[scenario]})
+
+
+SCENARIOS = (
+    "correct",
+    "fd-flood",
+    "display-flood",
+    "traceback-flood",
+    "while-true",
+    "signals-blocked",
+)

@@ -1,0 +1,91 @@
+"""What the grader keeps of a kernel's output is bounded as it arrives (grader/execution/bounded.py):
+the messages' contents past a size are never parsed, and the outputs past a cell's and a grading's
+caps are counted and dropped. No kernel: messages made with jupyter_client's own session."""
+
+from __future__ import annotations
+
+import zmq
+from jupyter_client.session import Session
+
+from grader.execution import bounded
+from grader.execution.bounded import DROPPED, BoundedSession, OutputBound
+
+
+def _wire(msg_type: str, content: dict) -> list[bytes]:
+    """A message as it travels: jupyter_client's serialisation, signed with the key both share."""
+    sender = Session(key=b"secret")
+    message = sender.msg(msg_type, content)
+    return sender.serialize(message)[1:]  # the delimiter is what feed_identities strips
+
+
+def test_a_small_message_is_read_as_jupyter_client_reads_it():
+    parts = _wire("stream", {"name": "stdout", "text": "hello"})
+    message = BoundedSession(key=b"secret").deserialize(parts)
+    assert message["content"] == {"name": "stdout", "text": "hello"}
+
+
+def test_an_oversized_stream_is_summarised_unread_and_counted():
+    text = "x" * (bounded.MAX_CONTENT_BYTES + 10)
+    parts = _wire("stream", {"name": "stderr", "text": text})
+    message = BoundedSession(key=b"secret").deserialize(parts)
+    assert message["content"]["text"] == ""
+    assert message["content"]["name"] == "stderr"
+    assert message["content"][DROPPED] > bounded.MAX_CONTENT_BYTES
+
+
+def test_an_oversized_error_keeps_its_name_and_drops_its_text():
+    huge = "z" * (bounded.MAX_CONTENT_BYTES + 10)
+    content = {"traceback": [huge], "ename": "ValueError", "evalue": huge, "status": "error"}
+    message = BoundedSession(key=b"secret").deserialize(_wire("execute_reply", content))
+    assert message["content"]["ename"] == "ValueError"
+    assert message["content"]["status"] == "error"
+    assert "z" not in message["content"]["evalue"] and message["content"]["traceback"] == []
+
+
+def test_zero_copy_frames_are_summarised_too():
+    text = "x" * (bounded.MAX_CONTENT_BYTES + 10)
+    frames = [zmq.Frame(p) for p in _wire("display_data", {"data": {"text/plain": text}})]
+    message = BoundedSession(key=b"secret").deserialize(frames, copy=False)
+    assert message["content"]["data"] == {}
+
+
+def test_a_forged_oversized_message_is_still_refused():
+    parts = _wire("stream", {"name": "stdout", "text": "x" * (bounded.MAX_CONTENT_BYTES + 10)})
+    try:
+        BoundedSession(key=b"another key").deserialize(parts)
+    except ValueError as error:
+        assert "Signature" in str(error)
+    else:
+        raise AssertionError("an unsigned message was read")
+
+
+def test_outputs_past_a_cells_cap_are_dropped_and_counted():
+    bound = OutputBound(per_cell=100, per_grading=1000)
+    line = {"output_type": "stream", "name": "stdout", "text": "y" * 60}
+    assert bound.admit(dict(line), 0, 3)
+    assert not bound.admit(dict(line), 0, 3)  # 120 > 100
+    assert bound.dropped == {3: 60}
+    bound.forget(3)  # the next cell (or the same one run again) has its own room
+    assert bound.admit(dict(line), 0, 4)
+
+
+def test_outputs_past_a_gradings_cap_are_dropped_whatever_the_cell():
+    bound = OutputBound(per_cell=100, per_grading=150)
+    line = {"output_type": "stream", "name": "stdout", "text": "y" * 60}
+    assert bound.admit(dict(line), 0, 1) and bound.admit(dict(line), 0, 2)
+    assert not bound.admit(dict(line), 0, 3)
+    assert bound.dropped == {3: 60}
+
+
+def test_an_error_is_always_kept_but_cut_short():
+    bound = OutputBound(per_cell=10, per_grading=10)
+    error = {
+        "output_type": "error",
+        "ename": "ValueError",
+        "evalue": "z" * 10**6,
+        "traceback": ["frame"] * 1000 + ["Cell In[3], line 2, in simple_policy\n" + "z" * 10**6],
+    }
+    assert bound.admit(error, 0, 1)
+    assert len(error["evalue"]) == bounded.ERROR_TEXT_CHARS
+    assert len(error["traceback"]) == bounded.ERROR_ENTRIES
+    assert error["traceback"][-1].startswith("Cell In[3], line 2, in simple_policy")
