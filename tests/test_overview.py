@@ -6,6 +6,8 @@ Reports are made up here: the page reads nothing but them (and the TA's merged s
 
 from __future__ import annotations
 
+import csv
+import json
 import re
 from html.parser import HTMLParser
 from pathlib import Path
@@ -315,3 +317,33 @@ def test_without_a_course_file_it_says_it_shows_the_automatic_score(tmp_path: Pa
     html = write_overview(tmp_path, [("a.ipynb", report(8)), ("b.ipynb", report(10))], LAB)
     scores = section(html.read_text(encoding="utf-8"), "Scores")
     assert "The automatic score: mean 9.00" in scores and "final" not in scores
+
+
+def test_the_gradebook_verb_rewrites_the_overview_with_the_ta_s_merged_scores(tmp_path: Path):
+    from answer_fakes import run, submission
+
+    from grader.cli import gradebook as gradebook_cli
+
+    folder, out = tmp_path / "in", tmp_path / "graded"
+    for name in ("alice/lab3.ipynb", "bob/lab3.ipynb"):
+        submission(folder / name, {"Q5.believable": "it drifts"})
+    assert run(folder, out, jobs=2).count("graded") == 2
+    for name in ("alice/lab3.ipynb", "bob/lab3.ipynb"):  # as a course file's batch stamps them
+        path = out / f"{output_stem(name)}.json"
+        stamped = dict(json.loads(path.read_text(encoding="utf-8")), late=LATE)
+        path.write_text(json.dumps(stamped), encoding="utf-8")
+    assert gradebook_cli.main([str(out)], LAB) == 0
+    before = section((out / "index.html").read_text(encoding="utf-8"), "Scores")
+    assert f"median {LAB.max_score - 1:g} of" in before and "2 have written answers not" in before
+    sheet = out / manual.MANUAL  # the TA scores every written answer 1
+    with sheet.open(encoding="utf-8", newline="") as source:
+        rows = [row | {q: "1" for q in manual.scored_ids(LAB)} for row in csv.DictReader(source)]
+    with sheet.open("w", encoding="utf-8", newline="") as sink:
+        writer = csv.DictWriter(sink, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    assert gradebook_cli.main([str(out), "--manual", str(sheet)], LAB) == 0
+    after = section((out / "index.html").read_text(encoding="utf-8"), "Scores")
+    written = sum(manual.points_of(LAB).values())
+    assert f"median {LAB.max_score + written - 1:g} of {LAB.max_score + written:g}" in after
+    assert "not scored yet" not in after

@@ -55,3 +55,15 @@ def write_overview(out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab:
     path = out / OVERVIEW
     write_atomically(path, overview_html(entries, lab, final_max))
     return path
+
+
+def refresh_overview(
+    out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab
+) -> list[str]:
+    """Rewrite `OUT/index.html` (as `gradebook` does once the TA's scores are merged, so that
+    its finals are the gradebook's); what went wrong, as notes for the TA (never an exception)."""
+    try:
+        write_overview(out, graded, lab)
+    except OSError as error:
+        return [f"cannot write the class overview: {error}"]
+    return []

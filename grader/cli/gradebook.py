@@ -36,6 +36,7 @@ from grader.batch import (
     write_gradebook_rows,
 )
 from grader.batch.gradebook import NOT_SCORED
+from grader.batch.overview import refresh_overview
 from grader.course import CourseError
 from grader.course.lms import (
     Unscored,
@@ -110,6 +111,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         for problem in scores.problems:
             print(f"gradebook: left out: {problem}", file=sys.stderr)
         write_gradebook_rows(out, graded, scores, lab)
+        for note in refresh_overview(out, graded, lab):  # (its finals are the gradebook's)
+            print(f"gradebook: {note}", file=sys.stderr)
         print(f"gradebook: {out / GRADEBOOK}: {len(graded)} rows")
         return lms_files(args, out, lab, graded)
     if not args.manual.is_file():
@@ -140,6 +143,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     scores, stale = manual.settled(scores, current)
     write_atomically(out / manual.MERGED, manual.merged_text(scores, lab, stale))
     write_gradebook_rows(out, graded, scores, lab)
+    for note in refresh_overview(out, graded, lab):  # (its finals are the gradebook's)
+        print(f"gradebook: {note}", file=sys.stderr)
     for file, ids in sorted(stale.items()):
         row = scores.rows[file]
         print(
