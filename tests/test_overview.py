@@ -244,12 +244,20 @@ def test_a_mistake_is_one_row_counted_in_submissions_however_many_tests_it_faile
     ]
 
 
-def test_a_submission_with_a_written_answer_was_attempted():
+def test_a_written_answer_or_code_that_broke_is_an_attempt():
     answered = report(0, every_test(NOT_DONE))
     answered["answers"] = [{"id": "Q5.believable", "text": "it drifts", "status": "answered"}]
-    html = overview_html([entry("wrote/lab3.ipynb", answered)], LAB)
-    assert "wrote__" not in section(html, "Not attempted")
-    assert "wrote__" in section(html, "Mistakes")
+    undefined = "{function} is not defined: keep the function's name and define it at the top level"
+    broke = report(0, every_test(undefined), status="cell_errors")
+    broke["execution"]["errors"] = [{"cell": 14, "kind": "SyntaxError", "message": "invalid"}]
+    blank = report(0, every_test(undefined), status="cell_errors")
+    blank["execution"]["errors"] = [{"cell": 26, "kind": "NameError", "message": "train_states"}]
+    html = overview_html(
+        [entry("wrote.ipynb", answered), entry("broke.ipynb", broke), entry("blank.ipynb", blank)],
+        LAB,
+    )
+    assert Page(section(html, "Not attempted")).links == ["blank.ipynb.html"]
+    assert {"wrote.ipynb.html", "broke.ipynb.html"} <= set(Page(section(html, "Mistakes")).links)
 
 
 def test_names_keep_their_digits_when_the_numbers_are_taken_out():

@@ -102,11 +102,22 @@ def not_graded(report: dict[str, Any]) -> bool:
     return str(report.get("execution", {}).get("status", "")) in NOT_GRADED
 
 
+# What the cells of a blank notebook raise: its stubs, and the names they never defined.
+_BLANK_ERRORS = frozenset({"NotImplementedError", "NameError"})
+
+
 def not_attempted(report: dict[str, Any]) -> bool:
     """True for a blank submission: no test passed, every test failed only because its function
-    is still the starter's stub (or not defined), and no written answer is written."""
-    if not_graded(report) or any(
-        a.get("status") == "answered" for a in report.get("answers", []) if isinstance(a, dict)
+    is still the starter's stub (or not defined), its cells raised nothing but what stubs cause
+    (a SyntaxError is code written), and no written answer is written."""
+    execution = report.get("execution", {})
+    errors = [e for e in execution.get("errors", []) if isinstance(e, dict)]
+    if (
+        not_graded(report)
+        or any(str(e.get("kind")) not in _BLANK_ERRORS for e in errors)
+        or any(
+            a.get("status") == "answered" for a in report.get("answers", []) if isinstance(a, dict)
+        )
     ):
         return False
     tests = [t for q in report.get("questions", []) for t in q.get("tests", [])]
