@@ -3,6 +3,7 @@ gradings, and the wrong answers they are there for do not pass."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from grader.checks.stats import false_fail_rate
@@ -45,3 +46,17 @@ def test_the_wrong_rates_are_caught(name):
     for rate in wrong_rates:
         limit = 0.2 if abs(rate - p) < 0.15 else 1e-6  # near misses are caught most of the time
         assert pass_rate(n, rate, low, high) < limit, (name, rate)
+
+
+def test_two_episodes_of_a_correct_collect_data_start_alike_less_than_once_in_a_billion():
+    # Q4's seeded-reset check fails a run whose episodes (or two calls' first episodes) start from
+    # the same state, to the replay's tolerance. A correct run's starts are independent uniform
+    # draws in [-RESET_BOUND, RESET_BOUND]^4: a pair matches in one variable with probability at
+    # most 2 * tolerance / (2 * RESET_BOUND).
+    rng = np.random.default_rng(0)
+    inputs = [q4.make_inputs(rng, None) for _ in range(50)]
+    most = max(sum(run["num_episodes"] for run in i["runs"]) for i in inputs)
+    tolerance = q4.TOLERANCE["atol"] + q4.TOLERANCE["rtol"] * q4.RESET_BOUND
+    per_pair = (2 * tolerance / (2 * q4.RESET_BOUND)) ** 4
+    pairs = most * (most - 1) / 2
+    assert pairs * per_pair < 1e-9 < FALSE_FAIL_RATE
