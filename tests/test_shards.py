@@ -299,3 +299,50 @@ def test_a_merge_that_cannot_be_made_changes_nothing_and_says_why(tmp_path, caps
 def test_a_merge_error_is_shard_error():
     with pytest.raises(ShardError, match="no shard-K-of-N folders"):
         merge_shards(Path("/"))
+
+
+# ---- a shard of a Gradescope export ----------------------------------------------------------
+
+
+def test_a_shard_names_only_the_export_s_folders_that_have_no_notebook(tmp_path, monkeypatch):
+    """Each shard grades a part of the export: the others' folders are not 'with no notebook'."""
+    from answer_fakes import fake_command
+    from test_gradescope_export import METADATA_TEXT, export
+
+    from grader.batch import BatchConfig, BatchSummary, run_batch
+    from grader.batch.shards import Shard
+    from grader.batch.stamp import CourseContext
+    from grader.course.gradescope_export import METADATA, prepare_input
+
+    root = export(tmp_path / "export")
+    empty = "submission_2000:\n  :submitters:\n  - :name: Nobody\n"
+    (root / METADATA).write_text(METADATA_TEXT + empty, encoding="utf-8")
+    # The command line hands the batch the whole class, found before the shard's part is taken
+    seen = []
+    monkeypatch.setattr(
+        batch_cli, "run_batch", lambda subs, config: seen.append((subs, config)) or BatchSummary()
+    )
+    argv = [str(root), "--out", str(tmp_path / "cli"), "--shard", "0/2", "--isolation", "none"]
+    assert batch_cli.main(argv) == 0
+    ((owned, config),) = seen
+    everyone = [s.relative for s in discover(str(root))]
+    assert config.course.whole_class == tuple(everyone)
+    assert len(owned) < len(everyone)  # a part of the class (the split of these three)
+    # Graded shard by shard, each names the one folder with no notebook, and only it
+    prepared = prepare_input(str(root), tmp_path / "out")
+    context = CourseContext(export=prepared.export, whole_class=tuple(everyone))
+    subs = discover(prepared.target)
+    for k in range(2):
+        shard = Shard(k, 2)
+        owned = [s for s in subs if shard.owns(s)]
+        out = shard.folder(tmp_path / "out")
+        config = BatchConfig(out=out, command=fake_command, progress=False, course=context)
+        summary = run_batch(owned, config)
+        notes = [n for n in summary.notes if "export folders with no notebook" in n]
+        assert notes == ["export folders with no notebook (nothing graded): submission_2000"]
+    # without the whole class, a shard would name the other shard's folders too (the bug)
+    alone = CourseContext(export=prepared.export)
+    config = BatchConfig(out=tmp_path / "alone", command=fake_command, progress=False, course=alone)
+    summary = run_batch(subs[:1], config)
+    (note,) = [n for n in summary.notes if "export folders with no notebook" in n]
+    assert "submission_2000" in note and subs[1].relative.split("/")[0] in note

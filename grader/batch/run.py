@@ -10,7 +10,7 @@ import shutil
 import sys
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -22,7 +22,7 @@ from grader.batch.answers import graded_answers, write_answer_outputs
 from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, left_the_class, write_class, write_gradebook
 from grader.batch.overview import write_overview
-from grader.batch.resume import is_up_to_date, write_meta
+from grader.batch.resume import Regrade, code_digest, is_up_to_date, start_regrade, write_meta
 from grader.batch.similarity import CODE, record_code
 from grader.batch.stamp import CourseContext, stamp_reports
 from grader.batch.workers import (
@@ -132,15 +132,48 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
         shutil.rmtree(stage, ignore_errors=True)
 
 
+def _outcome_after_stop(future: Future[Outcome]) -> Outcome:
+    """A submission's outcome once Ctrl-C stopped the batch: what its grading came to if it had
+    finished, else interrupted (stopped midway, or never started)."""
+    if not future.done() or future.cancelled():
+        return "interrupted"
+    try:
+        return future.result()
+    except OSError:
+        return "failed"
+
+
+def regrade_notes(regrade: Regrade) -> list[str]:
+    """What the TA should know of the forced regrade a batch runs."""
+    if regrade.resumed:
+        return [
+            f"carrying on the forced regrade started {regrade.started}: the {len(regrade.done)} "
+            f"submissions it had regraded are not graded again, unless changed since (remove "
+            f"{regrade.path} to start over)"
+        ]
+    if regrade.abandoned:
+        return [
+            f"the forced regrade started {regrade.abandoned} was for other grader code or mode: "
+            "this one starts over"
+        ]
+    return []
+
+
 def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummary:
     """Grade what is not up to date, `config.jobs` at a time; Ctrl-C stops cleanly."""
     config.out.mkdir(parents=True, exist_ok=True)
     write_class(config.out, (sub.relative for sub in submissions))  # the class, as found now
     summary = BatchSummary()
     todo = []
-    # Step 1: skip what an earlier batch already graded (same grader, mode and notebook).
+    # Step 1: skip what an earlier batch already graded (same grader, mode and notebook); under
+    # --force, what the forced regrade this one carries on had graded before it was stopped.
+    regrade = None
+    if config.force:
+        regrade = start_regrade(config.out, code_digest(config.lab), config.full)
+        summary.notes += regrade_notes(regrade)
     for sub in submissions:
-        if not config.force and is_up_to_date(sub, config.out, config.full):
+        done = regrade is None or sub.relative in regrade.done
+        if done and is_up_to_date(sub, config.out, config.full):
             summary.outcomes[sub.relative] = "skipped"
         else:
             todo.append(sub)
@@ -166,8 +199,10 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     )
     # Step 2: the rest in parallel, one subprocess each; a KeyboardInterrupt stops the workers.
     pool = ThreadPoolExecutor(max_workers=max(1, config.jobs), thread_name_prefix="grade")
+    futures: dict[Future[Outcome], Submission] = {}
     try:
-        futures = {pool.submit(grade_one, sub, config, workers): sub for sub in todo}
+        for sub in todo:
+            futures[pool.submit(grade_one, sub, config, workers)] = sub
         for future in as_completed(futures):
             sub = futures[future]
             try:
@@ -178,6 +213,8 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
             if outcome == "fallback":
                 bar.write(f"{sub.relative}: no report from the grader; wrote one (kernel_died)")
             summary.outcomes[sub.relative] = outcome
+            if outcome == "graded" and regrade is not None:
+                regrade.record(sub.relative)
             bar.update()
     except KeyboardInterrupt:
         summary.interrupted = True
@@ -189,6 +226,16 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
         stack.close()
         with contextlib.suppress(OSError):
             (config.out / STAGING).rmdir()  # (empty once every submission's was removed)
+    if summary.interrupted:  # what finished as it stopped, and what it never reached
+        for future, sub in futures.items():
+            if sub.relative not in summary.outcomes:
+                summary.outcomes[sub.relative] = _outcome_after_stop(future)
+                if summary.outcomes[sub.relative] == "graded" and regrade is not None:
+                    regrade.record(sub.relative)
+        for sub in todo:  # (stopped before it was even queued)
+            summary.outcomes.setdefault(sub.relative, "interrupted")
+    elif regrade is not None:
+        regrade.finish()  # the next --force starts over
     # Each report named by its folder, with its students, time and late penalty where known.
     summary.notes += stamp_reports(submissions, config.out, config.lab, config.course)
     # Step 3: the gradebook, for whatever has a current report, with the TA's merged scores; the

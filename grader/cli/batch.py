@@ -8,12 +8,14 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from grader.batch import (
     GRADEBOOK,
     TIMEOUT_MARGIN,
     BatchConfig,
+    BatchSummary,
     available_cores,
     discover,
     run_batch,
@@ -111,6 +113,18 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def interrupted_message(summary: BatchSummary) -> str:
+    """What Ctrl-C left: how many submissions this run did not grade, and how many of them
+    still have an earlier report (a --force regrade's, kept as it was)."""
+    stopped = [f for f, outcome in summary.outcomes.items() if outcome == "interrupted"]
+    kept = len(set(stopped) - set(summary.missing))
+    earlier = f" ({kept} of them keep their earlier report)" if kept else ""
+    return (
+        f"interrupted; {len(stopped)} submission{'s' * (len(stopped) != 1)} not graded"
+        f"{earlier}; run the same command again to grade them"
+    )
+
+
 def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     lab = lab or load_lab()
     args = parser().parse_args(argv)
@@ -134,6 +148,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         print(f"batch: no notebooks found in {args.target}", file=sys.stderr)
         return 2
     out = args.out
+    # the export's folders are checked against the whole class, not this task's part of it
+    course = replace(course, whole_class=tuple(s.relative for s in submissions))
     if shard is not None:  # this task's part of the class, in a folder of its own
         submissions = [s for s in submissions if shard.owns(s)]
         out = shard.folder(args.out)
@@ -160,11 +176,13 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     )
     summary = run_batch(submissions, config)
     part = f" (shard {shard} of the class)" if shard is not None else ""
+    stopped = summary.count("interrupted")
     print(
         f"{len(submissions)} submissions{part}: {summary.count('graded')} graded, "
         f"{summary.count('skipped')} already up to date, "
         f"{summary.count('fallback')} without a report from the grader (see their .log); "
-        f"gradebook: {out / GRADEBOOK}; class overview: {out / 'index.html'}; "
+        + (f"{stopped} not graded (interrupted); " if summary.interrupted else "")
+        + f"gradebook: {out / GRADEBOOK}; class overview: {out / 'index.html'}; "
         f"written answers: {out / 'answers' / 'index.html'}"
     )
     if shard is not None and not summary.interrupted:
@@ -176,13 +194,14 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
             print(
                 "batch: --similarity compares the whole class: after `merge`, run "
                 f"`python -m grader similarity {args.out}`"
+                + (" --anonymous" if args.anonymous else "")
             )
         else:
-            run_similarity(out, lab, THRESHOLD, MIN_SHARED, SHOWN)
+            run_similarity(out, lab, THRESHOLD, MIN_SHARED, SHOWN, args.anonymous)
     for note in summary.notes:
         print(f"batch: {note}", file=sys.stderr)
     if summary.interrupted:
-        print(f"batch: interrupted; {len(summary.missing)} submissions not graded", file=sys.stderr)
+        print(f"batch: {interrupted_message(summary)}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if summary.missing:
         print(f"batch: no report for {', '.join(summary.missing)}", file=sys.stderr)
