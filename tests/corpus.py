@@ -40,6 +40,26 @@ def solution_function(name: str) -> str:
     raise KeyError(f"no top-level def {name} in the solution notebook")
 
 
+def mutated(name: str, old: str, new: str) -> str:
+    """The solution's `def name` with its one occurrence of `old` changed to `new`: a mutant of the
+    solution, as a student's single mistake (`old` must occur exactly once, so the change is the
+    one meant)."""
+    source = solution_function(name)
+    found = source.count(old)
+    if found != 1:
+        raise ValueError(f"{old!r} occurs {found} times in the solution's {name}, not once")
+    return source.replace(old, new)
+
+
+def without_body(name: str) -> str:
+    """The solution's `def name` with its body gone (`pass`: it returns None)."""
+    source = solution_function(name)
+    node = ast.parse(source).body[0]
+    assert isinstance(node, ast.FunctionDef)
+    header = source.splitlines()[: node.body[0].lineno - 1]
+    return "\n".join([*header, "    pass"])
+
+
 def replace_function(nb: nbformat.NotebookNode, name: str, new_source: str) -> None:
     """Replace the top-level definition of `name` (in whichever cell has it) by `new_source`."""
     for cell in nb.cells:

@@ -9,7 +9,7 @@ only a kernel runs."""
 from __future__ import annotations
 
 import pytest
-from corpus import grade, lost, make_submission
+from corpus import grade, lost, make_submission, mutated, without_body
 from in_process import grade_in_process
 
 Q2 = "Q2: "
@@ -59,13 +59,7 @@ WRONG = {
     # Random at p_random = 0 and never at 1: judged against the contract's sensible action, not
     # against its own (random) choice at p_random = 0, the p_random = 1 test fails it too.
     "branches-swapped.ipynb": (
-        """
-        def simple_policy(state, p_random):
-            if random.random() > p_random:
-                return random.randint(0, 1)
-            theta = state[2]
-            return 1 if theta > 0 else 0
-        """,
+        mutated("simple_policy", "random.random() < p_random", "random.random() > p_random"),
         {
             "sensible action when p_random = 0": "with no randomness at p_random=0",
             "uniformly random when p_random = 1": "are the two branches swapped? Return the "
@@ -75,10 +69,7 @@ WRONG = {
     ),
     # A body that is gone passes no test of the function.
     "no-body.ipynb": (
-        """
-        def simple_policy(state, p_random):
-            pass
-        """,
+        without_body("simple_policy"),
         {
             "returns an action, 0 or 1": "simple_policy returned NoneType None",
             "sensible action when p_random = 0": "returned no action (0 or 1) in 400 of 400",

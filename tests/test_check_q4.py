@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from corpus import lost, make_submission
+from corpus import lost, make_submission, mutated
 from in_process import grade_in_process
 from lab3 import LAB, items_of, probe, question
 
@@ -218,7 +218,7 @@ WRONG = {
     # Every episode starts from the same state (the notebook says: do not seed the env). The
     # probe's env is seeded by its caller; a seeded reset per episode repeats the first state.
     "seeded-reset.ipynb": (
-        loop(reset="state, info = env.reset(seed=SEED)"),
+        mutated("collect_data", "env.reset()", "env.reset(seed=SEED)"),
         {
             EPISODES: (
                 "every episode starts from the same state ([",

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
-from corpus import lost, make_submission
+from corpus import lost, make_submission, without_body
 from in_process import grade_in_process
 from lab3 import LAB, probe, question
 
@@ -67,10 +67,7 @@ NO_BACKWARD = """
         optimiser.step()
         return loss.item()
     """
-NO_BODY = """
-    def train_step(model, optimiser, loss_fn, inputs, targets):
-        pass
-    """
+NO_BODY = without_body("train_step")
 ZERO_GRAD_BEFORE_STEP = """
     def train_step(model, optimiser, loss_fn, inputs, targets):
         loss = loss_fn(model(inputs), targets)

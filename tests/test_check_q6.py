@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 import torch.nn.functional as F
-from corpus import lost, make_submission
+from corpus import lost, make_submission, mutated, without_body
 from in_process import grade_in_process
 from lab3 import LAB, probe, question
 
@@ -48,14 +48,8 @@ MSE_MODULE = """
     def mse_loss(pred, target):
         return nn.MSELoss()(pred, target)
     """
-MSE_SUM = """
-    def mse_loss(pred, target):
-        return ((pred - target) ** 2).sum()
-    """
-MSE_NO_BODY = """
-    def mse_loss(pred, target):
-        pass
-    """
+MSE_SUM = mutated("mse_loss", ".mean()", ".sum()")
+MSE_NO_BODY = without_body("mse_loss")
 MSE_ITEM = """
     def mse_loss(pred, target):
         return ((pred - target) ** 2).mean().item()
