@@ -25,6 +25,7 @@ VERBS = {
         "similarity",
         "compare a graded class's functions pair by pair: similarity.html, similarity.csv",
     ),
+    "open": ("open", "serve a graded folder's pages on http://127.0.0.1 for a browser here"),
     "build": (
         "build",
         "write the student notebook from the solution notebook (--check: up to date?)",
