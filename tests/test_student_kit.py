@@ -254,17 +254,41 @@ def test_the_cli_wants_a_zip_name(tmp_path, capsys):
     assert "name it OUT.zip" in capsys.readouterr().err
 
 
+def install_commands(text: str) -> list[str]:
+    return [line.strip() for line in text.splitlines() if line.strip().startswith("pip install")]
+
+
+NEEDED = ("torch>=2.4", "gymnasium[classic-control]", "moviepy", "matplotlib", "jupyterlab")
+
+
 def test_the_kit_readme_installs_everything_with_one_command_and_torch_s_cpu_build(kit):
     text = (kit / "README.md").read_text()
-    (command,) = [
-        line.strip() for line in text.splitlines() if line.strip().startswith("pip install")
-    ]
-    assert "--extra-index-url https://download.pytorch.org/whl/cpu" in command  # no CUDA build
-    for needed in ("torch", "gymnasium[classic-control]", "moviepy", "matplotlib", "jupyterlab"):
-        assert needed in command, needed
+    command, fallback = install_commands(text)
+    # torch alone from torch's CPU index (no CUDA build), giving up on it soon, then the rest
+    first, second = command.split(" && ")
+    assert first.endswith('--index-url https://download.pytorch.org/whl/cpu "torch>=2.4"')
+    assert "--timeout 10 --retries 1" in first
+    assert "download.pytorch.org" not in second  # PyPI alone: never looked up package by package
+    for needed in NEEDED:
+        assert f'"{needed}"' in second or f" {needed}" in second, needed
     assert "cu1" not in text.lower()  # one line for every machine, none for a GPU
     assert "torch is usually installed already" in text  # and what to do in a course's Jupyter
     assert '%pip install "gymnasium[classic-control]" moviepy' in text
+
+
+def test_beside_it_the_kit_readme_says_what_to_run_where_torch_s_index_is_out_of_reach(kit):
+    text = " ".join((kit / "README.md").read_text().split())
+    _, fallback = install_commands((kit / "README.md").read_text())
+    assert "index" not in fallback and "download.pytorch.org" not in fallback
+    for needed in NEEDED:
+        assert needed in fallback, needed
+    assert "If torch's index cannot be reached" in text
+    assert "not retry for 20 minutes" in text  # why --timeout and --retries are there
+    # the sizes, both builds, measured (torch 2.13's CPU wheel; 2.14's CUDA build with its libraries)
+    assert "about 190 MB to download and 0.75 GB installed" in text
+    assert "about 2.9 GB to download and 6 GB installed" in text
+    assert "first cell says in one line which build" in text
+    assert "too short to earn their marks" in text  # check("answers"), as it now says
 
 
 def test_both_readmes_give_the_same_measured_run_time(kit):
