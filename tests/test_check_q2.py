@@ -67,6 +67,15 @@ WRONG = {
             "random with probability p_random": "hidden",
         },
     ),
+    # numpy's randint leaves out its upper end: the "random" action is always 0.
+    "numpy-randint-always-0.ipynb": (
+        mutated("simple_policy", "random.randint(0, 1)", "np.random.randint(0, 1)"),
+        {
+            "uniformly random when p_random = 1": "returned 0 in all 4000 calls: a random action is "
+            "0 or 1 with equal chance. random.randint(0, 1) gives both; np.random.randint(0, 1) is "
+            "always 0"
+        },
+    ),
     # A body that is gone passes no test of the function.
     "no-body.ipynb": (
         without_body("simple_policy"),

@@ -237,6 +237,12 @@ def _uniform_feedback(inputs: Q2Inputs, outputs: Q2Outputs, ones: int, off: int)
             f"returned its own p_random=0 choice in all {n} calls: it is never random. With "
             "probability p_random return random.randint(0, 1)"
         )
+    if ones in (0, n):
+        return (
+            f"returned {1 if ones else 0} in all {n} calls: a random action is 0 or 1 with equal "
+            "chance. random.randint(0, 1) gives both; np.random.randint(0, 1) is always 0 (numpy "
+            "leaves out the upper end: np.random.randint(2))"
+        )
     if off == n:
         return (
             f"returned the opposite of the sensible action in all {n} calls: a random action is "
