@@ -30,6 +30,10 @@ VERBS = {
         "build",
         "write the student notebook from the solution notebook (--check: up to date?)",
     ),
+    "mutants": (
+        "mutants",
+        "for a lab's author: mutate the solution, grade each mutant, list survivors",
+    ),
     "gradescope-zip": ("gradescope_zip", "write a Gradescope autograder zip"),
     "student-kit": (
         "student_kit",

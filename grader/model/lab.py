@@ -49,6 +49,41 @@ class Lend:
     callee: str
 
 
+# A change of a graded function's source: the text it replaces and its replacement (literal, the
+# first occurrence), or a function from the function's source to the changed source.
+Rewrite = tuple[str, str] | Callable[[str], str]
+# Which mutants a declaration is about: (the changed lines before, after), each stripped and
+# joined with " / " (as the mutants tool shows a change), where `before` with one occurrence of
+# its first text replaced by the second gives `after`; or a predicate of the function's source
+# and the mutant's.
+Change = tuple[str, str] | Callable[[str, str], bool]
+
+
+@dataclass(frozen=True)
+class Mistake:
+    """A mistake students make in this lab, declared beside its question (the engine's general
+    operators know nothing of the lab): `python -m grader mutants` makes it from the solution's
+    `function` with `rewrite`, grades it and expects it to lose points. `about` names the tests
+    that must fail it: one that passes it is a defect of the rubric. Where only a hidden test can
+    catch it, `why_hidden` says why (a mistake the self-check cannot show the student)."""
+
+    name: str
+    function: str
+    rewrite: Rewrite
+    about: tuple[str, ...] = ()
+    why_hidden: str = ""
+
+
+@dataclass(frozen=True)
+class Declared:
+    """A mutant of `function` its question's author has judged, and `reason` why: an equivalent
+    one (it loses no points, rightly), or one only a hidden test can catch."""
+
+    function: str
+    change: Change
+    reason: str
+
+
 @dataclass(frozen=True)
 class Question:
     """One automatically graded question, declared once.
@@ -59,6 +94,10 @@ class Question:
     judges live in the module named by `hidden_checks`, which the student kit leaves out: it has
     the same two functions (its `make_inputs` also gets the public inputs). `illustrate(inputs,
     run)` may draw a picture for the feedback page.
+
+    For the lab's author (`python -m grader mutants`): `mistakes` are the mistakes students make
+    here, each a rewrite of the solution's function; `equivalent` the mutants that rightly lose no
+    points, and `hidden_only` those that only a hidden test catches, each with its reason.
     """
 
     id: str
@@ -69,6 +108,9 @@ class Question:
     lends: tuple[Lend, ...] = ()
     hidden_checks: str | None = None
     illustrate: Callable[..., Any] | None = None
+    mistakes: tuple[Mistake, ...] = ()
+    equivalent: tuple[Declared, ...] = ()
+    hidden_only: tuple[Declared, ...] = ()
 
     @property
     def functions(self) -> tuple[str, ...]:

@@ -8,7 +8,7 @@ import numpy as np
 
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
-from grader.model.lab import Question, Test
+from grader.model.lab import Declared, Mistake, Question, Test
 from mini_lab.probes.records import Q1Inputs, Returned
 
 SHAPE = "returns an array of x's shape"
@@ -59,10 +59,30 @@ def judges(inputs: dict[str, Any]) -> Judges:
     return {"standardise": lambda out: check_standardise(asked, as_record(Returned, out))}
 
 
+# For the lab's author (`python -m grader mutants`, docs/lab-authors.md): the mistakes students make
+# here, and the mutants that rightly lose no points.
+MISTAKES = (
+    Mistake(
+        "the sample's deviation (ddof=1)", "standardise", ("x.std()", "x.std(ddof=1)"), (VALUES,)
+    ),
+    Mistake("divided by the variance", "standardise", ("x.std()", "x.var()"), (VALUES,)),
+    Mistake("not centred", "standardise", ("(x - x.mean())", "x"), (VALUES,)),
+)
+# The probe passes float arrays (the contract: "x, a 1-D array"), on which np.asarray(x, dtype=float)
+# changes nothing.
+AS_FLOATS = "x is always a float array: np.asarray(x, dtype=float) changes nothing of it"
+EQUIVALENT = (
+    Declared("standardise", ("x = np.asarray(x, dtype=float)", ""), AS_FLOATS),
+    Declared("standardise", (", dtype=float", ""), AS_FLOATS),
+)
+
+
 QUESTION = Question(
     id="Q1",
     tests=(Test(SHAPE, "standardise", 0.5), Test(VALUES, "standardise", 1.5)),
     make_inputs=make_inputs,
     judges=judges,
     probe="q1",
+    mistakes=MISTAKES,
+    equivalent=EQUIVALENT,
 )

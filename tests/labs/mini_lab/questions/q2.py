@@ -9,7 +9,7 @@ import numpy as np
 
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
-from grader.model.lab import Lend, Question, Test
+from grader.model.lab import Lend, Mistake, Question, Test
 from mini_lab.probes.records import Q2Inputs, Returned
 
 WINDOWS = "averages every window of k"
@@ -56,6 +56,20 @@ def judges(inputs: dict[str, Any]) -> Judges:
     }
 
 
+# For the lab's author (`python -m grader mutants`, docs/lab-authors.md): the mistakes students make
+# here.
+MISTAKES = (
+    Mistake(
+        "windows padded (mode='same')",
+        "moving_average",
+        ('mode="valid"', 'mode="same"'),
+        (WINDOWS,),
+    ),
+    Mistake("not standardised", "moving_average", ("standardise(x)", "np.asarray(x)"), (WINDOWS,)),
+    Mistake("sums, not means", "moving_average", ("np.ones(k) / k", "np.ones(k)"), (WINDOWS,)),
+)
+
+
 QUESTION = Question(
     id="Q2",
     tests=(Test(WINDOWS, "moving_average", 1.5), Test(LONGEST, "moving_average", 0.5, hidden=True)),
@@ -64,4 +78,5 @@ QUESTION = Question(
     probe="q2",
     lends=(Lend("moving_average", "standardise"),),
     hidden_checks="mini_lab.hidden",
+    mistakes=MISTAKES,
 )
