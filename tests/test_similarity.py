@@ -1,11 +1,16 @@
-"""The similarity check (issue 23, item 2): disguised copies of a function are found, twelve
-independently written implementations of each of Lab 3's graded functions are not flagged, the
-starter code and what the whole class writes alike count for nothing, the page is inert whatever
-the code holds, and the `similarity` verb on a graded folder (made here, no kernel)."""
+"""The similarity check by pair of students (issue 23, item 2; issue 32, item 2): one row a pair
+with the functions they share and the evidence summed over them, ranked; the textbook (the
+solution's code, the starter code, what much of the class wrote) is no evidence between two
+students, and a pair that both match the solution is listed apart; each disguised copy of the
+corpus's class is found (renamed, reformatted, padded with dead statements, two functions
+transplanted) and no independent pair is; the page shows the students' own code side by side
+with their names, or keys with --anonymous, and is inert whatever the code holds. Graded folders
+are made here (a meta, a report and the recorded code each): no kernel, but in the last test."""
 
 from __future__ import annotations
 
 import csv
+import html
 import itertools
 import json
 import random
@@ -16,24 +21,48 @@ import nbformat
 import numpy as np
 import pytest
 from answer_fakes import run as fake_batch
-from similarity_corpus import FUNCTIONS, copy_of, independent, renamed, split_cells, variant
+from similarity_corpus import (
+    COPIES,
+    FUNCTIONS,
+    STUDENTS,
+    TEXTBOOK_PAIRS,
+    TRANSPLANTED,
+    commented,
+    copy_of,
+    disguised_class,
+    independent,
+    notebook_of,
+    padded,
+    renamed,
+    split_cells,
+    textbook,
+    textbook_class,
+    variant,
+)
 
+from grader.answers.pages import keys_for
 from grader.batch import similarity
 from grader.batch.similarity import (
     CODE,
-    MIN_SHARED,
+    COLUMNS,
     Entry,
+    Settings,
+    code_cells,
     graded_sources,
+    marks_in_own_text,
+    normalised,
     pair_counts,
     record_code,
     similar_pairs,
+    solution_code,
     starter_code,
 )
 from grader.cli import main as grader_main
 from grader.model.lab import load_lab
 
 LAB = load_lab()
-STARTER = starter_code(LAB)
+STARTER, SOLUTION = starter_code(LAB), solution_code(LAB)
+NO_DISCOUNT = Settings(common_min=10**9)  # (with solution=(): nothing is the textbook)
 HOSTILE = '''def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
     """</pre><script>alert(1)</script> "quoted" & 'single' <b>bold</b>"""
     marker = "</pre><script>alert(1)</script>"
@@ -51,22 +80,23 @@ def entry(name: str, cells: list[str]) -> Entry:
     return Entry(name, name.replace("/", "_"), graded_sources(cells, FUNCTIONS))
 
 
-def class_of(function: str, with_copies: bool) -> list[Entry]:
-    """The corpus's independent implementations of `function`, and a disguised copy of each
-    (every name renamed, comments and blank lines added, its cells in reverse order)."""
-    students = independent(function)
-    entries = [entry(s, [code]) for s, code in students.items()]
-    if with_copies:
-        entries += [entry(f"{s}-copy", split_cells(copy_of(c))) for s, c in students.items()]
-    return entries
+def entries_of(students: dict[str, dict[str, str]]) -> list[Entry]:
+    return [entry(s, list(code.values())) for s, code in students.items()]
 
 
-def flagged(entries: list[Entry], functions=FUNCTIONS, **options) -> set[tuple[str, str, str]]:
-    pairs = similar_pairs(entries, functions, STARTER, **options)
-    return {(p.function, p.a, p.b) for p in pairs}
+def pair(a: str, b: str) -> tuple[str, str]:
+    return (a, b) if a < b else (b, a)
 
 
-# ---- the corpus -------------------------------------------------------------------------------
+def listed(comparison, kind: str = "shared code") -> dict[tuple[str, str], object]:
+    return {pair(p.a.relative, p.b.relative): p for p in comparison.pairs if p.kind == kind}
+
+
+def compare(entries, functions=FUNCTIONS, solution=SOLUTION, settings=None):
+    return similar_pairs(entries, functions, STARTER, solution, settings or Settings())
+
+
+# ---- the corpus and its class -----------------------------------------------------------------
 
 
 @pytest.mark.parametrize("function", FUNCTIONS)
@@ -78,82 +108,179 @@ def test_the_corpus_has_ten_or_more_independent_implementations_of_each_function
     assert len({renamed(d) for d in defined}) == len(defined)  # no two alike but for names
 
 
-@pytest.mark.parametrize("function", FUNCTIONS)
-def test_independent_implementations_are_not_flagged_at_the_default_threshold(function):
-    assert flagged(class_of(function, with_copies=False), [function]) == set()
-    # nor when the class also holds copies (which change how rare each fingerprint is)
-    pairs = flagged(class_of(function, with_copies=True), [function])
-    assert {p for p in pairs if not p[1].endswith("-copy") and not p[2].endswith("-copy")} == set()
+@pytest.fixture(scope="module")
+def disguised():
+    """The class of twelve with its disguised copies, compared once."""
+    students, copies = disguised_class()
+    return students, copies, compare(entries_of(students))
 
 
-@pytest.mark.parametrize("function", ["simple_policy", "collect_data", "train_step", "train_model"])
-def test_every_disguised_copy_of_a_function_with_some_code_is_found(function):
-    pairs = flagged(class_of(function, with_copies=True), [function])
-    students = independent(function)
-    assert {(function, s, f"{s}-copy") for s in students} <= pairs
-    assert len(pairs) == len(students)  # and nothing else
+@pytest.mark.parametrize("copy", COPIES, ids=lambda c: f"{c.original}-{c.how}")
+def test_each_disguised_copy_of_the_class_is_found(disguised, copy):
+    _, _, comparison = disguised
+    found = listed(comparison).get(pair(copy.original, copy.copier))
+    assert found is not None, f"{copy.copier}'s copy of {copy.original} ({copy.how}) not found"
+    if copy.functions == TRANSPLANTED:  # only what was transplanted is alike
+        assert set(found.function_names) == set(TRANSPLANTED)
+    else:  # a whole notebook: the functions with code of their own (alice: train_step is the
+        assert len(found.function_names) >= 4  # solution's, mse_loss a one-line answer)
+    assert found.evidence == pytest.approx(sum(f.evidence for f in found.functions))
 
 
-def test_copies_of_custom_loss_are_found_unless_it_is_a_one_line_call():
-    pairs = flagged(class_of("custom_loss", with_copies=True), ["custom_loss"])
-    found = {a for _, a, b in pairs if b == f"{a}-copy"}
-    # bilal: torch.log(torch.cosh(...)).mean(); farah: F.smooth_l1_loss(...): nothing to tell
-    # a copy from the same idea written twice. hana: two short terms.
-    assert found == set(independent("custom_loss")) - {"bilal", "farah", "hana"}
-
-
-def test_one_line_answers_every_student_writes_alike_are_never_flagged():
-    """A copy of a one-line mse_loss is the same text as an independent one: not flagged; the
-    one written with a loop over the shape has enough code of its own to be."""
-    pairs = flagged(class_of("mse_loss", with_copies=True), ["mse_loss"])
-    assert pairs == {("mse_loss", "goran", "goran-copy")}
-    twice = [
-        entry(n, ["def mse_loss(pred, target):\n    return ((pred - target) ** 2).mean()"])
-        for n in ("a", "b", "c")
-    ]
-    assert flagged(twice, ["mse_loss"]) == set()
+def test_no_independent_pair_of_the_class_is_listed(disguised):
+    students, copies, comparison = disguised
+    planted = {pair(c.original, c.copier) for c in copies}
+    assert set(listed(comparison)) == planted
+    assert not listed(comparison, "matches the solution")
+    assert len(list(itertools.combinations(students, 2))) - len(planted) == 145
 
 
 def test_a_copy_is_found_however_it_was_disguised():
-    original = independent("collect_data")["chen"]  # a helper and the function
+    original = notebook_of("chen")  # collect_data with a helper, its own train_model...
     disguises = {
-        "renamed": renamed(original, "r"),
-        "commented": copy_of(original),
-        "cells reversed": "\n\n".join(split_cells(original)),
+        "renamed": {f: renamed(c, "r") for f, c in original.items()},
+        "commented": {f: copy_of(c) for f, c in original.items()},
+        "cells reversed": {f: "\n\n".join(split_cells(c)) for f, c in original.items()},
+        "padded": {f: padded(c, 7) for f, c in original.items()},
     }
     for how, code in disguises.items():
-        entries = class_of("collect_data", with_copies=False) + [entry(how, [code])]
-        assert ("collect_data", "chen", how) in flagged(entries, ["collect_data"]), how
+        students = {s: notebook_of(s) for s in STUDENTS} | {how: code}
+        assert pair("chen", how) in listed(compare(entries_of(students))), how
 
 
-def test_lowering_the_threshold_flags_more_and_raising_it_fewer():
-    entries = class_of("train_step", with_copies=True)
-    default = flagged(entries, ["train_step"])
-    assert flagged(entries, ["train_step"], threshold=0.5, min_shared=5) > default
-    assert flagged(entries, ["train_step"], min_shared=1000) == set()
+# ---- the textbook is no evidence --------------------------------------------------------------
 
 
-# ---- what does not count: the starter code, what the whole class has -------------------------
+def test_independent_pairs_sharing_the_textbook_five_line_train_step_are_not_listed():
+    """Two students who both wrote the lecture's train_step (the solution's five lines, their
+    own names and comments) and nothing else alike: not a pair to look at. Without the discount
+    the old rule (one function enough) listed it."""
+    students = {s: notebook_of(s) for s in STUDENTS}
+    steps = textbook("step")
+    students["kofi"]["train_step"], students["lena"]["train_step"] = (
+        steps["step_a"],
+        steps["step_b"],
+    )
+    entries = entries_of(students)
+    assert pair("kofi", "lena") not in listed(compare(entries))
+    old = compare(entries, solution=(), settings=Settings(min_shared=20, common_min=10**9))
+    assert pair("kofi", "lena") in listed(old)  # the test can fail: that pair is alike
+
+
+def test_the_textbooks_short_functions_written_alike_are_not_listed():
+    """Three pairs write the textbook (alice and bilal its train_step, simple_policy and
+    mse_loss; chen and dana, emeka and farah its train_step in other orders): none is listed.
+    The solution's discount is what keeps alice and bilal out."""
+    entries = entries_of(textbook_class())
+    textbook_pairs = {pair(a, b) for a, b, _ in TEXTBOOK_PAIRS}
+    comparison = compare(entries)
+    assert not listed(comparison) and not listed(comparison, "matches the solution")
+    without = compare(entries, solution=(), settings=NO_DISCOUNT)
+    assert set(listed(without)) & textbook_pairs == {pair("alice", "bilal")}
+
+
+def test_code_the_class_shares_is_no_evidence_but_two_who_share_it_are_listed():
+    shared = independent("train_model")["dana"]
+    everyone = {s: notebook_of(s) | {"train_model": renamed(shared, s)} for s in STUDENTS}
+    assert not listed(compare(entries_of(everyone)))
+    two = {s: notebook_of(s) for s in STUDENTS if s not in ("dana", "ivan", "kofi")}
+    two["x"] = notebook_of("ivan") | {"train_model": shared}
+    two["y"] = notebook_of("kofi") | {"train_model": renamed(shared)}
+    assert set(listed(compare(entries_of(two)))) == {pair("x", "y")}
 
 
 def test_the_starter_code_is_left_out():
-    """Two submissions that left the stub as it was, with the student notebook's provided cells:
-    the same text, nothing of their own."""
-    student = nbformat.read(LAB.student_path, as_version=4)
-    cells = [c.source for c in student.cells if c.cell_type == "code"]
+    """Two submissions that left the stubs as they were, with the student notebook's provided
+    cells: the same text, nothing of their own."""
+    cells = list(code_cells(LAB.student_path))
     entries = [entry("a", cells), entry("b", cells)]
     assert all(e.code["collect_data"] for e in entries)
-    assert flagged(entries) == set()
+    comparison = compare(entries)
+    assert comparison.pairs == []
 
 
-def test_code_the_whole_class_shares_weighs_nothing_but_two_who_share_it_are_flagged():
-    shared = independent("train_model")["dana"]
-    others = list(independent("train_model").values())
-    everyone = [entry(f"s{i}", [shared]) for i in range(8)]
-    assert flagged(everyone, ["train_model"]) == set()
-    two = [entry("x", [shared]), entry("y", [renamed(shared)])]
-    two += [entry(f"o{i}", [c]) for i, c in enumerate(others) if c != shared]
-    assert flagged(two, ["train_model"]) == {("train_model", "x", "y")}
+def test_a_pair_that_both_match_the_solution_is_listed_apart():
+    """Two students who both handed in the solution's code (one of them renamed and commented)
+    are not a copy between them, but worth knowing: listed apart, as matching the solution."""
+    solution = graded_sources(list(SOLUTION), FUNCTIONS)
+    students = {s: notebook_of(s) for s in STUDENTS}
+    students["leak-1"] = dict(solution)
+    students["leak-2"] = {f: commented(renamed(c, "z")) for f, c in solution.items()}
+    comparison = compare(entries_of(students))
+    assert pair("leak-1", "leak-2") not in listed(comparison)
+    apart = listed(comparison, "matches the solution")
+    assert set(apart) == {pair("leak-1", "leak-2")}
+    leak = apart[pair("leak-1", "leak-2")]
+    assert {"collect_data", "train_model"} <= set(leak.function_names)
+    assert all(f.both_match_solution for f in leak.functions)
+    assert comparison.matching_solution["collect_data"] == 2
+    # without the discount, the same two would be a copy
+    assert pair("leak-1", "leak-2") in listed(compare(entries_of(students), solution=()))
+
+
+# ---- by pair ----------------------------------------------------------------------------------
+
+
+def test_one_row_per_pair_ranked_by_the_evidence_summed_over_its_functions():
+    """A copier of five of alice's functions and one who took bilal's collect_data alone: two
+    rows, the five-function pair first, each with its functions and their evidence summed."""
+    students = {s: notebook_of(s) for s in STUDENTS}
+    five = [f for f in FUNCTIONS if f != "mse_loss"]
+    students["five"] = notebook_of("alice") | {f: copy_of(notebook_of("alice")[f]) for f in five}
+    students["five"] = {f: c for f, c in students["five"].items()}
+    students["five"]["mse_loss"] = independent("mse_loss")["goran"]  # their own
+    students["one"] = notebook_of("kofi") | {
+        "collect_data": renamed(notebook_of("bilal")["collect_data"])
+    }
+    students.pop("kofi")
+    comparison = compare(entries_of(students))
+    rows = [pair(p.a.relative, p.b.relative) for p in comparison.pairs]
+    assert rows == [pair("alice", "five"), pair("bilal", "one")]  # one row each, ranked
+    first, second = comparison.pairs
+    assert len(first.functions) >= 4 and second.function_names == ("collect_data",)
+    assert first.evidence > second.evidence
+    for p in comparison.pairs:
+        assert p.evidence == pytest.approx(sum(f.evidence for f in p.functions))
+        assert list(p.functions) == sorted(p.functions, key=lambda f: -f.evidence)
+
+
+def test_one_short_function_alike_is_not_enough_but_two_are():
+    """chen's train_step and custom_loss are short: a student who took one of them is not
+    listed (it could be the textbook); one who took both is."""
+    students = {s: notebook_of(s) for s in STUDENTS if s != "kofi"}
+    chen = notebook_of("chen")
+    students["x"] = notebook_of("kofi") | {"train_step": renamed(chen["train_step"], "q")}
+    assert pair("chen", "x") not in listed(compare(entries_of(students)))
+    students["x"]["custom_loss"] = renamed(chen["custom_loss"], "q")
+    found = listed(compare(entries_of(students)))[pair("chen", "x")]
+    assert set(found.function_names) == {"train_step", "custom_loss"}
+    assert all(f.evidence < Settings().min_shared for f in found.functions)
+
+
+def test_lowering_the_thresholds_lists_more_and_raising_them_fewer():
+    entries = entries_of(textbook_class())
+    assert not listed(compare(entries))
+    assert listed(compare(entries, settings=Settings(min_shared=15)))
+    students, _ = disguised_class()
+    assert not listed(compare(entries_of(students), settings=Settings(min_shared=10**6)))
+
+
+# ---- what is compared -------------------------------------------------------------------------
+
+
+def test_statements_that_do_nothing_are_left_out_but_those_that_do_something_are_kept():
+    code = independent("collect_data")["emeka"]
+    assert normalised(padded(code, 3)) == normalised(code)
+    shown = variant(code, random.Random(1))  # prints and asserts of their own
+    assert normalised(shown) != normalised(code) and "print(" in normalised(shown)
+
+
+def test_the_code_is_compared_whatever_its_layout_and_order_of_cells():
+    code = notebook_of("chen")["collect_data"]  # a helper, then the function
+    reversed_cells = "\n\n".join(split_cells(code))
+    assert sorted(normalised(code).split("\n;\n")) == sorted(
+        normalised(reversed_cells).split("\n;\n")
+    )
 
 
 def test_rarity_weights_fall_from_one_for_a_pair_to_zero_for_the_whole_class():
@@ -173,30 +300,119 @@ def test_the_pair_counts_are_those_of_the_sets(monkeypatch):
     assert list(sizes) == [len(s) for s in sets]
 
 
-# ---- the page and the CSV ---------------------------------------------------------------------
+def test_the_marks_fall_on_the_students_own_text_not_on_their_comments():
+    own = "def f(a, b):\n    # my comment\n    total = a + b   # adds\n    return (total)\n"
+    compared = normalised(own)
+    marks = marks_in_own_text(own, compared, [(0, len(compared))])
+    assert [own[s:e] for s, e in marks] == ["def f(a, b):", "total = a + b", "return", "total"]
 
 
-def graded_folder(out: Path, sources: dict[str, str | None]) -> Path:
-    """A graded folder as a batch leaves it: meta and report each, code where given."""
+# ---- graded folders, the page and the CSV -----------------------------------------------------
+
+
+def graded_folder(
+    out: Path, sources: dict[str, str | dict[str, str] | None], names: dict[str, str] | None = None
+) -> Path:
+    """A graded folder as a batch leaves it: meta and report each (the student's name in it
+    where `names` gives one), the recorded code where given (a cell, or {function: code})."""
     out.mkdir(parents=True, exist_ok=True)
     for relative, code in sources.items():
         stem = re.sub(r"\W+", "_", relative)
         (out / f"{stem}.meta.json").write_text(json.dumps({"source": relative}))
-        (out / f"{stem}.json").write_text(json.dumps({"questions": []}))
+        report: dict = {"questions": []}
+        if names and relative in names:
+            report["student"] = {"name": names[relative], "id": "1"}
+        (out / f"{stem}.json").write_text(json.dumps(report))
         if code is not None:
-            (out / f"{stem}{CODE}").write_text(json.dumps(graded_sources([code], FUNCTIONS)))
+            cells = list(code.values()) if isinstance(code, dict) else [code]
+            (out / f"{stem}{CODE}").write_text(json.dumps(graded_sources(cells, FUNCTIONS)))
     return out
 
 
+def class_folder(tmp_path: Path) -> Path:
+    """The twelve (names known for all but lena), alice's notebook copied by `ziggy/lab3.ipynb`
+    (renamed and commented), her collect_data as she wrote it: `S, A, S_next = [], [], []`."""
+    sources: dict = {f"{s}/lab3.ipynb": notebook_of(s) for s in STUDENTS}
+    sources["ziggy/lab3.ipynb"] = {f: copy_of(c, "z") for f, c in notebook_of("alice").items()}
+    names = {f"{s}/lab3.ipynb": f"{s.title()} Student" for s in STUDENTS if s != "lena"}
+    names["ziggy/lab3.ipynb"] = "Ziggy O'Brien"
+    return graded_folder(tmp_path / "graded", sources, names)
+
+
+def rows_of(out: Path) -> list[dict[str, str]]:
+    with open(out / "similarity.csv", newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def test_the_page_shows_the_students_own_code_side_by_side_with_their_names(tmp_path, capsys):
+    out = class_folder(tmp_path)
+    alice = notebook_of("alice")
+    assert "S, A, S_next = [], [], []" in alice["collect_data"]  # as she wrote it
+    assert grader_main(["similarity", str(out)]) == 0
+    assert "1 pairs sharing code of their own" in capsys.readouterr().out
+    page = (out / "similarity.html").read_text(encoding="utf-8")
+    text = html.unescape(re.sub(r"<[^>]+>", "", page))
+    assert "Alice Student" in text and "Ziggy O'Brien" in text  # names, files beside them
+    assert "alice/lab3.ipynb" in text and "ziggy/lab3.ipynb" in text
+    assert "S, A, S_next = [], [], []" in text  # her own code, not `([], [], [])`
+    assert "S, A, S_next = ([], [], [])" not in text
+    assert "    # explore sometimes\n    if random.random() < p_random:" in text  # her comment
+    assert "# here we handle this part" in text  # the copier's
+    assert page.count('class="pair"') == 1 and "<mark>" in page
+    assert 'href="alice_lab3_ipynb.html"' in page  # each side's feedback page
+    for mark in re.findall(r"<mark>(.*?)</mark>", page, flags=re.S):
+        assert "#" not in html.unescape(mark)  # comments are never the shared part
+
+
+def test_the_csv_has_one_clean_row_a_pair(tmp_path):
+    out = class_folder(tmp_path)
+    copy = independent("collect_data")["emeka"]
+    graded_folder(out, {"c1.ipynb": notebook_of("ivan") | {"collect_data": copy}})
+    graded_folder(out, {"c2.ipynb": notebook_of("kofi") | {"collect_data": copy_of(copy)}})
+    assert grader_main(["similarity", str(out)]) == 0
+    with open(out / "similarity.csv", newline="", encoding="utf-8") as f:
+        table = list(csv.reader(f))
+    assert tuple(table[0]) == COLUMNS and all(len(r) == len(COLUMNS) for r in table)
+    rows = rows_of(out)
+    by_pair = {pair(r["a_file"], r["b_file"]): r for r in rows}
+    assert len(by_pair) == len(rows)  # one row a pair
+    alice = by_pair[pair("alice/lab3.ipynb", "ziggy/lab3.ipynb")]
+    assert {alice["a"], alice["b"]} == {"Alice Student", "Ziggy O'Brien"}
+    assert int(alice["functions"]) == len(alice["shared_functions"].split()) >= 4
+    emeka = by_pair[pair("c1.ipynb", "c2.ipynb")]
+    assert emeka["a"] == "c1.ipynb" and emeka["shared_functions"] == "collect_data"  # no name
+    assert [r["rank"] for r in rows] == [str(n) for n in range(1, len(rows) + 1)]
+    evidence = [float(r["evidence"]) for r in rows]
+    assert evidence == sorted(evidence, reverse=True)
+    for r in rows:
+        assert r["kind"] == "shared code" and float(r["most_alike"]) >= 0.8
+        assert r["a_page"].endswith(".html") and len(r["a_key"]) >= 6
+
+
+def test_anonymous_names_no_student_and_no_file_only_keys(tmp_path):
+    out = class_folder(tmp_path)
+    assert grader_main(["similarity", str(out), "--anonymous"]) == 0
+    page = (out / "similarity.html").read_text(encoding="utf-8")
+    keys = keys_for([f"{s}/lab3.ipynb" for s in STUDENTS] + ["ziggy/lab3.ipynb"], LAB)
+    assert keys["alice/lab3.ipynb"] in page and keys["ziggy/lab3.ipynb"] in page
+    assert "lab3.ipynb" not in page and "alice" not in page.lower()  # no file, no name
+    assert "Student" not in page and "Brien" not in page and "ziggy" not in page.lower()
+    assert "# here we handle this part" in page  # the code itself is still shown
+    (row,) = rows_of(out)
+    assert {row["a"], row["b"]} == {keys["alice/lab3.ipynb"], keys["ziggy/lab3.ipynb"]}
+    assert row["a_file"] == row["b_file"] == row["a_page"] == ""
+
+
 def hostile_folder(tmp_path: Path) -> Path:
-    others = {f"ind/{s}.ipynb": c for s, c in independent("train_model").items()}
+    others = {f"ind/{s}.ipynb": notebook_of(s) for s in STUDENTS if s not in ("ivan", "kofi")}
     return graded_folder(
         tmp_path / "graded",
         {
-            '<script>alert("a")</script>.ipynb': HOSTILE,
-            "b'\"&.ipynb": renamed(HOSTILE, "q"),
+            '<script>alert("a")</script>.ipynb': notebook_of("ivan") | {"train_model": HOSTILE},
+            "b'\"&.ipynb": notebook_of("kofi") | {"train_model": renamed(HOSTILE, "q")},
             **others,
         },
+        {"b'\"&.ipynb": "<img src=x onerror=alert(1)>"},
     )
 
 
@@ -204,9 +420,10 @@ def test_the_verb_writes_a_page_that_is_inert_whatever_the_code_holds(tmp_path, 
     out = hostile_folder(tmp_path)
     assert grader_main(["similarity", str(out)]) == 0
     page = (out / "similarity.html").read_text(encoding="utf-8")
-    assert "1 pairs flagged" in capsys.readouterr().out
+    assert "1 pairs sharing code of their own" in capsys.readouterr().out
     assert "<script" not in page.lower() and "javascript:" not in page.lower()
     assert not re.search(r"<[^>]+\son\w+\s*=", page)  # no event handler attribute
+    assert "<img" not in page and "&lt;img src=x" in page
     assert "&lt;/pre&gt;&lt;script&gt;alert(1)&lt;/script&gt;" in page
     assert "&quot;quoted&quot;" in page and "&#x27;single&#x27;" in page
     assert "<b>" not in page
@@ -216,48 +433,26 @@ def test_the_verb_writes_a_page_that_is_inert_whatever_the_code_holds(tmp_path, 
     assert 'href="_script_alert_a_script_ipynb.html"' in page  # each side's feedback page
 
 
-def test_the_csv_lists_the_flagged_pairs_ranked(tmp_path):
-    out = hostile_folder(tmp_path)
-    copy = independent("collect_data")["emeka"]
-    graded_folder(out, {"c1.ipynb": copy, "c2.ipynb": copy_of(copy)})
-    assert grader_main(["similarity", str(out)]) == 0
-    with open(out / "similarity.csv", newline="", encoding="utf-8") as f:
-        rows = list(csv.DictReader(f))
-    assert [r["rank"] for r in rows] == ["1", "2"]
-    assert {(r["function"], r["a"], r["b"]) for r in rows} == {
-        ("collect_data", "c1.ipynb", "c2.ipynb"),
-        ("train_model", '<script>alert("a")</script>.ipynb', "b'\"&.ipynb"),
-    }
-    for r in rows:
-        assert float(r["similarity"]) >= 0.8 and float(r["weighted_shared"]) >= MIN_SHARED
-        assert int(r["shared_chars"]) > 0 and r["a_page"].endswith(".html")
-    first = rows[0]
-    assert float(first["weighted_shared"]) * float(first["similarity"]) >= float(
-        rows[1]["weighted_shared"]
-    ) * float(rows[1]["similarity"])
-
-
 def test_a_class_without_similar_pairs_says_so(tmp_path, capsys):
-    out = graded_folder(
-        tmp_path / "g", {f"{s}.ipynb": c for s, c in independent("train_step").items()}
-    )
+    out = graded_folder(tmp_path / "g", {f"{s}.ipynb": notebook_of(s) for s in STUDENTS})
     assert grader_main(["similarity", str(out)]) == 0
-    assert "0 pairs flagged" in capsys.readouterr().out
-    assert "No pair of submissions reaches the threshold" in (out / "similarity.html").read_text()
+    assert "0 pairs sharing code of their own" in capsys.readouterr().out
+    page = (out / "similarity.html").read_text()
+    assert "No pair of submissions shares enough code of its own" in page
+    assert rows_of(out) == []
 
 
 def test_only_the_first_pairs_are_shown_side_by_side(tmp_path):
-    code = independent("train_model")["alice"]
-    out = graded_folder(
-        tmp_path / "g",
-        {f"s{i}.ipynb": renamed(code, str(i)) for i in range(2)}
-        | {f"t{i}.ipynb": renamed(independent("collect_data")["bilal"], str(i)) for i in range(2)},
-    )
+    sources = {f"{s}.ipynb": notebook_of(s) for s in STUDENTS}
+    sources |= {
+        f"copy-{s}.ipynb": {f: renamed(c, s) for f, c in notebook_of(s).items()}
+        for s in ("chen", "dana")
+    }
+    out = graded_folder(tmp_path / "g", sources)
     assert grader_main(["similarity", str(out), "--shown", "1"]) == 0
     page = (out / "similarity.html").read_text()
-    assert page.count('class="pair"') == 1 and "1 more flagged pairs" in page
-    rows = list(csv.DictReader(open(out / "similarity.csv", encoding="utf-8")))
-    assert len(rows) == 2 and rows[1]["shared_chars"] == ""
+    assert page.count('class="pair"') == 1 and "1 more pairs" in page
+    assert len(rows_of(out)) == 2
 
 
 # ---- the verb's errors ------------------------------------------------------------------------
@@ -269,6 +464,7 @@ def test_a_folder_that_is_not_a_graded_one_is_a_usage_error(tmp_path, capsys):
     assert grader_main(["similarity", str(tmp_path / "missing")]) == 2
     assert "no such folder" in capsys.readouterr().err
     assert grader_main(["similarity", str(tmp_path), "--threshold", "2"]) == 2
+    assert grader_main(["similarity", str(tmp_path), "--common-share", "0"]) == 2
 
 
 def test_a_folder_graded_before_the_code_was_recorded_gets_a_clear_message(tmp_path, capsys):
@@ -280,6 +476,19 @@ def test_a_folder_graded_before_the_code_was_recorded_gets_a_clear_message(tmp_p
     graded_folder(out, {"c.ipynb": HOSTILE})  # some with, some without: those compared, and said
     assert grader_main(["similarity", str(out)]) == 0
     assert "2 submissions were graded before their code was recorded" in capsys.readouterr().err
+
+
+def test_a_submission_that_left_the_class_is_not_compared(tmp_path):
+    code = notebook_of("alice")
+    out = graded_folder(
+        tmp_path / "g", {"a.ipynb": code, "b.ipynb": {f: renamed(c) for f, c in code.items()}}
+    )
+    (out / "class.json").write_text(json.dumps({"submissions": ["a.ipynb"]}))
+    assert grader_main(["similarity", str(out)]) == 0
+    assert rows_of(out) == []
+    (out / "class.json").write_text(json.dumps({"submissions": ["a.ipynb", "b.ipynb"]}))
+    assert grader_main(["similarity", str(out)]) == 0
+    assert len(rows_of(out)) == 1
 
 
 # ---- the batch records the code ---------------------------------------------------------------
@@ -295,7 +504,7 @@ def notebook(path: Path, cells: list[str]) -> Path:
     return path
 
 
-def test_the_batch_records_each_submissions_graded_functions_beside_its_report(tmp_path):
+def test_the_batch_records_each_submissions_graded_functions_as_written(tmp_path):
     step = independent("train_step")["dana"]
     notebook(tmp_path / "class" / "a.ipynb", ["import torch", step, "x = 1"])
     copied = split_cells(copy_of(independent("train_model")["chen"]))
@@ -307,7 +516,8 @@ def test_the_batch_records_each_submissions_graded_functions_beside_its_report(t
     assert len(codes) == 2
     a = next(c for name, c in codes.items() if name.startswith("a-"))
     assert set(a) == set(LAB.graded_functions)
-    assert a["train_step"].startswith("def train_step(") and "# forward pass" not in a["train_step"]
+    assert a["train_step"].startswith("def train_step(")
+    assert "    # forward pass\n" in a["train_step"]  # the student's comments and layout
     assert a["collect_data"] == ""  # not written: nothing to compare
     b = next(c for name, c in codes.items() if name.startswith("b-"))
     assert "def my_batches_x(" in b["train_model"]  # the helper it uses comes with it
@@ -318,14 +528,6 @@ def test_recording_a_broken_notebook_records_no_code(tmp_path):
     broken.write_text("{ not json")
     record_code(broken, tmp_path / f"broken{CODE}", LAB)
     assert json.loads((tmp_path / f"broken{CODE}").read_text()) == dict.fromkeys(FUNCTIONS, "")
-
-
-def test_variants_with_code_of_their_own_are_not_copies():
-    """The benchmark's class is made of variants: the same implementation with statements of
-    the student's own between, so that only a share of it is common."""
-    code = independent("collect_data")["hana"]
-    rng = random.Random(3)
-    assert variant(code, rng) != variant(code, rng)
 
 
 # ---- end to end: `batch --similarity` on the mini lab ---------------------------------------
@@ -378,13 +580,14 @@ def test_batch_with_similarity_grades_then_writes_the_page(tmp_path):
         env=environ,
     )
     assert done.returncode == 0, done.stdout + done.stderr
-    assert "1 pairs flagged" in done.stdout
+    assert "1 pairs sharing code of their own" in done.stdout
     assert len(list(out.glob(f"*{CODE}"))) == 3
-    rows = list(csv.DictReader(open(out / "similarity.csv", encoding="utf-8")))
-    assert [(r["function"], r["a"], r["b"]) for r in rows] == [
+    rows = rows_of(out)
+    assert [(r["shared_functions"], r["a_file"], r["b_file"]) for r in rows] == [
         ("standardise", "ben/mini.ipynb", "cat/mini.ipynb")
     ]
     page = (out / "similarity.html").read_text(encoding="utf-8")
+    assert "# the mean" in page  # cat's own code, as written
     for r in rows:
         assert f'href="{r["a_page"]}"' in page and (out / r["a_page"]).is_file()
         assert (out / r["b_page"]).is_file()
@@ -395,21 +598,13 @@ def test_batch_with_similarity_grades_then_writes_the_page(tmp_path):
         command = [sys.executable, "-m", "grader", "--lab", str(MINI), *args]
         return subprocess.run(command, capture_output=True, text=True, timeout=600, env=environ)
 
-    done = grader("batch", str(folder), "--out", str(sharded), "--shard", "0/1", "--similarity")
+    done = grader(
+        "batch", str(folder), "--out", str(sharded), "--shard", "0/1", "--similarity", "--anonymous"
+    )
     assert done.returncode == 0, done.stdout + done.stderr
-    assert f"python -m grader similarity {sharded}" in done.stdout
+    assert f"python -m grader similarity {sharded} --anonymous" in done.stdout
     assert not (sharded / "similarity.html").exists()
     assert grader("merge", str(sharded)).returncode == 0
-    done = grader("similarity", str(sharded))
-    assert done.returncode == 0 and "1 pairs flagged" in done.stdout, done.stdout + done.stderr
-
-
-def test_a_submission_that_left_the_class_is_not_compared(tmp_path):
-    code = independent("train_model")["alice"]
-    out = graded_folder(tmp_path / "g", {"a.ipynb": code, "b.ipynb": renamed(code)})
-    (out / "class.json").write_text(json.dumps({"submissions": ["a.ipynb"]}))
-    assert grader_main(["similarity", str(out)]) == 0
-    assert list(csv.DictReader(open(out / "similarity.csv", encoding="utf-8"))) == []
-    (out / "class.json").write_text(json.dumps({"submissions": ["a.ipynb", "b.ipynb"]}))
-    assert grader_main(["similarity", str(out)]) == 0
-    assert len(list(csv.DictReader(open(out / "similarity.csv", encoding="utf-8")))) == 1
+    done = grader("similarity", str(sharded), "--anonymous")
+    assert done.returncode == 0 and "1 pairs sharing" in done.stdout, done.stdout + done.stderr
+    assert "ben/mini" not in (sharded / "similarity.html").read_text(encoding="utf-8")

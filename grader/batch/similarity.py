@@ -1,19 +1,27 @@
-"""The similarity check: for each graded function, every pair of a class's submissions compared on
-their code, the starter code left out. Similarity is a reason to look, never a verdict.
+"""The similarity check, by pair of students: for each pair of a class's submissions, the graded
+functions they have alike and the evidence summed over them, the textbook discounted. Similarity
+is a reason to look, never a verdict.
 
-When a batch grades a submission it records, beside the report, the source of each graded function
-(`<stem>.code.json`, {function: source}), read from the notebook's cells in the grader's own process
-(`record_code`): `checks.source.function_source` with the other graded functions left out, so a
-function is compared on its own code and the helpers it uses. `ast.unparse` has dropped comments
-and blank lines already, and a function's place among the cells does not matter.
+When a batch grades a submission it records, beside the report, the code of each graded function
+as the student wrote it (`<stem>.code.json`, {function: text}: the function and the top-level
+statements it uses, comments and layout kept), read from the notebook's cells in the grader's own
+process (`record_code`), the other graded functions left out, so that a function is compared on
+its own code and its helpers; cells left as the student notebook has them are not recorded.
 
 `copydetect` (MOSS's winnowing) fingerprints each function: pygments tokens with every name made
-`V`/`F`/`O` (renamed variables match), hashed k-grams; the fingerprints of the student notebook's
-code (its stubs and provided cells) are removed. Pairs are then counted for the whole class at
-once, a matrix product over the fingerprints that two or more submissions share, each weighted
-down by how much of the class shares it (the answer every student writes weighs little). A pair
-is flagged when enough of the smaller function is found in the other (`threshold`) and the rare
-code they share is long enough (`min_shared`); only flagged pairs are compared side by side.
+`V`/`F`/`O` (renamed variables match), comments and spaces dropped, hashed k-grams; statements
+that do nothing (an assignment nobody reads, a bare expression) are blanked first, so that dead
+statements padded between a copy's lines do not break it up. What is not evidence between two
+students is removed from every function's fingerprints: the starter code (the student notebook:
+its stubs and provided cells), the solution notebook's code, and what more than `common_share`
+of the class has. Pairs are then counted for the whole class at once, a matrix product over the
+fingerprints that two or more submissions share, each weighted down by how much of the class
+shares it. A function counts for a pair when `threshold` of the smaller side's counted
+fingerprints are found in the other and their weight reaches `min_function`; a pair is listed
+when the weight summed over its functions reaches `min_shared`, ranked by it. A pair whose
+common code is the solution's, in two functions or more, is listed apart ("matches the
+solution": worth knowing, not a copy between them). Only the listed pairs are compared side by
+side (copydetect's comparison marks the shared parts in each student's own text).
 """
 
 from __future__ import annotations
@@ -22,52 +30,74 @@ import ast
 import csv
 import functools
 import io
+import json
 import math
 import multiprocessing
 import os
-from collections.abc import Iterable, Sequence
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
+from grader.answers.pages import keys_for
 from grader.atomic import write_atomically
 from grader.batch.gradebook import class_outputs
 from grader.batch.resume import META, read_json
-from grader.checks.source import function_source
+from grader.checks.source import function_statements
 from grader.model.lab import Lab
-from grader.reports.similarity_page import SimilarPair, similarity_html
+from grader.reports.similarity_page import (
+    PageSettings,
+    SharedFunction,
+    Side,
+    SimilarPair,
+    similarity_html,
+)
 
-CODE = ".code.json"  # beside each report: {graded function: its source}
+CODE = ".code.json"  # beside each report: {graded function: the student's code of it}
 CSV_NAME, PAGE_NAME = "similarity.csv", "similarity.html"
 # Defaults chosen on tests/fixtures/similarity (12 independent implementations of each graded
-# function, a disguised copy of each): no independent pair exceeds 0.66 of the smaller function
-# (two textbook train_steps), and disguised copies are at 1.0, so 0.8 leaves room for a copier's
-# edits; 20 weighted fingerprints is about the body of a 5-statement function (the textbook
-# train_step), so one-line answers (mse_loss) are never flagged, whoever wrote them.
-THRESHOLD = 0.8  # the share of the smaller function's fingerprints found in the other
-MIN_SHARED = 20.0  # the shared fingerprints, each weighted by how rare it is in the class
+# function, disguised copies of them): see benchmarks/similarity.py for what they find.
+THRESHOLD = 0.8  # the share of the smaller side's counted fingerprints found in the other
+MIN_SHARED = 40.0  # a pair's evidence summed over its functions: more than a short function's
+MIN_FUNCTION = 5.0  # a function's evidence for it to count (about one statement of its own)
+COMMON_SHARE = 0.2  # a fingerprint more than this share of the class has is not evidence...
+COMMON_MIN = 5  # ...when at least this many have it (a ring of four is not "the class")
+SOLUTION_FUNCTIONS = 2  # "matches the solution": in at least this many functions...
+SOLUTION_SHARED = 80.0  # ...and this much of it: more than the textbook's short functions
 K = 25  # copydetect's noise threshold: k-grams of 25 characters of normalised code
+BETWEEN = ";"  # between two statements: no k-gram spans it (unparsed code has no other ";")
 WINDOW = 1  # winnowing window (1: every k-gram, copydetect's default guarantee = noise)
-SHOWN = 200  # pairs shown side by side on the page (the CSV lists every flagged pair)
+SHOWN = 200  # pairs of each list shown side by side on the page (the CSV lists every one)
 PARALLEL_FROM = 300  # distinct functions from which tokenising is shared among the cores
 CHUNK = 4096  # fingerprint columns per block of the matrix product (memory: N x CHUNK floats)
 COLUMNS = (
     "rank",
-    "function",
+    "kind",
     "a",
     "b",
-    "similarity",
-    "a_share",
-    "b_share",
-    "shared_fingerprints",
-    "weighted_shared",
-    "shared_chars",
+    "evidence",
+    "functions",
+    "shared_functions",
+    "most_alike",
+    "a_key",
+    "b_key",
+    "a_file",
+    "b_file",
     "a_page",
     "b_page",
+)
+# Calls that change nothing: a statement made of them (and of names, numbers, operators) whose
+# result nobody reads is dead. `print` is not among them: it shows something.
+PURE_CALLS = frozenset(
+    "abs all any bin bool chr complex dict divmod float format frozenset hash hex id int "
+    "isinstance len list max min oct ord pow range repr round set sorted str sum tuple "
+    "type".split()
 )
 
 
@@ -75,29 +105,56 @@ class SimilarityError(ValueError):
     """A folder the check cannot read as a graded class: the message says why and what to do."""
 
 
+@dataclass(frozen=True)
+class Settings:
+    """How alike a pair must be to be listed (the verb's options), and what the class shares."""
+
+    threshold: float = THRESHOLD
+    min_shared: float = MIN_SHARED
+    shown: int = SHOWN
+    min_function: float = MIN_FUNCTION
+    common_share: float = COMMON_SHARE
+    common_min: int = COMMON_MIN
+    solution_functions: int = SOLUTION_FUNCTIONS
+    solution_shared: float = SOLUTION_SHARED
+
+
 # ---- the code of each submission, recorded by the batch ---------------------------------------
 
 
-def _statements(source: str) -> list[ast.stmt]:
-    try:
-        return ast.parse(source).body
-    except SyntaxError:
-        return []
+def _lines(text: str) -> list[str]:
+    return re.split(r"(?<=\n)", text)
+
+
+def own_text(text: str, statement: ast.stmt) -> str:
+    """A top-level statement as the student wrote it: its lines (decorators and the comment
+    lines just above it included), comments and layout kept."""
+    lines = _lines(text)
+    first = min([statement.lineno] + [d.lineno for d in getattr(statement, "decorator_list", [])])
+    start = first - 1
+    while start > 0 and lines[start - 1].lstrip().startswith("#"):
+        start -= 1
+    end = statement.end_lineno or statement.lineno
+    return "".join(lines[start:end]).rstrip()
 
 
 def graded_sources(cells: Sequence[str], functions: Sequence[str]) -> dict[str, str]:
-    """Each graded function's source in `cells` with what it uses, less the other graded
-    functions' definitions ("" for a function the cells do not define)."""
+    """Each graded function's code in `cells` as written, with the statements it uses, less the
+    other graded functions' definitions ("" for a function the cells do not define)."""
+    place = {id(cell): n for n, cell in enumerate(cells)}
     sources = {}
     for name in functions:
-        text = function_source(cells, name)
         others = set(functions) - {name}
+        chosen = sorted(  # in the notebook's order
+            function_statements(cells, name),
+            key=lambda found: (place.get(id(found[0]), len(cells)), found[1].lineno),
+        )
         kept = [
-            s
-            for s in _statements(text)
+            own_text(text, s)
+            for text, s in chosen
             if not (isinstance(s, ast.FunctionDef | ast.AsyncFunctionDef) and s.name in others)
         ]
-        sources[name] = "\n\n".join(ast.unparse(s) for s in kept)
+        sources[name] = "\n\n".join(dict.fromkeys(kept))  # (two statements on one line: once)
     return sources
 
 
@@ -113,11 +170,9 @@ def code_cells(notebook: Path) -> list[str]:
 
 
 def record_code(notebook: Path, target: Path, lab: Lab) -> None:
-    """Write `<stem>.code.json`: the submission's graded functions' sources, from its cells but
+    """Write `<stem>.code.json`: the submission's graded functions' code, from its cells but
     those left as the student notebook has them."""
-    import json
-
-    starter = set(_starter_cells(lab.student_path))
+    starter = set(_cells_of(lab.student_path))
     cells = [c for c in code_cells(notebook) if c not in starter]  # (as handed out: boilerplate)
     try:
         sources = graded_sources(cells, lab.graded_functions)
@@ -126,22 +181,178 @@ def record_code(notebook: Path, target: Path, lab: Lab) -> None:
     write_atomically(target, json.dumps(sources, indent=1, ensure_ascii=False) + "\n")
 
 
-@functools.lru_cache(maxsize=4)
-def _starter_cells(student: Path) -> tuple[str, ...]:
-    return tuple(code_cells(student))
+@functools.lru_cache(maxsize=8)
+def _cells_of(notebook: Path) -> tuple[str, ...]:
+    return tuple(code_cells(notebook))
 
 
-def starter_code(lab: Lab) -> str:
+def starter_code(lab: Lab) -> tuple[str, ...]:
     """What every submission starts from: the student notebook's code cells (stubs and provided
-    cells), each normalised as the recorded sources are."""
-    parts = []
-    for cell in _starter_cells(lab.student_path):
-        statements = _statements(cell)
-        parts.append("\n\n".join(ast.unparse(s) for s in statements) if statements else cell)
-    return "\n\n".join(parts)
+    cells)."""
+    return _cells_of(lab.student_path)
 
 
-# ---- comparing --------------------------------------------------------------------------------
+def solution_code(lab: Lab) -> tuple[str, ...]:
+    """The lab's reference: the solution notebook's code cells."""
+    return _cells_of(lab.solution_path)
+
+
+# ---- statements that do nothing ---------------------------------------------------------------
+
+
+def _pure(node: ast.AST) -> bool:
+    """An expression that changes nothing: no call but to PURE_CALLS, no await, yield or :=."""
+    for n in ast.walk(node):
+        if isinstance(n, ast.Await | ast.Yield | ast.YieldFrom | ast.NamedExpr | ast.Lambda):
+            return False
+        if isinstance(n, ast.Call) and not (
+            isinstance(n.func, ast.Name) and n.func.id in PURE_CALLS
+        ):
+            return False
+    return True
+
+
+def _names_stored(target: ast.AST) -> list[str] | None:
+    """The plain names an assignment's target binds; None when it binds anything else."""
+    if isinstance(target, ast.Name):
+        return [target.id]
+    if isinstance(target, ast.Starred):
+        return _names_stored(target.value)
+    if isinstance(target, ast.Tuple | ast.List):
+        names = []
+        for element in target.elts:
+            inner = _names_stored(element)
+            if inner is None:
+                return None
+            names += inner
+        return names
+    return None
+
+
+def _is_dead(statement: ast.stmt, read: set[str]) -> bool:
+    if isinstance(statement, ast.Pass):
+        return True
+    if isinstance(statement, ast.Expr):
+        return _pure(statement.value)
+    if isinstance(statement, ast.Assign | ast.AugAssign | ast.AnnAssign):
+        if statement.value is not None and not _pure(statement.value):
+            return False
+        targets = statement.targets if isinstance(statement, ast.Assign) else [statement.target]
+        names = [_names_stored(t) for t in targets]
+        return all(n is not None and not set(n) & read for n in names)
+    return False
+
+
+def dead_statements(tree: ast.AST) -> list[ast.stmt]:
+    """The statements that do nothing: an assignment of a pure value to names nobody reads, a
+    pure expression, `pass`; again until none is left (a name read only by dead statements)."""
+    dead: dict[int, ast.stmt] = {}
+    while True:
+        read: set[str] = set()
+        statements: list[ast.stmt] = []
+        stack: list[ast.AST] = [tree]
+        while stack:
+            node = stack.pop()
+            if id(node) in dead:
+                continue
+            if isinstance(node, ast.stmt):
+                statements.append(node)
+            if isinstance(node, ast.Name) and not isinstance(node.ctx, ast.Store):
+                read.add(node.id)
+            elif isinstance(node, ast.Global | ast.Nonlocal):
+                read.update(node.names)
+            stack.extend(ast.iter_child_nodes(node))
+        new = [s for s in statements if _is_dead(s, read)]
+        if not new:
+            return list(dead.values())
+        dead.update((id(s), s) for s in new)
+
+
+class _WithoutDead(ast.NodeTransformer):
+    def __init__(self, dead: Iterable[ast.stmt]) -> None:
+        self.dead = {id(s) for s in dead}
+
+    def generic_visit(self, node: ast.AST) -> ast.AST:
+        super().generic_visit(node)
+        for name in ("body", "orelse", "finalbody"):
+            body = getattr(node, name, None)
+            if isinstance(body, list) and any(id(s) in self.dead for s in body):
+                kept = [s for s in body if id(s) not in self.dead]
+                setattr(node, name, kept or ([] if name != "body" else [ast.Pass()]))
+        return node
+
+
+@functools.lru_cache(maxsize=4096)
+def normalised(code: str) -> str:
+    """The code as it is compared: `ast.unparse` of each top-level statement but the imports
+    (comments, blank lines and layout gone, parentheses and quotes made alike), its statements
+    that do nothing left out, the statements apart (`BETWEEN`); the text itself when it does not
+    parse."""
+    try:
+        tree = ast.parse(code)
+        tree = _WithoutDead(dead_statements(tree)).visit(tree)
+        kept = [s for s in tree.body if not isinstance(s, ast.Import | ast.ImportFrom)]
+        return f"\n{BETWEEN}\n".join(ast.unparse(s) for s in kept)
+    except (SyntaxError, ValueError, RecursionError, MemoryError):
+        return code
+
+
+def normalised_cells(cells: Iterable[str]) -> str:
+    """A notebook's cells `normalised` each, apart."""
+    return f"\n{BETWEEN}\n".join(normalised(c) for c in cells)
+
+
+def _tokens(text: str) -> list[tuple[int, str]]:
+    """(offset, text) of each token of the code but spaces and comments (pygments)."""
+    from pygments import token
+    from pygments.lexers import PythonLexer
+
+    lexer = PythonLexer(stripnl=False, ensurenl=False)
+    return [
+        (at, value)
+        for at, kind, value in lexer.get_tokens_unprocessed(text)
+        if not (kind in token.Text or kind in token.Comment) and value.strip()
+    ]
+
+
+def marks_in_own_text(
+    own: str, compared: str, marks: Sequence[tuple[int, int]]
+) -> list[tuple[int, int]]:
+    """The parts of the student's own text that are the `marks` of its normalised text: the
+    two texts' tokens aligned (difflib), each marked token of one is the matching token of
+    the other; runs of them with nothing but spaces between are joined."""
+    import difflib
+
+    if not marks:
+        return []
+    if own == compared:
+        return list(marks)
+    mine, theirs = _tokens(own), _tokens(compared)
+    matcher = difflib.SequenceMatcher(
+        None, [v for _, v in theirs], [v for _, v in mine], autojunk=False
+    )
+    to_own: dict[int, int] = {}
+    for block in matcher.get_matching_blocks():
+        for n in range(block.size):
+            to_own[block.a + n] = block.b + n
+    picked = sorted(
+        {
+            to_own[n]
+            for n, (at, value) in enumerate(theirs)
+            if n in to_own and any(at < end and at + len(value) > start for start, end in marks)
+        }
+    )
+    spans: list[tuple[int, int]] = []
+    for n in picked:
+        start, end = mine[n][0], mine[n][0] + len(mine[n][1])
+        if spans and not own[spans[-1][1] : start].strip():
+            spans[-1] = (spans[-1][0], end)
+        else:
+            spans.append((start, end))
+    return spans
+
+
+# ---- fingerprints -----------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -179,16 +390,16 @@ def graded_code(out: Path) -> tuple[list[Entry], list[str]]:
 
 
 def _filtered(code: str) -> tuple[str, Any]:
-    """copydetect's tokenising: the code with names made V/F/O, comments and spaces dropped, and
-    the offsets back to the text."""
+    """copydetect's tokenising of the code's `normalised` text: names made V/F/O, spaces
+    dropped, and the offsets back to that text."""
     from copydetect.utils import filter_code
 
-    return filter_code(code, "code.py", "python")
+    return filter_code(normalised(code), "code.py", "python")
 
 
-def _all_filtered(codes: Sequence[str]) -> list[tuple[str, Any]]:
-    """`_filtered` for each code (the slow part: pygments), each distinct text once, on the
-    machine's cores where a large class makes that worth a fork."""
+def _all_filtered(codes: Sequence[str]) -> dict[str, tuple[str, Any]]:
+    """`_filtered` of each distinct code (the slow part: pygments), on the machine's cores where
+    a large class makes that worth a fork."""
     distinct = list(dict.fromkeys(codes))
     done: dict[str, tuple[str, Any]] = {}
     workers = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4)
@@ -205,33 +416,64 @@ def _all_filtered(codes: Sequence[str]) -> list[tuple[str, Any]]:
     for code in distinct:
         if code not in done:
             done[code] = _filtered(code)
-    return [done[code] for code in codes]
+    return done
 
 
-class _Fingerprint:
-    """copydetect's fingerprint of one function, the starter code's fingerprints removed."""
-
-    def __init__(self, code: str, filtered: tuple[str, Any], boilerplate: frozenset[int]) -> None:
-        from copydetect import CodeFingerprint
-        from copydetect.utils import get_token_coverage
-
-        text, offsets = filtered
-        fp = CodeFingerprint("code.py", K, WINDOW, filter=False, fp=io.StringIO(text))
-        fp.raw_code, fp.offsets = code, offsets
-        fp.hashes = {h for h in fp.hashes if h not in boilerplate}
-        fp.hash_idx = {h: i for h, i in fp.hash_idx.items() if h not in boilerplate}
-        fp.token_coverage = get_token_coverage(fp.hash_idx, K, len(fp.filtered_code))
-        self.copydetect = fp
-        self.hashes = np.fromiter(fp.hashes, dtype=np.int64, count=len(fp.hashes))
+def _hashes(filtered: tuple[str, Any]) -> tuple[np.ndarray, dict[int, list[int]]]:
+    """(the fingerprints, where each is in the normalised text) of a filtered code: its k-grams
+    hashed as copydetect hashes them (every one: a window of 1), but those that span two
+    statements (which depend on the order of the cells, not on what the student wrote)."""
+    text = filtered[0]
+    count = len(text) - K + 1
+    where: dict[int, list[int]] = {}
+    if count > 0:
+        between = np.frombuffer(text.encode("utf-32-le"), dtype=np.uint32) == ord(BETWEEN)
+        seen = np.concatenate([[0], np.cumsum(between)])
+        for i in np.flatnonzero(seen[K : K + count] == seen[:count]).tolist():
+            where.setdefault(hash(text[i : i + K]), []).append(i)
+    return np.fromiter(where, dtype=np.int64, count=len(where)), where
 
 
-def _boilerplate(starter: str) -> frozenset[int]:
-    from copydetect import CodeFingerprint
+@functools.lru_cache(maxsize=8)
+def _fingerprints_of(cells: tuple[str, ...]) -> np.ndarray:
+    """The fingerprints of a notebook's cells (the starter code, the solution: once a process)."""
+    from copydetect.utils import filter_code
 
-    if not starter.strip():
-        return frozenset()
-    fp = CodeFingerprint("starter.py", K, WINDOW, fp=io.StringIO(starter), language="python")
-    return frozenset(fp.hashes)
+    if not any(c.strip() for c in cells):
+        return np.zeros(0, dtype=np.int64)
+    return _hashes(filter_code(normalised_cells(cells), "code.py", "python"))[0]
+
+
+def _comparable(filtered: tuple[str, Any], kept: np.ndarray) -> Any:
+    """What copydetect's `compare_files` reads of a fingerprint, its hashes only those `kept`."""
+    from copydetect.utils import get_token_coverage
+
+    _, where = _hashes(filtered)
+    keep = set(kept.tolist())
+    where = {h: i for h, i in where.items() if h in keep}
+    return SimpleNamespace(
+        k=K,
+        filtered_code=filtered[0],
+        offsets=filtered[1],
+        hashes=set(where),
+        hash_idx=where,
+        token_coverage=get_token_coverage(where, K, len(filtered[0])),
+    )
+
+
+def _compare(a: Any, b: Any) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
+    """copydetect's side-by-side comparison: the shared parts of a's text, of b's, as (start,
+    end) offsets."""
+    from copydetect import compare_files
+
+    _, _, (slices_a, slices_b) = compare_files(a, b)
+
+    def spans(slices: Any) -> list[tuple[int, int]]:
+        if len(slices) == 0 or len(slices[0]) == 0:
+            return []
+        return [(int(s), int(e)) for s, e in zip(slices[0], slices[1], strict=True)]
+
+    return spans(slices_a), spans(slices_b)
 
 
 def rarity_weights(document_frequency: np.ndarray, class_size: int) -> np.ndarray:
@@ -276,71 +518,257 @@ def pair_counts(
     return shared, weighted, sizes
 
 
-def _compare(a: Any, b: Any) -> tuple[int, list[tuple[int, int]], list[tuple[int, int]]]:
-    """copydetect's side-by-side comparison: (shared characters of normalised code, the shared
-    parts of a's text, of b's) as (start, end) offsets."""
-    from copydetect import compare_files
+# ---- one function over the class --------------------------------------------------------------
 
-    overlap, _, (slices_a, slices_b) = compare_files(a, b)
 
-    def spans(slices: Any) -> list[tuple[int, int]]:
-        if len(slices) == 0 or len(slices[0]) == 0:
-            return []
-        return [(int(s), int(e)) for s, e in zip(slices[0], slices[1], strict=True)]
+@dataclass
+class _Function:
+    """One graded function compared over the class: who has it (global indices), the parts of
+    their fingerprints that count, and the pairs it makes."""
 
-    return int(overlap), spans(slices_a), spans(slices_b)
+    name: str
+    members: np.ndarray  # the entries that wrote it
+    codes: list[str]
+    own: list[np.ndarray]  # fingerprints that are evidence (no starter, solution, common)
+    solution_part: list[np.ndarray]  # fingerprints of the solution's (but common ones)
+    matches_solution: np.ndarray  # bool per member: mostly the solution's code
+    # the pairs it makes, as parallel arrays of (global i < global j, similarity, shared, weight)
+    own_pairs: tuple[np.ndarray, ...] = ()
+    solution_pairs: tuple[np.ndarray, ...] = ()
+    local: dict[int, int] = field(default_factory=dict)  # global index -> member's
+
+    def index(self, solution: bool) -> dict[tuple[int, int], int]:
+        """(global i, global j) -> the pair's place in `own_pairs` or `solution_pairs`."""
+        i, j = (self.solution_pairs if solution else self.own_pairs)[:2]
+        return {(a, b): k for k, (a, b) in enumerate(zip(i.tolist(), j.tolist(), strict=True))}
+
+    def matches(self, i: int) -> bool:
+        return i in self.local and bool(self.matches_solution[self.local[i]])
+
+
+def _upper_pairs(
+    members: np.ndarray, keep: np.ndarray, *values: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The pairs `keep` marks (its upper triangle), as global indices and their values."""
+    i, j = np.nonzero(np.triu(keep, k=1))
+    return (members[i], members[j], *(v[i, j] for v in values))
+
+
+def _compare_function(
+    name: str,
+    entries: Sequence[Entry],
+    filtered: Mapping[str, tuple[str, Any]],
+    discounted: np.ndarray,
+    solution: np.ndarray,
+    settings: Settings,
+) -> _Function:
+    members = np.array([n for n, e in enumerate(entries) if e.code.get(name, "").strip()], int)
+    codes = [entries[n].code[name] for n in members]
+    prints = [_hashes(filtered[c])[0] for c in codes]
+    prints = [p[~np.isin(p, discounted)] for p in prints]  # the starter code is nobody's
+    count = len(members)
+    if count:
+        values, frequency = np.unique(np.concatenate(prints), return_counts=True)
+        common = values[
+            (frequency >= settings.common_min) & (frequency > settings.common_share * count)
+        ]
+    else:
+        common = np.zeros(0, dtype=np.int64)
+    own, solution_part, matches = [], [], []
+    for p in prints:
+        in_solution, in_common = np.isin(p, solution), np.isin(p, common)
+        own.append(p[~in_solution & ~in_common])
+        solution_part.append(p[in_solution & ~in_common])
+        matches.append(len(p) > 0 and in_solution.mean() >= settings.threshold)
+    function = _Function(name, members, codes, own, solution_part, np.array(matches, bool))
+    function.local = {int(m): k for k, m in enumerate(members)}
+    shared, weighted, sizes = pair_counts(own, count)
+    smaller = np.minimum.outer(sizes, sizes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(smaller > 0, shared / smaller, 0.0)
+    alike = (ratio >= settings.threshold) & (weighted >= settings.min_function)
+    function.own_pairs = _upper_pairs(members, alike, ratio, shared, weighted)
+    both = np.outer(function.matches_solution, function.matches_solution)
+    s_shared, s_weighted, s_sizes = pair_counts(solution_part, count)
+    s_smaller = np.minimum.outer(s_sizes, s_sizes)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_ratio = np.where(s_smaller > 0, s_shared / s_smaller, 0.0)
+    keep = both & (s_weighted > 0)
+    function.solution_pairs = _upper_pairs(members, keep, s_ratio, s_shared, s_weighted)
+    return function
+
+
+# ---- the pairs of students --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """The pairs listed (those sharing code of their own first, then those that match the
+    solution, each ranked by evidence), and how many submissions match the solution in each
+    function."""
+
+    pairs: list[SimilarPair]
+    matching_solution: dict[str, int] = field(default_factory=dict)
+
+
+def _totals(functions: Sequence[_Function], n: int, solution: bool) -> tuple[np.ndarray, ...]:
+    """(evidence summed over the functions, functions counted) for every pair, N x N."""
+    total = np.zeros((n, n), dtype=np.float64)
+    counted = np.zeros((n, n), dtype=np.int32)
+    for f in functions:
+        i, j, _, _, weight = f.solution_pairs if solution else f.own_pairs
+        np.add.at(total, (i, j), weight)
+        np.add.at(counted, (i, j), 1)
+    return total, counted
+
+
+def _ranked(
+    total: np.ndarray, chosen: np.ndarray, entries: Sequence[Entry]
+) -> list[tuple[int, int]]:
+    i, j = np.nonzero(chosen)
+    return sorted(
+        zip(i.tolist(), j.tolist(), strict=True),
+        key=lambda p: (-total[p], entries[p[0]].relative, entries[p[1]].relative),
+    )
 
 
 def similar_pairs(
     entries: Sequence[Entry],
     functions: Iterable[str],
-    starter: str = "",
-    threshold: float = THRESHOLD,
-    min_shared: float = MIN_SHARED,
-    shown: int = SHOWN,
-) -> list[SimilarPair]:
-    """The pairs flagged for each function, most rare shared code first; the first `shown` with
-    the shared parts of both sides marked (copydetect's comparison of the two)."""
-    boilerplate = _boilerplate(starter)
-    found: list[tuple[SimilarPair, Any, Any]] = []
-    for function in functions:
-        have = [e for e in entries if e.code.get(function, "").strip()]
-        codes = [e.code[function] for e in have]
-        prints = [
-            _Fingerprint(c, f, boilerplate)
-            for c, f in zip(codes, _all_filtered(codes), strict=True)
-        ]
-        shared, weighted, sizes = pair_counts([p.hashes for p in prints])
-        smaller = np.minimum.outer(sizes, sizes)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(smaller > 0, shared / smaller, 0.0)
-        flagged = np.triu((ratio >= threshold) & (weighted >= min_shared), k=1)
-        for i, j in zip(*np.nonzero(flagged), strict=True):
-            pair = SimilarPair(
-                function=function,
-                a=have[i].relative,
-                b=have[j].relative,
-                a_stem=have[i].stem,
-                b_stem=have[j].stem,
-                similarity=float(ratio[i, j]),
-                a_share=float(shared[i, j] / sizes[i]),
-                b_share=float(shared[i, j] / sizes[j]),
-                shared=int(shared[i, j]),
-                weighted_shared=float(weighted[i, j]),
-                a_code=have[i].code[function],
-                b_code=have[j].code[function],
+    starter: Sequence[str] = (),
+    solution: Sequence[str] = (),
+    settings: Settings = Settings(),
+    keys: Mapping[str, str] | None = None,
+) -> Comparison:
+    """The pairs of submissions listed, by pair: those that share code of their own (`kind`
+    "shared code"), then those whose common code is the solution's ("matches the solution");
+    the first `settings.shown` of each with the shared parts of both sides marked."""
+    names = list(functions)
+    filtered = _all_filtered(
+        [e.code[f] for e in entries for f in names if e.code.get(f, "").strip()]
+    )
+    discounted = _fingerprints_of(tuple(starter))
+    reference = _fingerprints_of(tuple(solution))
+    reference = reference[~np.isin(reference, discounted)]
+    compared = [
+        _compare_function(f, entries, filtered, discounted, reference, settings) for f in names
+    ]
+    n = len(entries)
+    own_total, _ = _totals(compared, n, solution=False)
+    flagged = own_total >= max(settings.min_shared, 1e-9)
+    solution_total, solution_count = _totals(compared, n, solution=True)
+    apart = (
+        ~flagged
+        & (solution_count >= settings.solution_functions)
+        & (solution_total >= settings.solution_shared)
+    )
+    keys = keys or {}
+
+    def side(index: int) -> Side:
+        e = entries[index]
+        return Side(e.relative, e.stem, keys.get(e.relative, ""))
+
+    pairs: list[SimilarPair] = []
+    for kind, total, chosen in (
+        ("shared code", own_total, flagged),
+        ("matches the solution", solution_total, apart),
+    ):
+        solution_kind = kind != "shared code"
+        indices = [f.index(solution_kind) for f in compared]
+        for rank, (i, j) in enumerate(_ranked(total, chosen, entries)):
+            mark = rank < settings.shown
+            shared = tuple(
+                sorted(
+                    (
+                        _shared(f, where[(i, j)], i, j, solution_kind, filtered, mark)
+                        for f, where in zip(compared, indices, strict=True)
+                        if (i, j) in where
+                    ),
+                    key=lambda s: (-s.evidence, s.function),
+                )
             )
-            found.append((pair, prints[i].copydetect, prints[j].copydetect))
-    found.sort(key=lambda f: (-f[0].weighted_shared * f[0].similarity, f[0].function, f[0].a))
-    pairs = []
-    for rank, (pair, a, b) in enumerate(found):
-        if rank < shown:
-            overlap, a_marks, b_marks = _compare(a, b)
-            pair = replace(
-                pair, shared_chars=overlap, a_marks=tuple(a_marks), b_marks=tuple(b_marks)
+            also = ()
+            if not solution_kind:
+                alike = {s.function for s in shared}
+                also = tuple(
+                    f.name
+                    for f in compared
+                    if f.name not in alike and f.matches(i) and f.matches(j)
+                )
+            pairs.append(
+                SimilarPair(side(i), side(j), kind, float(total[i, j]), shared, also, mark)  # type: ignore[arg-type]
             )
-        pairs.append(pair)
-    return pairs
+    matching = {f.name: int(f.matches_solution.sum()) for f in compared}
+    return Comparison(pairs, matching)
+
+
+def _shared(
+    f: _Function,
+    k: int,
+    i: int,
+    j: int,
+    solution: bool,
+    filtered: Mapping[str, tuple[str, Any]],
+    mark: bool,
+) -> SharedFunction:
+    """Function `f` as pair (i, j) has it alike (its `k`-th pair), both sides' shared parts
+    marked when `mark`."""
+    _, _, ratio, shared, weight = f.solution_pairs if solution else f.own_pairs
+    a, b = f.local[i], f.local[j]
+    kept = f.solution_part if solution else f.own
+    code_a, code_b = f.codes[a], f.codes[b]
+    marks_a: list[tuple[int, int]] = []
+    marks_b: list[tuple[int, int]] = []
+    if mark:
+        marks_a, marks_b = _compare(
+            _comparable(filtered[code_a], kept[a]), _comparable(filtered[code_b], kept[b])
+        )
+        marks_a = marks_in_own_text(code_a, normalised(code_a), marks_a)
+        marks_b = marks_in_own_text(code_b, normalised(code_b), marks_b)
+    return SharedFunction(
+        function=f.name,
+        similarity=float(ratio[k]),
+        evidence=float(weight[k]),
+        shared=int(shared[k]),
+        a_code=code_a,
+        b_code=code_b,
+        a_marks=tuple(marks_a),
+        b_marks=tuple(marks_b),
+        both_match_solution=f.matches(i) and f.matches(j),
+    )
+
+
+# ---- the graded folder's outputs --------------------------------------------------------------
+
+
+def student_name(report: Any) -> str:
+    """The students a report names (`student.submitters`, else `student.name`): "" when the
+    batch did not know them."""
+    student = report.get("student") if isinstance(report, dict) else None
+    if not isinstance(student, dict):
+        return ""
+    submitters = student.get("submitters")
+    names = [
+        str(s["name"]).strip()
+        for s in (submitters if isinstance(submitters, list) else [])
+        if isinstance(s, dict) and isinstance(s.get("name"), str) and s["name"].strip()
+    ]
+    if not names and isinstance(student.get("name"), str) and student["name"].strip():
+        names = [student["name"].strip()]
+    return " & ".join(names)
+
+
+def _named(pairs: Sequence[SimilarPair], out: Path) -> list[SimilarPair]:
+    """The pairs with each side's students' names, from its report (read once per side)."""
+    names: dict[str, str] = {}
+    for p in pairs:
+        for s in (p.a, p.b):
+            if s.stem not in names:
+                names[s.stem] = student_name(read_json(out / f"{s.stem}.json"))
+    return [
+        replace(p, a=replace(p.a, name=names[p.a.stem]), b=replace(p.b, name=names[p.b.stem]))
+        for p in pairs
+    ]
 
 
 @dataclass(frozen=True)
@@ -351,44 +779,63 @@ class SimilarityRun:
 
 
 def check_similarity(
-    out: Path,
-    lab: Lab,
-    threshold: float = THRESHOLD,
-    min_shared: float = MIN_SHARED,
-    shown: int = SHOWN,
+    out: Path, lab: Lab, settings: Settings = Settings(), anonymous: bool = False
 ) -> SimilarityRun:
     """Compare a graded folder's submissions and write `similarity.csv` and `similarity.html`
     in it; SimilarityError when it is not a graded folder."""
     entries, without = graded_code(out)
     functions = list(lab.graded_functions)
-    pairs = similar_pairs(entries, functions, starter_code(lab), threshold, min_shared, shown)
-    write_csv(pairs, out / CSV_NAME)
-    page = similarity_html(pairs, functions, len(entries), threshold, min_shared, without, shown)
+    keys = keys_for([e.relative for e in entries] + without, lab)
+    found = similar_pairs(entries, functions, starter_code(lab), solution_code(lab), settings, keys)
+    pairs = _named(found.pairs, out)
+    write_csv(pairs, out / CSV_NAME, anonymous)
+    page = similarity_html(
+        pairs,
+        len(entries),
+        PageSettings(
+            threshold=settings.threshold,
+            min_shared=settings.min_shared,
+            common_share=settings.common_share,
+            anonymous=anonymous,
+            shown=settings.shown,
+            functions=functions,
+            matching_solution=found.matching_solution,
+        ),
+        [keys[w] for w in without] if anonymous else without,
+    )
     write_atomically(out / PAGE_NAME, page)
     return SimilarityRun(pairs, len(entries), without)
 
 
-def write_csv(pairs: Sequence[SimilarPair], path: Path) -> None:
-    """Every flagged pair, ranked as on the page: one row each (`shared_chars` only for those
-    the page shows side by side)."""
+def write_csv(pairs: Sequence[SimilarPair], path: Path, anonymous: bool = False) -> None:
+    """Every listed pair, ranked as on the page: one row each. With `anonymous`, keys only."""
     text = io.StringIO()
     writer = csv.writer(text, lineterminator="\n")
     writer.writerow(COLUMNS)
     for rank, p in enumerate(pairs, start=1):
+        files = (
+            ["", "", "", ""]
+            if anonymous
+            else [
+                p.a.relative,
+                p.b.relative,
+                f"{p.a.stem}.html",
+                f"{p.b.stem}.html",
+            ]
+        )
         writer.writerow(
             [
                 rank,
-                p.function,
-                p.a,
-                p.b,
+                p.kind,
+                p.a.label(anonymous),
+                p.b.label(anonymous),
+                f"{p.evidence:.1f}",
+                len(p.functions),
+                " ".join(p.function_names),
                 f"{p.similarity:.3f}",
-                f"{p.a_share:.3f}",
-                f"{p.b_share:.3f}",
-                p.shared,
-                f"{p.weighted_shared:.1f}",
-                "" if p.shared_chars is None else p.shared_chars,
-                f"{p.a_stem}.html",
-                f"{p.b_stem}.html",
+                p.a.key,
+                p.b.key,
+                *files,
             ]
         )
     write_atomically(path, text.getvalue())

@@ -19,18 +19,20 @@ from collections.abc import Sequence
 SUBMITTED = "submitted"  # the inputs' key of the submission's code cells, for the judges only
 
 
-def _parse(cell: str) -> list[ast.stmt]:
-    """A cell's top-level statements (IPython's magics and shell escapes made Python first)."""
+def _parse(cell: str) -> tuple[str, list[ast.stmt]]:
+    """(the text parsed, its top-level statements) of a cell: IPython's magics and shell escapes
+    made Python first."""
     try:
-        return ast.parse(cell).body
+        return cell, ast.parse(cell).body
     except SyntaxError:
         pass
     try:
         from IPython.core.inputtransformer2 import TransformerManager
 
-        return ast.parse(TransformerManager().transform_cell(cell)).body
+        text = TransformerManager().transform_cell(cell)
+        return text, ast.parse(text).body
     except Exception:  # noqa: BLE001 - a cell that is not Python even so binds nothing
-        return []
+        return cell, []
 
 
 def _bound_by(statement: ast.stmt) -> set[str]:
@@ -63,26 +65,33 @@ def _uses(statement: ast.stmt) -> set[str]:
 def function_source(cells: Sequence[str], name: str) -> str:
     """The source of the last top-level `def name` in `cells`, followed by every top-level
     statement that binds a global name it reads, and theirs in turn ("" when there is none)."""
-    statements = [s for cell in cells for s in _parse(cell)]
+    return "\n\n".join(ast.unparse(s) for _, s in function_statements(cells, name))
+
+
+def function_statements(cells: Sequence[str], name: str) -> list[tuple[str, ast.stmt]]:
+    """The statements `function_source` joins, each with the text it was parsed from (its cell,
+    or the cell made Python): `ast.get_source_segment(text, statement)` is what the student
+    wrote, comments and layout kept."""
+    statements = [(text, s) for cell in cells for text, body in [_parse(cell)] for s in body]
     target = next(
         (
-            s
-            for s in reversed(statements)
+            (text, s)
+            for text, s in reversed(statements)
             if isinstance(s, ast.FunctionDef | ast.AsyncFunctionDef) and s.name == name
         ),
         None,
     )
     if target is None:
-        return ""
-    chosen: list[ast.stmt] = [target]
-    wanted, seen = list(_uses(target)), {name}
+        return []
+    chosen: list[tuple[str, ast.stmt]] = [target]
+    wanted, seen = list(_uses(target[1])), {name}
     while wanted:
         global_name = wanted.pop()
         if global_name in seen:
             continue
         seen.add(global_name)
-        for statement in statements:
-            if statement not in chosen and global_name in _bound_by(statement):
-                chosen.append(statement)
+        for text, statement in statements:
+            if (text, statement) not in chosen and global_name in _bound_by(statement):
+                chosen.append((text, statement))
                 wanted.extend(_uses(statement))
-    return "\n\n".join(ast.unparse(s) for s in chosen)
+    return chosen

@@ -1,148 +1,264 @@
-"""The similarity check's page, `similarity.html`: the flagged pairs ranked, each with the two
-functions side by side and their shared parts marked, and a link to each submission's feedback
-page. One self-contained page with no script: everything from a submission is escaped."""
+"""The similarity check's page, `similarity.html`: one row a pair of students, ranked by the
+evidence summed over the functions they share, then each pair's functions side by side as the
+students wrote them (comments and layout kept), the shared parts marked; the pairs whose common
+code is the solution's are listed apart. One self-contained page with no script: everything from
+a submission is escaped. With `anonymous` it names no student and no file, only keys."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from html import escape
+from typing import Literal
 from urllib.parse import quote
 
 STYLE = """
-body { font-family: system-ui, sans-serif; max-width: 80rem; margin: 2rem auto; padding: 0 1rem;
+body { font-family: system-ui, sans-serif; max-width: 90rem; margin: 2rem auto; padding: 0 1rem;
        color: #1b1b1b; line-height: 1.45; }
 table { border-collapse: collapse; margin: 1rem 0; }
 th, td { border: 1px solid #ccc; padding: .3rem .7rem; text-align: left; vertical-align: top; }
 .notice { border: 2px solid #1f77b4; padding: .5rem .8rem; background: #f3f8fc; }
-.pair { margin: 2rem 0; border-top: 1px solid #bbb; }
+.pair { margin: 2rem 0; border-top: 2px solid #bbb; }
+.function { margin: 1rem 0 1.5rem; }
 .sides { display: grid; grid-template-columns: 1fr 1fr; gap: 1rem; }
 pre { white-space: pre-wrap; background: #f5f5f5; padding: .5rem .7rem; margin: .3rem 0;
-      font-size: .85rem; overflow-wrap: anywhere; }
+      font-size: .85rem; overflow-wrap: anywhere; tab-size: 4; }
 mark { background: #ffe08a; }
+mark.solution { background: #d9e7f5; }
+.key { font-family: ui-monospace, monospace; background: #fff3c4; padding: 0 .3rem; }
+.file { color: #555; font-family: ui-monospace, monospace; font-size: .85rem; }
 .note { color: #555; font-size: .9rem; }
 """
+
+Kind = Literal["shared code", "matches the solution"]
+
+
+@dataclass(frozen=True)
+class Side:
+    """One submission of a pair, as the page and the CSV name it."""
+
+    relative: str  # its file (as the gradebook names it)
+    stem: str  # its outputs' stem: `<stem>.html` is the feedback page
+    key: str  # its key (as the answer pages and manual-scores.csv show it)
+    name: str = ""  # its students' names, from the report, when the batch knew them
+
+    def label(self, anonymous: bool) -> str:
+        return self.key if anonymous else self.name or self.relative
+
+
+@dataclass(frozen=True)
+class SharedFunction:
+    """One function a pair has alike: what counts as evidence, and both sides' own code."""
+
+    function: str
+    similarity: float  # the share of the smaller side's counted code found in the other
+    evidence: float  # the shared fingerprints, each weighted by how rare it is in the class
+    shared: int  # the fingerprints both have (of those that count)
+    a_code: str  # what each student wrote (the function and the helpers it uses)
+    b_code: str
+    a_marks: tuple[tuple[int, int], ...] = ()  # the shared parts of a_code: (start, end)
+    b_marks: tuple[tuple[int, int], ...] = ()
+    both_match_solution: bool = False  # each side's code of it is mostly the solution's
 
 
 @dataclass(frozen=True)
 class SimilarPair:
-    """Two submissions whose code of one graded function is flagged as alike."""
+    """Two submissions and the functions they share, `evidence` summed over them."""
 
-    function: str
-    a: str  # the submissions' files (as the gradebook names them)
-    b: str
-    a_stem: str  # their outputs' stem: `<stem>.html` is the feedback page
-    b_stem: str
-    similarity: float  # the share of the smaller side's fingerprints found in the other
-    a_share: float  # of a's fingerprints, the share b has too
-    b_share: float
-    shared: int  # the fingerprints both have
-    weighted_shared: float  # the shared fingerprints, each weighted by its rarity in the class
-    a_code: str
-    b_code: str
-    shared_chars: int | None = None  # normalised code in the shared parts (when compared)
-    a_marks: tuple[tuple[int, int], ...] = ()  # the shared parts of a_code: (start, end)
-    b_marks: tuple[tuple[int, int], ...] = ()
+    a: Side
+    b: Side
+    kind: Kind
+    evidence: float
+    functions: tuple[SharedFunction, ...]
+    also_solution: tuple[str, ...] = ()  # (shared code) functions both take from the solution
+    compared: bool = False  # the shared parts were marked (the pairs the page shows)
+
+    @property
+    def similarity(self) -> float:
+        return max((f.similarity for f in self.functions), default=0.0)
+
+    @property
+    def function_names(self) -> tuple[str, ...]:
+        return tuple(f.function for f in self.functions)
+
+
+@dataclass(frozen=True)
+class PageSettings:
+    """What the page says about how the pairs were chosen."""
+
+    threshold: float
+    min_shared: float
+    common_share: float
+    anonymous: bool = False
+    shown: int | None = None
+    functions: Sequence[str] = ()
+    matching_solution: dict[str, int] = field(default_factory=dict)  # function -> submissions
 
 
 def _text(value: object) -> str:
     return escape(str(value), quote=True)
 
 
-def marked(code: str, marks: Sequence[tuple[int, int]]) -> str:
+def marked(code: str, marks: Sequence[tuple[int, int]], css: str = "") -> str:
     """The code, escaped, its shared parts in <mark>."""
     parts, at = [], 0
+    opening = f'<mark class="{css}">' if css else "<mark>"
     for start, end in sorted(marks):
         start, end = max(start, at), min(end, len(code))
         if start >= end:
             continue
         parts.append(_text(code[at:start]))
-        parts.append(f"<mark>{_text(code[start:end])}</mark>")
+        parts.append(f"{opening}{_text(code[start:end])}</mark>")
         at = end
     parts.append(_text(code[at:]))
     return "".join(parts)
 
 
-def _link(stem: str, label: str) -> str:
-    return f'<a href="{_text(quote(stem + ".html"))}">{_text(label)}</a>'
+def _who(side: Side, anonymous: bool, link: bool = True) -> str:
+    """A side's name (a link to its feedback page) and file; its key alone when anonymous."""
+    if anonymous:
+        return f'<span class="key">{_text(side.key)}</span>'
+    label = _text(side.label(False))
+    if link:
+        label = f'<a href="{_text(quote(side.stem + ".html"))}">{label}</a>'
+    if side.name:
+        label += f' <span class="file">{_text(side.relative)}</span>'
+    return label
 
 
-def _pair(rank: int, p: SimilarPair) -> str:
+def _function(p: SimilarPair, f: SharedFunction, anonymous: bool) -> str:
+    solution = p.kind == "matches the solution"
+    what = "of the solution's code" if solution else "counted code"
+    css = "solution" if solution else ""
     return (
-        f'<section class="pair" id="pair-{rank}"><h3>{rank}. <code>{_text(p.function)}</code>: '
-        f"{_link(p.a_stem, p.a)} and {_link(p.b_stem, p.b)}</h3>"
-        f"<p>{p.similarity:.0%} of the smaller function found in the other "
-        f"({p.a_share:.0%} of the first's, {p.b_share:.0%} of the second's); rare shared code "
-        f"{p.weighted_shared:.0f} ({p.shared} fingerprints shared, weighted by rarity)"
-        + (f", {p.shared_chars} characters of normalised code" if p.shared_chars else "")
-        + ".</p>"
+        f'<div class="function"><h4><code>{_text(f.function)}</code></h4>'
+        f'<p class="note">{f.similarity:.0%} of the smaller side\'s {what} found in the other; '
+        f"evidence {f.evidence:.0f} ({f.shared} fingerprints shared, weighted by rarity)"
+        + (". Both sides' code of it is mostly the solution's." if f.both_match_solution else ".")
+        + "</p>"
         '<div class="sides">'
-        f"<div><strong>{_text(p.a)}</strong><pre>{marked(p.a_code, p.a_marks)}</pre></div>"
-        f"<div><strong>{_text(p.b)}</strong><pre>{marked(p.b_code, p.b_marks)}</pre></div>"
-        "</div></section>"
+        f"<div><strong>{_who(p.a, anonymous, False)}</strong>"
+        f"<pre>{marked(f.a_code, f.a_marks, css)}</pre></div>"
+        f"<div><strong>{_who(p.b, anonymous, False)}</strong>"
+        f"<pre>{marked(f.b_code, f.b_marks, css)}</pre></div>"
+        "</div></div>"
+    )
+
+
+def _pair(rank: int, p: SimilarPair, anonymous: bool) -> str:
+    also = (
+        f'<p class="note">Both also take {", ".join(_text(n) for n in p.also_solution)} from '
+        "the solution (not counted).</p>"
+        if p.also_solution
+        else ""
+    )
+    return (
+        f'<section class="pair" id="pair-{rank}"><h3>{rank}. {_who(p.a, anonymous)} and '
+        f"{_who(p.b, anonymous)}</h3>"
+        f"<p>{len(p.functions)} function{'s' if len(p.functions) != 1 else ''} alike: "
+        + ", ".join(f"<code>{_text(n)}</code>" for n in p.function_names)
+        + f"; evidence {p.evidence:.0f} in all.</p>{also}"
+        + "".join(_function(p, f, anonymous) for f in p.functions)
+        + "</section>"
+    )
+
+
+def _table(pairs: Sequence[tuple[int, SimilarPair]], anonymous: bool) -> str:
+    rows = "".join(
+        f'<tr><td><a href="#pair-{rank}">{rank}</a></td><td>{_who(p.a, anonymous)}</td>'
+        f"<td>{_who(p.b, anonymous)}</td><td>{len(p.functions)}: "
+        + ", ".join(f"<code>{_text(n)}</code>" for n in p.function_names)
+        + f"</td><td>{p.evidence:.0f}</td><td>{p.similarity:.0%}</td></tr>"
+        for rank, p in pairs
+    )
+    return (
+        "<table><tr><th>rank</th><th>student</th><th>student</th><th>functions alike</th>"
+        f"<th>evidence</th><th>most alike</th></tr>{rows}</table>"
+    )
+
+
+def _section(
+    title: str, intro: str, ranked: Sequence[tuple[int, SimilarPair]], anonymous: bool, none: str
+) -> str:
+    if not ranked:
+        return f"<h2>{title}</h2><p>{none}</p>"
+    shown = [(rank, p) for rank, p in ranked if p.compared]
+    more = len(ranked) - len(shown)
+    note = (
+        f'<p class="note">{more} more pairs, with less evidence, are in the table and '
+        "similarity.csv only.</p>"
+        if more
+        else ""
+    )
+    return f"<h2>{title}</h2><p>{intro}</p>{_table(ranked, anonymous)}{note}" + "".join(
+        _pair(rank, p, anonymous) for rank, p in shown
     )
 
 
 def similarity_html(
     pairs: Sequence[SimilarPair],
-    functions: Sequence[str],
     compared: int,
-    threshold: float,
-    min_shared: float,
+    settings: PageSettings,
     without_code: Sequence[str] = (),
-    shown: int | None = None,
 ) -> str:
-    """The whole page: the first `shown` pairs (all without it) side by side."""
-    listed = list(pairs if shown is None else pairs[:shown])
-    counts = dict.fromkeys(functions, 0)
-    for p in pairs:
-        counts[p.function] = counts.get(p.function, 0) + 1
+    """The whole page: the pairs that share code of their own, then those whose common code is
+    the solution's; `pairs` ranked as the CSV lists them."""
+    anonymous = settings.anonymous
+    ranked = list(enumerate(pairs, start=1))
+    own = [(r, p) for r, p in ranked if p.kind == "shared code"]
+    solution = [(r, p) for r, p in ranked if p.kind == "matches the solution"]
+    counts = {f: 0 for f in settings.functions}
+    for _, p in own:
+        for name in p.function_names:
+            counts[name] = counts.get(name, 0) + 1
     rows = "".join(
-        f"<tr><td><code>{_text(f)}</code></td><td>{n}</td></tr>" for f, n in counts.items()
-    )
-    table = (
-        "<table><tr><th>rank</th><th>function</th><th>submissions</th><th>similarity</th>"
-        "<th>rare shared code</th></tr>"
-        + "".join(
-            f'<tr><td><a href="#pair-{i}">{i}</a></td><td><code>{_text(p.function)}</code></td>'
-            f"<td>{_link(p.a_stem, p.a)}<br>{_link(p.b_stem, p.b)}</td>"
-            f"<td>{p.similarity:.0%}</td><td>{p.weighted_shared:.0f}</td></tr>"
-            for i, p in enumerate(listed, start=1)
-        )
-        + "</table>"
-    )
-    more = (
-        f'<p class="note">{len(pairs) - len(listed)} more flagged pairs, with less shared code, '
-        "are listed in similarity.csv only.</p>"
-        if len(pairs) > len(listed)
-        else ""
+        f"<tr><td><code>{_text(f)}</code></td><td>{n}</td>"
+        f"<td>{settings.matching_solution.get(f, 0)}</td></tr>"
+        for f, n in counts.items()
     )
     missing = (
         f'<p class="note">Not compared: {len(without_code)} submissions graded before their code '
-        f"was recorded ({_text(', '.join(without_code[:20]))}"
-        f"{', ...' if len(without_code) > 20 else ''}).</p>"
+        "was recorded"
+        + (
+            ""
+            if anonymous
+            else f" ({_text(', '.join(without_code[:20]))}{', ...' if len(without_code) > 20 else ''})"
+        )
+        + ".</p>"
         if without_code
         else ""
     )
+    names = "keys only (--anonymous)" if anonymous else "students' names where the batch knew them"
     body = (
-        "<h1>Similarity of the graded functions</h1>"
+        "<h1>Similarity of the graded functions, by pair of students</h1>"
         '<p class="notice"><strong>Similarity is a reason to look, not a verdict.</strong> '
-        "Two submissions listed here share more of a function's code than independent work "
-        "usually does. Short functions, common idioms, code from the lecture or a shared "
-        "source explain many pairs: read both sides, and ask before concluding anything.</p>"
-        f"<p>{compared} submissions compared, function by function, on their code with the "
-        "starter code (the student notebook's stubs and provided cells) left out, names, "
-        "comments and blank lines ignored. A pair is listed when at least "
-        f"{threshold:.0%} of the smaller function is found in the other and their rare shared "
-        f"code reaches {min_shared:g} (each shared fingerprint weighted down by how many in the "
-        "class have it).</p>"
-        f"{missing}<h2>Pairs by function</h2><table><tr><th>function</th><th>pairs listed</th></tr>"
-        f"{rows}</table>"
-        + (
-            f"<h2>Pairs, most rare shared code first</h2>{table}{more}"
-            + "".join(_pair(i, p) for i, p in enumerate(listed, start=1))
-            if pairs
-            else "<p>No pair of submissions reaches the threshold.</p>"
+        "A pair listed here shares more code of its own than independent work usually does. "
+        "Read both sides, and ask before concluding anything.</p>"
+        f"<p>{compared} submissions compared, function by function, on the code each student "
+        "wrote (names, comments and layout ignored; statements that do nothing left out). Not "
+        "counted as evidence between two students: the starter code (the student notebook), "
+        "the solution notebook's code, and code that more than "
+        f"{settings.common_share:.0%} of the class wrote. A function counts for a pair when at "
+        f"least {settings.threshold:.0%} of the smaller side's counted code is found in the "
+        "other; its evidence is the code they share, each fingerprint weighted down by how "
+        "many in the class have it, and a pair is listed when its evidence summed over its "
+        f"functions reaches {settings.min_shared:g}. Pairs are named by {names}.</p>"
+        f"{missing}<table><tr><th>function</th><th>pairs sharing code of their own</th>"
+        f"<th>submissions whose code is mostly the solution's</th></tr>{rows}</table>"
+        + _section(
+            "Pairs sharing code of their own, most evidence first",
+            "One row a pair: the functions they have alike and the evidence summed over them.",
+            own,
+            anonymous,
+            "No pair of submissions shares enough code of its own.",
+        )
+        + _section(
+            "Pairs that both match the solution",
+            "Their common code is the solution notebook's, in several functions: not a copy "
+            "between them, but a solution that may have been passed round.",
+            solution,
+            anonymous,
+            "No pair has the solution's code in common.",
         )
     )
     return (
