@@ -259,6 +259,45 @@ def judges(inputs: dict[str, Any]) -> Judges:
     return {"simple_policy": lambda outputs: check_policy(asked, as_record(Q2Outputs, outputs))}
 
 
+# ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
+# The mistakes students make in simple_policy, and the mutants that rightly lose no points. Kept
+# apart from the judges above: the engine's general operators know nothing of this lab.
+from grader.model.lab import Declared, Mistake  # noqa: E402
+
+MISTAKES = (
+    Mistake(
+        "never random: randint(0, 1) -> 0",
+        "simple_policy",
+        ("random.randint(0, 1)", "0"),
+        about=(UNIFORM,),
+    ),
+    Mistake(
+        "branches swapped: random with probability 1 - p_random",
+        "simple_policy",
+        ("random.random() < p_random", "random.random() > p_random"),
+        about=(SENSIBLE, UNIFORM),
+    ),
+    Mistake(
+        "the angle's velocity read for the angle",
+        "simple_policy",
+        ("state[2]", "state[3]"),
+        about=(SENSIBLE,),
+    ),
+)
+EQUIVALENT = (
+    Declared(
+        "simple_policy",
+        ("theta > 0", "theta >= 0"),
+        "at theta == 0 either action is accepted (the contract); no state asked has theta == 0",
+    ),
+    Declared(
+        "simple_policy",
+        ("random.random() < p_random", "random.random() <= p_random"),
+        "random.random() returns exactly p_random with probability 2**-53: the same choices",
+    ),
+)
+# ---- (end of the mutants declarations) ----
+
 QUESTION = Question(
     id="Q2",
     tests=(
@@ -271,4 +310,6 @@ QUESTION = Question(
     judges=judges,
     probe="q2",
     hidden_checks="grader.labs.lab3.hidden.q2",
+    mistakes=MISTAKES,
+    equivalent=EQUIVALENT,
 )

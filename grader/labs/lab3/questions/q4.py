@@ -467,6 +467,58 @@ def judges(inputs: dict[str, Any]) -> Judges:
     }
 
 
+# ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
+# The mistakes students make in collect_data. Kept apart from the judges above: the engine's
+# general operators know nothing of this lab.
+from grader.model.lab import Mistake  # noqa: E402
+
+
+def _state_stored_after_step(source: str) -> str:
+    """states.append(state) moved after `state = next_state`: each row's state is its next state."""
+    stored, moved = "            states.append(state)\n", "            state = next_state\n"
+    return source.replace(stored, "", 1).replace(moved, moved + stored, 1)
+
+
+MISTAKES = (
+    Mistake(
+        "every episode reset with a fixed seed",
+        "collect_data",
+        ("env.reset()", "env.reset(seed=0)"),
+        about=(EPISODES,),
+    ),
+    Mistake(
+        "every episode reset with the notebook's SEED",
+        "collect_data",
+        ("env.reset()", "env.reset(seed=SEED)"),
+        about=(EPISODES,),
+    ),
+    Mistake(
+        "the state stored after the step",
+        "collect_data",
+        _state_stored_after_step,
+        about=(PHYSICS,),
+    ),
+    Mistake(
+        "state = next_state removed",
+        "collect_data",
+        ("            state = next_state\n", ""),
+        about=(PHYSICS,),
+    ),
+    Mistake(
+        "truncation ignored: terminated or truncated -> terminated",
+        "collect_data",
+        ("terminated or truncated", "terminated"),
+        about=(EPISODES,),
+    ),
+    Mistake(
+        "one episode too many",
+        "collect_data",
+        ("range(num_episodes)", "range(num_episodes + 1)"),
+        about=(EPISODES,),
+    ),
+)
+# ---- (end of the mutants declarations) ----
+
 QUESTION = Question(
     id="Q4",
     tests=(
@@ -480,4 +532,5 @@ QUESTION = Question(
     judges=judges,
     probe="q4",
     lends=(LENT,),
+    mistakes=MISTAKES,
 )

@@ -440,6 +440,73 @@ def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
     return Rollout(np.asarray(states), np.array(predicted), caption, labelled_variables())
 
 
+# ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
+# The mistakes students make in train_step and train_model. Kept apart from the judges above: the
+# engine's general operators know nothing of this lab.
+from grader.model.lab import Mistake  # noqa: E402
+
+ZERO_GRAD = "    optimiser.zero_grad()\n"
+BACKWARD = "    loss.backward()\n"
+
+
+def _zero_grad_after_backward(source: str) -> str:
+    """optimiser.zero_grad() moved after loss.backward(): the step sees no gradient."""
+    return source.replace(ZERO_GRAD, "", 1).replace(BACKWARD, BACKWARD + ZERO_GRAD, 1)
+
+
+MISTAKES = (
+    Mistake("zero_grad dropped", "train_step", (ZERO_GRAD, ""), about=(SECOND_STEP,)),
+    Mistake(
+        "zero_grad moved after backward",
+        "train_step",
+        _zero_grad_after_backward,
+        about=(FIRST_STEP,),
+    ),
+    Mistake(
+        "the loss taken after the step",
+        "train_step",
+        ("return loss.item()", "return loss_fn(model(inputs), targets).item()"),
+        about=(RETURNS_LOSS,),
+    ),
+    Mistake(
+        "the loss returned as a tensor",
+        "train_step",
+        ("return loss.item()", "return loss"),
+        about=(RETURNS_LOSS,),
+    ),
+    Mistake(
+        "batch slice one row too long",
+        "train_model",
+        ("order[start : start + batch_size]", "order[start : start + batch_size + 1]"),
+        about=(VISITS_ROWS,),
+    ),
+    Mistake(
+        "batch slice one row short",
+        "train_model",
+        ("order[start : start + batch_size]", "order[start + 1 : start + batch_size]"),
+        about=(VISITS_ROWS,),
+    ),
+    Mistake(
+        "the last, smaller batch dropped",
+        "train_model",
+        ("range(0, len(inputs), batch_size)", "range(0, len(inputs) - batch_size + 1, batch_size)"),
+        about=(VISITS_ROWS,),
+    ),
+    Mistake(
+        "never shuffled",
+        "train_model",
+        ("torch.randperm(len(inputs))", "torch.arange(len(inputs))"),
+        about=(VISITS_ROWS,),
+    ),
+    Mistake(
+        "epoch losses summed, not averaged",
+        "train_model",
+        ("np.mean(batch_losses)", "np.sum(batch_losses)"),
+        about=(EPOCH_LOSSES,),
+    ),
+)
+# ---- (end of the mutants declarations) ----
+
 QUESTION = Question(
     id="Q5",
     tests=(
@@ -456,4 +523,5 @@ QUESTION = Question(
     lends=(LENT,),
     hidden_checks="grader.labs.lab3.hidden.q5",
     illustrate=illustrate,
+    mistakes=MISTAKES,
 )

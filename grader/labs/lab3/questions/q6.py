@@ -328,6 +328,58 @@ def judges(inputs: dict[str, Any]) -> Judges:
     }
 
 
+# ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
+# The mistakes students make in mse_loss and custom_loss, and the mutants that rightly lose no
+# points. Kept apart from the judges above: the engine's general operators know nothing of this lab.
+from grader.model.lab import Declared, Mistake  # noqa: E402
+
+MISTAKES = (
+    Mistake(
+        "summed: .mean() -> .sum()",
+        "mse_loss",
+        (".mean()", ".sum()"),
+        about=(MSE_VALUE, MSE_GRADIENT),
+    ),
+    Mistake(
+        "a float returned (.item())",
+        "mse_loss",
+        (".mean()", ".mean().item()"),
+        about=(MSE_GRADIENT,),
+    ),
+    Mistake(
+        "the library's loss",
+        "mse_loss",
+        ("((pred - target) ** 2).mean()", "torch.nn.functional.mse_loss(pred, target)"),
+        about=(MSE_TENSOR_OPS,),
+    ),
+    Mistake(
+        "the error not squared",
+        "mse_loss",
+        ("((pred - target) ** 2)", "(pred - target).abs()"),
+        about=(MSE_VALUE,),
+    ),
+    Mistake(
+        "a float returned (.item())",
+        "custom_loss",
+        (").mean()", ").mean().item()"),
+        about=(CUSTOM_VALID,),
+    ),
+)
+# custom_loss is the student's own: the solution's pseudo-Huber loss with another scale, or times
+# another positive factor, is still a valid loss that trains.
+OWN_LOSS = (
+    "another scale or positive factor of the pseudo-Huber loss: still a valid loss of one's own"
+)
+EQUIVALENT = (
+    Declared("custom_loss", ("scale = 0.1", "scale = 1.1"), OWN_LOSS),
+    Declared("custom_loss", ("scale = 0.1", "scale = -0.9"), OWN_LOSS),
+    Declared("custom_loss", ("/ scale", "* scale"), OWN_LOSS),
+    Declared("custom_loss", ("scale**2", "scale*2"), OWN_LOSS),
+    Declared("custom_loss", ("scale**2", "scale**3"), OWN_LOSS),
+    Declared("custom_loss", ("scale**2", "scale**1"), OWN_LOSS),
+)
+# ---- (end of the mutants declarations) ----
+
 QUESTION = Question(
     id="Q6",
     tests=(
@@ -341,4 +393,6 @@ QUESTION = Question(
     judges=judges,
     probe="q6",
     hidden_checks="grader.labs.lab3.hidden.q6",
+    mistakes=MISTAKES,
+    equivalent=EQUIVALENT,
 )
