@@ -11,6 +11,7 @@ import pytest
 from corpus import solution_function
 from lab3 import DEFAULT_SOLUTION, LAB
 from notebook_runner import errors_of, execute
+from test_prediction_frames import cart_columns, whole_cart_in
 
 pytestmark = pytest.mark.kernel  # every test here starts kernels or grader processes
 
@@ -61,6 +62,12 @@ def test_full_mode_writes_videos_that_show_the_model(tmp_path):
     untrained = frames["untrained"]
     m = min(len(true), len(untrained))
     assert np.abs(true[m - 1].astype(int) - untrained[m - 1].astype(int)).mean() > 1.0
+    # Past the end of the episode the predicted cart leaves the screen (around step 70): every
+    # frame still shows the whole cart, held at the edge, and the line under the video says so.
+    for k, frame in enumerate(frames["past_termination"]):
+        assert whole_cart_in(cart_columns(frame)), f"past_termination frame {k}: cart not whole"
+    said = "".join(o.get("text", "") for c in nb.cells for o in c.get("outputs", []))
+    assert "the predicted cart left the screen on the" in said
     # The trained model is far better than "predict no change" (figures: benchmarks/).
     assert quality["held_out_mse"] < quality["baseline_mse"] / 1000
     assert quality["tracked"] >= 0.8
