@@ -125,6 +125,9 @@ def test_a_forced_regrade_stopped_midway_carries_on_where_it_stopped(tmp_path, m
         "run the same command again to grade them"
     )
     assert (out / REGRADE).is_file()
+    summary = batch(folder, out, calls, flag)  # without --force: nothing to grade, and said so
+    assert summary.count("skipped") == 12
+    assert any("has not finished" in note and "--force" in note for note in summary.notes)
     calls.unlink()
     summary = batch(folder, out, calls, flag, force=True)  # the same command again
     assert calls_of(calls) == sorted(f"{name}.ipynb" for name in ["e-hangs", *AFTER])

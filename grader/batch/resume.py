@@ -147,3 +147,9 @@ def start_regrade(out: Path, code: str, full: bool) -> Regrade:
     write_atomically(path, json.dumps(head) + "\n")
     abandoned = str(found[0].get("started") or "an unknown time") if found is not None else ""
     return Regrade(path, started, abandoned=abandoned)
+
+
+def unfinished_regrade(out: Path) -> str:
+    """When the forced regrade left unfinished in `out` started ("" when there is none)."""
+    found = _read_regrade(out / REGRADE)
+    return str(found[0].get("started") or "at an unknown time") if found is not None else ""

@@ -22,7 +22,14 @@ from grader.batch.answers import graded_answers, write_answer_outputs
 from grader.batch.discovery import Submission, page_of
 from grader.batch.gradebook import current_reports, left_the_class, write_class, write_gradebook
 from grader.batch.overview import write_overview
-from grader.batch.resume import Regrade, code_digest, is_up_to_date, start_regrade, write_meta
+from grader.batch.resume import (
+    Regrade,
+    code_digest,
+    is_up_to_date,
+    start_regrade,
+    unfinished_regrade,
+    write_meta,
+)
 from grader.batch.similarity import CODE, record_code
 from grader.batch.stamp import CourseContext, stamp_reports
 from grader.batch.workers import (
@@ -171,6 +178,11 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
     if config.force:
         regrade = start_regrade(config.out, code_digest(config.lab), config.full)
         summary.notes += regrade_notes(regrade)
+    elif started := unfinished_regrade(config.out):
+        summary.notes.append(
+            f"the forced regrade started {started} has not finished: this batch grades only what "
+            "is not up to date; the same command with --force carries the regrade on"
+        )
     for sub in submissions:
         done = regrade is None or sub.relative in regrade.done
         if done and is_up_to_date(sub, config.out, config.full):
