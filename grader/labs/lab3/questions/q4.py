@@ -10,6 +10,10 @@ Each mistake is judged once, by the test it belongs to. The other tests look pas
 column that holds the state after the step fails the physics test only, because the rows' order and
 the episodes are also read off next_states and the actions, and the actions are judged against the
 state they were chosen in.
+
+The caller seeds env once; collect_data must not (the notebook says so). Its resets then start every
+episode from a new random state, so episodes that start alike (every one, two of one call, or the
+first of two calls on differently seeded envs) show an env.reset() given a seed: the episodes test.
 """
 
 from __future__ import annotations
