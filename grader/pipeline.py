@@ -21,7 +21,7 @@ from grader import __version__
 from grader.answers import extract_answers, solution_answers
 from grader.authoring.build import optional_stubs
 from grader.checks import grading
-from grader.execution import limits
+from grader.execution import hangs, limits
 from grader.execution.environment import fingerprint
 from grader.execution.isolation import IsolationChoice, resolve_isolation
 from grader.execution.kernel import RESPONSE_TIMEOUT, ExecutionConfig
@@ -100,6 +100,7 @@ class GradingConfig:
             scratch_prefix=f"{lab.name}-grading-",
             optional_stubs=_optional_stubs(lab.student_path),
             kernel_imports=lab.kernel_imports,
+            question_functions=tuple((q.id, q.functions) for q in lab.questions),
             zygote=zygote_socket(os.environ),  # the kernel decides whether it can be used
         )
 
@@ -201,8 +202,9 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
 
 
 def submitted_cells(nb: nbformat.NotebookNode, execution: ExecutionResult) -> list[str]:
-    """The submission's code cells as the judges may read them: all but those skipped."""
-    skipped = {c.cell for c in execution.skipped_cells}
+    """The submission's code cells as the judges may read them: all but those skipped (a cell
+    passed over after a hang still defined its functions: it stays)."""
+    skipped = {c.cell for c in execution.skipped_cells if not hangs.passed_over(c.why)}
     return [
         cell.source
         for number, cell in enumerate(nb.cells, start=1)

@@ -18,6 +18,7 @@ from conftest import HANGING_CALLS, KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission, solution, solution_function
 from lab3 import LAB, QUESTIONS
 
+from grader.execution.run import HUNG
 from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
 
@@ -687,3 +688,47 @@ def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
     assert [(e.cell, e.kind) for e in results.execution.errors] == [(last, "ValueError")]
     assert "counted and dropped" in results.execution.message
     assert results.score == results.max_score, lost(results)
+
+
+# --- a hang costs one deadline ------------------------------------------------------------------
+
+
+def first_cell_calling(name: str) -> int:
+    """The number (from 1) of the solution's first code cell whose statements call `name`."""
+    from grader.execution import hangs
+
+    nb = solution()
+    cells = [hangs.cell_names(c.source if c.cell_type == "code" else "") for c in nb.cells]
+    return next(i + 1 for i, c in enumerate(cells) if hangs.calls(c, name, cells))
+
+
+@pytest.mark.parametrize("scenario", ["while-true", "signals-blocked"])
+def test_a_graded_function_that_hangs_is_waited_on_once(tmp_path, scenario):
+    from floods_and_hangs import submission
+
+    path = submission(tmp_path, scenario)
+    started = time.monotonic()
+    results = grade(path, **FAST)
+    elapsed = time.monotonic() - started
+    hung = first_cell_calling("simple_policy")
+    # one deadline: the cell that hung (a kernel that never answered its interrupt is started
+    # again, the cell skipped); the later cells that call it are passed over, saying why
+    timeouts = [e.cell for e in results.execution.errors if e.kind == "Timeout"]
+    skipped = {c.cell: c.why for c in results.execution.skipped_cells}
+    if scenario == "while-true":
+        assert timeouts == [hung], results.execution.errors
+    else:
+        assert not timeouts and skipped[hung] == HUNG, results.execution
+    passed_over = [c for c in results.execution.skipped_cells if c.cell != hung]
+    assert passed_over and all(
+        c.why == f"calls simple_policy, which hung in cell {hung}" for c in passed_over
+    ), results.execution.skipped_cells
+    assert f"simple_policy hung in cell {hung}" in results.execution.message
+    # its probe did not wait on it: its tests say so, the other questions keep their points
+    q2 = results.question("Q2")
+    assert q2.score == 0 and {t.status for t in q2.tests} == {"timeout"}
+    assert all("was not called" in t.for_ta for t in q2.tests), q2.tests
+    assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
+    # before: each of the later cells that call it waited out its own deadline, and so did Q2's
+    # probes; now one cell's deadline (and the wait for a kernel that never answers) at most
+    assert elapsed < 120, elapsed

@@ -44,6 +44,18 @@ from grader.kernel_side.calls import DEADLINE
 from grader.model.results import Isolation
 
 WARM_UP = '__import__("{package}").warm_up({modules!r})'
+# Prints the functions of the last error's traceback (a hang's interrupt), leaving no name behind
+LAST_FRAMES = """\
+def _grader_frames(t, names):
+    while t is not None:
+        names.append(t.tb_frame.f_code.co_name)
+        t = t.tb_next
+    return names
+__import__("sys").stdout.write(
+    " ".join(_grader_frames(getattr(__import__("sys"), "last_traceback", None), [])) + "\\n"
+)
+del _grader_frames
+"""
 KERNEL_NAME = "python3"  # the kernel spec every grading's kernel is started from
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
 # Seconds an interrupted kernel has to answer again, counted from the interrupt, before it counts
@@ -77,6 +89,15 @@ class ExecutionConfig:
     # only with one of them is an optional part not done yet, not an error.
     optional_stubs: frozenset[str] = frozenset()
     kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
+    # Each question's graded functions, in the lab's order: a function that hung is not waited on
+    # again, neither by a later cell nor by a question's probe (hangs.py)
+    question_functions: tuple[tuple[str, tuple[str, ...]], ...] = ()
+
+    @property
+    def graded_functions(self) -> tuple[str, ...]:
+        return tuple(
+            dict.fromkeys(f for _, functions in self.question_functions for f in functions)
+        )
 
 
 def _reply_error(hook: dict[str, Any]) -> tuple[str, str]:
@@ -299,6 +320,21 @@ class Kernel:
         self.client.nb.cells.append(cell)  # nbclient writes each executed cell back by its index
         ran_over = self.execute(cell, len(self.client.nb.cells) - 1, timeout, store_history=False)
         return cell, ran_over
+
+    def last_frames(self) -> list[str]:
+        """The functions of the last error's traceback, outermost first, as the kernel holds it
+        (IPython's sys.last_traceback: the cells' own tracebacks are formatted without frames).
+        Its words only: [] when the kernel does not say."""
+        try:
+            cell, ran_over = self.extra(LAST_FRAMES, timeout=RESPONSE_TIMEOUT)
+        except Exception:  # noqa: BLE001 - a kernel that cannot say: no frames
+            return []
+        if ran_over:
+            return []
+        text = "".join(
+            o.get("text", "") for o in cell.get("outputs", []) if o.get("output_type") == "stream"
+        )
+        return text.split()[-200:]
 
     def responsive(self) -> bool:
         """After an interrupt: True when the kernel answers again within RESPONSE_TIMEOUT of it.

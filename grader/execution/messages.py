@@ -79,6 +79,24 @@ def _probe_notes(grading: _Grading) -> list[str]:
     return parts
 
 
+def _hang_notes(grading: _Grading) -> list[str]:
+    """Which graded functions hung, and what the grading did not wait on again because of it."""
+    parts = []
+    for hang in grading.hung.values():
+        over = [i + 1 for i, why in grading.passed_over.items() if f"calls {hang.function}," in why]
+        where = (
+            f"in cell {hang.cell}"
+            if hang.cell is not None
+            else f"while {hang.question} was checked"
+        )
+        text = f"{hang.function} hung {where}: the grader did not wait on it again"
+        if over:
+            verb = "calls" if len(over) == 1 else "call"
+            text += f" ({_cells(over)}, which {verb} it, did not run but for their definitions)"
+        parts.append(text)
+    return parts
+
+
 def _output_note(grading: _Grading) -> str:
     """ "cell 68 wrote 300 MiB of output: past the 1 MiB a cell keeps, the grader dropped it" ("" when
     nothing was dropped). The grader's own cells (the probes') are not named."""
@@ -138,6 +156,7 @@ def status_message(status: str, grading: _Grading, config: ExecutionConfig) -> s
             f"run again without {again}"
         )
     parts += _limit_notes(grading, config)
+    parts += _hang_notes(grading)
     parts += _probe_notes(grading)
     notes = [note for note in (_not_done_note(grading), _output_note(grading)) if note]
     if status == "ok" and not parts:

@@ -34,6 +34,7 @@ from pathlib import Path
 import nbformat
 from nbclient.exceptions import DeadKernelError
 
+from grader.execution import hangs
 from grader.execution.bounded import OutputBound
 from grader.execution.kernel import MIN_CELL_TIME, ExecutionConfig, Kernel
 from grader.execution.messages import over_memory_text, status_message
@@ -83,10 +84,17 @@ class _Grading:
     not_done: dict[int, str] = field(default_factory=dict)  # cell (from 1) -> its optional stub
     rerun_left: float = 0.0  # seconds left for the reruns after a probe's kernel died
     bound: OutputBound = field(default_factory=OutputBound)  # the outputs kept, and dropped
+    hung: dict[str, Hang] = field(default_factory=dict)  # graded function -> where it hung
+    passed_over: dict[int, str] = field(default_factory=dict)  # cell index -> why, after a hang
+    stubbed: tuple[int, frozenset[str]] = (0, frozenset())  # the kernel's number, its stubs
 
     def __post_init__(self) -> None:
         self.own_cells = len(self.nb.cells)  # the grader's cells are appended after these
         self.rerun_left = self.config.budget
+        self.names = [
+            hangs.cell_names(c.source) if c.cell_type == "code" else hangs.cell_names("")
+            for c in self.nb.cells
+        ]
 
     def _new_kernel(self) -> Kernel:
         self.kernels_started += 1
@@ -149,6 +157,9 @@ class _Grading:
         for index, cell in enumerate(self.nb.cells[: self.own_cells]):
             if cell.cell_type != "code" or index in self.skipped:
                 continue
+            if self._waits_on_a_hang(index):
+                self._define_only(kernel, cell, index)
+                continue
             remaining = self._time_left()
             if remaining < MIN_CELL_TIME:
                 self.timed_out = True
@@ -164,7 +175,9 @@ class _Grading:
             if ran_over:
                 self.timed_out = True
                 errors.append(ExecutionError(index + 1, "Timeout", f"ran over {int(timeout)} s"))
-                if not kernel.responsive():
+                responsive = kernel.responsive()
+                self._note_hang(kernel, index, timeout, responsive)
+                if not responsive:
                     return index, HUNG
             elif (error := _error_of(cell, index)) is not None:
                 if (
@@ -185,6 +198,44 @@ class _Grading:
             self.errors = errors
         return None
 
+    def _note_hang(self, kernel: Kernel, index: int, timeout: float, responsive: bool) -> None:
+        """Cell `index` ran over its time: the graded function it hung in, if any, is waited on no
+        more (from the frames of its interrupt's traceback; when the kernel never answered the
+        interrupt, from the cell's source)."""
+        graded = self.config.graded_functions
+        frames = kernel.last_frames() if responsive else []
+        if frames:
+            function = hangs.innermost(frames, graded)
+        else:
+            function = hangs.hung_in_source(self.names[index], self.names, graded)
+        if function is not None and function not in self.hung:
+            self.hung[function] = Hang(function, index + 1, timeout)
+
+    def _waits_on_a_hang(self, index: int) -> bool:
+        """Whether cell `index` would wait on a function that hung in an earlier cell (it is then
+        passed over, and the report says why); the cell that hung is not run again either."""
+        for hang in self.hung.values():
+            if hang.cell is None:  # it hung in a probe: the notebook's own cells ran it fine
+                continue
+            if index + 1 == hang.cell:
+                return True
+            if index + 1 > hang.cell and hangs.calls(self.names[index], hang.function, self.names):
+                self.passed_over[index] = hangs.PASSED_OVER.format(
+                    function=hang.function, cell=hang.cell
+                )
+                return True
+        return False
+
+    def _define_only(self, kernel: Kernel, cell: nbformat.NotebookNode, index: int) -> None:
+        """A cell passed over after a hang still defines its functions and classes (a graded
+        function defined beside a call of the hung one is still graded)."""
+        source = hangs.definitions(cell.source) if index not in self.skipped else None
+        if source is not None and self._time_left() >= MIN_CELL_TIME:
+            timeout = min(self.config.cell_timeout, self._time_left())
+            with contextlib.suppress(DeadKernelError):
+                kernel.extra(source, timeout)
+        cell.outputs = []
+
     def _rerun(self) -> None:
         """Run the notebook again for the next question, on the reruns' own budget."""
         started = time.monotonic()
@@ -201,11 +252,23 @@ class _Grading:
             self._rerun()
         if self.kernel is None:
             return ProbeRun(question, "kernel_died", {}, "no kernel could run the notebook again")
+        functions = dict(self.config.question_functions).get(question, ())
+        hung = {f: self.hung[f] for f in functions if f in self.hung}
+        if functions and len(hung) == len(functions):  # nothing of it can run: no wait at all
+            return ProbeRun(question, "ok", {"errors": {f: h.error() for f, h in hung.items()}})
+        self._stub_hung(self.kernel)
         run, stopped = _run_probe(self.kernel, request, self.config.probe_timeout)
         if run.status == "error" and not self.kernel.alive():
             run = ProbeRun(question, "kernel_died", {}, "the kernel died during this check")
+        if hung and run.status == "ok":
+            errors = {**run.outputs.get("errors", {}), **{f: h.error() for f, h in hung.items()}}
+            run = replace(run, outputs={**run.outputs, "errors": errors})
         if stopped is not None:
             self.stopped_calls[question] = stopped
+            if stopped.function and stopped.function not in self.hung:
+                self.hung[stopped.function] = Hang(
+                    stopped.function, None, stopped.timeout, question
+                )
         if run.status == "kernel_died" or stopped is not None:
             self.died = True
             self.probe_deaths.append(question)
@@ -213,6 +276,47 @@ class _Grading:
         elif run.status == "error":
             self.unread[question] = run.message
         return run
+
+    def _stub_hung(self, kernel: Kernel) -> None:
+        """In `kernel`, each function that hung is replaced by one that fails at once, so that no
+        probe waits on it again (through another function that calls it)."""
+        names = frozenset(self.hung)
+        if not names or self.stubbed == (self.kernels_started, names):
+            return
+        stubs = "".join(
+            f"def {name}(*args, **kwargs):\n    raise RuntimeError('{name} hung earlier')\n"
+            for name in sorted(names)
+        )
+        with contextlib.suppress(DeadKernelError):
+            kernel.extra(stubs, timeout=MIN_CELL_TIME * 5)
+        self.stubbed = (self.kernels_started, names)
+
+
+@dataclass(frozen=True)
+class Hang:
+    """A graded function that hung: in a cell of the notebook (its number), or in the probe of a
+    question (`cell` None), past `timeout` seconds."""
+
+    function: str
+    cell: int | None
+    timeout: float
+    question: str = ""
+
+    def why(self) -> str:
+        if self.cell is not None:
+            return f"it hung in cell {self.cell} (it ran past the cell's {self.timeout:g} s)"
+        return (
+            f"it hung while {self.question} was checked (it ran past its {self.timeout:g} s "
+            "and could not be interrupted)"
+        )
+
+    def error(self) -> dict[str, str]:
+        """What the probe would have said of a call of it that ran over: a timeout."""
+        return {
+            "kind": "timeout",
+            "message": f"{self.function} was not called: {self.why()}, and the grader does "
+            "not wait on a function that hung twice",
+        }
 
 
 def run_submission(
@@ -248,7 +352,10 @@ def run_submission(
         status = "kernel_died"
     else:
         status = "timeout" if grading.timed_out else "cell_errors" if grading.errors else "ok"
-    skipped = tuple(SkippedCell(i + 1, why) for i, why in sorted(grading.skipped.items()))
+    skipped = tuple(
+        SkippedCell(i + 1, why)
+        for i, why in sorted({**grading.passed_over, **grading.skipped}.items())
+    )
     disk_held_by = "tmpfs" if config.isolation == "bwrap" else "rlimit"
     held = replace(boundary.held, disk_held_by=disk_held_by if config.limits.disk else None)
     result = ExecutionResult(
