@@ -7,7 +7,10 @@
    its playback advances); every `check("Q..")` cell shows all its public tests passing; every
    figure is a decoded PNG image. No cell shows an error: JupyterLab draws a traceback with the
    same mime type as stderr, so errors are read from the notebook saved with File > Save Notebook.
-   The kernel is the venv's Python, and the self-check it ran is the kit's own `grader/`.
+   The kernel is the venv's Python, and the self-check it ran is the kit's own `grader/`. One
+   written answer is just "Yes.": `check("answers")` counts it and flags it as too short. The
+   past-termination video, paused where its predicted cart is out of view, shows the cart held at
+   the screen's edge beside a red bar, and its cell says from which step.
 2. A feedback page (`python -m grader grade NB --html`) of a submission whose written answer, whose
    function's return value and whose error message hold `<script>` and `<img onerror>`: opened in
    Chromium, none of it runs, and the text is shown escaped, for the student to read.
@@ -53,6 +56,9 @@ NOTEBOOK_OPEN_TIMEOUT = 180.0  # the page, its cells and an idle kernel
 RUN_ALL_TIMEOUT = 600.0  # the solution takes 35-120 s in full mode; the machine may be busy
 VIDEO_TIMEOUT_MS = 60_000  # per cell, for its videos to load and play
 ATTACK = "<script>window.__pwned=1</script><img src=x onerror=window.__pwned=2>"
+SHORT_ANSWER = "Q5.p_random"  # answered "Yes." in the kit's notebook: check("answers") flags it
+PAST_END_VIDEO = "past_termination"  # its predicted cart leaves the screen from about step 70
+PAST_END_STEP = 80  # a step where it is out of view: the frame must show it held at the edge
 
 # --- the notebook, as code -----------------------------------------------------------------------
 
@@ -95,12 +101,16 @@ class Plan:
                 ):
                     plotting.add(node.name)
         self.videos: dict[int, int] = {}  # cell -> how many show_video calls it makes
+        self.video_names: dict[str, int] = {}  # a video's folder -> the cell that shows it
         self.checks: dict[int, list[str]] = {}  # cell -> the questions it checks
         self.figures: dict[int, int] = {}  # cell -> how many figures it draws
         for i, tree in trees.items():
             calls = _calls(tree, [], top=True)
             if n := sum(_name(c) == "show_video" for c in calls):
                 self.videos[i] = n
+            for c in calls:
+                if _name(c) == "show_video" and c.args and isinstance(c.args[0], ast.Constant):
+                    self.video_names[c.args[0].value] = i
             if n := sum(_name(c) in plotting for c in calls):
                 self.figures[i] = n
             asked = [
@@ -166,6 +176,18 @@ const wait = v => new Promise(resolve => {
 });
 Promise.all(videos.map(wait)).then(done, e => done([{error: String(e)}]));
 """
+# Pauses a cell's video at the frame of step `step` (its frame rate from the mp4's frames: the
+# notebook records one frame a step at 25 a second) and resolves once the frame is shown.
+SEEK_JS = """
+const [index, step, done] = arguments;
+const video = document.querySelectorAll('.jp-Notebook .jp-Cell')[index].querySelector('video');
+video.scrollIntoView({block: 'center'});
+video.pause();
+const shown = () => done({time: video.currentTime, error: video.error ? video.error.message : null});
+video.addEventListener('seeked', () => requestAnimationFrame(() => setTimeout(shown, 200)),
+                       {once: true});
+video.currentTime = (step + 0.5) / 25;
+"""
 IMAGES_JS = """
 const cell = document.querySelectorAll('.jp-Notebook .jp-Cell')[arguments[0]];
 return [...cell.querySelectorAll('.jp-OutputArea-output img')].map(img => ({
@@ -206,6 +228,19 @@ def saved_run(path: Path, counts: dict[int, int | None]) -> nbformat.NotebookNod
     ):
         return None
     return nb
+
+
+def red_bar_at_left(path: Path) -> bool:
+    """Whether the screenshot of a CartPole frame shows the notebook's red edge mark at its left:
+    most rows of its upper half red in the first 3% of the columns (the player's controls may
+    cover the bottom)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        pixels = np.asarray(image.convert("RGB"), dtype=np.int64)
+    upper = pixels[: len(pixels) // 2, : max(2, pixels.shape[1] * 3 // 100)]
+    red = (upper[..., 0] > 170) & (upper[..., 1] < 90) & (upper[..., 2] < 90)
+    return bool(red.any(axis=1).mean() > 0.8)
 
 
 def blank(path: Path) -> bool:
@@ -292,6 +327,9 @@ def kit(tmp_path_factory) -> Path:
     # every cell completed, with the student notebook's index of its written questions
     completed = nbformat.read(DEFAULT_SOLUTION, as_version=4)
     completed.metadata["lab"] = nbformat.read(folder / NOTEBOOK_NAME, as_version=4).metadata["lab"]
+    for cell in completed.cells:  # one answer a careless student gave: it counts, flagged short
+        if cell.get("metadata", {}).get("lab", {}).get("answer") == SHORT_ANSWER:
+            cell.source = "Yes."
     nbformat.write(completed, folder / NOTEBOOK_NAME)
     return folder
 
@@ -388,6 +426,8 @@ def test_the_completed_lab_runs_in_jupyterlab_as_a_student_sees_it(kit, tmp_path
                     assert "could not run" not in text, f"{plan.label(i)}: {text}"
                     if question == "answers":  # the required ones apart from the optional
                         assert "4 of 4 required answered; optional: 3 of 3" in text, text
+                        short = f'short {SHORT_ANSWER}: 1 word ("Yes."): likely too short'
+                        assert short in text, text  # flagged, yet answered
                     continue
                 found = re.search(rf"(?m)^{question} self-check: (\d+) of (\d+) tests passed", text)
                 assert found, f"{plan.label(i)}: no self-check summary for {question}: {text!r}"
@@ -415,6 +455,18 @@ def test_the_completed_lab_runs_in_jupyterlab_as_a_student_sees_it(kit, tmp_path
                 assert state["played"] > 0, f"{plan.label(i)} video {k + 1} does not play: {state}"
             for k, video in enumerate(cells[i].find_elements(By.CSS_SELECTOR, "video")):
                 screenshot(video, shots / f"video-cell{i + 1:02d}-{k + 1}.png")
+
+        # The past-termination video where its predicted cart is out of view: the frame shows
+        # the cart held at the screen's edge with the red bar, and the cell says from which step.
+        past = plan.video_names[PAST_END_VIDEO]
+        assert "the predicted cart left the screen on the" in "\n".join(
+            o["text"] for o in outputs[past]
+        ), outputs[past]
+        fps = driver.execute_async_script(SEEK_JS, past, PAST_END_STEP)
+        assert fps and fps["error"] is None, fps
+        (video,) = cells[past].find_elements(By.CSS_SELECTOR, "video")
+        shot = screenshot(video, shots / f"video-{PAST_END_VIDEO}-step{PAST_END_STEP}.png")
+        assert red_bar_at_left(shot), f"{shot.name}: no red bar at the left edge of the frame"
 
         # Every figure is a PNG image that the browser decoded.
         for i, expected in plan.figures.items():
