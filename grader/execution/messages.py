@@ -79,17 +79,21 @@ def _probe_notes(grading: _Grading) -> list[str]:
     return parts
 
 
+def _amount(size: int) -> str:
+    """ "2 MiB", "983 MiB", "3.1 GiB": an amount of output, roughly."""
+    if size >= 2**30:
+        return f"{size / 2**30:.1f} GiB"
+    return f"{size / 2**20:.0f} MiB" if size >= 2**20 else f"{size} bytes"
+
+
 def _hang_notes(grading: _Grading) -> list[str]:
     """Which graded functions hung, and what the grading did not wait on again because of it."""
     parts = []
     for hang in grading.hung.values():
+        if hang.cell is None:  # it hung in a probe: the probe's note says so
+            continue
         over = [i + 1 for i, why in grading.passed_over.items() if f"calls {hang.function}," in why]
-        where = (
-            f"in cell {hang.cell}"
-            if hang.cell is not None
-            else f"while {hang.question} was checked"
-        )
-        text = f"{hang.function} hung {where}: the grader did not wait on it again"
+        text = f"{hang.function} hung in cell {hang.cell}: the grader did not wait on it again"
         if over:
             verb = "calls" if len(over) == 1 else "call"
             text += f" ({_cells(over)}, which {verb} it, did not run but for their definitions)"
@@ -107,7 +111,7 @@ def _output_note(grading: _Grading) -> str:
     verb = "wrote" if len(dropped) == 1 else "together wrote"
     return (
         f"{_cells(list(dropped))} {verb} more output than the grader keeps ({_size(bound.per_cell)} "
-        f"a cell, {_size(bound.per_grading)} a notebook): {_size(sum(dropped.values()))} of it was "
+        f"a cell, {_size(bound.per_grading)} a notebook): {_amount(sum(dropped.values()))} of it was "
         "counted and dropped"
     )
 

@@ -30,6 +30,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Protocol
 
 import nbformat
 from nbclient.exceptions import DeadKernelError
@@ -70,6 +71,8 @@ class _Grading:
     deadline: float  # for the notebook's cells
     boundary: Boundary
     submission: tuple[Path, str]  # the submission's folder and the notebook's name
+    start_kernel: StartKernel = Kernel  # how a kernel is started (a test's fake, say)
+    clock: Callable[[], float] = time.monotonic
     kernel: Kernel | None = None
     kernels_started: int = 0
     restarts: int = 0
@@ -98,7 +101,7 @@ class _Grading:
 
     def _new_kernel(self) -> Kernel:
         self.kernels_started += 1
-        kernel = Kernel(
+        kernel = self.start_kernel(
             self.nb,
             self.scratch,
             self.config,
@@ -139,7 +142,7 @@ class _Grading:
             self.restarts += 1
 
     def _time_left(self) -> float:
-        return self.deadline - time.monotonic()
+        return self.deadline - self.clock()
 
     def _noticed(self, before: Events, index: int) -> Events:
         """Note the limits cell `index` ran into since `before`; the events now."""
@@ -238,10 +241,10 @@ class _Grading:
 
     def _rerun(self) -> None:
         """Run the notebook again for the next question, on the reruns' own budget."""
-        started = time.monotonic()
+        started = self.clock()
         self.deadline = started + self.rerun_left
         self.run_notebook(record=False)
-        self.rerun_left = max(0.0, self.rerun_left - (time.monotonic() - started))
+        self.rerun_left = max(0.0, self.rerun_left - (self.clock() - started))
 
     def probe(self, request: ProbeRequest) -> ProbeRun:
         """Run one question's probe, in a fresh kernel if the last one died."""
@@ -319,12 +322,29 @@ class Hang:
         }
 
 
+class StartKernel(Protocol):
+    """How a grading makes its kernels: `Kernel` (a sandboxed ipykernel), or a test's fake; what it
+    returns is then started, and answers as a `Kernel` does (execute, extra, responsive, ...)."""
+
+    def __call__(
+        self,
+        nb: nbformat.NotebookNode,
+        scratch: Scratch,
+        config: ExecutionConfig,
+        number: int,
+        boundary: Boundary,
+        submission: tuple[Path, str],
+        bound: OutputBound,
+    ) -> Kernel: ...
+
+
 def run_submission(
     nb: nbformat.NotebookNode,
     folder: Path,
     probes: Callable[[], Sequence[ProbeRequest]],
     config: ExecutionConfig,
     notebook_name: str = "submission.ipynb",
+    start_kernel: StartKernel = Kernel,
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     """Execute every cell of `nb`, then each probe; return what happened as plain values.
 
@@ -332,22 +352,41 @@ def run_submission(
     Raises only when no kernel can be started at all.
     """
     started = time.monotonic()
-    runs: dict[str, ProbeRun] = {}
     environ = {"GRADER_CGROUP_PARENT": config.cgroup_parent} if config.cgroup_parent else {}
     with (
         bounded(config.limits, config.scratch_prefix, environ) as boundary,
         scratch_folder(folder, notebook_name, config) as scratch,
     ):
-        grading = _Grading(
-            nb, scratch, config, started + config.budget, boundary, (folder, notebook_name)
+        return run_in(
+            nb, scratch, boundary, (folder, notebook_name), probes, config, start_kernel, started
         )
-        try:
-            grading.run_notebook()
-            for request in probes():
-                runs[request.question] = grading.probe(request)
-        finally:
-            grading.close()
-            usage = boundary.usage() if boundary.groups else Usage()
+
+
+def run_in(
+    nb: nbformat.NotebookNode,
+    scratch: Scratch,
+    boundary: Boundary,
+    submission: tuple[Path, str],
+    probes: Callable[[], Sequence[ProbeRequest]],
+    config: ExecutionConfig,
+    start_kernel: StartKernel = Kernel,
+    started: float | None = None,
+    clock: Callable[[], float] = time.monotonic,
+) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
+    """The grading's core, within a boundary and a scratch folder already made: the notebook's
+    runs and the probes, with kernels from `start_kernel`, timed by `clock`."""
+    started = clock() if started is None else started
+    runs: dict[str, ProbeRun] = {}
+    grading = _Grading(
+        nb, scratch, config, started + config.budget, boundary, submission, start_kernel, clock
+    )
+    try:
+        grading.run_notebook()
+        for request in probes():
+            runs[request.question] = grading.probe(request)
+    finally:
+        grading.close()
+        usage = boundary.usage() if boundary.groups else Usage()
     if grading.died:
         status = "kernel_died"
     else:
@@ -360,7 +399,7 @@ def run_submission(
     held = replace(boundary.held, disk_held_by=disk_held_by if config.limits.disk else None)
     result = ExecutionResult(
         status,
-        time.monotonic() - started,
+        clock() - started,
         tuple(grading.errors),
         status_message(status, grading, config),
         isolation=config.isolation,
