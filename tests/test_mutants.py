@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from grader.cli import main
+from grader.model.declarations import mutant_problems
 from grader.model.lab import Declared, Mistake, Question
 from grader.model.lab import Test as LabTest
 from grader.mutants import operators
@@ -132,6 +133,26 @@ def test_a_declaration_that_fits_nothing_is_named():
         "Q1: a declaration about f fits no mutant (no such mutant)",
     ]
     assert made and all(m.mistake is None for m in made)
+
+
+def test_a_lab_whose_mutant_declarations_cannot_fit_does_not_load():
+    question = _question(
+        mistakes=(
+            Mistake("elsewhere", "g", ("x", "y")),
+            Mistake("odd", "f", ("x",)),
+            Mistake("misnamed", "f", ("x", "y"), about=("value", "no such test")),
+        ),
+        equivalent=(Declared("f", ("x", "y"), " "),),
+        hidden_only=(Declared("g", ("x", "y"), "why"),),
+    )
+    assert mutant_problems(question) == [
+        "the mistake 'elsewhere' is of g, which no test exercises",
+        "the mistake 'odd': its rewrite is no (text, replacement) pair",
+        "the mistake 'misnamed' is about 'no such test', no test of f",
+        "an equivalent mutant of f without its reason",
+        "a hidden-only mutant of g, which no test exercises",
+    ]
+    assert mutant_problems(_question(mistakes=(Mistake("ok", "f", str.upper, ("sign",)),))) == []
 
 
 def test_a_row_says_what_caught_the_mutant_and_what_still_passed():

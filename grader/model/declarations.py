@@ -67,7 +67,37 @@ def question_problems(lab: Lab, q: Question) -> list[str]:
         problems.append(f"no judge for {function}, which tests {_tests_of(q, function)}")
     for function in sorted(judged - set(q.functions)):
         problems.append(f"a judge for {function}, which no test declares")
-    return problems + judging_problems(q)
+    return problems + judging_problems(q) + mutant_problems(q)
+
+
+def _is_pair(value: object) -> bool:
+    return isinstance(value, tuple) and len(value) == 2 and all(isinstance(v, str) for v in value)
+
+
+def mutant_problems(q: Question) -> list[str]:
+    """The mutants tool's declarations (docs/lab-authors.md) that cannot fit: a mistake or a
+    declared mutant of a function no test exercises, a rewrite or change that is neither a
+    (text, replacement) pair nor a function, a mistake about a test that is not its function's,
+    a declared mutant without its reason."""
+    problems = []
+    tests_of = {f: {t.name for t in q.tests if t.function == f} for f in q.functions}
+    for m in q.mistakes:
+        if m.function not in tests_of:
+            problems.append(f"the mistake {m.name!r} is of {m.function}, which no test exercises")
+            continue
+        if not (_is_pair(m.rewrite) or callable(m.rewrite)):
+            problems.append(f"the mistake {m.name!r}: its rewrite is no (text, replacement) pair")
+        for name in sorted(set(m.about) - tests_of[m.function]):
+            problems.append(f"the mistake {m.name!r} is about {name!r}, no test of {m.function}")
+    for kind, declared in (("an equivalent", q.equivalent), ("a hidden-only", q.hidden_only)):
+        for d in declared:
+            if d.function not in tests_of:
+                problems.append(f"{kind} mutant of {d.function}, which no test exercises")
+            elif not (_is_pair(d.change) or callable(d.change)):
+                problems.append(f"{kind} mutant of {d.function}: its change is no (before, after)")
+            elif not d.reason.strip():
+                problems.append(f"{kind} mutant of {d.function} without its reason")
+    return problems
 
 
 def judging_problems(q: Question) -> list[str]:
