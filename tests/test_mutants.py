@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from corpus import grade, make_submission
 
 from grader.cli import main
 from grader.model.declarations import mutant_problems
@@ -23,6 +24,7 @@ from grader.mutants import operators
 from grader.mutants.generate import WHOLE_BODY, change_of, function_mutants
 from grader.mutants.report import Summary, row
 from grader.mutants.run import Graded
+from grader.pipeline import DEFAULT_SEED
 
 MINI = Path(__file__).resolve().parent / "labs" / "mini_lab"
 
@@ -214,20 +216,37 @@ def test_no_mutant_of_the_mini_lab_survives(tmp_path):
     assert s["equivalent"] == 2 and s["made"] >= 20
 
 
+@pytest.fixture(scope="module")
+def lab3_q2(tmp_path_factory) -> tuple[subprocess.CompletedProcess, dict]:
+    """The tool on Lab 3's Q2, run once for the tests below."""
+    out = tmp_path_factory.mktemp("q2") / "q2.json"
+    done = mutants("--question", "Q2", "--json", str(out))
+    return done, report(done, out)
+
+
 @pytest.mark.kernel
-def test_no_mutant_of_lab3_q2_survives_and_the_issue_s_cases_are_caught(tmp_path):
-    done = mutants("--question", "Q2", "--json", str(tmp_path / "q2.json"))
-    found = report(done, tmp_path / "q2.json")
+def test_no_mutant_of_lab3_q2_survives_and_the_issue_s_cases_are_caught(lab3_q2):
+    done, found = lab3_q2
     assert done.returncode == 0, done.stdout + done.stderr
     assert found["summary"]["survived"] == 0 and found["problems"] == []
     assert set(found["questions"]) == {"Q2"}
     by_change = {m["change"]: m for m in found["mutants"]}
     swapped = by_change["if random.random() < p_random: -> if random.random() > p_random:"]
     assert "uniformly random when p_random = 1" in swapped["caught_by_public"]
-    assert by_change["return 1 if theta > 0 else 0 -> return 1 if theta >= 0 else 0"][
-        "verdict"
-    ] == ("equivalent")
-    assert found["seed"] == 20261212
+    equivalent = by_change["return 1 if theta > 0 else 0 -> return 1 if theta >= 0 else 0"]
+    assert equivalent["verdict"] == "equivalent" and equivalent["lost"] == 0
+    assert found["seed"] == DEFAULT_SEED
+
+
+@pytest.mark.kernel
+def test_a_mutant_loses_what_the_grader_takes_from_that_notebook_in_a_kernel(lab3_q2, tmp_path):
+    _, found = lab3_q2
+    swapped = next(m for m in found["mutants"] if m["operator"].startswith("branches swapped:"))
+    path = make_submission(tmp_path, "swapped.ipynb", {"simple_policy": swapped["source"]})
+    in_kernel = grade(path).question("Q2")
+    failed = {t.name for t in in_kernel.tests if t.score < t.max_score}
+    assert failed == {*swapped["caught_by_public"], *swapped["caught_by_hidden"]}
+    assert in_kernel.max_score - in_kernel.score == pytest.approx(swapped["lost"])
 
 
 def _mini_copy(tmp_path: Path) -> Path:
