@@ -9,10 +9,10 @@ the inputs (in a thread, while the kernel starts and runs the notebook), probe (
 from __future__ import annotations
 
 import functools
-import os
 import time
+from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import nbformat
@@ -42,14 +42,13 @@ from grader.model.runs import ProbeRun
 from grader.reference import load_reference
 
 DEFAULT_SEED = 20261212
-DEFAULT_PROBE_TIMEOUT = grading.DEFAULT_PROBE_TIMEOUT
 
 
 @dataclass(frozen=True)
 class GradingConfig:
     full: bool = False  # run the notebook as a student would (videos, long training)
     cell_timeout: float | None = None  # seconds per cell; None: limits.cell_timeout(full)
-    probe_timeout: float = DEFAULT_PROBE_TIMEOUT  # seconds for the probes of one question
+    probe_timeout: float = limits.PROBE_TIMEOUT  # seconds for the probes of one question
     budget: float | None = None  # seconds for the cells; None: limits.budget(full)
     # What everything the submission starts may use together (None: no limit)
     memory_limit: int | None = limits.MEMORY_LIMIT  # bytes, page cache and tmpfs included
@@ -57,9 +56,25 @@ class GradingConfig:
     cpus: float | None = limits.CPUS
     disk_limit: int | None = limits.DISK_LIMIT  # bytes of the notebook's own folders
     run_as: str | None = None  # run the student's kernel as this user (grader as root)
-    isolation: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
+    isolation: IsolationChoice = (
+        limits.ISOLATION
+    )  # "auto": bubblewrap, else another user, else none
     unseen: tuple[Path, ...] = ()  # more folders the kernel must not see (a batch's in and out)
     seed: int = DEFAULT_SEED
+    # What a batch hands its gradings (its worker's entry reads them from the environment the
+    # batch gave it, once: `handed_over`): its zygote's socket, its cgroup parent
+    zygote: str | None = None  # kernels are forked from it (execution/zygote.py)
+    cgroup_parent: str | None = None  # the gradings' cgroups go under it (resources.prepare_parent)
+    isolation_resolved: bool = False  # `isolation` and `run_as` are this machine's already
+
+    def resolved(self) -> tuple[GradingConfig, str]:
+        """This config with its isolation resolved for this machine (and the kernel's user with
+        it), and a note for a human ("" when all is well); once: a resolved config is itself.
+        Raises isolation.IsolationUnavailable (or KeyError for an unknown user)."""
+        if self.isolation_resolved:
+            return self, ""
+        isolation, run_as, note = resolve_isolation(self.isolation, self.run_as)
+        return replace(self, isolation=isolation, run_as=run_as, isolation_resolved=True), note
 
     def cells_budget(self) -> float:
         """Seconds for the notebook's cells, all runs of it together."""
@@ -85,14 +100,16 @@ class GradingConfig:
     def execution(self, lab: Lab) -> ExecutionConfig:
         """The execution's settings, with the isolation resolved for this machine (raises
         isolation.IsolationUnavailable when the isolation asked for cannot be had)."""
-        isolation, run_as, _ = resolve_isolation(self.isolation, self.run_as)
+        config, _ = self.resolved()
+        isolation, run_as = config.isolation, config.run_as
+        assert isolation != "auto"
         return ExecutionConfig(
             grading_mode=not self.full,
             cell_timeout=self.cell_timeout or limits.cell_timeout(self.full),
             probe_timeout=self.probe_timeout,
             budget=self.cells_budget(),
             limits=self.resources(),
-            cgroup_parent=os.environ.get(PARENT_VARIABLE),  # a batch's (resources.prepare_parent)
+            cgroup_parent=self.cgroup_parent,
             isolation=isolation,
             run_as=run_as,
             unseen=(lab.solution_path.resolve().parent, *self.unseen),
@@ -101,8 +118,15 @@ class GradingConfig:
             optional_stubs=_optional_stubs(lab.student_path),
             kernel_imports=lab.kernel_imports,
             question_functions=tuple((q.id, q.functions) for q in lab.questions),
-            zygote=zygote_socket(os.environ),  # the kernel decides whether it can be used
+            zygote=self.zygote,  # the kernel decides whether it can be used
         )
+
+
+def handed_over(environ: Mapping[str, str]) -> dict[str, str | None]:
+    """What a batch hands the gradings of its workers through their environment (their only way
+    across into the worker process), as GradingConfig's fields: read once, at the worker's entry
+    (the `grade` command)."""
+    return {"zygote": zygote_socket(environ), "cgroup_parent": environ.get(PARENT_VARIABLE)}
 
 
 @functools.cache

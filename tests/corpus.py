@@ -4,6 +4,7 @@ or rename a function, or add cells. Every corpus notebook differs from the solut
 from __future__ import annotations
 
 import ast
+import os
 import textwrap
 from pathlib import Path
 
@@ -11,7 +12,7 @@ import nbformat
 from lab3 import DEFAULT_SOLUTION
 
 from grader.model.results import GradingResults
-from grader.pipeline import GradingConfig, grade_notebook
+from grader.pipeline import GradingConfig, grade_notebook, handed_over
 
 
 def solution() -> nbformat.NotebookNode:
@@ -97,7 +98,10 @@ def make_submission(
 
 
 def grade(path: Path, **config: object) -> GradingResults:
-    return grade_notebook(path, GradingConfig(**config))  # type: ignore[arg-type]
+    """Grade in this process, as the `grade` command would here (with the session's zygote, which
+    the environment hands over as it does a batch's)."""
+    given = {**handed_over(os.environ), **config}
+    return grade_notebook(path, GradingConfig(**given))  # type: ignore[arg-type]
 
 
 def scores(results: GradingResults) -> dict[str, float]:
@@ -108,7 +112,7 @@ def scores(results: GradingResults) -> dict[str, float]:
 def lost(results: GradingResults) -> dict[str, str]:
     """The tests that lost points, with their feedback."""
     return {
-        f"{q.id}: {t.name}": t.for_ta
+        f"{q.id}: {t.name}": (t.detail or t.feedback)
         for q in results.questions
         for t in q.tests
         if t.score < t.max_score

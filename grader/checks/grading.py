@@ -26,8 +26,10 @@ from grader.model.runs import ProbeRequest, ProbeRun
 if TYPE_CHECKING:  # the student kit has no reference package: it is only ever passed in
     from grader.reference import Reference
 
-# Seconds for the probes of one question: the checks size their calls' timeouts to fit in it.
-DEFAULT_PROBE_TIMEOUT = 60.0
+# The probe time (seconds for one question) the checks' call timeouts are sized to fit in: the
+# grading's own probe time is a setting (execution.limits.PROBE_TIMEOUT, GradingConfig), and a
+# shorter one shrinks the calls' timeouts alike.
+SIZED_FOR_PROBE_TIMEOUT = 60.0
 
 
 def prepare(
@@ -35,7 +37,7 @@ def prepare(
     seed: int,
     reference: Reference | None,
     *,
-    probe_timeout: float = DEFAULT_PROBE_TIMEOUT,
+    probe_timeout: float = SIZED_FOR_PROBE_TIMEOUT,
     with_hidden: bool = True,
     only: str | None = None,
 ) -> dict[str, dict[str, Any]]:
@@ -53,11 +55,11 @@ def prepare(
 
 def fit_call_timeouts(inputs: dict[str, Any], probe_timeout: float) -> dict[str, Any]:
     """The checks size each call's timeout so that all of a question's calls that may hang end
-    within the default probe time; a shorter probe time shrinks them alike, so that a hanging call
+    within SIZED_FOR_PROBE_TIMEOUT; a shorter probe time shrinks them alike, so that a hanging call
     still costs only its own tests."""
-    if probe_timeout >= DEFAULT_PROBE_TIMEOUT or "call_timeout" not in inputs:
+    if probe_timeout >= SIZED_FOR_PROBE_TIMEOUT or "call_timeout" not in inputs:
         return inputs
-    scale = probe_timeout / DEFAULT_PROBE_TIMEOUT
+    scale = probe_timeout / SIZED_FOR_PROBE_TIMEOUT
     fitted = {name: seconds * scale for name, seconds in inputs["call_timeout"].items()}
     return {**inputs, "call_timeout": fitted}
 

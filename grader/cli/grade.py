@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
 import sys
 from pathlib import Path
@@ -13,11 +14,11 @@ from grader.execution.isolation import (
     ISOLATION_CHOICES,
     IsolationUnavailable,
     no_isolation_warning,
-    resolve_isolation,
 )
+from grader.gradescope.results import gradescope_results
 from grader.model.lab import Lab, load_lab
 from grader.model.results import GradingResults
-from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook
+from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook, handed_over
 from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
 
@@ -145,9 +146,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--isolation",
         choices=ISOLATION_CHOICES,
-        default="auto",
-        help="how the student's kernel is kept apart: bubblewrap, another user, or none "
-        "[auto: the first of these that works here]",
+        default=limits.ISOLATION,
+        help=limits.ISOLATION_HELP,
     )
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the grader's inputs")
     return p
@@ -156,7 +156,7 @@ def parser() -> argparse.ArgumentParser:
 def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
     writes = {
         args.json: lambda: json.dumps(results.to_dict(), indent=2),
-        args.gradescope: lambda: json.dumps(results.to_gradescope_dict(), indent=2),
+        args.gradescope: lambda: json.dumps(gradescope_results(results), indent=2),
         args.feedback: lambda: feedback_markdown(results),
         args.html: lambda: feedback_html(results),
     }
@@ -174,15 +174,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     if not args.notebook.exists():
         print(f"grade: no such file: {args.notebook}", file=sys.stderr)
         return 2
-    try:
-        isolation, _, note = resolve_isolation(args.isolation, args.run_as)
-    except (IsolationUnavailable, KeyError) as error:
-        print(f"grade: {str(error).strip(chr(39))}", file=sys.stderr)
-        return 2
-    if isolation == "none":
-        print(f"grade: {no_isolation_warning(note)}", file=sys.stderr)
     config = GradingConfig(
-        isolation=isolation,
+        isolation=args.isolation,
         full=args.full,
         cell_timeout=args.cell_timeout,
         budget=args.budget,
@@ -192,7 +185,15 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         disk_limit=args.disk_limit or None,
         run_as=args.run_as,
         seed=args.seed,
+        **handed_over(os.environ),  # a batch's zygote and cgroup parent: read here, once
     )
+    try:  # resolved once, here: the grading uses it as it is
+        config, note = config.resolved()
+    except (IsolationUnavailable, KeyError) as error:
+        print(f"grade: {str(error).strip(chr(39))}", file=sys.stderr)
+        return 2
+    if config.isolation == "none":
+        print(f"grade: {no_isolation_warning(note)}", file=sys.stderr)
     results = grade_notebook(args.notebook, config, lab)
     try:
         write_reports(results, args)

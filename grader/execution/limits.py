@@ -3,13 +3,21 @@ line's help all read them from here."""
 
 from __future__ import annotations
 
+from grader.execution.isolation import IsolationChoice
 from grader.execution.resources import ResourceLimits
 
 CELL_TIMEOUT = 60.0  # seconds for one cell in grading mode
 FULL_CELL_TIMEOUT = 300.0  # ... and in full mode (videos, long training)
 BUDGET = 300.0  # seconds for all the notebook's cells in grading mode
 FULL_BUDGET = 1200.0  # ... and in full mode
-PROBE_TIMEOUT = 60.0  # seconds for the probes of one question, on top of the budget
+PROBE_TIMEOUT = 60.0  # seconds for the probes of one question, on top of the budget (the only
+# declaration: GradingConfig's and ExecutionConfig's default; the checks shrink their calls'
+# timeouts to fit a shorter one, see checks.grading.fit_call_timeouts)
+ISOLATION: IsolationChoice = "auto"  # bubblewrap where it runs, else another user, else none
+ISOLATION_HELP = (
+    "how the student's kernel is kept apart: bubblewrap, another user, or none "
+    "[auto: the first of these that works here]"
+)
 # What everything a grading starts may use together (its cgroup's limits; per process where the
 # machine offers no cgroup: see execution/resources.py).
 MEMORY_LIMIT = 4 * 2**30  # bytes, page cache and tmpfs included, no swap
