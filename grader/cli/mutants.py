@@ -25,6 +25,7 @@ from grader.pipeline import DEFAULT_SEED
 
 PROG = "python -m grader mutants"
 USAGE_ERROR = 2
+INTERRUPTED = 130
 DEFAULT_TIMEOUT = 15.0  # seconds for one question's probe on one mutant
 
 
@@ -101,10 +102,18 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         return USAGE_ERROR
     made = generate(lab, solution.functions, args.question)
     print(f"{PROG}: {len(made.mutants)} mutants of {lab.title}'s solution", file=sys.stderr)
-    baseline, results = grade_mutants(solution, made.mutants, args.jobs)
+    try:
+        baseline, results = grade_mutants(solution, made.mutants, args.jobs)
+    except KeyboardInterrupt:  # the children are stopped with it (run_tasks)
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return INTERRUPTED
     seconds = time.monotonic() - started
     print_report(results, baseline, made.problems, seconds, sys.stdout)
     if args.json:
         report = as_dict(lab.name, args.seed, results, baseline, made.problems, seconds)
-        write_json(args.json, report)
+        try:
+            write_json(args.json, report)
+        except OSError as error:
+            print(f"{PROG}: --json {args.json}: {error.strerror or error}", file=sys.stderr)
+            return USAGE_ERROR
     return 1 if summary(results).survived else 0
