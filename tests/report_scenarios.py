@@ -74,7 +74,10 @@ def scenarios() -> dict[str, GradingResults]:
     )
     invalid = GradingResults(
         "broken.ipynb",
-        tuple(QuestionResult(q, (TestResult("all", 0.0, 2.0, "error", "not graded"),)) for q in ("Q2", "Q4")),
+        tuple(
+            QuestionResult(q, (TestResult("all", 0.0, 2.0, "error", "not graded"),))
+            for q in ("Q2", "Q4")
+        ),
         ExecutionResult("invalid_notebook", 0, message="not a notebook: Expecting value"),
     )
     student = StudentInfo(
@@ -85,11 +88,15 @@ def scenarios() -> dict[str, GradingResults]:
     late = GradingResults(
         "group.ipynb",
         _questions(),
-        ExecutionResult("cell_errors", 7.5, (ExecutionError(7, "NameError", "name 'x' is not defined"),)),
+        ExecutionResult(
+            "cell_errors", 7.5, (ExecutionError(7, "NameError", "name 'x' is not defined"),)
+        ),
         grader_version="0.2.0",
         environment=ENV,
         student=student,
-        late=LateInfo(1, 1.0, 2.5, "one day after the due date, 10% a day", "2026-12-12T23:59:00+00:00"),
+        late=LateInfo(
+            1, 1.0, 2.5, "one day after the due date, 10% a day", "2026-12-12T23:59:00+00:00"
+        ),
     )
     answers = GradingResults(
         "carol.ipynb",
@@ -97,7 +104,12 @@ def scenarios() -> dict[str, GradingResults]:
         ExecutionResult("ok", 3.0, isolation="none"),
         grader_version="0.2.0",
         answers=(
-            WrittenAnswer("Q5.believable", "**Question.** Is it believable?", "Yes, because \u00e9t\u00e9.", "answered"),
+            WrittenAnswer(
+                "Q5.believable",
+                "**Question.** Is it believable?",
+                "Yes, because \u00e9t\u00e9.",
+                "answered",
+            ),
             WrittenAnswer("Q6.winner", "Which loss won?", "", "unanswered"),
             WrittenAnswer("Q6.why", "Why?", "", "not_found"),
         ),
@@ -105,7 +117,13 @@ def scenarios() -> dict[str, GradingResults]:
         student=StudentInfo((), None, ""),
         late=LateInfo(None, 0.0, 3.5, "no submission time known", zeroed=False),
     )
-    return {"ok": ok, "timeout": timeout, "invalid_notebook": invalid, "late": late, "answers": answers}
+    return {
+        "ok": ok,
+        "timeout": timeout,
+        "invalid_notebook": invalid,
+        "late": late,
+        "answers": answers,
+    }
 
 
 def report_text(results: GradingResults) -> str:

@@ -60,7 +60,7 @@ def _lost(inputs, outputs, reference, status="ok") -> dict[str, str]:
     results = checks.check(
         question("Q4"), inputs, ProbeRun("Q4", status, outputs, "stopped after 60 s")
     )
-    return {r.name: r.for_ta for r in results if r.score < r.max_score}
+    return {r.name: (r.detail or r.feedback) for r in results if r.score < r.max_score}
 
 
 def _copy(outputs: dict) -> dict:

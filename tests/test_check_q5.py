@@ -176,6 +176,19 @@ TRAINS_A_COPY = """
         return epoch_losses
     """
 
+# The training call removed: no batch is trained on, and each epoch's "mean" is np.mean([]), NaN.
+NO_TRAINING = """
+    def train_model(model, optimiser, loss_fn, inputs, targets, num_epochs, batch_size):
+        epoch_losses = []
+        for _ in range(num_epochs):
+            order = torch.randperm(len(inputs))
+            batch_losses = []
+            for start in range(0, len(inputs), batch_size):
+                batch = order[start : start + batch_size]
+            epoch_losses.append(float(np.mean(batch_losses)))
+        return epoch_losses
+    """
+
 ZERO_GRAD_LAST = """
     def train_step(model, optimiser, loss_fn, inputs, targets):
         loss = loss_fn(model(inputs), targets)
@@ -250,7 +263,7 @@ def results_of(outputs: dict[str, Any], status: str = "ok") -> dict[str, Any]:
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
-    return {name: t.for_ta for name, t in results.items() if t.score < t.max_score}
+    return {name: (t.detail or t.feedback) for name, t in results.items() if t.score < t.max_score}
 
 
 @pytest.fixture(scope="module")
@@ -299,6 +312,14 @@ UNIT_CASES = {
         {q5.EPOCH_LOSSES: "your losses list has 48 entries for 3 epochs (one per batch)"},
     ),
     "sum of the batch losses": ({"train_model": SUMS_LOSSES}, {q5.EPOCH_LOSSES: "their sum"}),
+    "trains on nothing": (
+        {"train_model": NO_TRAINING},
+        {
+            q5.EPOCH_LOSSES: "train_model trained on no batch, so its losses are no epoch's mean",
+            q5.VISITS_ROWS: "train_model trained on no batch",
+            hidden_q5.PREDICTS_WELL: "the model's weights did not change",
+        },
+    ),
     "trains a copy": (
         {"train_model": TRAINS_A_COPY},
         {hidden_q5.PREDICTS_WELL: "the model's weights did not change"},

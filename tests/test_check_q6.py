@@ -151,7 +151,7 @@ def results_of(outputs: dict[str, Any], sources: dict[str, str] | None = None) -
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
-    return {name: t.for_ta for name, t in results.items() if t.score < t.max_score}
+    return {name: (t.detail or t.feedback) for name, t in results.items() if t.score < t.max_score}
 
 
 def test_the_solution_gets_full_marks():

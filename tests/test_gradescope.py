@@ -21,6 +21,7 @@ from nbformat.v4 import new_code_cell, new_notebook
 from grader.answers import solution_answers
 from grader.cli import gradescope_zip
 from grader.gradescope import autograde
+from grader.gradescope.results import gradescope_results
 from grader.model import results as report
 
 SCHEMA = json.loads(
@@ -301,7 +302,7 @@ def graded_with_answers() -> report.GradingResults:
 
 
 def test_each_written_answer_is_a_zero_point_visible_entry_for_manual_grading():
-    results = graded_with_answers().to_gradescope_dict()
+    results = gradescope_results(graded_with_answers())
     validate(results)
     assert results["score"] == 2.0  # the written answers move no automatic point
     by_name = {t["name"]: t for t in results["tests"]}
@@ -319,8 +320,8 @@ def test_each_written_answer_is_a_zero_point_visible_entry_for_manual_grading():
 
 
 def test_a_report_without_answers_has_no_written_entries():
-    results = report.GradingResults(
-        "lab3.ipynb", (), report.ExecutionResult("invalid_notebook", 0.0)
-    ).to_gradescope_dict()
+    results = gradescope_results(
+        report.GradingResults("lab3.ipynb", (), report.ExecutionResult("invalid_notebook", 0.0))
+    )
     validate(results)
     assert written(results) == []

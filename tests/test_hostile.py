@@ -574,7 +574,9 @@ def test_a_grading_whose_every_graded_function_defeats_its_timer_stays_within_it
     ]
     # the question's other function could not be checked, and says why
     train_model = [t for t in results.question("Q5").tests if t.name.startswith("train_model")]
-    assert all("the grader stopped the kernel" in t.for_ta for t in train_model), train_model
+    assert all("the grader stopped the kernel" in (t.detail or t.feedback) for t in train_model), (
+        train_model
+    )
 
 
 # --- what a hidden test shows -----------------------------------------------------------------
@@ -727,7 +729,7 @@ def test_a_graded_function_that_hangs_is_waited_on_once(tmp_path, scenario):
     # its probe did not wait on it: its tests say so, the other questions keep their points
     q2 = results.question("Q2")
     assert q2.score == 0 and {t.status for t in q2.tests} == {"timeout"}
-    assert all("was not called" in t.for_ta for t in q2.tests), q2.tests
+    assert all("was not called" in (t.detail or t.feedback) for t in q2.tests), q2.tests
     assert all(full_marks(results, q) for q in ("Q4", "Q5", "Q6")), lost(results)
     # before: each of the later cells that call it waited out its own deadline, and so did Q2's
     # probes; now one cell's deadline (and the wait for a kernel that never answers) at most

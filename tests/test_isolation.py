@@ -19,6 +19,7 @@ from lab3 import DEFAULT_SOLUTION, LAB
 from grader.execution import bwrap, isolation
 from grader.execution.bwrap import bwrap_arguments
 from grader.execution.isolation import IsolationUnavailable, resolve_isolation
+from grader.gradescope.results import gradescope_results
 from grader.model.results import ExecutionResult, GradingResults
 from grader.pipeline import not_graded
 from grader.reports.html import feedback_html
@@ -207,7 +208,7 @@ def test_every_report_warns_when_there_was_no_isolation():
     assert NO_ISOLATION in score_table(results)
     assert NO_ISOLATION in feedback_markdown(results)
     assert "graded without isolation" in feedback_html(results)
-    assert "without isolation" in results.to_gradescope_dict()["output"]
+    assert "without isolation" in gradescope_results(results)["output"]
     assert results.to_dict()["execution"]["isolation"] == "none"
     assert GradingResults.from_dict(json.loads(json.dumps(results.to_dict()))) == results
 
@@ -218,4 +219,4 @@ def test_an_isolated_report_carries_no_warning():
     isolated = GradingResults(results.submission, results.questions, execution)
     assert NO_ISOLATION not in score_table(isolated)
     assert "without isolation" not in feedback_markdown(isolated)
-    assert "without isolation" not in isolated.to_gradescope_dict()["output"]
+    assert "without isolation" not in gradescope_results(isolated)["output"]

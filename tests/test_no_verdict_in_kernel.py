@@ -64,7 +64,7 @@ def judged(question_id: str, inputs: dict[str, Any], outputs: dict[str, Any]) ->
 
 
 def failing(results: dict[str, Any]) -> dict[str, str]:
-    return {name: t.for_ta for name, t in results.items() if t.score < t.max_score}
+    return {name: (t.detail or t.feedback) for name, t in results.items() if t.score < t.max_score}
 
 
 def namespace_with(source: str, *names: str) -> dict[str, Any]:
@@ -302,7 +302,9 @@ def test_a_policy_that_hangs_at_one_p_random_costs_that_test_only(q2_inputs):
     assert failing(results).keys() == {hidden_q2.RANDOM_WITH_P}
     hung = results[hidden_q2.RANDOM_WITH_P]
     assert hung.status == "timeout" and hung.score == 0
-    assert "with p_random=0.5" in hung.for_ta and f"within {SHORT:g} s" in hung.for_ta
+    assert "with p_random=0.5" in (hung.detail or hung.feedback) and f"within {SHORT:g} s" in (
+        hung.detail or hung.feedback
+    )
     # A hidden test: the student reads the kind of failure, not its p_random or its time limit
     assert hung.feedback == "simple_policy did not return in time on a hidden input"
     assert all(t.status == "passed" for name, t in results.items() if name != hung.name)
@@ -313,7 +315,9 @@ def test_a_policy_that_raises_at_one_p_random_costs_that_test_only(q2_inputs):
     assert failing(results).keys() == {hidden_q2.RANDOM_WITH_P}
     failed = results[hidden_q2.RANDOM_WITH_P]
     assert failed.status == "error"
-    assert "with p_random=0.5" in failed.for_ta and "ValueError" in failed.for_ta
+    assert "with p_random=0.5" in (failed.detail or failed.feedback) and "ValueError" in (
+        failed.detail or failed.feedback
+    )
     assert re.fullmatch(
         r"simple_policy raised ValueError at line \d+ on a hidden input", failed.feedback
     ), failed.feedback
@@ -325,7 +329,8 @@ def test_a_policy_that_hangs_everywhere_times_out_everywhere(q2_inputs):
     results = judged("Q2", inputs, probe_q2.probe(namespace_with(source), inputs))
     assert {t.status for t in results.values()} == {"timeout"}
     assert all(
-        "simple_policy(state, 0.0) did not return within" in t.for_ta for t in results.values()
+        "simple_policy(state, 0.0) did not return within" in (t.detail or t.feedback)
+        for t in results.values()
     )
 
 

@@ -458,7 +458,9 @@ def test_a_graded_function_that_hangs_costs_only_the_tests_that_call_it(tmp_path
     q2 = results.question("Q2")
     hung = [t for t in q2.tests if t.score < t.max_score]
     assert [t.status for t in hung] == ["timeout"], q2.tests
-    assert "with p_random=0.5" in hung[0].for_ta and "did not return within" in hung[0].for_ta
+    assert "with p_random=0.5" in (
+        hung[0].detail or hung[0].feedback
+    ) and "did not return within" in (hung[0].detail or hung[0].feedback)
     assert not results.execution.errors, results.execution.errors  # the cells never hung
     assert all(results.question(q).score == results.question(q).max_score for q in QUESTIONS[1:]), (
         lost(results)

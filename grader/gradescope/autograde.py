@@ -22,6 +22,7 @@ skip_slow_optional_imports()  # before grader.batch imports nbformat
 
 from grader.atomic import write_atomically  # noqa: E402
 from grader.execution.limits import TIMEOUT_MARGIN  # noqa: E402
+from grader.gradescope.results import gradescope_results  # noqa: E402
 from grader.model.lab import Lab, load_lab  # noqa: E402
 from grader.pipeline import GradingConfig, not_graded  # noqa: E402
 
@@ -74,7 +75,7 @@ def _write(path: Path, data: dict[str, Any]) -> None:
 
 def _not_graded(lab: Lab, name: str, message: str, started: float) -> dict[str, Any]:
     seconds = time.monotonic() - started
-    data = not_graded(lab, name, "grader_error", message, seconds).to_gradescope_dict()
+    data = gradescope_results(not_graded(lab, name, "grader_error", message, seconds))
     data["score"] = 0.0
     return data
 

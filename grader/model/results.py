@@ -2,15 +2,22 @@
 
 Failure is a value here, never an exception: a notebook that cannot be read still yields a
 `GradingResults` with every question present and `execution.status` saying what happened.
+
+Its JSON is derived from the fields (grader/model/codec.py: what each class declares beside
+them is a key renamed or left out, a number's digits and the key order); Gradescope's format is
+grader/gradescope/results.py, the texts for people grader/reports/render.py.
 """
 
 from __future__ import annotations
 
-import re
+import json
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from pathlib import Path
+from typing import Any, ClassVar, Literal
 
 import numpy as np
+
+from grader.model.codec import decode, encode, json_field
 
 SCHEMA_VERSION = 1
 
@@ -37,25 +44,10 @@ class TestResult:
     # A hidden test's full feedback, for the TA only (its `feedback` is what a student may see:
     # the kind of failure, never the inputs or any text the submission produced). Never rendered
     # for students: only the JSON report keeps it.
-    detail: str = ""
-
-    @property
-    def for_ta(self) -> str:
-        """The feedback a TA reads: a hidden test's full text, else what the student reads."""
-        return self.detail or self.feedback
+    detail: str = json_field("", name="ta_detail", omit="empty")
 
     def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "name": self.name,
-            "score": self.score,
-            "max_score": self.max_score,
-            "status": self.status,
-            "feedback": self.feedback,
-            "hidden": self.hidden,
-        }
-        if self.detail:
-            out["ta_detail"] = self.detail
-        return out
+        return encode(self)
 
 
 @dataclass(frozen=True)
@@ -74,7 +66,9 @@ class Rollout:
 class QuestionResult:
     id: str
     tests: tuple[TestResult, ...]
-    rollout: Rollout | None = field(default=None, compare=False)
+    rollout: Rollout | None = field(default=None, compare=False)  # not in the JSON
+
+    JSON_KEYS: ClassVar = ("id", "score", "max_score", "tests")
 
     @property
     def score(self) -> float:
@@ -85,12 +79,7 @@ class QuestionResult:
         return round(sum(t.max_score for t in self.tests), 6)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "id": self.id,
-            "score": self.score,
-            "max_score": self.max_score,
-            "tests": [t.to_dict() for t in self.tests],
-        }
+        return encode(self)
 
 
 @dataclass(frozen=True)
@@ -102,7 +91,7 @@ class ExecutionError:
     message: str
 
     def to_dict(self) -> dict[str, Any]:
-        return {"cell": self.cell, "kind": self.kind, "message": self.message}
+        return encode(self)
 
 
 AnswerStatus = Literal["answered", "unanswered", "not_found"]
@@ -113,16 +102,18 @@ class WrittenAnswer:
     """A written question and the student's answer to it, as found in the submission."""
 
     id: str  # e.g. "Q5.believable"
-    question: str
-    text: str  # the student's words, placeholder removed ("" unless answered)
-    status: AnswerStatus
+    question: str = json_field(missing="")
+    text: str = json_field(
+        missing=""
+    )  # the student's words, placeholder removed ("" unless answered)
+    status: AnswerStatus = json_field()
 
     def to_dict(self) -> dict[str, Any]:
-        return {"id": self.id, "question": self.question, "text": self.text, "status": self.status}
+        return encode(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WrittenAnswer:
-        return cls(data["id"], data.get("question", ""), data.get("text", ""), data["status"])
+        return decode(cls, data)
 
 
 @dataclass(frozen=True)
@@ -133,7 +124,7 @@ class SkippedCell:
     why: str
 
     def to_dict(self) -> dict[str, Any]:
-        return {"cell": self.cell, "why": self.why}
+        return encode(self)
 
 
 @dataclass(frozen=True)
@@ -147,29 +138,15 @@ class HeldLimits:
     processes: int | None
     cpus: float | None
     disk: int | None
-    held_by: HeldBy
+    held_by: HeldBy = json_field(missing="rlimit")
     disk_held_by: Literal["tmpfs", "rlimit"] | None = None
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "memory": self.memory,
-            "processes": self.processes,
-            "cpus": self.cpus,
-            "disk": self.disk,
-            "held_by": self.held_by,
-            "disk_held_by": self.disk_held_by,
-        }
+        return encode(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> HeldLimits:
-        return cls(
-            data.get("memory"),
-            data.get("processes"),
-            data.get("cpus"),
-            data.get("disk"),
-            data.get("held_by", "rlimit"),
-            data.get("disk_held_by"),
-        )
+        return decode(cls, data)
 
 
 @dataclass(frozen=True)
@@ -179,59 +156,49 @@ class Usage:
 
     peak_memory: int | None = None  # bytes
     peak_processes: int | None = None
-    cpu_seconds: float | None = None
+    cpu_seconds: float | None = json_field(None, digits=3)
 
     def to_dict(self) -> dict[str, Any]:
-        cpu = None if self.cpu_seconds is None else round(self.cpu_seconds, 3)
-        return {
-            "peak_memory": self.peak_memory,
-            "peak_processes": self.peak_processes,
-            "cpu_seconds": cpu,
-        }
+        return encode(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Usage:
-        return cls(data.get("peak_memory"), data.get("peak_processes"), data.get("cpu_seconds"))
+        return decode(cls, data)
 
 
 @dataclass(frozen=True)
 class ExecutionResult:
     status: ExecutionStatus
-    seconds: float
+    seconds: float = json_field(digits=3)
     errors: tuple[ExecutionError, ...] = ()
-    message: str = ""
+    message: str = json_field("", omit="empty")
     isolation: Isolation = (
         "none"  # what kept the student's code in its place (execution/isolation.py)
     )
     skipped_cells: tuple[SkippedCell, ...] = ()
-    limits: HeldLimits | None = None  # None: no kernel was started (nothing to bound)
-    resources: Usage | None = None
+    # None: no kernel was started (nothing to bound)
+    limits: HeldLimits | None = json_field(None, omit="none")
+    resources: Usage | None = json_field(None, omit="none")
     # Cells that failed only because an optional part is not done yet (its stub still raises):
     # not errors, and named in the message.
-    optional_not_done: tuple[int, ...] = ()
+    optional_not_done: tuple[int, ...] = json_field((), omit="empty")
+
+    JSON_KEYS: ClassVar = (
+        "status",
+        "seconds",
+        "errors",
+        "isolation",
+        "skipped_cells",
+        "message",
+        "limits",
+        "resources",
+        "optional_not_done",
+    )
 
     @property
     def unisolated(self) -> bool:
         """True when the student's code ran with the grader's own rights (a kernel was started)."""
         return self.isolation == "none" and self.status != "invalid_notebook"
-
-    def to_dict(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "status": self.status,
-            "seconds": round(self.seconds, 3),
-            "errors": [e.to_dict() for e in self.errors],
-            "isolation": self.isolation,
-            "skipped_cells": [c.to_dict() for c in self.skipped_cells],
-        }
-        if self.message:
-            out["message"] = self.message
-        if self.limits is not None:
-            out["limits"] = self.limits.to_dict()
-        if self.resources is not None:
-            out["resources"] = self.resources.to_dict()
-        if self.optional_not_done:
-            out["optional_not_done"] = list(self.optional_not_done)
-        return out
 
 
 @dataclass(frozen=True)
@@ -243,7 +210,7 @@ class Submitter:
     email: str = ""
 
     def to_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "id": self.id, "email": self.email}
+        return encode(self)
 
 
 @dataclass(frozen=True)
@@ -256,29 +223,36 @@ class StudentInfo:
     submitted_at: str | None = None
     time_source: str = ""
 
+    # The submitters' names, ids and emails joined (the report's flat keys), then the list.
+    JSON_KEYS: ClassVar = ("names", "ids", "emails", "submitted_at", "time_source", "submitters")
+    JSON_NAMES: ClassVar = {"names": "name", "ids": "id", "emails": "email"}
+
     @property
     def names(self) -> str:
         return "; ".join(s.name for s in self.submitters if s.name)
 
+    @property
+    def ids(self) -> str:
+        return "; ".join(s.id for s in self.submitters if s.id)
+
+    @property
+    def emails(self) -> str:
+        return "; ".join(s.email for s in self.submitters if s.email)
+
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.names,
-            "id": "; ".join(s.id for s in self.submitters if s.id),
-            "email": "; ".join(s.email for s in self.submitters if s.email),
-            "submitted_at": self.submitted_at,
-            "time_source": self.time_source,
-            "submitters": [s.to_dict() for s in self.submitters],
-        }
+        return encode(self)
+
+    @classmethod
+    def json_upgrade(cls, data: dict[str, Any]) -> dict[str, Any]:
+        """A report written before `submitters`: its one student from the flat keys."""
+        if not data.get("submitters") and (data.get("name") or data.get("id")):
+            one = {k: data.get(k, "") for k in ("name", "id", "email")}
+            return {**data, "submitters": [one]}
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> StudentInfo:
-        people = tuple(
-            Submitter(str(p.get("name", "")), str(p.get("id", "")), str(p.get("email", "")))
-            for p in data.get("submitters", [])
-        )
-        if not people and (data.get("name") or data.get("id")):
-            people = (Submitter(data.get("name", ""), data.get("id", ""), data.get("email", "")),)
-        return cls(people, data.get("submitted_at"), data.get("time_source", ""))
+        return decode(cls, data)
 
 
 @dataclass(frozen=True)
@@ -289,33 +263,18 @@ class LateInfo:
     is True past the policy's last day."""
 
     days: int | None
-    penalty: float
-    final_score: float
-    why: str
+    penalty: float = json_field(missing=0.0)
+    final_score: float = json_field(missing=0.0)
+    why: str = json_field(missing="")
     due: str = ""
     zeroed: bool = False
 
     def to_dict(self) -> dict[str, Any]:
-        return {
-            "days": self.days,
-            "penalty": self.penalty,
-            "final_score": self.final_score,
-            "why": self.why,
-            "due": self.due,
-            "zeroed": self.zeroed,
-        }
+        return encode(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> LateInfo:
-        days = data.get("days")
-        return cls(
-            None if days is None else int(days),
-            float(data.get("penalty", 0.0)),
-            float(data.get("final_score", 0.0)),
-            str(data.get("why", "")),
-            str(data.get("due", "")),
-            bool(data.get("zeroed", False)),
-        )
+        return decode(cls, data)
 
 
 @dataclass(frozen=True)
@@ -323,7 +282,7 @@ class GradingResults:
     submission: str
     questions: tuple[QuestionResult, ...]
     execution: ExecutionResult
-    grader_version: str = field(default="")
+    grader_version: str = json_field("", omit="empty")
     answers: tuple[WrittenAnswer, ...] = ()
     environment: dict[str, Any] = field(default_factory=dict, compare=False)
     # The lab graded: its name and the title its pages carry. Not in the JSON report (the
@@ -331,8 +290,26 @@ class GradingResults:
     lab: str = field(default="", compare=False)
     lab_title: str = field(default="", compare=False)
     # Who submitted it, and the late policy applied (a course's batch: grader/course).
-    student: StudentInfo | None = None
-    late: LateInfo | None = None
+    student: StudentInfo | None = json_field(None, omit="none")
+    late: LateInfo | None = json_field(None, omit="none")
+
+    JSON_KEYS: ClassVar = (
+        "schema",
+        "submission",
+        "score",
+        "max_score",
+        "questions",
+        "answers",
+        "execution",
+        "environment",
+        "grader_version",
+        "student",
+        "late",
+    )
+
+    @property
+    def schema(self) -> int:
+        return SCHEMA_VERSION
 
     @property
     def score(self) -> float:
@@ -350,133 +327,31 @@ class GradingResults:
 
     def to_dict(self) -> dict[str, Any]:
         """The contract's JSON report (schema 1)."""
-        out: dict[str, Any] = {
-            "schema": SCHEMA_VERSION,
-            "submission": self.submission,
-            "score": self.score,
-            "max_score": self.max_score,
-            "questions": [q.to_dict() for q in self.questions],
-            "answers": [a.to_dict() for a in self.answers],
-            "execution": self.execution.to_dict(),
-            "environment": dict(self.environment),
-        }
-        if self.grader_version:
-            out["grader_version"] = self.grader_version
-        if self.student is not None:
-            out["student"] = self.student.to_dict()
-        if self.late is not None:
-            out["late"] = self.late.to_dict()
-        return out
+        return encode(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], lab: str = "", lab_title: str = "") -> GradingResults:
         """Read a contract report (section 3) back into the value it was written from, a report
-        of the lab named `lab` titled `lab_title`."""
-        questions = tuple(
-            QuestionResult(
-                q["id"],
-                tuple(
-                    TestResult(
-                        t["name"],
-                        float(t["score"]),
-                        float(t["max_score"]),
-                        t["status"],
-                        t.get("feedback", ""),
-                        bool(t.get("hidden", False)),
-                        t.get("ta_detail", ""),
-                    )
-                    for t in q["tests"]
-                ),
-            )
-            for q in data["questions"]
-        )
-        ex = data["execution"]
-        errors = tuple(ExecutionError(e["cell"], e["kind"], e["message"]) for e in ex["errors"])
-        skipped = tuple(SkippedCell(c["cell"], c["why"]) for c in ex.get("skipped_cells", []))
-        execution = ExecutionResult(
-            ex["status"],
-            float(ex["seconds"]),
-            errors,
-            ex.get("message", ""),
-            ex.get("isolation", "none"),
-            skipped,
-            HeldLimits.from_dict(ex["limits"]) if ex.get("limits") else None,
-            Usage.from_dict(ex["resources"]) if ex.get("resources") else None,
-            tuple(ex.get("optional_not_done", ())),
-        )
-        answers = tuple(WrittenAnswer.from_dict(a) for a in data.get("answers", []))
-        return cls(
-            data["submission"],
-            questions,
-            execution,
-            data.get("grader_version", ""),
-            answers,
-            dict(data.get("environment", {})),
-            lab,
-            lab_title,
-            StudentInfo.from_dict(data["student"]) if data.get("student") else None,
-            LateInfo.from_dict(data["late"]) if data.get("late") else None,
-        )
-
-    def to_gradescope_dict(self) -> dict[str, Any]:
-        """Gradescope's results.json: hidden tests become visible only after grades are published.
-        Each written answer is one more test worth 0 points, for the TA and the student to read
-        (a TA scores it by hand in Gradescope's manual grading: docs/ta-guide.md)."""
-        tests = []
-        for q in self.questions:
-            for t in q.tests:
-                tests.append(
-                    {
-                        "name": f"{q.id}: {t.name}",
-                        "score": t.score,
-                        "max_score": t.max_score,
-                        "status": "passed" if t.status == "passed" else "failed",
-                        "output": t.feedback,
-                        "visibility": "after_published" if t.hidden else "visible",
-                    }
-                )
-        tests.extend(_gradescope_answer(a) for a in self.answers)
-        output = self.execution.message or f"Notebook execution: {self.execution.status}"
-        if self.execution.unisolated:
-            output += "\nWARNING: graded without isolation (the student's code ran with the grader's rights)."
-        return {
-            "score": self.score,
-            "execution_time": round(self.execution.seconds, 3),
-            "output": output,
-            "output_format": "text",  # the message may quote a student's text: never rendered
-            "visibility": "visible",
-            "stdout_visibility": "hidden",
-            "tests": tests,
-        }
+        of the lab named `lab` titled `lab_title`. Raises KeyError, TypeError or ValueError for
+        a dict that is not a report (`load_report` says None instead)."""
+        return decode(cls, data, lab=lab, lab_title=lab_title)
 
 
-# How a written answer that is not there is flagged, to the student and to the TA (also in the
-# Markdown and HTML feedback).
-ANSWER_FLAGS = {
-    "unanswered": "unanswered: still the placeholder",
-    "not_found": (
-        "not found: the answer cell was deleted or moved; write your answer in the cell right "
-        "after its question (or tell your TA where it is)"
-    ),
-}
+def load_report(path: Path, lab: str = "", lab_title: str = "") -> GradingResults | None:
+    """The report at `path` read back (`GradingResults.from_dict`); None when it is missing,
+    is not JSON or is not a report: whoever reads a folder of reports says so, never raises."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return report_of(data, lab, lab_title)
 
 
-# Gradescope's results.json spec, "Output String Formatting": "text" (the default for tests)
-# renders no HTML, Markdown or ANSI, so a student's answer is shown exactly as typed and nothing
-# in it can run on Gradescope's pages; "md" renders "some basic markdown" without saying whether
-# HTML inside it is sanitized.
-def _gradescope_answer(answer: WrittenAnswer) -> dict[str, Any]:
-    """A written answer as a results.json test: 0 points, passed when answered, its text as typed."""
-    question = " ".join(re.sub(r"^\s*\**\s*Questions?\.\s*\**\s*", "", answer.question).split())
-    if len(question) > 100:
-        question = question[:97].rstrip() + "..."
-    answered = answer.status == "answered"
-    return {
-        "name": f"Written {answer.id}: {question}" if question else f"Written {answer.id}",
-        "score": 0.0,
-        "max_score": 0.0,
-        "status": "passed" if answered else "failed",
-        "output": answer.text if answered else ANSWER_FLAGS.get(answer.status, answer.status),
-        "output_format": "text",
-        "visibility": "visible",
-    }
+def report_of(data: Any, lab: str = "", lab_title: str = "") -> GradingResults | None:
+    """`data` (a report's JSON, parsed) read back; None when it is not a report."""
+    if not isinstance(data, dict):
+        return None
+    try:
+        return GradingResults.from_dict(data, lab, lab_title)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        return None

@@ -10,7 +10,6 @@ from html import escape
 import numpy as np
 
 from grader.model.results import (
-    ANSWER_FLAGS,
     GradingResults,
     QuestionResult,
     Rollout,
@@ -18,6 +17,7 @@ from grader.model.results import (
     WrittenAnswer,
 )
 from grader.reports.render import (
+    ANSWER_FLAGS,
     NO_ISOLATION,
     answers_count,
     course_lines,

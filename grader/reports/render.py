@@ -1,4 +1,5 @@
-"""Human renderings of a `GradingResults`: the terminal score table and the student's Markdown."""
+"""Human renderings of a `GradingResults`: the terminal score table, the student's Markdown and
+the words that flag a written answer that is not there (also on the HTML page and Gradescope)."""
 
 from __future__ import annotations
 
@@ -6,7 +7,17 @@ import re
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-from grader.model.results import ANSWER_FLAGS, GradingResults, TestResult, WrittenAnswer
+from grader.model.results import GradingResults, TestResult, WrittenAnswer
+
+# How a written answer that is not there is flagged, to the student and to the TA (the Markdown
+# and HTML feedback, Gradescope's results.json).
+ANSWER_FLAGS = {
+    "unanswered": "unanswered: still the placeholder",
+    "not_found": (
+        "not found: the answer cell was deleted or moved; write your answer in the cell right "
+        "after its question (or tell your TA where it is)"
+    ),
+}
 
 NO_ISOLATION = (
     "WARNING: graded without isolation: the submission's code ran with the grader's own rights "

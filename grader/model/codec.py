@@ -1,0 +1,147 @@
+"""The report's JSON codec, derived from the data classes' own fields (grader/model/results.py).
+
+Written with the standard library's `dataclasses.fields` and `typing.get_type_hints` and a small
+generic converter rather than cattrs or pydantic: the model is imported by the student kit's
+self-check and by the Gradescope image, where a new dependency would have to be installed too,
+and what the report needs of a library is little (a key renamed, a key left out when empty, a
+float rounded, a key order). So each class declares only that, beside its fields:
+
+- `json_field(name=..., omit=..., digits=..., missing=...)`: the field's key in the JSON (when it
+  is not the field's name), when it is left out (`"empty"`: a falsy value; `"none"`: None), the
+  digits its number is rounded to when written, and its value when a report lacks the key (else
+  the field's default, None for an optional field, or the key is required);
+- `JSON_KEYS`, a class variable: the attributes written, in the report's key order (the fields,
+  by default); a property named there is written too and ignored when read back (a question's
+  score is the sum of its tests'), under its own name or the one `JSON_NAMES` gives it;
+- `json_upgrade`, a class method: what an older report wrote differently, put in today's shape
+  before it is read.
+
+Written: tuples become lists, data classes dicts, everything else as it is (an int score stays
+an int, so the text is what the hand-written codec wrote: tests/test_report_codec.py). Read: a
+value of a plain `float`/`int`/`str`/`bool` field is converted to it (an int score becomes a
+float); optional values are kept as they are; an optional data class given as a falsy value
+(`{}`) is None.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import types
+import typing
+from typing import Any, Literal, TypeVar, Union
+
+T = TypeVar("T")
+
+_KEY = "json"  # the metadata's key
+
+
+def json_field(
+    default: Any = dataclasses.MISSING,
+    *,
+    name: str | None = None,
+    omit: Literal["empty", "none"] | None = None,
+    digits: int | None = None,
+    missing: Any = dataclasses.MISSING,
+    **kwargs: Any,
+) -> Any:
+    """A data class field with what the JSON codec needs to know of it (see the module)."""
+    spec = {"name": name, "omit": omit, "digits": digits, "missing": missing}
+    metadata = {**kwargs.pop("metadata", {}), _KEY: spec}
+    return dataclasses.field(default=default, metadata=metadata, **kwargs)
+
+
+def _spec(f: dataclasses.Field) -> dict[str, Any]:
+    return f.metadata.get(
+        _KEY, {"name": None, "omit": None, "digits": None, "missing": dataclasses.MISSING}
+    )
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+def _keys(cls: type) -> tuple[str, ...]:
+    return getattr(cls, "JSON_KEYS", None) or tuple(f.name for f in dataclasses.fields(cls))
+
+
+def encode(value: Any) -> Any:
+    """A value of the model as JSON's plain values (see the module)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        fields = {f.name: f for f in dataclasses.fields(value)}
+        names = getattr(value, "JSON_NAMES", {})
+        out: dict[str, Any] = {}
+        for attr in _keys(type(value)):
+            item = getattr(value, attr)
+            spec = _spec(fields[attr]) if attr in fields else {}
+            if spec.get("omit") == "empty" and not item:
+                continue
+            if spec.get("omit") == "none" and item is None:
+                continue
+            if spec.get("digits") is not None and item is not None:
+                item = round(item, spec["digits"])
+            out[spec.get("name") or names.get(attr, attr)] = encode(item)
+        return out
+    if isinstance(value, (tuple, list)):
+        return [encode(v) for v in value]
+    if isinstance(value, dict):
+        return {k: encode(v) for k, v in value.items()}
+    return value
+
+
+def _optional(hint: Any) -> tuple[bool, Any]:
+    """(whether `hint` admits None, the hint without None)."""
+    if typing.get_origin(hint) in (Union, types.UnionType):
+        rest = [a for a in typing.get_args(hint) if a is not type(None)]
+        if len(rest) < len(typing.get_args(hint)):
+            return True, rest[0] if len(rest) == 1 else Union[tuple(rest)]  # noqa: UP007
+    return False, hint
+
+
+def _decode_value(hint: Any, data: Any) -> Any:
+    optional, hint = _optional(hint)
+    if optional:
+        if data is None or (dataclasses.is_dataclass(hint) and not data):
+            return None
+        if not dataclasses.is_dataclass(hint) and typing.get_origin(hint) is not tuple:
+            return data  # an optional number or text: kept as written
+    if dataclasses.is_dataclass(hint):
+        return decode(hint, data)
+    origin = typing.get_origin(hint)
+    if origin is tuple:
+        (item, *_) = typing.get_args(hint)
+        return tuple(_decode_value(item, v) for v in data)
+    if origin is dict or hint is dict:
+        return dict(data)
+    if hint in (float, int, str, bool):
+        return hint(data)
+    return data
+
+
+def decode(cls: type[T], data: dict[str, Any], **given: Any) -> T:
+    """The value of data class `cls` that `data` (a dict `encode` wrote) was written from;
+    `given`: fields that the JSON does not hold (the lab of a report). A required key missing
+    raises KeyError, as a report that is not one should."""
+    upgrade = getattr(cls, "json_upgrade", None)
+    if upgrade is not None:
+        data = upgrade(data)
+    hints = _hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):
+        if f.name in given:
+            values[f.name] = given[f.name]
+            continue
+        if f.name not in _keys(cls):
+            continue  # not in the JSON: the field's default
+        spec = _spec(f)
+        key = spec["name"] or f.name
+        if key in data:
+            values[f.name] = _decode_value(hints[f.name], data[key])
+        elif spec["missing"] is not dataclasses.MISSING:
+            values[f.name] = spec["missing"]
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            if not _optional(hints[f.name])[0]:
+                raise KeyError(key)
+            values[f.name] = None
+    return cls(**values)
