@@ -89,18 +89,34 @@ def split_cells(code: str) -> list[str]:
     return [ast.unparse(s) for s in reversed(ast.parse(code).body)]
 
 
+_REFORMATTED: dict[str, str] = {}
+
+
+def reformat_all(codes) -> None:
+    """Reformat every code in one run of the formatter (what `reformatted` returns after)."""
+    import tempfile
+
+    todo = list(dict.fromkeys(c for c in codes if c not in _REFORMATTED))
+    if not todo:
+        return
+    with tempfile.TemporaryDirectory() as folder:
+        paths = [Path(folder) / f"c{n}.py" for n in range(len(todo))]
+        for path, code in zip(paths, todo, strict=True):
+            path.write_text(ast.unparse(ast.parse(code)), encoding="utf-8")
+        subprocess.run(
+            [sys.executable, "-m", "ruff", "format", "--line-length", "36", "--no-cache"]
+            + ["--config", "format.quote-style='single'", "--quiet", folder],
+            check=True,
+        )
+        for path, code in zip(paths, todo, strict=True):
+            _REFORMATTED[code] = path.read_text(encoding="utf-8")
+
+
 def reformatted(code: str) -> str:
     """The code through a formatter with other settings (ruff: short lines, single quotes): a
     copier who let their editor reformat it."""
-    done = subprocess.run(
-        [sys.executable, "-m", "ruff", "format", "--line-length", "36", "--no-cache"]
-        + ["--config", "format.quote-style='single'", "-"],
-        input=ast.unparse(ast.parse(code)),
-        capture_output=True,
-        text=True,
-        check=True,
-    )
-    return done.stdout
+    reformat_all([code])
+    return _REFORMATTED[code]
 
 
 def _dead_statement(rng) -> str:
@@ -226,6 +242,12 @@ def disguised_class() -> tuple[dict[str, dict[str, str]], tuple[Copy, ...]]:
     six disguised copies of whole notebooks by six more, and two of the twelve (hana, jun) who
     took two functions of another's (renamed) into their own notebook."""
     students = {s: notebook_of(s) for s in STUDENTS}
+    reformat_all(  # (one run of the formatter for all)
+        (renamed(code, f"f{n}") if "renamed" in copy.how else code)
+        for n, copy in enumerate(COPIES, start=1)
+        if copy.how.startswith("reformatted")
+        for code in (students[copy.original][f] for f in copy.functions)
+    )
     for n, copy in enumerate(COPIES, start=1):
         mine = students.setdefault(copy.copier, {})
         for f in copy.functions:

@@ -8,39 +8,46 @@ statements it uses, comments and layout kept), read from the notebook's cells in
 process (`record_code`), the other graded functions left out, so that a function is compared on
 its own code and its helpers; cells left as the student notebook has them are not recorded.
 
-`copydetect` (MOSS's winnowing) fingerprints each function: pygments tokens with every name made
-`V`/`F`/`O` (renamed variables match), comments and spaces dropped, hashed k-grams; statements
-that do nothing (an assignment nobody reads, a bare expression) are blanked first, so that dead
-statements padded between a copy's lines do not break it up. What is not evidence between two
-students is removed from every function's fingerprints: the starter code (the student notebook:
-its stubs and provided cells), the solution notebook's code, and what more than `common_share`
-of the class has. Pairs are then counted for the whole class at once, a matrix product over the
-fingerprints that two or more submissions share, each weighted down by how much of the class
-shares it. A function counts for a pair when `threshold` of the smaller side's counted
-fingerprints are found in the other and their weight reaches `min_function`; a pair is listed
-when the weight summed over its functions reaches `min_shared`, ranked by it. A pair whose
-common code is the solution's, in two functions or more, is listed apart ("matches the
-solution": worth knowing, not a copy between them). Only the listed pairs are compared side by
-side (copydetect's comparison marks the shared parts in each student's own text).
+Each function is compared as MOSS's winnowing (copydetect's) compares code: normalised first
+(`ast.unparse` of each top-level statement but the imports: comments, blank lines, layout,
+parentheses and quotes made alike; statements that do nothing, such as an assignment nobody
+reads, left out, so that dead statements padded between a copy's lines do not break it up),
+then tokenised (the standard library's tokenize) with every name made `V`/`F`/`O` (renamed
+variables match), then every k-gram of K characters hashed but those that span two statements
+(the order of the cells does not matter). What is not evidence between two students is removed
+from every function's fingerprints: the starter code (the student notebook: its stubs and
+provided cells), the solution notebook's code, and what more than `common_share` of the class
+has. Pairs are then counted for the whole class at once, a matrix product over the fingerprints
+that two or more submissions share, each weighted down by how much of the class shares it. A
+function counts for a pair when `threshold` of the smaller side's counted fingerprints are found
+in the other and their weight reaches `min_function`; a pair is listed when the weight summed
+over its functions reaches `min_shared` (more than one short function's: the textbook's five
+lines written alike by two students is not enough), ranked by it. A pair whose common code is
+the solution's, in two functions or more and more of it than the textbook's short functions, is
+listed apart ("matches the solution": worth knowing, not a copy between them). Only the listed
+pairs are compared side by side: the shared fingerprints' runs (copydetect's slices) are taken
+back to each student's own text, token by token.
 """
 
 from __future__ import annotations
 
 import ast
+import builtins
 import csv
 import functools
 import io
 import json
+import keyword
 import math
 import multiprocessing
 import os
 import re
+import tokenize
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -92,6 +99,9 @@ COLUMNS = (
     "a_page",
     "b_page",
 )
+SKIPPED = {tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT}
+SKIPPED |= {tokenize.ENDMARKER, tokenize.ENCODING}
+KEPT_NAMES = frozenset(dir(builtins)) | {"self", "cls"}  # (kept as they are, as pygments does)
 # Calls that change nothing: a statement made of them (and of names, numbers, operators) whose
 # result nobody reads is dead. `print` is not among them: it shows something.
 PURE_CALLS = frozenset(
@@ -302,17 +312,57 @@ def normalised_cells(cells: Iterable[str]) -> str:
     return f"\n{BETWEEN}\n".join(normalised(c) for c in cells)
 
 
-def _tokens(text: str) -> list[tuple[int, str]]:
-    """(offset, text) of each token of the code but spaces and comments (pygments)."""
-    from pygments import token
-    from pygments.lexers import PythonLexer
+def _line_starts(text: str) -> list[int]:
+    starts, at = [0], 0
+    for line in _lines(text):
+        at += len(line)
+        starts.append(at)
+    return starts
 
-    lexer = PythonLexer(stripnl=False, ensurenl=False)
-    return [
-        (at, value)
-        for at, kind, value in lexer.get_tokens_unprocessed(text)
-        if not (kind in token.Text or kind in token.Comment) and value.strip()
-    ]
+
+def _tokens(text: str) -> list[tuple[int, int, str]]:
+    """(offset, token type, text) of each token of the code but layout and comments (the
+    standard library's tokenize); [] for a text it cannot read."""
+    starts = _line_starts(text)
+    found = []
+    try:
+        for t in tokenize.generate_tokens(io.StringIO(text).readline):
+            if t.type in SKIPPED or not t.string.strip():
+                continue
+            found.append((starts[t.start[0] - 1] + t.start[1], t.type, t.string))
+    except (tokenize.TokenError, SyntaxError, IndexError):
+        return []
+    return found
+
+
+def filtered(code: str) -> tuple[str, np.ndarray]:
+    """The tokens of the code's `normalised` text as they are compared, one string: names are
+    `V` (`F` the name a `def` binds, `O` a class's), strings `S`, keywords, builtins, numbers and
+    operators as they are, no space (copydetect's tokenising, with the standard library's
+    tokenizer); and for each character, where it comes from in the normalised text."""
+    text = normalised(code)
+    out: list[str] = []
+    origin: list[int] = []
+    before = ""
+    for at, kind, value in _tokens(text):
+        if kind == tokenize.NAME and not (keyword.iskeyword(value) or value in KEPT_NAMES):
+            piece = "F" if before == "def" else "O" if before == "class" else "V"
+            origin.append(at)
+        elif kind == tokenize.STRING or kind == getattr(tokenize, "FSTRING_START", -1):
+            piece = "S"
+            origin.append(at)
+        elif kind in (
+            getattr(tokenize, "FSTRING_MIDDLE", -1),
+            getattr(tokenize, "FSTRING_END", -1),
+        ):
+            before = value
+            continue
+        else:
+            piece = value
+            origin.extend(range(at, at + len(value)))
+        out.append(piece)
+        before = value
+    return "".join(out), np.array(origin, dtype=np.int64)
 
 
 def marks_in_own_text(
@@ -329,7 +379,7 @@ def marks_in_own_text(
         return list(marks)
     mine, theirs = _tokens(own), _tokens(compared)
     matcher = difflib.SequenceMatcher(
-        None, [v for _, v in theirs], [v for _, v in mine], autojunk=False
+        None, [v for _, _, v in theirs], [v for _, _, v in mine], autojunk=False
     )
     to_own: dict[int, int] = {}
     for block in matcher.get_matching_blocks():
@@ -338,13 +388,13 @@ def marks_in_own_text(
     picked = sorted(
         {
             to_own[n]
-            for n, (at, value) in enumerate(theirs)
+            for n, (at, _, value) in enumerate(theirs)
             if n in to_own and any(at < end and at + len(value) > start for start, end in marks)
         }
     )
     spans: list[tuple[int, int]] = []
     for n in picked:
-        start, end = mine[n][0], mine[n][0] + len(mine[n][1])
+        start, end = mine[n][0], mine[n][0] + len(mine[n][2])
         if spans and not own[spans[-1][1] : start].strip():
             spans[-1] = (spans[-1][0], end)
         else:
@@ -389,19 +439,27 @@ def graded_code(out: Path) -> tuple[list[Entry], list[str]]:
     return sorted(entries, key=lambda e: e.relative), without
 
 
-def _filtered(code: str) -> tuple[str, Any]:
-    """copydetect's tokenising of the code's `normalised` text: names made V/F/O, spaces
-    dropped, and the offsets back to that text."""
-    from copydetect.utils import filter_code
+@dataclass(frozen=True)
+class _Prints:
+    """A function's code as it is compared: its `filtered` text, where each character comes
+    from in the normalised text, and its fingerprints."""
 
-    return filter_code(normalised(code), "code.py", "python")
+    text: str
+    origin: np.ndarray
+    hashes: np.ndarray
 
 
-def _all_filtered(codes: Sequence[str]) -> dict[str, tuple[str, Any]]:
-    """`_filtered` of each distinct code (the slow part: pygments), on the machine's cores where
-    a large class makes that worth a fork."""
+def _prints(code: str) -> _Prints:
+    text, origin = filtered(code)
+    return _Prints(text, origin, np.fromiter(_where(text), dtype=np.int64))
+
+
+def _all_prints(codes: Sequence[str]) -> dict[str, _Prints]:
+    """`_prints` of each distinct code (the slow part: parsing, unparsing, tokenising), on the
+    machine's cores where a large class makes that worth a fork (forked workers hash strings
+    as this process does)."""
     distinct = list(dict.fromkeys(codes))
-    done: dict[str, tuple[str, Any]] = {}
+    done: dict[str, _Prints] = {}
     workers = min(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1, 4)
     if len(distinct) >= PARALLEL_FROM and workers > 1:
         try:
@@ -409,21 +467,20 @@ def _all_filtered(codes: Sequence[str]) -> dict[str, tuple[str, Any]]:
             with ProcessPoolExecutor(workers, mp_context=context) as pool:
                 chunk = max(1, len(distinct) // (4 * workers))
                 done = dict(
-                    zip(distinct, pool.map(_filtered, distinct, chunksize=chunk), strict=True)
+                    zip(distinct, pool.map(_prints, distinct, chunksize=chunk), strict=True)
                 )
         except (OSError, ValueError, BrokenProcessPool):  # no fork here: in this process
             done = {}
     for code in distinct:
         if code not in done:
-            done[code] = _filtered(code)
+            done[code] = _prints(code)
     return done
 
 
-def _hashes(filtered: tuple[str, Any]) -> tuple[np.ndarray, dict[int, list[int]]]:
-    """(the fingerprints, where each is in the normalised text) of a filtered code: its k-grams
-    hashed as copydetect hashes them (every one: a window of 1), but those that span two
-    statements (which depend on the order of the cells, not on what the student wrote)."""
-    text = filtered[0]
+def _where(text: str) -> dict[int, list[int]]:
+    """Each fingerprint of a filtered text and where it starts: its k-grams hashed (every one:
+    a winnowing window of 1, copydetect's default), but those that span two statements (which
+    depend on the order of the cells, not on what the student wrote)."""
     count = len(text) - K + 1
     where: dict[int, list[int]] = {}
     if count > 0:
@@ -431,49 +488,31 @@ def _hashes(filtered: tuple[str, Any]) -> tuple[np.ndarray, dict[int, list[int]]
         seen = np.concatenate([[0], np.cumsum(between)])
         for i in np.flatnonzero(seen[K : K + count] == seen[:count]).tolist():
             where.setdefault(hash(text[i : i + K]), []).append(i)
-    return np.fromiter(where, dtype=np.int64, count=len(where)), where
+    return where
 
 
 @functools.lru_cache(maxsize=8)
 def _fingerprints_of(cells: tuple[str, ...]) -> np.ndarray:
     """The fingerprints of a notebook's cells (the starter code, the solution: once a process)."""
-    from copydetect.utils import filter_code
-
-    if not any(c.strip() for c in cells):
-        return np.zeros(0, dtype=np.int64)
-    return _hashes(filter_code(normalised_cells(cells), "code.py", "python"))[0]
+    found = [_prints(c).hashes for c in cells if c.strip()]
+    return np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
 
 
-def _comparable(filtered: tuple[str, Any], kept: np.ndarray) -> Any:
-    """What copydetect's `compare_files` reads of a fingerprint, its hashes only those `kept`."""
-    from copydetect.utils import get_token_coverage
+def _shared_parts(prints: _Prints, shared: np.ndarray) -> list[tuple[int, int]]:
+    """Where the `shared` fingerprints are in the normalised text: copydetect's slices of the
+    filtered text, each k-gram's run, taken back to the characters they came from."""
+    from copydetect.utils import get_copied_slices
 
-    _, where = _hashes(filtered)
-    keep = set(kept.tolist())
-    where = {h: i for h, i in where.items() if h in keep}
-    return SimpleNamespace(
-        k=K,
-        filtered_code=filtered[0],
-        offsets=filtered[1],
-        hashes=set(where),
-        hash_idx=where,
-        token_coverage=get_token_coverage(where, K, len(filtered[0])),
-    )
-
-
-def _compare(a: Any, b: Any) -> tuple[list[tuple[int, int]], list[tuple[int, int]]]:
-    """copydetect's side-by-side comparison: the shared parts of a's text, of b's, as (start,
-    end) offsets."""
-    from copydetect import compare_files
-
-    _, _, (slices_a, slices_b) = compare_files(a, b)
-
-    def spans(slices: Any) -> list[tuple[int, int]]:
-        if len(slices) == 0 or len(slices[0]) == 0:
-            return []
-        return [(int(s), int(e)) for s, e in zip(slices[0], slices[1], strict=True)]
-
-    return spans(slices_a), spans(slices_b)
+    where = _where(prints.text)
+    found = [i for h in shared.tolist() for i in where.get(h, ())]
+    if not found or not len(prints.origin):
+        return []
+    starts, ends = get_copied_slices(np.array(found), K)
+    last = len(prints.origin) - 1
+    return [
+        (int(prints.origin[min(int(a), last)]), int(prints.origin[min(int(b) - 1, last)]) + 1)
+        for a, b in zip(starts, ends, strict=True)
+    ]
 
 
 def rarity_weights(document_frequency: np.ndarray, class_size: int) -> np.ndarray:
@@ -554,33 +593,38 @@ def _upper_pairs(
     return (members[i], members[j], *(v[i, j] for v in values))
 
 
+def _split(values: np.ndarray, owner: np.ndarray, count: int) -> list[np.ndarray]:
+    """`values` (in the order of `owner`, which is sorted) as one array per owner."""
+    return np.split(values, np.cumsum(np.bincount(owner, minlength=count))[:-1])
+
+
 def _compare_function(
     name: str,
     entries: Sequence[Entry],
-    filtered: Mapping[str, tuple[str, Any]],
+    prints: Mapping[str, _Prints],
     discounted: np.ndarray,
     solution: np.ndarray,
     settings: Settings,
 ) -> _Function:
     members = np.array([n for n, e in enumerate(entries) if e.code.get(name, "").strip()], int)
     codes = [entries[n].code[name] for n in members]
-    prints = [_hashes(filtered[c])[0] for c in codes]
-    prints = [p[~np.isin(p, discounted)] for p in prints]  # the starter code is nobody's
     count = len(members)
-    if count:
-        values, frequency = np.unique(np.concatenate(prints), return_counts=True)
-        common = values[
-            (frequency >= settings.common_min) & (frequency > settings.common_share * count)
-        ]
-    else:
-        common = np.zeros(0, dtype=np.int64)
-    own, solution_part, matches = [], [], []
-    for p in prints:
-        in_solution, in_common = np.isin(p, solution), np.isin(p, common)
-        own.append(p[~in_solution & ~in_common])
-        solution_part.append(p[in_solution & ~in_common])
-        matches.append(len(p) > 0 and in_solution.mean() >= settings.threshold)
-    function = _Function(name, members, codes, own, solution_part, np.array(matches, bool))
+    hashes = [prints[c].hashes for c in codes]
+    every = np.concatenate(hashes) if hashes else np.zeros(0, dtype=np.int64)
+    owner = np.repeat(np.arange(count), [len(h) for h in hashes])
+    kept = ~np.isin(every, discounted)  # the starter code is nobody's
+    every, owner = every[kept], owner[kept]
+    values, inverse, frequency = np.unique(every, return_inverse=True, return_counts=True)
+    common = (frequency >= settings.common_min) & (frequency > settings.common_share * count)
+    in_common, in_solution = common[inverse], np.isin(values, solution)[inverse]
+    sizes = np.bincount(owner, minlength=count)
+    from_solution = np.bincount(owner, weights=in_solution, minlength=count)
+    matches = (sizes > 0) & (from_solution >= settings.threshold * np.maximum(sizes, 1))
+    counted = ~in_solution & ~in_common
+    solution_only = in_solution & ~in_common
+    own = _split(every[counted], owner[counted], count)
+    solution_part = _split(every[solution_only], owner[solution_only], count)
+    function = _Function(name, members, codes, own, solution_part, matches)
     function.local = {int(m): k for k, m in enumerate(members)}
     shared, weighted, sizes = pair_counts(own, count)
     smaller = np.minimum.outer(sizes, sizes)
@@ -588,12 +632,11 @@ def _compare_function(
         ratio = np.where(smaller > 0, shared / smaller, 0.0)
     alike = (ratio >= settings.threshold) & (weighted >= settings.min_function)
     function.own_pairs = _upper_pairs(members, alike, ratio, shared, weighted)
-    both = np.outer(function.matches_solution, function.matches_solution)
     s_shared, s_weighted, s_sizes = pair_counts(solution_part, count)
     s_smaller = np.minimum.outer(s_sizes, s_sizes)
     with np.errstate(divide="ignore", invalid="ignore"):
         s_ratio = np.where(s_smaller > 0, s_shared / s_smaller, 0.0)
-    keep = both & (s_weighted > 0)
+    keep = np.outer(matches, matches) & (s_weighted > 0)
     function.solution_pairs = _upper_pairs(members, keep, s_ratio, s_shared, s_weighted)
     return function
 
@@ -644,14 +687,12 @@ def similar_pairs(
     "shared code"), then those whose common code is the solution's ("matches the solution");
     the first `settings.shown` of each with the shared parts of both sides marked."""
     names = list(functions)
-    filtered = _all_filtered(
-        [e.code[f] for e in entries for f in names if e.code.get(f, "").strip()]
-    )
+    prints = _all_prints([e.code[f] for e in entries for f in names if e.code.get(f, "").strip()])
     discounted = _fingerprints_of(tuple(starter))
     reference = _fingerprints_of(tuple(solution))
     reference = reference[~np.isin(reference, discounted)]
     compared = [
-        _compare_function(f, entries, filtered, discounted, reference, settings) for f in names
+        _compare_function(f, entries, prints, discounted, reference, settings) for f in names
     ]
     n = len(entries)
     own_total, _ = _totals(compared, n, solution=False)
@@ -680,7 +721,7 @@ def similar_pairs(
             shared = tuple(
                 sorted(
                     (
-                        _shared(f, where[(i, j)], i, j, solution_kind, filtered, mark)
+                        _shared(f, where[(i, j)], i, j, solution_kind, prints, mark)
                         for f, where in zip(compared, indices, strict=True)
                         if (i, j) in where
                     ),
@@ -708,7 +749,7 @@ def _shared(
     i: int,
     j: int,
     solution: bool,
-    filtered: Mapping[str, tuple[str, Any]],
+    prints: Mapping[str, _Prints],
     mark: bool,
 ) -> SharedFunction:
     """Function `f` as pair (i, j) has it alike (its `k`-th pair), both sides' shared parts
@@ -720,11 +761,9 @@ def _shared(
     marks_a: list[tuple[int, int]] = []
     marks_b: list[tuple[int, int]] = []
     if mark:
-        marks_a, marks_b = _compare(
-            _comparable(filtered[code_a], kept[a]), _comparable(filtered[code_b], kept[b])
-        )
-        marks_a = marks_in_own_text(code_a, normalised(code_a), marks_a)
-        marks_b = marks_in_own_text(code_b, normalised(code_b), marks_b)
+        both = np.intersect1d(kept[a], kept[b])
+        marks_a = marks_in_own_text(code_a, normalised(code_a), _shared_parts(prints[code_a], both))
+        marks_b = marks_in_own_text(code_b, normalised(code_b), _shared_parts(prints[code_b], both))
     return SharedFunction(
         function=f.name,
         similarity=float(ratio[k]),
