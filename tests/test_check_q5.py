@@ -315,7 +315,8 @@ UNIT_CASES = {
     "trains on nothing": (
         {"train_model": NO_TRAINING},
         {
-            q5.EPOCH_LOSSES: "train_model trained on no batch, so its losses are no epoch's mean",
+            q5.EPOCH_LOSSES: "your losses list is [nan, nan, nan], not the mean loss of each "
+            "epoch: train_model trained on no batch, and the mean of no losses is nan",
             q5.VISITS_ROWS: "train_model trained on no batch",
             hidden_q5.PREDICTS_WELL: "the model's weights did not change",
         },
@@ -493,6 +494,14 @@ WRONG = {
     "train-model-drops-last-batch.ipynb": (
         {"train_model": DROPS_LAST_BATCH},
         {q5.VISITS_ROWS: "visited 960 of 1000 rows"},
+    ),
+    "train-model-trains-on-nothing.ipynb": (
+        {"train_model": NO_TRAINING},
+        {
+            q5.EPOCH_LOSSES: "the mean of no losses is nan",
+            q5.VISITS_ROWS: "trained on no batch",
+            hidden_q5.PREDICTS_WELL: "weights did not change",
+        },
     ),
     "train-model-last-batch-loss.ipynb": (
         {"train_model": LAST_BATCH_LOSS},

@@ -313,6 +313,18 @@ def epoch_losses_verdict(inputs: Q5Inputs, outputs: Q5Outputs) -> Verdict:
         if len(losses) == len(sizes):
             text += " (one per batch)"
         return Verdict.failed(EPOCH_LOSSES, text + ": return one mean loss per epoch")
+    if not np.isfinite(losses).all():  # e.g. np.mean([]) of an epoch that trained on nothing
+        shown = ", ".join(f"{v:.6g}" for v in losses)
+        why = (
+            ": train_model trained on no batch, and the mean of no losses is nan; call "
+            "train_step on each minibatch and average the losses it returns"
+            if len(sizes) == 0
+            else ""
+        )
+        return Verdict.failed(
+            EPOCH_LOSSES,
+            f"your losses list is [{shown}], not the mean loss of each epoch{why}",
+        )
     spans = epoch_spans(sizes, len(inputs.train_y), num_epochs)
     if spans is None:
         return Verdict.passed(EPOCH_LOSSES)  # the batches are judged by the next test
