@@ -375,8 +375,6 @@ def marks_in_own_text(
 
     if not marks:
         return []
-    if own == compared:
-        return list(marks)
     mine, theirs = _tokens(own), _tokens(compared)
     matcher = difflib.SequenceMatcher(
         None, [v for _, _, v in theirs], [v for _, _, v in mine], autojunk=False
