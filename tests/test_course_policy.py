@@ -20,6 +20,7 @@ from lab3 import max_score
 
 from grader.batch.stamp import CourseContext
 from grader.course import CourseError, late_verdict, load_course
+from grader.model import results
 from grader.model.results import Submitter
 
 LONDON = ZoneInfo("Europe/London")
@@ -115,10 +116,12 @@ def test_the_penalty_is_a_share_of_the_total_by_default_written_answers_included
 def test_the_gradebook_s_final_takes_the_penalty_off_the_automatic_and_written_scores():
     from grader.course.columns import course_cells
 
-    late = {"days": 4, "penalty": 5.6, "final_score": 0.0, "zeroed": False}
-    assert course_cells({"score": 2.0, "late": late}, 4.0)["final"] == "0.4"  # 6 - 5.6
-    capped = {"days": 4, "penalty": 2.0, "final_score": 0.0, "zeroed": False}  # "automatic"
-    assert course_cells({"score": 2.0, "late": capped}, 4.0)["final"] == "4"
+    two = (results.QuestionResult("Q2", (results.TestResult("t", 2.0, 2.0, "passed"),)),)
+    graded = results.GradingResults("a.ipynb", two, results.ExecutionResult("ok", 1.0))
+    late = results.LateInfo(4, 5.6, 0.0, "")
+    assert course_cells(replace(graded, late=late), 4.0)["final"] == "0.4"  # 6 - 5.6
+    capped = results.LateInfo(4, 2.0, 0.0, "")  # "automatic"
+    assert course_cells(replace(graded, late=capped), 4.0)["final"] == "4"
 
 
 def test_a_time_with_another_offset_is_compared_as_the_same_instant(policy):

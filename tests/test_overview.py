@@ -9,6 +9,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+from dataclasses import replace
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
@@ -18,39 +19,53 @@ from lab3 import LAB
 from grader.answers import manual
 from grader.batch import gradebook_row, output_stem
 from grader.batch.overview import write_overview
+from grader.model.results import GradingResults, WrittenAnswer
 from grader.reports.overview import ClassEntry, histogram_svg, mistake_of, overview_html
 
 SIGN = "simple_policy pushes left when the pole leans right: check the sign of the angle"
 
 
-def report(score: float, failed: dict[str, str] | None = None, **execution: Any) -> dict:
-    """A report in which every test passed but those in `failed` (test name -> feedback)."""
+def report(
+    score: float,
+    failed: dict[str, str] | None = None,
+    late: dict[str, Any] | None = None,
+    **execution: Any,
+) -> GradingResults:
+    """A report in which every test passed but those in `failed` (test name -> feedback), read
+    back as the page reads it. Its score is `score` where the passed tests' points come to more
+    (taken off the last passed tests, their status kept, as a partly right answer loses part of
+    a test's points), else those points."""
     failed = failed or {}
+    excess = sum(t.points for q in LAB.questions for t in q.tests if t.name not in failed) - score
     questions = []
-    for question in LAB.questions:
-        tests = [
-            {
-                "name": t.name,
-                "score": 0.0 if t.name in failed else t.points,
-                "max_score": t.points,
-                "status": "failed" if t.name in failed else "passed",
-                "feedback": failed.get(t.name, ""),
-                "hidden": t.hidden,
-            }
-            for t in question.tests
-        ]
-        got = sum(t["score"] for t in tests)
-        questions.append({"id": question.id, "score": got, "max_score": question.max_score})
-        questions[-1]["tests"] = tests
-    run = {"status": "ok", "isolation": "bwrap", "seconds": 5.0, "skipped_cells": []}
+    for question in reversed(LAB.questions):
+        tests = []
+        for t in reversed(question.tests):
+            got = 0.0 if t.name in failed else t.points
+            taken = min(got, max(excess, 0.0))
+            excess -= taken
+            tests.insert(
+                0,
+                {
+                    "name": t.name,
+                    "score": got - taken,
+                    "max_score": t.points,
+                    "status": "failed" if t.name in failed else "passed",
+                    "feedback": failed.get(t.name, ""),
+                    "hidden": t.hidden,
+                },
+            )
+        questions.insert(0, {"id": question.id, "tests": tests})
+    run = {"status": "ok", "isolation": "bwrap", "seconds": 5.0, "skipped_cells": [], "errors": []}
     run.update(execution)
-    return {"score": score, "max_score": LAB.max_score, "questions": questions, "execution": run}
+    data = {"submission": "lab3.ipynb", "questions": questions, "execution": run}
+    return GradingResults.from_dict(data | ({"late": late} if late else {}))
 
 
 FIRST_TEST = LAB.questions[0].tests[0].name
 
 
-def entry(name: str, data: dict) -> ClassEntry:
+def entry(name: str, data: GradingResults) -> ClassEntry:
     return ClassEntry(name, f"{name.replace('/', '__')}.html", data)
 
 
@@ -103,7 +118,7 @@ def test_mistakes_are_ranked_by_how_many_made_them_and_link_to_their_pages():
 
 
 def test_pass_rates_per_question_and_per_test():
-    entries = [entry("a.ipynb", report(8, {FIRST_TEST: SIGN})), entry("b.ipynb", report(10))]
+    entries = [entry("a.ipynb", report(9.75, {FIRST_TEST: SIGN})), entry("b.ipynb", report(10))]
     html = overview_html(entries, LAB)
     first = LAB.questions[0]
     table = html[html.index("<h2>Questions") : html.index("<h2>Mistakes")]
@@ -245,13 +260,23 @@ def test_a_mistake_is_one_row_counted_in_submissions_however_many_tests_it_faile
 
 
 def test_a_written_answer_or_code_that_broke_is_an_attempt():
-    answered = report(0, every_test(NOT_DONE))
-    answered["answers"] = [{"id": "Q5.believable", "text": "it drifts", "status": "answered"}]
+    answered = replace(
+        report(0, every_test(NOT_DONE)),
+        answers=(WrittenAnswer("Q5.believable", "", "it drifts", "answered"),),
+    )
     undefined = "{function} is not defined: keep the function's name and define it at the top level"
-    broke = report(0, every_test(undefined), status="cell_errors")
-    broke["execution"]["errors"] = [{"cell": 14, "kind": "SyntaxError", "message": "invalid"}]
-    blank = report(0, every_test(undefined), status="cell_errors")
-    blank["execution"]["errors"] = [{"cell": 26, "kind": "NameError", "message": "train_states"}]
+    broke = report(
+        0,
+        every_test(undefined),
+        status="cell_errors",
+        errors=[{"cell": 14, "kind": "SyntaxError", "message": "invalid"}],
+    )
+    blank = report(
+        0,
+        every_test(undefined),
+        status="cell_errors",
+        errors=[{"cell": 26, "kind": "NameError", "message": "train_states"}],
+    )
     html = overview_html(
         [entry("wrote.ipynb", answered), entry("broke.ipynb", broke), entry("blank.ipynb", blank)],
         LAB,
@@ -291,15 +316,15 @@ def test_a_file_that_never_ran_is_not_listed_as_run_without_bubblewrap():
     assert "pdf__" not in running and "broke__" not in running  # never ran / not graded
 
 
-LATE = {"days": 1, "penalty": 1.0, "zeroed": False, "why": "one day late"}
+LATE = {"days": 1, "penalty": 1.0, "final_score": 7.0, "zeroed": False, "why": "one day late"}
 
 
 def test_with_a_course_file_the_overview_shows_the_gradebooks_final(tmp_path: Path):
     graded = [
-        ("late/lab3.ipynb", dict(report(8), late=LATE)),
-        ("on-time/lab3.ipynb", dict(report(10), late={"days": 0, "penalty": 0.0})),
-        ("too-late/lab3.ipynb", dict(report(9), late={"days": 9, "penalty": 9.0, "zeroed": True})),
-        ("unknown/lab3.ipynb", dict(report(7), late={"days": None})),
+        ("late/lab3.ipynb", report(8, late=LATE)),
+        ("on-time/lab3.ipynb", report(10, late={"days": 0, "penalty": 0.0})),
+        ("too-late/lab3.ipynb", report(9, late={"days": 9, "penalty": 9.0, "zeroed": True})),
+        ("unknown/lab3.ipynb", report(7, late={"days": None})),
     ]
     scored = {"Q5.believable": "1", "Q5.p_random": "1", "Q5.uses": "0.5", "Q6.best_loss": "1"}
     header = manual.columns(LAB)

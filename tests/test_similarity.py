@@ -319,7 +319,11 @@ def graded_folder(
     for relative, code in sources.items():
         stem = re.sub(r"\W+", "_", relative)
         (out / f"{stem}.meta.json").write_text(json.dumps({"source": relative}))
-        report: dict = {"questions": []}
+        report: dict = {
+            "submission": relative,
+            "questions": [],
+            "execution": {"status": "ok", "seconds": 1},
+        }
         if names and relative in names:
             report["student"] = {"name": names[relative], "id": "1"}
         (out / f"{stem}.json").write_text(json.dumps(report))

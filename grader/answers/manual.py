@@ -27,6 +27,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from grader.model.lab import Lab
+from grader.model.results import GradingResults
 
 MANUAL = "manual-scores.csv"
 MERGED = "manual-scores.merged.csv"  # the last merged scores, kept in the graded folder
@@ -61,15 +62,9 @@ def digests_of(answers: Iterable[tuple[str, str]], lab: Lab) -> dict[str, str]:
     return {qid: text_digest(texts.get(qid, "")) for qid in scored_ids(lab)}
 
 
-def report_digests(report: Mapping[str, object], lab: Lab) -> dict[str, str]:
-    """`digests_of` a report's `answers` (as its JSON holds them)."""
-    answers = report.get("answers")
-    pairs = [
-        (str(a.get("id", "")), str(a.get("text", "")))
-        for a in (answers if isinstance(answers, list) else [])
-        if isinstance(a, dict)
-    ]
-    return digests_of(pairs, lab)
+def report_digests(report: GradingResults, lab: Lab) -> dict[str, str]:
+    """`digests_of` a report's written answers."""
+    return digests_of(((a.id, a.text) for a in report.answers), lab)
 
 
 def format_digests(digests: Mapping[str, str]) -> str:

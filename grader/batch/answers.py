@@ -4,8 +4,8 @@ per question) and `manual-scores.csv`, the sheet a TA fills in with their scores
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
 
 from grader.answers import manual, pages
 from grader.answers.declared import AnswerSpec, solution_answers
@@ -15,16 +15,12 @@ from grader.model.lab import Lab
 from grader.model.results import GradingResults
 
 
-def graded_answers(pairs: Iterable[tuple[str, dict[str, Any]]], lab: Lab) -> list[pages.Graded]:
-    """Reports read back for the answer pages; one that cannot be is left out, not fatal."""
-    out = []
-    for relative, report in pairs:
-        try:
-            results = GradingResults.from_dict(report, lab.name, lab.title)
-            out.append(pages.Graded(relative, results))
-        except (KeyError, TypeError, ValueError):
-            continue
-    return out
+def graded_answers(pairs: Iterable[tuple[str, GradingResults]], lab: Lab) -> list[pages.Graded]:
+    """The reports (read back: `load_report`) as the answer pages take them, of `lab`."""
+    return [
+        pages.Graded(relative, replace(report, lab=lab.name, lab_title=lab.title))
+        for relative, report in pairs
+    ]
 
 
 def solution_specs(lab: Lab) -> tuple[AnswerSpec, ...]:
@@ -44,10 +40,7 @@ def write_answer_outputs(
 ) -> None:
     """`answers/` (index and one page per question) and `manual-scores.csv`: written when missing;
     an existing one (the TA's, maybe half filled) only gains rows for new submissions."""
-    current = {
-        g.relative: manual.digests_of(((a.id, a.text) for a in g.results.answers), lab)
-        for g in graded
-    }
+    current = {g.relative: manual.report_digests(g.results, lab) for g in graded}
     stale = _updated_manual_scores(graded, current, out, lab, notes)
     folder = out / "answers"
     folder.mkdir(exist_ok=True)

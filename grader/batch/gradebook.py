@@ -1,6 +1,7 @@
 """The gradebook: `gradebook.csv`, one row per submission with a current report (the automatic
 scores, then the TA's scores of the written answers re-applied from `manual-scores.merged.csv`);
-and a batch's output folder read back, as the `gradebook` verb reads it."""
+and a batch's output folder read back, as the `gradebook` verb reads it: each report as the
+typed results it was written from (`load_report`), never as a dict."""
 
 from __future__ import annotations
 
@@ -8,7 +9,6 @@ import csv
 import json
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
 from grader.answers import manual
 from grader.atomic import replacing, write_atomically
@@ -16,6 +16,7 @@ from grader.batch.discovery import Submission
 from grader.batch.resume import META, current_meta, read_json
 from grader.course.columns import course_cells, course_header
 from grader.model.lab import Lab
+from grader.model.results import GradingResults, load_report
 
 GRADEBOOK = "gradebook.csv"
 NOT_SCORED = "not scored yet"  # the comment of a row whose written answers are not all scored
@@ -31,9 +32,11 @@ def gradebook_columns(lab: Lab) -> tuple[str, ...]:
     return (*automatic, *written, "written", "written_max", "status", *RESOURCES, "comment")
 
 
-def _resources(report: dict[str, Any]) -> dict[str, str]:
-    used = report.get("execution", {}).get("resources") or {}
-    memory, processes, cpu = (used.get(k) for k in ("peak_memory", "peak_processes", "cpu_seconds"))
+def _resources(report: GradingResults) -> dict[str, str]:
+    used = report.execution.resources
+    memory, processes, cpu = (
+        (used.peak_memory, used.peak_processes, used.cpu_seconds) if used else (None, None, None)
+    )
     return {
         "peak_memory_mib": "" if memory is None else f"{memory / 2**20:.0f}",
         "peak_processes": "" if processes is None else str(processes),
@@ -42,18 +45,18 @@ def _resources(report: dict[str, Any]) -> dict[str, str]:
 
 
 def gradebook_row(
-    relative: str, report: dict[str, Any], lab: Lab, scores: manual.ManualRow | None = None
+    relative: str, report: GradingResults, lab: Lab, scores: manual.ManualRow | None = None
 ) -> dict[str, str]:
-    by_id = {q["id"]: f"{q['score']:g}" for q in report.get("questions", [])}
+    by_id = {q.id: f"{q.score:g}" for q in report.questions}
     row = {"file": relative, **{q: by_id.get(q, "") for q in lab.question_ids}}
-    row["total"] = f"{report['score']:g}"
-    row["max"] = f"{report['max_score']:g}"
+    row["total"] = f"{report.score:g}"
+    row["max"] = f"{report.max_score:g}"
     given = {} if scores is None else {q: v for q, v in scores.scores.items() if v is not None}
     for qid in manual.scored_ids(lab):
         row[qid] = f"{given[qid]:g}" if qid in given else ""
     row["written"] = f"{round(sum(given.values()), 6):g}" if given else ""
     row["written_max"] = f"{sum(manual.points_of(lab).values()):g}"
-    row["status"] = report.get("execution", {}).get("status", "")
+    row["status"] = report.execution.status
     row.update(_resources(report))
     marks = []
     if stale := manual.stale_of(scores, manual.report_digests(report, lab)):
@@ -89,7 +92,7 @@ def saved_scores(out: Path, known: Iterable[str], lab: Lab) -> manual.ManualScor
 
 
 def write_gradebook_rows(
-    out: Path, graded: list[tuple[str, dict[str, Any]]], scores: manual.ManualScores, lab: Lab
+    out: Path, graded: list[tuple[str, GradingResults]], scores: manual.ManualScores, lab: Lab
 ) -> None:
     """gradebook.csv for (relative path, report) pairs, with the TA's scores merged in."""
     rows = [
@@ -102,13 +105,13 @@ def write_gradebook_rows(
 
 def current_reports(
     submissions: Iterable[Submission], out: Path, full: bool
-) -> tuple[list[tuple[Submission, dict[str, Any]]], list[str]]:
+) -> tuple[list[tuple[Submission, GradingResults]], list[str]]:
     """The submissions with a current report in `out` (and those reports), and the others'
-    paths."""
+    paths (a report that cannot be read back is none)."""
     graded, missing = [], []
     for sub in sorted(submissions, key=lambda s: s.relative):
-        report = read_json(sub.output(out, ".json"))
-        if isinstance(report, dict) and current_meta(sub, out, full):
+        report = load_report(sub.output(out, ".json"))
+        if report is not None and current_meta(sub, out, full):
             graded.append((sub, report))
         else:
             missing.append(sub.relative)
@@ -117,7 +120,7 @@ def current_reports(
 
 def write_gradebook(
     out: Path,
-    graded: list[tuple[str, dict[str, Any]]],
+    graded: list[tuple[str, GradingResults]],
     lab: Lab,
     notes: list[str] | None = None,
 ) -> None:
@@ -130,13 +133,14 @@ def write_gradebook(
     write_gradebook_rows(out, graded, scores, lab)
 
 
-def graded_folder(out: Path) -> list[tuple[str, dict[str, Any]]]:
-    """(relative path, report) for every report in a batch's output folder that has its meta,
-    of the submissions in the class as the last batch found it (`class_of`)."""
+def graded_folder(out: Path) -> list[tuple[str, GradingResults]]:
+    """(relative path, report) for every report in a batch's output folder that has its meta
+    and can be read back, of the submissions in the class as the last batch found it
+    (`class_of`)."""
     pairs = []
     for source, stem in class_outputs(out):
-        report = read_json(out / f"{stem}.json")
-        if isinstance(report, dict):
+        report = load_report(out / f"{stem}.json")
+        if report is not None:
             pairs.append((source, report))
     return pairs
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Any
 
 from grader.answers import manual
 from grader.atomic import write_atomically
@@ -15,19 +14,20 @@ from grader.batch.discovery import output_stem
 from grader.batch.gradebook import gradebook_row, saved_scores
 from grader.course.lms import unscored_answers
 from grader.model.lab import Lab
+from grader.model.results import GradingResults
 from grader.reports.overview import ClassEntry, overview_html
 
 OVERVIEW = "index.html"
 
 
 def class_entries(
-    out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab
+    out: Path, graded: Iterable[tuple[str, GradingResults]], lab: Lab
 ) -> tuple[list[ClassEntry], float | None]:
     """The overview's entries for (relative path, report) pairs, and the final score's maximum
     (None when no report carries a late policy's verdict: no course file, no `final`)."""
     graded = list(graded)
     entries = [ClassEntry(relative, f"{output_stem(relative)}.html", r) for relative, r in graded]
-    if not any(isinstance(report.get("late"), dict) for _, report in graded):
+    if not any(report.late is not None for _, report in graded):
         return entries, None
     scores = saved_scores(out, [relative for relative, _ in graded], lab)
     scored = manual.scored_ids(lab)
@@ -49,7 +49,7 @@ def class_entries(
     return with_finals, final_max
 
 
-def write_overview(out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab) -> Path:
+def write_overview(out: Path, graded: Iterable[tuple[str, GradingResults]], lab: Lab) -> Path:
     """`OUT/index.html` for (relative path, report) pairs; returns its path."""
     entries, final_max = class_entries(out, graded, lab)
     path = out / OVERVIEW
@@ -58,7 +58,7 @@ def write_overview(out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab:
 
 
 def refresh_overview(
-    out: Path, graded: Iterable[tuple[str, dict[str, Any]]], lab: Lab
+    out: Path, graded: Iterable[tuple[str, GradingResults]], lab: Lab
 ) -> list[str]:
     """Rewrite `OUT/index.html` (as `gradebook` does once the TA's scores are merged, so that
     its finals are the gradebook's); what went wrong, as notes for the TA (never an exception)."""

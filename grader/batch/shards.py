@@ -27,6 +27,7 @@ from grader.atomic import write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, read_json
 from grader.batch.similarity import CODE
+from grader.model.results import load_report
 
 SHARD_FILE = "shard.json"
 FOLDER = re.compile(r"^shard-(\d+)-of-(\d+)$")
@@ -196,17 +197,13 @@ def progress(out: Path) -> list[str]:
     return lines
 
 
-def _results(report: Any) -> Any:
-    """What two gradings of one submission must agree on: the scores, test by test."""
-    if not isinstance(report, dict):
+def _results(path: Path) -> Any:
+    """What two gradings of one submission must agree on: the scores, test by test (None for a
+    report that cannot be read back)."""
+    report = load_report(path)
+    if report is None:
         return None
-    return [
-        (
-            q.get("id"),
-            [(t.get("name"), t.get("score"), t.get("status")) for t in q.get("tests", [])],
-        )
-        for q in report.get("questions", [])
-    ]
+    return [(q.id, [(t.name, t.score, t.status) for t in q.tests]) for q in report.questions]
 
 
 def merge_shards(out: Path) -> list[str]:
@@ -229,8 +226,8 @@ def merge_shards(out: Path) -> list[str]:
         for file, stem in state.owned:
             if file in sources:
                 other, other_stem = sources[file]
-                mine = _results(read_json(state.folder / f"{stem}.json"))
-                theirs = _results(read_json(other.folder / f"{other_stem}.json"))
+                mine = _results(state.folder / f"{stem}.json")
+                theirs = _results(other.folder / f"{other_stem}.json")
                 if mine != theirs:
                     problems.append(
                         f"{file} was graded by {other.shard.name} and {state.shard.name} "

@@ -58,6 +58,7 @@ from grader.batch.gradebook import class_outputs
 from grader.batch.resume import META, read_json
 from grader.checks.source import function_statements
 from grader.model.lab import Lab
+from grader.model.results import GradingResults, load_report
 from grader.reports.similarity_page import (
     PageSettings,
     SharedFunction,
@@ -778,21 +779,10 @@ def _shared(
 # ---- the graded folder's outputs --------------------------------------------------------------
 
 
-def student_name(report: Any) -> str:
-    """The students a report names (`student.submitters`, else `student.name`): "" when the
-    batch did not know them."""
-    student = report.get("student") if isinstance(report, dict) else None
-    if not isinstance(student, dict):
-        return ""
-    submitters = student.get("submitters")
-    names = [
-        str(s["name"]).strip()
-        for s in (submitters if isinstance(submitters, list) else [])
-        if isinstance(s, dict) and isinstance(s.get("name"), str) and s["name"].strip()
-    ]
-    if not names and isinstance(student.get("name"), str) and student["name"].strip():
-        names = [student["name"].strip()]
-    return " & ".join(names)
+def student_name(report: GradingResults | None) -> str:
+    """The students a report names, joined by " & ": "" when the batch did not know them."""
+    people = report.student.submitters if report is not None and report.student else ()
+    return " & ".join(p.name.strip() for p in people if p.name.strip())
 
 
 def _named(pairs: Sequence[SimilarPair], out: Path) -> list[SimilarPair]:
@@ -801,7 +791,7 @@ def _named(pairs: Sequence[SimilarPair], out: Path) -> list[SimilarPair]:
     for p in pairs:
         for s in (p.a, p.b):
             if s.stem not in names:
-                names[s.stem] = student_name(read_json(out / f"{s.stem}.json"))
+                names[s.stem] = student_name(load_report(out / f"{s.stem}.json"))
     return [
         replace(p, a=replace(p.a, name=names[p.a.stem]), b=replace(p.b, name=names[p.b.stem]))
         for p in pairs

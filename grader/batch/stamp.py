@@ -9,19 +9,17 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timezone
 from pathlib import Path
-from typing import Any
 
 from grader.answers import manual
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission, page_of
-from grader.batch.resume import read_json
 from grader.course.gradescope_export import GradescopeExport
 from grader.course.policy import CoursePolicy, late_verdict
 from grader.model.lab import Lab
-from grader.model.results import GradingResults, StudentInfo, Submitter
+from grader.model.results import GradingResults, StudentInfo, Submitter, load_report
 from grader.reports.html import feedback_html, restated_page
 from grader.reports.render import MTIME_NOTE, feedback_markdown
 
@@ -65,15 +63,12 @@ def student_of(submission: Submission, context: CourseContext) -> StudentInfo | 
 
 
 def stamped(
-    report: dict[str, Any], submission: Submission, context: CourseContext, written_max: float = 0.0
-) -> dict[str, Any]:
+    report: GradingResults, submission: Submission, context: CourseContext, written_max: float = 0.0
+) -> GradingResults:
     """The report with its name, `student` and `late` as this batch knows them (`written_max`:
     the written answers' points, part of the late penalty's base under `penalty_of = "total"`)."""
-    new = {k: v for k, v in report.items() if k not in ("student", "late")}
-    new["submission"] = submission.relative
     student = student_of(submission, context)
-    if student is not None:
-        new["student"] = student.to_dict()
+    late = None
     if context.policy is not None:
         at = (
             datetime.fromisoformat(student.submitted_at)
@@ -84,37 +79,35 @@ def stamped(
         late = late_verdict(
             context.policy,
             at,
-            float(report["score"]),
-            float(report["max_score"]),
+            report.score,
+            report.max_score,
             student.submitters if student else (),
             note,
             written_max,
         )
-        new["late"] = late.to_dict()
-    return new
+    return replace(report, submission=submission.relative, student=student, late=late)
 
 
 def stamp_one(
     submission: Submission, out: Path, lab: Lab, context: CourseContext
-) -> dict[str, Any] | None:
+) -> GradingResults | None:
     """Stamp one submission's report and feedback in `out` (rewritten only when they change);
     returns the report as stamped, None when it has none that can be read."""
     path = submission.output(out, ".json")
-    report = read_json(path)
-    if not isinstance(report, dict) or "score" not in report:
+    report = load_report(path, lab.name, lab.title)
+    if report is None:
         return None
     new = stamped(report, submission, context, sum(manual.points_of(lab).values()))
     if new == report:
         return report
-    results = GradingResults.from_dict(new, lab.name, lab.title)
-    write_atomically(path, json.dumps(new, indent=2) + "\n")
-    write_atomically(submission.output(out, ".md"), feedback_markdown(results))
+    write_atomically(path, json.dumps(new.to_dict(), indent=2) + "\n")
+    write_atomically(submission.output(out, ".md"), feedback_markdown(new))
     page = page_of(path)
     try:
         old = page.read_text(encoding="utf-8")
     except OSError:
         old = ""
-    write_atomically(page, restated_page(old, results) or feedback_html(results))
+    write_atomically(page, restated_page(old, new) or feedback_html(new))
     return new
 
 
@@ -134,8 +127,8 @@ def stamp_reports(
         except (OSError, ValueError, KeyError, TypeError) as error:
             notes.append(f"{sub.relative}: its report could not be stamped: {error}")
             continue
-        late = report.get("late") if report is not None else None
-        if isinstance(late, dict) and late.get("days") is None:
+        late = report.late if report is not None else None
+        if late is not None and late.days is None:
             untimed.append(sub.relative)
         if context.export is not None and context.export.entry_for(sub.relative) is None:
             unlisted.append(sub.relative)

@@ -218,9 +218,7 @@ def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[
             )
             return EXIT_MISFIT
     automatic_only = bool(unscored)
-    entries = [
-        entry_of(row["file"], row, reports.get(row["file"], {}), automatic_only) for row in rows
-    ]
+    entries = [entry_of(row["file"], row, reports.get(row["file"]), automatic_only) for row in rows]
     columns = ("max",) if automatic_only else ("max", "written_max")
     points = sum(float(rows[0].get(k) or 0.0) for k in columns) if rows else 0.0
     results = []
@@ -240,7 +238,7 @@ def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[
         print(f"gradebook: {error}", file=sys.stderr)
         return EXIT_USAGE
     status = 0
-    late = any(isinstance(report.get("late"), dict) for report in reports.values())
+    late = any(report.late is not None for report in reports.values())
     for target, result in results:
         for problem in result.problems:
             print(f"gradebook: {target}: {problem}", file=sys.stderr)

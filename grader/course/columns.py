@@ -6,18 +6,19 @@ students in one cell, separated by "; "."""
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Any
+
+from grader.model.results import GradingResults
 
 STUDENT_COLUMNS = ("student", "student_id", "email")
 LATE_COLUMNS = ("submitted_at", "late_days", "penalty", "final")
 UNKNOWN_TIME = "unknown"  # late_days when no submission time is known (no penalty applied)
 
 
-def course_header(columns: tuple[str, ...], reports: Iterable[dict[str, Any]]) -> tuple[str, ...]:
+def course_header(columns: tuple[str, ...], reports: Iterable[GradingResults]) -> tuple[str, ...]:
     """The gradebook's columns, with the course's where some report carries them."""
     reports = list(reports)
-    students = any(isinstance(r.get("student"), dict) for r in reports)
-    late = any(isinstance(r.get("late"), dict) for r in reports)
+    students = any(r.student is not None for r in reports)
+    late = any(r.late is not None for r in reports)
     out = list(columns)
     if students:
         at = out.index("file") + 1 if "file" in out else 0
@@ -27,27 +28,27 @@ def course_header(columns: tuple[str, ...], reports: Iterable[dict[str, Any]]) -
     return tuple(out)
 
 
-def course_cells(report: dict[str, Any], written: float | None) -> dict[str, str]:
+def course_cells(report: GradingResults, written: float | None) -> dict[str, str]:
     """A report's course cells. `final` is the automatic score plus the TA's written scores
     (`written`, None until merged), less the late penalty; 0 past the policy's last day; empty
     when no submission time is known (the TA decides)."""
     cells: dict[str, str] = {}
-    student = report.get("student")
-    if isinstance(student, dict):
-        cells["student"] = str(student.get("name") or "")
-        cells["student_id"] = str(student.get("id") or "")
-        cells["email"] = str(student.get("email") or "")
-        cells["submitted_at"] = str(student.get("submitted_at") or "")
-    late = report.get("late")
-    if isinstance(late, dict):
+    student = report.student
+    if student is not None:
+        cells["student"] = student.names
+        cells["student_id"] = student.ids
+        cells["email"] = student.emails
+        cells["submitted_at"] = student.submitted_at or ""
+    late = report.late
+    if late is not None:
         cells["submitted_at"] = cells.get("submitted_at", "")
-        if late.get("days") is None:
+        if late.days is None:
             cells.update(late_days=UNKNOWN_TIME, penalty="", final="")
         else:
-            penalty = float(late.get("penalty", 0.0))
-            total = float(report.get("score", 0.0)) + (written or 0.0)
-            final = 0.0 if late.get("zeroed") else max(0.0, total - penalty)
-            cells["late_days"] = str(late["days"])
+            penalty = late.penalty
+            total = report.score + (written or 0.0)
+            final = 0.0 if late.zeroed else max(0.0, total - penalty)
+            cells["late_days"] = str(late.days)
             cells["penalty"] = f"{penalty:g}"
             cells["final"] = f"{round(final, 6):g}"
     return cells

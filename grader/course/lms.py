@@ -21,11 +21,11 @@ import csv
 import io
 import re
 import unicodedata
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 from grader.course.policy import CourseError
-from grader.model.results import StudentInfo, Submitter
+from grader.model.results import GradingResults, Submitter
 
 CANVAS_REQUIRED = ("Student", "ID", "SIS User ID", "Section")
 CANVAS_IDENTITY = ("Student", "ID", "SIS User ID", "SIS Login ID", "Integration ID", "Section")
@@ -258,7 +258,7 @@ class Unscored:
 
 
 def unscored_answers(
-    rows: Iterable[dict[str, str]], reports: dict[str, dict], scored: Iterable[str]
+    rows: Iterable[dict[str, str]], reports: Mapping[str, GradingResults], scored: Iterable[str]
 ) -> list[Unscored]:
     """The gradebook's rows (file -> their reports) with a scored written question left empty."""
     scored = tuple(scored)
@@ -267,38 +267,32 @@ def unscored_answers(
         missing = [q for q in scored if not (row.get(q) or "").strip()]
         if not missing:
             continue
-        answers = reports.get(row["file"], {}).get("answers")
-        status = {
-            str(a.get("id")): str(a.get("status", "not_found"))
-            for a in (answers if isinstance(answers, list) else [])
-            if isinstance(a, dict)
-        }
+        report = reports.get(row["file"])
+        status = {a.id: a.status for a in (report.answers if report is not None else ())}
         found.append(Unscored(row["file"], tuple((q, status.get(q, "not_found")) for q in missing)))
     return found
 
 
 def entry_of(
-    file: str, row: dict[str, str], report: dict, automatic_only: bool = False
+    file: str, row: dict[str, str], report: GradingResults | None, automatic_only: bool = False
 ) -> GradedEntry:
     """A gradebook row (and its report's students) as the LMS files use it: `final` where the
     late policy applied, else the automatic total plus the TA's written scores. `automatic_only`
     (written answers not all scored, `--allow-unscored`): the automatic total less the late
     penalty, no written score in it."""
-    student = report.get("student") if isinstance(report.get("student"), dict) else None
-    people: tuple[Submitter, ...] = ()
-    if student is not None:
-        people = StudentInfo.from_dict(student).submitters
+    student = report.student if report is not None else None
+    people: tuple[Submitter, ...] = student.submitters if student is not None else ()
     if "final" in row and "late_days" in row:
         if not row["final"]:
             return GradedEntry(file, people, None, "its submission time is unknown (late_days)")
-        late = report.get("late")
+        late = report.late if report is not None else None
         if not automatic_only:
             return GradedEntry(file, people, float(row["final"]))
-        if not isinstance(late, dict):
+        if late is None:
             return GradedEntry(file, people, float(row.get("total") or 0.0))
-        if late.get("zeroed"):
+        if late.zeroed:
             return GradedEntry(file, people, 0.0)
-        automatic = float(row.get("total") or 0.0) - float(late.get("penalty") or 0.0)
+        automatic = float(row.get("total") or 0.0) - late.penalty
         return GradedEntry(file, people, round(max(0.0, automatic), 6))
     total = float(row.get("total") or 0.0)
     if not automatic_only:

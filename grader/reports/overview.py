@@ -1,7 +1,7 @@
 """The class overview, `OUT/index.html`: what a lecturer reads before the next lecture.
 
-Pure: the graded submissions (their file, the name of their feedback page, their report as JSON,
-their final score where a course file gives one) in, one self-contained HTML page out; the batch
+Pure: the graded submissions (their file, the name of their feedback page, their report read
+back, their final score where a course file gives one) in, one self-contained HTML page out; the batch
 and the merge write it. The page shows the score distribution (an SVG histogram: no script, no
 server; it opens from the folder) of the final score where there is one, else of the automatic
 score, and says which; each question's and each test's pass rate; the submissions that were not
@@ -27,9 +27,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from html import escape
 from pathlib import PurePosixPath
-from typing import Any
 
 from grader.model.lab import Lab
+from grader.model.results import GradingResults
 
 BINS = 10  # the histogram's bars, over 0 .. the maximum score
 TOP = 10  # the slowest and heaviest submissions shown
@@ -58,7 +58,7 @@ class ClassEntry:
 
     file: str  # its path relative to the class folder
     page: str  # its feedback page, relative to the overview (`<stem>.html`)
-    report: dict[str, Any]  # its JSON report
+    report: GradingResults  # its report, read back
     final: float | None = None  # its `final` in gradebook.csv; None: it has none (yet)
     unscored: int = 0  # its written answers that the TA has not scored yet
 
@@ -96,35 +96,28 @@ NOT_GRADED = {  # execution statuses of a submission the grader could not grade
 }
 
 
-def not_graded(report: dict[str, Any]) -> bool:
+def not_graded(report: GradingResults) -> bool:
     """True for a submission the grader could not grade: it never ran (not a notebook), or the
     grader failed on it."""
-    return str(report.get("execution", {}).get("status", "")) in NOT_GRADED
+    return report.execution.status in NOT_GRADED
 
 
 # What the cells of a blank notebook raise: its stubs, and the names they never defined.
 _BLANK_ERRORS = frozenset({"NotImplementedError", "NameError"})
 
 
-def not_attempted(report: dict[str, Any]) -> bool:
+def not_attempted(report: GradingResults) -> bool:
     """True for a blank submission: no test passed, every test failed only because its function
     is still the starter's stub (or not defined), its cells raised nothing but what stubs cause
     (a SyntaxError is code written), and no written answer is written."""
-    execution = report.get("execution", {})
-    errors = [e for e in execution.get("errors", []) if isinstance(e, dict)]
     if (
         not_graded(report)
-        or any(str(e.get("kind")) not in _BLANK_ERRORS for e in errors)
-        or any(
-            a.get("status") == "answered" for a in report.get("answers", []) if isinstance(a, dict)
-        )
+        or any(e.kind not in _BLANK_ERRORS for e in report.execution.errors)
+        or any(a.status == "answered" for a in report.answers)
     ):
         return False
-    tests = [t for q in report.get("questions", []) for t in q.get("tests", [])]
-    return bool(tests) and all(
-        t.get("status") != "passed" and _UNWRITTEN.match(str(t.get("feedback") or ""))
-        for t in tests
-    )
+    tests = [t for q in report.questions for t in q.tests]
+    return bool(tests) and all(t.status != "passed" and _UNWRITTEN.match(t.feedback) for t in tests)
 
 
 def _text(value: object) -> str:
@@ -139,10 +132,6 @@ def _links(entries: Sequence[ClassEntry]) -> str:
     shown = " ".join(_link(e) for e in entries[:SHOWN_LINKS])
     more = len(entries) - SHOWN_LINKS
     return f'<span class="links">{shown}{f" and {more} more" if more > 0 else ""}</span>'
-
-
-def _number(value: Any, default: float = 0.0) -> float:
-    return float(value) if isinstance(value, (int, float)) else default
 
 
 def histogram_svg(scores: Sequence[float], max_score: float, bins: int = BINS) -> str:
@@ -194,14 +183,14 @@ def _questions_table(entries: Sequence[ClassEntry], lab: Lab) -> str:
     points: defaultdict[str, float] = defaultdict(float)
     passed: Counter[tuple[str, str]] = Counter()
     for entry in entries:
-        for question in entry.report.get("questions", []):
-            qid = question.get("id", "")
-            points[qid] += _number(question.get("score"))
-            if _number(question.get("score")) >= _number(question.get("max_score"), 1.0):
+        for question in entry.report.questions:
+            qid = question.id
+            points[qid] += question.score
+            if question.score >= question.max_score:
                 full[qid] += 1
-            for test in question.get("tests", []):
-                if test.get("status") == "passed":
-                    passed[(qid, test.get("name", ""))] += 1
+            for test in question.tests:
+                if test.status == "passed":
+                    passed[(qid, test.name)] += 1
     n = len(entries)
     rows = []
     for question in lab.questions:
@@ -225,16 +214,13 @@ def _mistakes(entries: Sequence[ClassEntry]) -> str:
     made: defaultdict[str, list[ClassEntry]] = defaultdict(list)
     where: defaultdict[str, set[tuple[str, str]]] = defaultdict(set)
     for entry in entries:
-        for question in entry.report.get("questions", []):
-            qid = str(question.get("id", ""))
-            for test in question.get("tests", []):
-                if test.get("status") == "passed":
+        for question in entry.report.questions:
+            qid = question.id
+            for test in question.tests:
+                if test.status == "passed":
                     continue
-                name = str(test.get("name", ""))
-                feedback = str(test.get("feedback") or "")
-                label = (
-                    mistake_of(feedback) if feedback.strip() else f"{name}: {test.get('status')}"
-                )
+                name, feedback = test.name, test.feedback
+                label = mistake_of(feedback) if feedback.strip() else f"{name}: {test.status}"
                 where[label].add((qid, name))
                 if not made[label] or made[label][-1] is not entry:  # a submission counts once
                     made[label].append(entry)
@@ -262,11 +248,9 @@ def _tests(where: set[tuple[str, str]]) -> str:
 def _reason(entry: ClassEntry) -> str:
     """Why a submission could not be graded, its own file's name taken out (so that one reason
     is one row)."""
-    execution = entry.report.get("execution", {})
-    status = str(execution.get("status", ""))
-    message = str(execution.get("message") or "").replace(
-        PurePosixPath(entry.file).name, "the file"
-    )
+    execution = entry.report.execution
+    status = execution.status
+    message = execution.message.replace(PurePosixPath(entry.file).name, "the file")
     return f"not graded, {NOT_GRADED.get(status, status)} (status: {status}): {mistake_of(message)}"
 
 
@@ -294,13 +278,13 @@ def _execution(entries: Sequence[ClassEntry]) -> str:
     they never ran, or their run is not known, and the list above has them)."""
     groups: defaultdict[str, list[ClassEntry]] = defaultdict(list)
     for entry in entries:
-        execution = entry.report.get("execution", {})
-        status = str(execution.get("status", "unknown"))
+        execution = entry.report.execution
+        status = execution.status
         if status != "ok":
             groups[f"status: {status}"].append(entry)
-        if execution.get("skipped_cells"):
+        if execution.skipped_cells:
             groups["cells skipped (they crashed or hung the kernel)"].append(entry)
-        isolation = str(execution.get("isolation", ""))
+        isolation = execution.isolation
         if isolation != GOOD_ISOLATION:
             groups[f"isolation: {isolation or 'unknown'} (not bubblewrap)"].append(entry)
     if not groups:
@@ -314,11 +298,11 @@ def _execution(entries: Sequence[ClassEntry]) -> str:
 
 def _heaviest(entries: Sequence[ClassEntry]) -> str:
     def seconds(entry: ClassEntry) -> float:
-        return _number(entry.report.get("execution", {}).get("seconds"))
+        return entry.report.execution.seconds
 
     def memory(entry: ClassEntry) -> float:
-        used = entry.report.get("execution", {}).get("resources") or {}
-        return _number(used.get("peak_memory"))
+        used = entry.report.execution.resources
+        return float(used.peak_memory or 0) if used is not None else 0.0
 
     slowest = sorted(entries, key=seconds, reverse=True)[:TOP]
     rows = "".join(
@@ -353,7 +337,7 @@ def _scores(
 ) -> list[str]:
     """The summary and the histogram: of the final score where the course gives one
     (`final_max`, its maximum), else of the automatic score; each says which it shows."""
-    automatic = [_number(e.report.get("score")) for e in entries]
+    automatic = [e.report.score for e in entries]
     mean, median = _mean_median(automatic)
     summary = f"<p>{len(entries)} submissions graded"
     if set_aside:
