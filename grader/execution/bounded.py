@@ -32,7 +32,7 @@ MAX_IOPUB_FRAME_BYTES = 64 * 2**20  # ... on IOPub (outputs: an error's also com
 MAX_CONTENT_BYTES = 4 * 2**20  # a larger message's content is summarised, never parsed
 CELL_OUTPUT_BYTES = 2**20  # output kept of one cell
 GRADING_OUTPUT_BYTES = 16 * 2**20  # output kept of all the cells of a grading together
-ERROR_TEXT_CHARS = 2000  # an error's message, and each of its traceback's entries, cut to this
+ERROR_TEXT_CHARS = 2**16  # an error's message, and each of its traceback's entries, cut to this
 ERROR_ENTRIES = 60  # a traceback's last entries kept
 DROPPED = "grader_dropped"  # a summarised content's key: the bytes it dropped
 
