@@ -283,6 +283,16 @@ def test_the_code_is_compared_whatever_its_layout_and_order_of_cells():
     )
 
 
+def test_code_that_does_not_parse_or_is_too_deep_is_compared_without_a_traceback():
+    broken = "def collect_data(env, num_episodes, p_random:\n    return 1\n"
+    deep = "def train_model(*a):\n    return " + "(" * 3000 + "1" + ")" * 3000 + "\n"
+    odd = 'def mse_loss(pred, target):\n    return """unterminated\n'
+    code = {"collect_data": broken, "train_model": deep, "mse_loss": odd}
+    comparison = compare([Entry(n, n, code) for n in ("a", "b")])
+    assert [pair(p.a.relative, p.b.relative) for p in comparison.pairs] in ([], [("a", "b")])
+    assert normalised(broken) == broken
+
+
 def test_rarity_weights_fall_from_one_for_a_pair_to_zero_for_the_whole_class():
     weights = similarity.rarity_weights(np.array([2, 10, 100]), 100)
     assert weights[0] == pytest.approx(1.0) and weights[-1] == pytest.approx(0.0)

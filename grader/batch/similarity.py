@@ -82,6 +82,7 @@ K = 25  # copydetect's noise threshold: k-grams of 25 characters of normalised c
 BETWEEN = ";"  # between two statements: no k-gram spans it (unparsed code has no other ";")
 WINDOW = 1  # winnowing window (1: every k-gram, copydetect's default guarantee = noise)
 SHOWN = 200  # pairs of each list shown side by side on the page (the CSV lists every one)
+MARKING_BUDGET = 4_000_000  # tokens x tokens aligned to mark a function (~2,000 tokens each)
 PARALLEL_FROM = 300  # distinct functions from which tokenising is shared among the cores
 CHUNK = 4096  # fingerprint columns per block of the matrix product (memory: N x CHUNK floats)
 COLUMNS = (
@@ -377,13 +378,14 @@ def marks_in_own_text(
     if not marks:
         return []
     mine, theirs = _tokens(own), _tokens(compared)
-    matcher = difflib.SequenceMatcher(
-        None, [v for _, _, v in theirs], [v for _, _, v in mine], autojunk=False
-    )
+    a, b = [v for _, _, v in theirs], [v for _, _, v in mine]
     to_own: dict[int, int] = {}
-    for block in matcher.get_matching_blocks():
-        for n in range(block.size):
-            to_own[block.a + n] = block.b + n
+    if a == b:
+        to_own = {n: n for n in range(len(a))}
+    elif len(a) * len(b) <= MARKING_BUDGET:  # (difflib can take their product: not for a flood)
+        for block in difflib.SequenceMatcher(None, a, b, autojunk=False).get_matching_blocks():
+            for n in range(block.size):
+                to_own[block.a + n] = block.b + n
     picked = sorted(
         {
             to_own[n]
