@@ -193,8 +193,8 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         if shard is not None:
             print(
                 "batch: --similarity compares the whole class: after `merge`, run "
-                f"`python -m grader similarity {args.out}`"
-                + (" --anonymous" if args.anonymous else "")
+                f"`python -m grader similarity {args.out}"
+                + (" --anonymous`" if args.anonymous else "`")
             )
         else:
             run_similarity(out, lab, THRESHOLD, MIN_SHARED, SHOWN, args.anonymous)
