@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from grader.checks.common import JudgingError, judge
+from grader.checks.common import JudgingError, run_judges
 from grader.model import lab as lab_module
 from grader.model.lab import LabError, load_lab
 from grader.model.runs import ProbeRun
@@ -136,7 +136,7 @@ def test_a_name_computed_at_run_time_is_caught_when_judged(mini_copy):
         "returned": [((np.array(c) - np.mean(c)) / np.std(c)).tolist() for c in cases],
     }
     with pytest.raises(JudgingError, match=r"Q1's judges gave verdicts for undeclared tests"):
-        judge(q1, ProbeRun("Q1", "ok", outputs), [q1.judges(inputs)])
+        run_judges(q1, ProbeRun("Q1", "ok", outputs), [q1.judges(inputs)])
 
 
 @pytest.mark.kernel

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from grader.checks.common import judge
+from grader.checks.common import run_judges
 from grader.checks.source import SUBMITTED
 from grader.kernel_side.calls import LENT
 from grader.model.lab import Question
@@ -78,7 +78,7 @@ def check(
     module = question.hidden_module() if with_hidden else None
     if module is not None:
         suites.append(module.judges(inputs))
-    return judge(question, run, suites, with_hidden=with_hidden)
+    return run_judges(question, run, suites, with_hidden=with_hidden)
 
 
 def illustrate(question: Question, inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:

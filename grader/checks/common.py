@@ -1,4 +1,7 @@
-"""What every check shares: verdicts, and turning a function that could not run into zero points.
+"""What every check shares: verdicts (`Verdict`, `Judges`: grader/model/questions.py, imported
+from here by the labs' judges), running a question's judges and scoring their verdicts
+(`run_judges`; `checks.grading.judge` is a whole question's judging), and turning a function
+that could not run into zero points.
 
 A hidden test shows a student whether it passed and the kind of failure, nothing more: never its
 inputs, counts drawn from them, or text the submission produced (an exception's message, a value
@@ -10,33 +13,13 @@ from __future__ import annotations
 
 import builtins
 import re
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
-from typing import Any
+from collections.abc import Iterable
+from dataclasses import replace
 
 from grader.model.lab import Question
+from grader.model.questions import Judges, Verdict
 from grader.model.results import TestResult, TestStatus
 from grader.model.runs import ProbeRun
-
-
-@dataclass(frozen=True)
-class Verdict:
-    """How one test went: `fraction` of its points (0..1) and feedback in the student's terms."""
-
-    name: str
-    fraction: float
-    feedback: str = ""
-    status: TestStatus | None = None  # derived from fraction unless given
-    public: str = ""  # what a student may read when the test is hidden ("": by its status)
-
-    @classmethod
-    def passed(cls, name: str, feedback: str = "") -> Verdict:
-        return cls(name, 1.0, feedback)
-
-    @classmethod
-    def failed(cls, name: str, feedback: str) -> Verdict:
-        return cls(name, 0.0, feedback)
-
 
 # Exception names a hidden test may show: Python's own. A class the submission defined is named by
 # the submission, and its name could carry what it saw.
@@ -140,15 +123,11 @@ def to_results(question: Question, verdicts: list[Verdict]) -> tuple[TestResult,
     return tuple(results)
 
 
-Judges = dict[str, Callable[[dict[str, Any]], list[Verdict]]]
-"""A graded function's name -> how to judge its probe's outputs (a list of verdicts)."""
-
-
 class JudgingError(RuntimeError):
     """A question's judges do not fit its declaration: a grader bug, named in the message."""
 
 
-def judge(
+def run_judges(
     question: Question, run: ProbeRun, suites: Iterable[Judges], *, with_hidden: bool = True
 ) -> tuple[TestResult, ...]:
     """Run each function's judges, from every suite (public, and hidden `with_hidden`), unless

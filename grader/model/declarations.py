@@ -13,11 +13,17 @@ from __future__ import annotations
 import ast
 import importlib
 import inspect
+from pathlib import Path
 from types import ModuleType
 
 import numpy as np
 
-from grader.model.lab import Lab, LabError, Question
+from grader.model.questions import Question
+
+
+class LabError(ValueError):
+    """A lab's declarations do not fit together; the message names each problem."""
+
 
 # A verdict is made by Verdict(name, ...), Verdict.passed(name) or Verdict.failed(name, ...), or by a
 # function whose first parameter is `name` (checks.common.failed_call, a lab's own helpers).
@@ -25,7 +31,7 @@ VERDICT_MAKERS = frozenset({"Verdict", "passed", "failed"})
 NAME_PARAMETER = "name"
 
 
-def check_questions(lab: Lab, questions: tuple[Question, ...]) -> None:
+def check_questions(lab: str, probes: Path, questions: tuple[Question, ...]) -> None:
     """LabError, naming every problem, unless the lab's questions fit together: unique ids and
     test names, tests with a function and points, hidden tests exactly where a hidden module is
     named, each probe in the lab's probes folder, judges for exactly the functions the tests
@@ -37,12 +43,12 @@ def check_questions(lab: Lab, questions: tuple[Question, ...]) -> None:
     if not questions:
         problems.append("it declares no question")
     for q in questions:
-        problems += [f"{q.id}: {problem}" for problem in question_problems(lab, q)]
+        problems += [f"{q.id}: {problem}" for problem in question_problems(probes, q)]
     if problems:
-        raise LabError(f"the lab {lab.name} does not load: " + "; ".join(problems))
+        raise LabError(f"the lab {lab} does not load: " + "; ".join(problems))
 
 
-def question_problems(lab: Lab, q: Question) -> list[str]:
+def question_problems(probes: Path, q: Question) -> list[str]:
     problems = []
     names = [t.name for t in q.tests]
     problems += [f"two tests are named {n!r}" for n in sorted(set(names)) if names.count(n) > 1]
@@ -56,8 +62,8 @@ def question_problems(lab: Lab, q: Question) -> list[str]:
         problems.append(f"hidden tests ({', '.join(hidden)}) but no hidden module")
     if q.hidden_checks and not hidden:
         problems.append(f"a hidden module ({q.hidden_checks}) but no hidden test")
-    if not (lab.probes_path / f"{q.probe}.py").is_file():
-        problems.append(f"no probe {q.probe}.py in {lab.probes_path}")
+    if not (probes / f"{q.probe}.py").is_file():
+        problems.append(f"no probe {q.probe}.py in {probes}")
     try:
         judged = set(q.judges(q.make_inputs(np.random.default_rng(0), None)))
     except Exception as error:  # noqa: BLE001 - named in the problem, whatever it is
