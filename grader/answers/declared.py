@@ -11,6 +11,8 @@ from typing import Any
 
 import nbformat
 
+from grader.answers.marks import own_marks
+
 # The solution notebook's answers sit between nbgrader's markers (authoring/build.py takes them
 # out of the student notebook): whole lines in code cells, HTML comments in markdown cells.
 MARKERS = {
@@ -130,13 +132,11 @@ def specs_from_index(metadata: dict[str, Any]) -> tuple[tuple[AnswerSpec, ...], 
 
 @functools.cache
 def _solution_answers(path: str, mtime: float) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
-    from grader.answers.extract import own_marks
-
     nb = nbformat.read(path, as_version=4)
     return declared_answers(nb), own_marks(nb)
 
 
 def solution_answers(path: Path) -> tuple[tuple[AnswerSpec, ...], frozenset[str]]:
-    """The solution notebook's declarations and the marks of its own cells (`extract.own_marks`:
+    """The solution notebook's declarations and the marks of its own cells (`marks.own_marks`:
     ids and texts), read once per version of the file."""
     return _solution_answers(str(path), path.stat().st_mtime)

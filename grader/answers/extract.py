@@ -16,17 +16,13 @@ import re
 import nbformat
 
 from grader.answers.declared import AnswerSpec
+from grader.answers.marks import is_own, normal
 from grader.model.results import WrittenAnswer
 
 PLACEHOLDER = re.compile(
     r"\**\s*\[Action required\]\s*\**\s*\**\s*Write your answer here\.?\s*\**", re.IGNORECASE
 )
-QUESTION_LABEL = re.compile(r"^\s*\*\*Questions?\.\*\*\s*")
 MATCH_RATIO = 0.75  # how alike an edited question cell must still be to its question
-
-
-def _normal(text: str) -> str:
-    return " ".join(re.sub(r"[*_`#>]", " ", QUESTION_LABEL.sub("", text)).split()).lower()
 
 
 def _comment_text(source: str) -> str | None:
@@ -49,30 +45,11 @@ def _text_of(cell: nbformat.NotebookNode) -> str | None:
 def _is_question_of(cell: nbformat.NotebookNode, spec: AnswerSpec) -> bool:
     if cell.cell_type != "markdown" or not spec.question.strip():
         return False
-    asked, text = _normal(spec.question), _normal(cell.source)
+    asked, text = normal(spec.question), normal(cell.source)
     if asked and asked in text:
         return True
     head = text[: len(asked)]
     return difflib.SequenceMatcher(None, asked, head).ratio() >= MATCH_RATIO
-
-
-def own_marks(nb: nbformat.NotebookNode) -> frozenset[str]:
-    """How the notebook's own cells are recognised in a submission: their ids, and the text of its
-    own markdown cells (for a submission saved without cell ids). Answer cells are not included."""
-    marks = set()
-    for cell in nb.cells:
-        if cell.get("metadata", {}).get("lab", {}).get("answer"):
-            continue
-        marks.add(str(cell.get("id", "")))
-        if cell.cell_type == "markdown" and cell.source.strip():
-            marks.add("text:" + _normal(cell.source))
-    return frozenset(marks - {""})
-
-
-def _is_own(cell: nbformat.NotebookNode, own: frozenset[str]) -> bool:
-    return str(cell.get("id", "")) in own or (
-        cell.cell_type == "markdown" and "text:" + _normal(cell.source) in own
-    )
 
 
 def _answer_after(
@@ -84,7 +61,7 @@ def _answer_after(
     """The cell at `start` and the student's own cells after it that can hold text."""
     found = [cells[start]]
     for cell in cells[start + 1 :]:
-        if _is_own(cell, own) or cell.get("metadata", {}).get("lab", {}).get("answer"):
+        if is_own(cell, own) or cell.get("metadata", {}).get("lab", {}).get("answer"):
             break
         if _text_of(cell) is None or any(_is_question_of(cell, spec) for spec in specs):
             break
@@ -93,7 +70,7 @@ def _answer_after(
 
 
 def _asks(paragraph: str, spec: AnswerSpec) -> bool:
-    asked, text = _normal(spec.question), _normal(paragraph)
+    asked, text = normal(spec.question), normal(paragraph)
     if not asked:
         return False
     return asked in text or difflib.SequenceMatcher(None, asked, text).ratio() >= MATCH_RATIO
@@ -132,7 +109,7 @@ def _locate(
             if _comment_text(cells[nxt].source) is not None:
                 break
             nxt += 1  # the notebook's own code between the question and its answer
-        if nxt < len(cells) and not _is_own(cells[nxt], own) and _text_of(cells[nxt]) is not None:
+        if nxt < len(cells) and not is_own(cells[nxt], own) and _text_of(cells[nxt]) is not None:
             if not any(_is_question_of(cells[nxt], other) for other in specs):
                 return _answer_after(cells, nxt, own, specs), extra
         return ([], extra) if extra else None
