@@ -1,7 +1,8 @@
 """Grade many submissions: each in its own `python -m grader grade` process, N at a time.
 
 A grader that crashes, hangs or is killed costs only its own submission, which still gets a report
-(every question at 0, `execution.status` "kernel_died"). Beside each report a small `.meta.json`
+(every question at 0, `execution.status` "grader_error", or "timeout" for one that ran past the
+batch's time: the grader's own failure, never the submission's). Beside each report a small `.meta.json`
 records the grader version, the mode and the notebook's sha256: a later batch skips submissions
 whose meta still matches, except those whose report the batch had to write itself (tried again).
 The meta is written last, so a run cut short never looks finished.
@@ -15,7 +16,7 @@ beside each report), `workers` (running the graders, through a preloaded forkser
 for one that left none), `stamp` (each report's students, time and late penalty), `gradebook`
 (`gradebook.csv`, the class, a graded folder read back), `answers` (the written answers' pages and
 `manual-scores.csv`), `overview` (`index.html`), `similarity`, `shards` (`--shard`, the merge) and
-`run` (`BatchConfig`, `run_batch`). What the
+`run` (`BatchConfig`, the real worker's `grade_command`, `run_batch`). What the
 rest of the grader uses is imported from here.
 
 Importing it skips the slow optional imports (`grader.execution.imports`), as the command line
@@ -44,14 +45,21 @@ from grader.batch.gradebook import (
     write_gradebook_rows,
 )
 from grader.batch.resume import is_up_to_date, notebook_digest
-from grader.batch.run import BatchConfig, BatchSummary, Command, Outcome, grade_one, run_batch
+from grader.batch.run import (
+    BatchConfig,
+    BatchSummary,
+    Command,
+    Outcome,
+    grade_command,
+    grade_one,
+    run_batch,
+)
 from grader.batch.workers import (
     FORKSERVER_LOST,
     PRELOAD,
     STOP_GRACE,
     Workers,
     available_cores,
-    grade_command,
     worker_environment,
 )
 from grader.execution.limits import TIMEOUT_MARGIN

@@ -34,7 +34,6 @@ from grader.batch.similarity import CODE, record_code
 from grader.batch.stamp import CourseContext, stamp_reports
 from grader.batch.workers import (
     Workers,
-    grade_command,
     why_no_report,
     worker_environment,
     worker_report,
@@ -56,6 +55,18 @@ from grader.reports.html import feedback_html
 Outcome = Literal["graded", "fallback", "skipped", "interrupted", "failed"]
 # A worker command: (submission, json report, markdown feedback, the batch's config) -> argv.
 Command = Callable[[Submission, Path, Path, "BatchConfig"], list[str]]
+
+
+def grade_command(
+    submission: Submission, report: Path, feedback: Path, config: BatchConfig
+) -> list[str]:
+    """The real worker: the `grade` verb in a fresh interpreter, for the batch's lab, isolated
+    and bounded as the batch chose."""
+    argv = [sys.executable, "-m", "grader", "--lab", config.lab.spec, "grade", str(submission.path)]
+    argv += ["--json", str(report), "--feedback", str(feedback)]
+    argv += ["--html", str(page_of(report)), "--isolation", config.isolation]
+    argv += list(config.worker_options)
+    return argv + (["--full"] if config.full else [])
 
 
 @dataclass(frozen=True)
@@ -223,7 +234,10 @@ def run_batch(submissions: list[Submission], config: BatchConfig) -> BatchSummar
                 bar.write(f"{sub.relative}: cannot write its report: {error}")
                 outcome = "failed"
             if outcome == "fallback":
-                bar.write(f"{sub.relative}: no report from the grader; wrote one (kernel_died)")
+                bar.write(
+                    f"{sub.relative}: no report from the grader; wrote one (grader_error, or "
+                    "timeout: its message says why)"
+                )
             summary.outcomes[sub.relative] = outcome
             if outcome == "graded" and regrade is not None:
                 regrade.record(sub.relative)

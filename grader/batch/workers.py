@@ -24,18 +24,14 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from grader.atomic import write_atomically
-from grader.batch.discovery import Submission, page_of
+from grader.batch.discovery import Submission
 from grader.batch.resume import read_json
 from grader.model.lab import Lab
 from grader.model.results import ExecutionStatus, GradingResults
 from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
-
-if TYPE_CHECKING:
-    from grader.batch.run import BatchConfig
 
 STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 # multiprocessing's exit status of a forked worker whose status it could not read: now only when
@@ -49,18 +45,6 @@ PRELOAD = [
     "grader.reports.html",
     "grader.execution.warm",  # last: the caches every grading fills alike (the lab's questions)
 ]
-
-
-def grade_command(
-    submission: Submission, report: Path, feedback: Path, config: BatchConfig
-) -> list[str]:
-    """The real worker: the `grade` verb in a fresh interpreter, for the batch's lab, isolated
-    and bounded as the batch chose."""
-    argv = [sys.executable, "-m", "grader", "--lab", config.lab.spec, "grade", str(submission.path)]
-    argv += ["--json", str(report), "--feedback", str(feedback)]
-    argv += ["--html", str(page_of(report)), "--isolation", config.isolation]
-    argv += list(config.worker_options)
-    return argv + (["--full"] if config.full else [])
 
 
 # ---- the forkserver --------------------------------------------------------------------------
