@@ -21,7 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from grader.answers import manual
-from grader.batch.gradebook import NOT_SCORED, gradebook_columns
+from grader.course.columns import NOT_SCORED, gradebook_columns
 from grader.model.lab import Lab
 
 REGION = re.compile(r"(<!-- lab:(?P<name>[\w-]+) -->)(?P<body>.*?)(<!-- /lab:(?P=name) -->)", re.S)

@@ -14,22 +14,16 @@ from grader.answers import manual
 from grader.atomic import replacing, write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import META, current_meta, read_json
-from grader.course.columns import course_cells, course_header
+from grader.course.columns import (
+    NOT_SCORED,
+    course_cells,
+    course_header,
+    gradebook_columns,
+)
 from grader.model.lab import Lab
 from grader.model.results import GradingResults, load_report
 
 GRADEBOOK = "gradebook.csv"
-NOT_SCORED = "not scored yet"  # the comment of a row whose written answers are not all scored
-# What each grading used, from its cgroup's counters (empty where the machine keeps none).
-RESOURCES = ("peak_memory_mib", "peak_processes", "cpu_seconds")
-
-
-def gradebook_columns(lab: Lab) -> tuple[str, ...]:
-    """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
-    scores of the written answers and their total (empty until merged), the status, a comment."""
-    written = manual.scored_ids(lab)
-    automatic = ("file", *lab.question_ids, "total", "max")
-    return (*automatic, *written, "written", "written_max", "status", *RESOURCES, "comment")
 
 
 def _resources(report: GradingResults) -> dict[str, str]:

@@ -1,17 +1,33 @@
-"""The gradebook's columns for what a course adds: the students' names, ids and emails (after
-`file`), and the late policy's `submitted_at`, `late_days`, `penalty` and `final` (at the end).
-They appear when some report has a `student` or a `late`; a group's submission names its
-students in one cell, separated by "; "."""
+"""The gradebook's columns (`gradebook_columns`: the automatic scores, the TA's of the written
+answers, the status, the resources used, a comment), and those a course adds: the students'
+names, ids and emails (after `file`), and the late policy's `submitted_at`, `late_days`,
+`penalty` and `final` (at the end). They appear when some report has a `student` or a `late`; a
+group's submission names its students in one cell, separated by "; ". The gradebook is written
+by grader/batch/gradebook.py; the docs show its columns (grader/authoring/lists.py)."""
 
 from __future__ import annotations
 
 from collections.abc import Iterable
 
+from grader.answers import manual
+from grader.model.lab import Lab
 from grader.model.results import GradingResults
+
+NOT_SCORED = "not scored yet"  # the comment of a row whose written answers are not all scored
+# What each grading used, from its cgroup's counters (empty where the machine keeps none).
+RESOURCES = ("peak_memory_mib", "peak_processes", "cpu_seconds")
 
 STUDENT_COLUMNS = ("student", "student_id", "email")
 LATE_COLUMNS = ("submitted_at", "late_days", "penalty", "final")
 UNKNOWN_TIME = "unknown"  # late_days when no submission time is known (no penalty applied)
+
+
+def gradebook_columns(lab: Lab) -> tuple[str, ...]:
+    """The automatic scores and total (`total`/`max`: the automatic score alone), then the TA's
+    scores of the written answers and their total (empty until merged), the status, a comment."""
+    written = manual.scored_ids(lab)
+    automatic = ("file", *lab.question_ids, "total", "max")
+    return (*automatic, *written, "written", "written_max", "status", *RESOURCES, "comment")
 
 
 def course_header(columns: tuple[str, ...], reports: Iterable[GradingResults]) -> tuple[str, ...]:
