@@ -22,7 +22,6 @@ from grader.answers import extract_answers, solution_answers
 from grader.authoring.build import optional_stubs
 from grader.checks import grading
 from grader.execution import hangs, limits
-from grader.execution.environment import fingerprint
 from grader.execution.isolation import IsolationChoice, resolve_isolation
 from grader.execution.kernel import RESPONSE_TIMEOUT, ExecutionConfig
 from grader.execution.notebook import InvalidNotebook, read_submission
@@ -40,6 +39,7 @@ from grader.model.results import (
 )
 from grader.model.runs import ProbeRun
 from grader.reference import load_reference
+from grader.reports.environment import fingerprint
 
 DEFAULT_SEED = 20261212
 

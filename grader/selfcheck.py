@@ -35,7 +35,7 @@ SELF_CHECK_SEED = 7  # not the grader's seed: the self-check is a rehearsal, not
 EXTRA_MODULES = (
     "grader.answers.declared",
     "grader.answers.extract",
-    "grader.execution.environment",
+    "grader.reports.environment",
     "grader.reports.render",
 )
 SAVE_HINT = "save the notebook first, Ctrl-S (Cmd-S on a Mac): edits not yet saved are not seen"
@@ -362,7 +362,7 @@ def environment_line(lab: Lab) -> str:
     """The versions this kernel runs with, in the form of the line the grader's report ends with
     (its `environment`): two of them settle a "passes here, fails in the grader" question."""
     from grader import __version__
-    from grader.execution.environment import fingerprint
+    from grader.reports.environment import fingerprint
     from grader.reports.render import environment_text
 
     env = fingerprint(lab.packages, grader=__version__)

@@ -156,7 +156,7 @@ def test_setup_installs_the_tested_cpu_torch_then_the_kit_pinned_alike(root, tmp
 
 
 def test_a_report_names_the_versions_that_differ_from_the_tested_ones(tmp_path):
-    from grader.execution.environment import TESTED_FILE, fingerprint
+    from grader.reports.environment import TESTED_FILE, fingerprint
 
     assert "untested" not in fingerprint(
         root=tmp_path

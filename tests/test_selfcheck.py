@@ -14,8 +14,8 @@ from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, LAB
 
 import grader
 from grader.authoring.build import CODE_STUB, STUB_MESSAGE
-from grader.execution.environment import fingerprint
 from grader.reference import load_reference
+from grader.reports.environment import fingerprint
 from grader.selfcheck import STUB_MESSAGE as SELFCHECK_STUB_MESSAGE
 from grader.selfcheck import (
     Callee,

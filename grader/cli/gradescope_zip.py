@@ -12,9 +12,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from grader.authoring import archive
-from grader.execution.environment import TESTED_FILE, tested_requirements
 from grader.gradescope import SCRIPTS, TEMPLATES
 from grader.model.lab import Lab, load_lab
+from grader.reports.environment import TESTED_FILE, tested_requirements
 
 KIT_ROOT = archive.KIT_ROOT
 KIT_FILES = ("pyproject.toml",)  # required beside the package

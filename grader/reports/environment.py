@@ -1,5 +1,7 @@
-"""The environment a grading ran in, as one line's worth of versions: settles "passes on my
-machine, fails in the grader" by comparing two of them (the self-check prints the student's).
+"""The environment a grading ran in, as one line's worth of versions (the report's `environment`,
+`render.environment_text` its words): settles "passes on my machine, fails in the grader" by
+comparing two of them (the self-check prints the student's). Nothing here talks to a kernel: the
+kernel runs this same interpreter, so its versions are read here.
 
 A Gradescope zip records the versions of the environment that built it (`tested-versions.txt`,
 pip's requirement format: what setup.sh installs); where that record is present, the fingerprint
