@@ -6,10 +6,12 @@ from __future__ import annotations
 import importlib
 import json
 from types import ModuleType
+from typing import Any
 
 from grader import kernel_side
 from grader.labs.lab3 import LAB, REPO_ROOT
 from grader.model.lab import Question, Test
+from grader.reference import Reference
 
 DEFAULT_SOLUTION = LAB.solution_path
 DEFAULT_STUDENT = LAB.student_path
@@ -47,3 +49,13 @@ def probe(module: str) -> ModuleType:
 
 
 __all__ = ["LAB", "REPO_ROOT"]
+
+
+def namespace_of(reference: Reference, *names: str) -> dict[str, Any]:
+    """The reference's functions `names` (all of them without), defined afresh in this process:
+    for tests that call the solution's functions directly (the grader only ever sends their
+    source to a kernel)."""
+    namespace: dict[str, Any] = {"__name__": "reference_solution"}
+    source = reference.source_of(*(names or tuple(reference.functions)))
+    exec(compile(source, "<reference>", "exec"), namespace)
+    return namespace

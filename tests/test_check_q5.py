@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from corpus import lost, make_submission, without_body
 from in_process import grade_in_process
-from lab3 import LAB, probe, question
+from lab3 import LAB, namespace_of, probe, question
 
 from grader import checks
 from grader.kernel_side import artefact_io
@@ -235,7 +235,7 @@ WEIGHTED_MEAN = """
 
 def namespace(sources: dict[str, str]) -> dict[str, Any]:
     """The reference functions (and the notebook's imports), then the given sources over them."""
-    names = REFERENCE.namespace()
+    names = namespace_of(REFERENCE)
     exec("import copy\nimport random\n\nimport numpy as np\nimport torch", names)
     for name, source in sources.items():
         # Kept in linecache, as IPython keeps a cell's source, so that inspect.getsource works.
@@ -353,7 +353,7 @@ def test_differently_written_answers_pass(sources):
 def test_the_expected_step_is_what_the_reference_train_step_does():
     # The check works out one SGD step by definition (it ships to students without the solution);
     # the solution's train_step must agree with it, twice in a row.
-    train_step = REFERENCE.namespace("train_step")["train_step"]
+    train_step = namespace_of(REFERENCE, "train_step")["train_step"]
     asked = as_record(Q5Inputs, INPUTS)
     model = models.model_of(asked.step_init)
     optimiser = torch.optim.SGD(model.parameters(), lr=float(asked.step_lr))

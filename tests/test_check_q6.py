@@ -20,7 +20,7 @@ import pytest
 import torch.nn.functional as F
 from corpus import lost, make_submission, mutated, without_body
 from in_process import grade_in_process
-from lab3 import LAB, probe, question
+from lab3 import LAB, namespace_of, probe, question
 
 from grader import checks
 from grader.checks.source import function_source
@@ -120,7 +120,7 @@ CUSTOM_STABLE_LOG_COSH = """
 
 def namespace(sources: dict[str, str]) -> dict[str, Any]:
     """The reference functions (and the notebook's imports), then the given sources over them."""
-    names = REFERENCE.namespace()
+    names = namespace_of(REFERENCE)
     exec("import torch\nimport torch.nn.functional as F\nfrom torch import nn", names)
     for name, source in sources.items():
         # Kept in linecache, as IPython keeps a cell's source, so that inspect.getsource works.

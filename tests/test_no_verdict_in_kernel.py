@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 import torch
 from corpus import grade, lost, make_submission
-from lab3 import LAB, probe, question
+from lab3 import LAB, namespace_of, probe, question
 
 from grader import checks
 from grader.kernel_side import artefact_io, calls
@@ -69,7 +69,7 @@ def failing(results: dict[str, Any]) -> dict[str, str]:
 
 def namespace_with(source: str, *names: str) -> dict[str, Any]:
     """The reference's `names` and the notebook's imports, then `source` over them."""
-    namespace = REFERENCE.namespace(*names) if names else REFERENCE.namespace()
+    namespace = namespace_of(REFERENCE, *names)
     exec("import random\nimport numpy as np\nimport torch\nimport gymnasium as gym", namespace)
     exec(source, namespace)
     return namespace
@@ -114,7 +114,7 @@ def test_a_forged_array_equal_cannot_hide_a_new_env(monkeypatch, q4_inputs, forg
 
 def test_a_forged_array_equal_cannot_fail_the_env_it_was_given(monkeypatch, q4_inputs):
     # ... and always True made the old probe say that an honest collect_data had not used it.
-    namespace = REFERENCE.namespace("simple_policy", "collect_data")
+    namespace = namespace_of(REFERENCE, "simple_policy", "collect_data")
     with monkeypatch.context() as patch:
         patch.setattr(np, "array_equal", lambda *args, **kwargs: True)
         outputs = probe_q4.probe(namespace, q4_inputs)

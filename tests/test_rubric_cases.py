@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from corpus import make_submission, mutated, without_body
 from in_process import grade_in_process
-from lab3 import LAB
+from lab3 import LAB, namespace_of
 
 from grader.labs.lab3.questions import q2, q4, q5, q6
 from grader.reference import load_reference
@@ -84,7 +84,7 @@ def test_the_grader_and_the_self_check_fail_it_alike(tmp_path, case):
     by_grader = public_failures(question, function, graded.question(question).tests)
     # The student's kernel: their functions (here the reference's, one of them the mistake) and
     # the notebook's globals the mistake reads.
-    kernel = load_reference(LAB).namespace()
+    kernel = namespace_of(load_reference(LAB))
     exec("SEED = 0", kernel)
     exec(source, kernel)
     by_self_check = public_failures(question, function, run_selfcheck(question, kernel, LAB))

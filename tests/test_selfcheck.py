@@ -10,7 +10,7 @@ from typing import Any
 import nbformat
 import pytest
 from corpus import solution_function
-from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, LAB
+from lab3 import DEFAULT_SOLUTION, DEFAULT_STUDENT, LAB, namespace_of
 
 import grader
 from grader.authoring.build import CODE_STUB, STUB_MESSAGE
@@ -29,7 +29,7 @@ from grader.selfcheck import (
 
 def reference_namespace() -> dict:
     """A stand-in for a student's kernel in which every graded function is the reference's."""
-    return load_reference(LAB).namespace()
+    return namespace_of(load_reference(LAB))
 
 
 @pytest.mark.parametrize("question", LAB.question_ids)

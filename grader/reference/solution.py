@@ -6,7 +6,6 @@ import ast
 import functools
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import nbformat
 
@@ -54,13 +53,6 @@ class Reference:
     def source_of(self, *names: str) -> str:
         """A self-contained module defining `names` (with the solution's imports)."""
         return "\n\n".join([self.imports, *(self.functions[n] for n in names)]) + "\n"
-
-    def namespace(self, *names: str) -> dict[str, Any]:
-        """The reference functions, defined afresh in the grader's process."""
-        namespace: dict[str, Any] = {"__name__": "reference_solution"}
-        source = self.source_of(*(names or tuple(self.functions)))
-        exec(compile(source, "<reference>", "exec"), namespace)
-        return namespace
 
 
 def load_reference(lab: Lab) -> Reference:
