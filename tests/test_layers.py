@@ -1,7 +1,10 @@
 """The import graph of `grader/` shows its layers: the model at the bottom imports nothing else of
 the grader, the kernel side imports nothing of it at all, the engine never imports a lab, and
-nothing below the command line imports it. Read from the source (every import, also those inside
-functions), not from what happens to be loaded."""
+nothing below the command line imports it. Inside the engine, each package has its level
+(`ENGINE_LEVELS`, the data's one way: notebook -> execution -> artefacts -> checks -> report, then
+what uses a whole grading) and imports only those below it; and no two modules import each other,
+directly or round a longer circle. Read from the source (every import, also those inside
+functions and under `if TYPE_CHECKING:`), not from what happens to be loaded."""
 
 from __future__ import annotations
 
@@ -70,6 +73,172 @@ def violations(root: Path) -> list[str]:
 
 def test_no_import_runs_back_up_a_layer():
     assert violations(GRADER) == []
+
+
+# The engine's packages, bottom first: each imports only the model, the kernel side, its own
+# package and the levels below it (two packages of one level import neither the other).
+ENGINE_LEVELS: tuple[frozenset[str], ...] = (
+    frozenset({"grader", "grader.atomic"}),  # the version; writing a file in one step
+    frozenset({"grader.execution", "grader.reference", "grader.reports"}),
+    frozenset({"grader.answers", "grader.checks"}),
+    frozenset({"grader.course", "grader.selfcheck"}),
+    frozenset({"grader.authoring"}),  # the student notebook (the pipeline reads its stubs)
+    frozenset({"grader.pipeline"}),  # one grading
+    frozenset({"grader.batch", "grader.gradescope", "grader.mutants"}),  # many gradings
+)
+
+
+def engine_package(name: str) -> str:
+    """The engine package a module belongs to: `grader.batch.run` -> `grader.batch`."""
+    return ".".join(name.split(".")[:2])
+
+
+def level(name: str) -> int | None:
+    package = engine_package(name)
+    return next((i for i, names in enumerate(ENGINE_LEVELS) if package in names), None)
+
+
+def modules_of(root: Path) -> dict[str, Path]:
+    return {module_name(path, root): path for path in sorted(root.rglob("*.py"))}
+
+
+def import_graph(root: Path) -> dict[str, set[str]]:
+    """Module -> the grader modules it imports, every import read (inside functions and
+    `if TYPE_CHECKING:` too): `from grader.x import y` is module `grader.x.y` where there is one,
+    else `grader.x`."""
+    modules = modules_of(root)
+    graph: dict[str, set[str]] = {}
+    for name, path in modules.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        found: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.Import):
+                found.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                    origin = ".".join([*base, node.module] if node.module else base)
+                else:
+                    origin = node.module or ""
+                for alias in node.names:
+                    sub = f"{origin}.{alias.name}"
+                    found.add(sub if sub in modules else origin)
+        resolved = set()
+        for other in found:
+            while other not in modules and "." in other:
+                other = other.rpartition(".")[0]  # `import grader.x.y` of a name in grader.x
+            if other in modules and other != name:
+                resolved.add(other)
+        graph[name] = resolved
+    return graph
+
+
+def circles(root: Path) -> list[list[str]]:
+    """Every set of grader modules that import each other round a circle (Tarjan's strongly
+    connected components of more than one module), each sorted."""
+    graph = import_graph(root)
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found = []
+
+    def visit(module: str) -> None:
+        index[module] = low[module] = len(index)
+        stack.append(module)
+        for other in sorted(graph[module]):
+            if other not in index:
+                visit(other)
+                low[module] = min(low[module], low[other])
+            elif other in stack:
+                low[module] = min(low[module], index[other])
+        if low[module] == index[module]:
+            component = []
+            while True:
+                other = stack.pop()
+                component.append(other)
+                if other == module:
+                    break
+            if len(component) > 1:
+                found.append(sorted(component))
+
+    for module in sorted(graph):
+        if module not in index:
+            visit(module)
+    return sorted(found)
+
+
+def upward(root: Path) -> list[str]:
+    """Every import between engine packages that does not go down `ENGINE_LEVELS`."""
+    found = []
+    for module, imported in sorted(import_graph(root).items()):
+        mine = level(module)
+        if layer(module) != "engine" or mine is None:
+            continue
+        for other in sorted(imported):
+            theirs = level(other)
+            if layer(other) != "engine" or engine_package(other) == engine_package(module):
+                continue
+            if theirs is None or theirs >= mine:
+                found.append(f"{module} (level {mine}) imports {other} (level {theirs})")
+    return found
+
+
+# Circles left to break, each named here until it is gone (the test fails on any other, and on one
+# of these once it is gone, so that the list stays true).
+KNOWN_CIRCLES = [
+    ["grader.execution.kernel", "grader.execution.scratch"],
+    ["grader.execution.messages", "grader.execution.run"],
+]
+
+
+def test_no_two_grader_modules_import_each_other():
+    assert circles(GRADER) == KNOWN_CIRCLES
+
+
+def test_no_engine_import_runs_up_its_levels():
+    assert upward(GRADER) == []
+
+
+def test_every_engine_package_has_its_level():
+    engine = {engine_package(m) for m in modules_of(GRADER) if layer(m) == "engine"}
+    assert {p for p in engine if level(p) is None} == set()
+
+
+def test_a_circle_is_caught_however_it_is_hidden(tmp_path):
+    root = tmp_path / "grader"
+    (root / "answers").mkdir(parents=True)
+    (root / "__init__.py").write_text("")
+    (root / "answers" / "__init__.py").write_text("")
+    (root / "answers" / "declared.py").write_text(
+        "def solution():\n    from grader.answers.extract import own_marks\n"
+    )
+    (root / "answers" / "extract.py").write_text("from .declared import solution\n")
+    (root / "run.py").write_text(
+        "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from grader import workers\n"
+    )
+    (root / "workers.py").write_text("import grader.run\n")
+    (root / "alone.py").write_text("from grader.answers import extract\n")
+    assert circles(root) == [
+        ["grader.answers.declared", "grader.answers.extract"],
+        ["grader.run", "grader.workers"],
+    ]
+
+
+def test_an_import_up_the_levels_is_caught(tmp_path):
+    root = tmp_path / "grader"
+    for package in ("authoring", "batch", "execution", "reports"):
+        (root / package).mkdir(parents=True)
+        (root / package / "__init__.py").write_text("")
+    (root / "authoring" / "lists.py").write_text("from grader.batch.gradebook import columns\n")
+    (root / "batch" / "gradebook.py").write_text("from grader.execution import limits\n")
+    (root / "execution" / "limits.py").write_text(
+        "def default():\n    from grader.reports import render\n"
+    )
+    (root / "reports" / "render.py").write_text("")
+    assert upward(root) == [
+        "grader.authoring.lists (level 4) imports grader.batch.gradebook (level 6)",
+        "grader.execution.limits (level 1) imports grader.reports.render (level 1)",
+    ]
 
 
 def test_every_layer_has_its_folder():
