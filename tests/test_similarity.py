@@ -23,12 +23,14 @@ import pytest
 from answer_fakes import run as fake_batch
 from similarity_corpus import (
     COPIES,
+    DISGUISES,
     FUNCTIONS,
     STUDENTS,
     TEXTBOOK_PAIRS,
     TRANSPLANTED,
     commented,
     copy_of,
+    disguised,
     disguised_class,
     independent,
     notebook_of,
@@ -109,15 +111,15 @@ def test_the_corpus_has_ten_or_more_independent_implementations_of_each_function
 
 
 @pytest.fixture(scope="module")
-def disguised():
+def copied_class():
     """The class of twelve with its disguised copies, compared once."""
     students, copies = disguised_class()
     return students, copies, compare(entries_of(students))
 
 
 @pytest.mark.parametrize("copy", COPIES, ids=lambda c: f"{c.original}-{c.how}")
-def test_each_disguised_copy_of_the_class_is_found(disguised, copy):
-    _, _, comparison = disguised
+def test_each_disguised_copy_of_the_class_is_found(copied_class, copy):
+    _, _, comparison = copied_class
     found = listed(comparison).get(pair(copy.original, copy.copier))
     assert found is not None, f"{copy.copier}'s copy of {copy.original} ({copy.how}) not found"
     if copy.functions == TRANSPLANTED:  # only what was transplanted is alike
@@ -127,12 +129,32 @@ def test_each_disguised_copy_of_the_class_is_found(disguised, copy):
     assert found.evidence == pytest.approx(sum(f.evidence for f in found.functions))
 
 
-def test_no_independent_pair_of_the_class_is_listed(disguised):
-    students, copies, comparison = disguised
+def test_no_independent_pair_of_the_class_is_listed(copied_class):
+    students, copies, comparison = copied_class
     planted = {pair(c.original, c.copier) for c in copies}
     assert set(listed(comparison)) == planted
     assert not listed(comparison, "matches the solution")
     assert len(list(itertools.combinations(students, 2))) - len(planted) == 145
+
+
+def test_a_small_class_of_rings_is_found_whole():
+    """Four students' notebooks, each copied by two more (disguised each their own way), a class
+    of twelve: every ring of three is found (what a third of the class has is not 'the class'),
+    and no pair across two rings."""
+    originals = ("alice", "chen", "emeka", "ivan")
+    ways = [h for h in DISGUISES if h != "two functions transplanted"]
+    students = {s: notebook_of(s) for s in originals}
+    for n, s in enumerate(originals):
+        for k in range(2):
+            how = ways[(2 * n + k) % len(ways)]
+            students[f"{s}-{k}"] = {
+                f: disguised(how, c, 10 * n + k) for f, c in students[s].items()
+            }
+    found = set(listed(compare(entries_of(students))))
+    rings = {
+        pair(a, b) for s in originals for a, b in itertools.combinations((s, f"{s}-0", f"{s}-1"), 2)
+    }
+    assert found == rings
 
 
 def test_a_copy_is_found_however_it_was_disguised():
