@@ -20,20 +20,28 @@ def module_name(path: Path, root: Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
-def imports_of(path: Path, root: Path) -> set[str]:
-    """The grader modules `path` imports (absolute names; relative imports resolved)."""
+def imported(path: Path, root: Path) -> list[tuple[str, tuple[str, ...]]]:
+    """Each import of `path` as (the module it names, the names it takes from it: none for
+    `import x`), relative imports resolved to absolute names."""
     name = module_name(path, root)
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    found = set()
+    found = []
     for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
+            found += [(alias.name, ()) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                found.add(".".join([*base, node.module] if node.module else base))
-            elif node.module:
-                found.add(node.module)
+                origin = ".".join([*base, node.module] if node.module else base)
+            else:
+                origin = node.module or ""
+            found.append((origin, tuple(alias.name for alias in node.names)))
+    return found
+
+
+def imports_of(path: Path, root: Path) -> set[str]:
+    """The grader modules `path` imports (absolute names; relative imports resolved)."""
+    found = {origin for origin, _ in imported(path, root)}
     return {n for n in found if n == "grader" or n.startswith("grader.")}
 
 
@@ -109,20 +117,12 @@ def import_graph(root: Path) -> dict[str, set[str]]:
     modules = modules_of(root)
     graph: dict[str, set[str]] = {}
     for name, path in modules.items():
-        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
         found: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                found.update(alias.name for alias in node.names)
-            elif isinstance(node, ast.ImportFrom):
-                if node.level:
-                    base = package.split(".")[: len(package.split(".")) - node.level + 1]
-                    origin = ".".join([*base, node.module] if node.module else base)
-                else:
-                    origin = node.module or ""
-                for alias in node.names:
-                    sub = f"{origin}.{alias.name}"
-                    found.add(sub if sub in modules else origin)
+        for origin, names in imported(path, root):
+            subs = {f"{origin}.{n}" for n in names}
+            found |= subs & modules.keys()
+            if not subs or not subs <= modules.keys():  # `import x`, or a name defined in x
+                found.add(origin)
         resolved = set()
         for other in found:
             while other not in modules and "." in other:
