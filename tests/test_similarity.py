@@ -240,6 +240,25 @@ def test_a_pair_that_both_match_the_solution_is_listed_apart():
     assert pair("leak-1", "leak-2") in listed(compare(entries_of(students), solution=()))
 
 
+def test_the_page_and_the_csv_list_the_pairs_that_match_the_solution_apart(tmp_path):
+    solution = graded_sources(list(SOLUTION), FUNCTIONS)
+    sources: dict = {f"{s}.ipynb": notebook_of(s) for s in STUDENTS}
+    sources["leak-1.ipynb"] = solution
+    sources["leak-2.ipynb"] = {f: commented(renamed(c, "z")) for f, c in solution.items()}
+    out = graded_folder(tmp_path / "g", sources)
+    assert grader_main(["similarity", str(out)]) == 0
+    (row,) = rows_of(out)
+    assert row["kind"] == "matches the solution" and {row["a"], row["b"]} == {
+        "leak-1.ipynb",
+        "leak-2.ipynb",
+    }
+    page = (out / "similarity.html").read_text(encoding="utf-8")
+    apart = page[page.index("<h2>Pairs that both match the solution</h2>") :]
+    assert "No pair of submissions shares enough code of its own" in page
+    assert 'class="pair"' in apart and "leak-2.ipynb" in apart
+    assert '<mark class="solution">' in apart
+
+
 # ---- by pair ----------------------------------------------------------------------------------
 
 
