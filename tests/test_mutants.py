@@ -18,13 +18,14 @@ from corpus import grade, make_submission
 
 from grader.cli import main
 from grader.model.declarations import mutant_problems
-from grader.model.lab import Declared, Mistake, Question
+from grader.model.lab import Declared, Mistake, Question, load_lab
 from grader.model.lab import Test as LabTest
 from grader.mutants import operators
 from grader.mutants.generate import WHOLE_BODY, change_of, function_mutants
 from grader.mutants.report import Summary, row
 from grader.mutants.run import Graded
 from grader.pipeline import DEFAULT_SEED
+from grader.reference import load_reference
 
 MINI = Path(__file__).resolve().parent / "labs" / "mini_lab"
 
@@ -82,6 +83,15 @@ def test_calls_lose_each_argument_and_loops_run_once():
     assert (operators.ARITHMETIC_SWAPPED, "total += max(x, 1) -> total -= max(x, 1)") in found
     once = next(m for m in operators.mutations(source) if m.operator == operators.LOOP_ONCE)
     assert "        total += max(x, 1)\n        break\n" in once.source
+
+
+def test_a_line_moved_is_shown_with_where_it_went():
+    source = "def h():\n    a = 1\n    b = 2\n    return a + b\n"
+    moved = "def h():\n    b = 2\n    a = 1\n    return a + b\n"
+    assert change_of(source, moved).one_line() in (
+        "a = 1 -> moved after: b = 2",
+        "b = 2 -> moved after: def h():",
+    )
 
 
 def test_the_body_removed_is_a_mutant_every_test_of_the_function_is_about():
@@ -155,6 +165,31 @@ def test_a_lab_whose_mutant_declarations_cannot_fit_does_not_load():
         "a hidden-only mutant of g, which no test exercises",
     ]
     assert mutant_problems(_question(mistakes=(Mistake("ok", "f", str.upper, ("sign",)),))) == []
+
+
+def test_lab3_s_declarations_spell_no_line_of_the_solution():
+    # The question modules ship in the student kit (the self-check imports them): a declared
+    # mistake or mutant names a short fragment, never a line of the solution's functions.
+    lab = load_lab()
+    functions = load_reference(lab).functions.values()
+    lines = {line.strip() for f in functions for line in f.splitlines()[1:]}
+    lines = {line for line in lines if len(line) >= 12 and not line.startswith("#")}
+    texts = [
+        t
+        for q in lab.questions
+        for m in q.mistakes
+        if isinstance(m.rewrite, tuple)
+        for t in m.rewrite
+    ]
+    texts += [
+        t
+        for q in lab.questions
+        for d in (*q.equivalent, *q.hidden_only)
+        if isinstance(d.change, tuple)
+        for t in d.change
+    ]
+    assert len(texts) > 10
+    assert [t for t in texts if any(line in t for line in lines)] == []
 
 
 def test_a_row_says_what_caught_the_mutant_and_what_still_passed():

@@ -25,6 +25,7 @@ class Change:
     line: int
     removed: tuple[str, ...]
     added: tuple[str, ...]
+    moved_after: str = ""  # a line moved, not changed: the line it now follows
 
     @property
     def before(self) -> str:
@@ -35,7 +36,10 @@ class Change:
         return SEPARATOR.join(self.added)
 
     def one_line(self) -> str:
-        """The change as one line: `before -> after` (`(nothing)` for a side with no line)."""
+        """The change as one line: `before -> after` (`(nothing)` for a side with no line), or
+        `line -> moved after: other line`."""
+        if self.moved_after:
+            return f"{self.before} -> moved after: {self.moved_after}"
         return f"{self.before or '(nothing)'} -> {self.after or '(nothing)'}"
 
 
@@ -50,6 +54,11 @@ def change_of(original: str, mutated: str) -> Change:
         first = i1 + 1 if first is None else first
         removed += [line.strip() for line in old[i1:i2] if line.strip()]
         added += [line.strip() for line in new[j1:j2] if line.strip()]
+    if len(removed) == 1 and removed == added:  # one line moved: where to
+        stripped = [line.strip() for line in new]
+        at = max(i for i, line in enumerate(stripped) if line == removed[0])
+        before = next((x for x in reversed(stripped[:at]) if x), "(the start)")
+        return Change(first or 1, tuple(removed), tuple(added), before)
     return Change(first or 1, tuple(removed), tuple(added))
 
 

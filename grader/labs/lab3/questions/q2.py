@@ -260,27 +260,31 @@ def judges(inputs: dict[str, Any]) -> Judges:
 
 
 # ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
-# The mistakes students make in simple_policy, and the mutants that rightly lose no points. Kept
-# apart from the judges above: the engine's general operators know nothing of this lab.
+# The mistakes students make in simple_policy, and the mutants that rightly lose no points, for
+# `python -m grader mutants`. This module ships in the student kit: a rewrite never spells a line
+# of the solution (a short fragment, or a function that finds the line by its shape).
+import re  # noqa: E402
+
 from grader.model.lab import Declared, Mistake  # noqa: E402
 
+
+def _never_random(source: str) -> str:
+    """The random branch's action replaced by 0: randint(0, 1) -> 0."""
+    return re.sub(r"return .*rand.*", "return 0", source, count=1)
+
+
 MISTAKES = (
-    Mistake(
-        "never random: randint(0, 1) -> 0",
-        "simple_policy",
-        ("random.randint(0, 1)", "0"),
-        about=(UNIFORM,),
-    ),
+    Mistake("never random: randint(0, 1) -> 0", "simple_policy", _never_random, about=(UNIFORM,)),
     Mistake(
         "branches swapped: random with probability 1 - p_random",
         "simple_policy",
-        ("random.random() < p_random", "random.random() > p_random"),
+        ("<", ">"),
         about=(SENSIBLE, UNIFORM),
     ),
     Mistake(
         "the angle's velocity read for the angle",
         "simple_policy",
-        ("state[2]", "state[3]"),
+        ("[2]", "[3]"),
         about=(SENSIBLE,),
     ),
 )
@@ -292,7 +296,7 @@ EQUIVALENT = (
     ),
     Declared(
         "simple_policy",
-        ("random.random() < p_random", "random.random() <= p_random"),
+        ("<", "<="),
         "random.random() returns exactly p_random with probability 2**-53: the same choices",
     ),
 )

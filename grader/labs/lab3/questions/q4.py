@@ -472,28 +472,42 @@ def judges(inputs: dict[str, Any]) -> Judges:
 
 
 # ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
-# The mistakes students make in collect_data. Kept apart from the judges above: the engine's
-# general operators know nothing of this lab.
+# The mistakes students make in collect_data, for `python -m grader mutants`. This module ships in
+# the student kit: a rewrite never spells a line of the solution (a short fragment, or a function
+# that finds the line by its shape).
+import re  # noqa: E402
+
 from grader.model.lab import Mistake  # noqa: E402
 
 
 def _state_stored_after_step(source: str) -> str:
-    """states.append(state) moved after `state = next_state`: each row's state is its next state."""
-    stored, moved = "            states.append(state)\n", "            state = next_state\n"
-    return source.replace(stored, "", 1).replace(moved, moved + stored, 1)
+    """The row's state appended at the end of the step's loop, after the state moved on: each
+    row's state is its next state."""
+    lines = source.splitlines(keepends=True)
+    stored = next(i for i, line in enumerate(lines) if line.strip().startswith("states.append"))
+    line = lines.pop(stored)
+    depth = len(line) - len(line.lstrip())
+    last = max(i for i, x in enumerate(lines) if x.strip() and len(x) - len(x.lstrip()) == depth)
+    lines.insert(last + 1, line)
+    return "".join(lines)
+
+
+def _state_not_moved_on(source: str) -> str:
+    """The assignment of the next state to the state removed."""
+    return re.sub(r"\n[ \t]*state = \w+[ \t]*(?=\n)", "", source, count=1)
 
 
 MISTAKES = (
     Mistake(
         "every episode reset with a fixed seed",
         "collect_data",
-        ("env.reset()", "env.reset(seed=0)"),
+        ("reset()", "reset(seed=0)"),
         about=(EPISODES,),
     ),
     Mistake(
         "every episode reset with the notebook's SEED",
         "collect_data",
-        ("env.reset()", "env.reset(seed=SEED)"),
+        ("reset()", "reset(seed=SEED)"),
         about=(EPISODES,),
     ),
     Mistake(
@@ -502,12 +516,7 @@ MISTAKES = (
         _state_stored_after_step,
         about=(PHYSICS,),
     ),
-    Mistake(
-        "state = next_state removed",
-        "collect_data",
-        ("            state = next_state\n", ""),
-        about=(PHYSICS,),
-    ),
+    Mistake("state = next_state removed", "collect_data", _state_not_moved_on, about=(PHYSICS,)),
     Mistake(
         "truncation ignored: terminated or truncated -> terminated",
         "collect_data",
@@ -517,7 +526,7 @@ MISTAKES = (
     Mistake(
         "one episode too many",
         "collect_data",
-        ("range(num_episodes)", "range(num_episodes + 1)"),
+        ("(num_episodes)", "(num_episodes + 1)"),
         about=(EPISODES,),
     ),
 )

@@ -453,67 +453,70 @@ def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
 
 
 # ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
-# The mistakes students make in train_step and train_model. Kept apart from the judges above: the
-# engine's general operators know nothing of this lab.
+# The mistakes students make in train_step and train_model, for `python -m grader mutants`. This
+# module ships in the student kit: a rewrite never spells a line of the solution (a short
+# fragment, or a function that finds the line by its shape).
+import re  # noqa: E402
+
 from grader.model.lab import Mistake  # noqa: E402
 
-ZERO_GRAD = "    optimiser.zero_grad()\n"
-BACKWARD = "    loss.backward()\n"
+
+def _line_with(lines: list[str], text: str) -> int:
+    return next(i for i, line in enumerate(lines) if text in line)
+
+
+def _zero_grad_dropped(source: str) -> str:
+    lines = source.splitlines(keepends=True)
+    del lines[_line_with(lines, ".zero_grad(")]
+    return "".join(lines)
 
 
 def _zero_grad_after_backward(source: str) -> str:
-    """optimiser.zero_grad() moved after loss.backward(): the step sees no gradient."""
-    return source.replace(ZERO_GRAD, "", 1).replace(BACKWARD, BACKWARD + ZERO_GRAD, 1)
+    """The gradients zeroed after back-propagation: the step sees none."""
+    lines = source.splitlines(keepends=True)
+    zero = lines.pop(_line_with(lines, ".zero_grad("))
+    lines.insert(_line_with(lines, ".backward(") + 1, zero)
+    return "".join(lines)
+
+
+def _loss_after_step(source: str) -> str:
+    """The loss returned is the batch's loss computed again after the optimiser's step."""
+    return re.sub(r"return .*", "return loss_fn(model(inputs), targets).item()", source, count=1)
 
 
 MISTAKES = (
-    Mistake("zero_grad dropped", "train_step", (ZERO_GRAD, ""), about=(SECOND_STEP,)),
+    Mistake("zero_grad dropped", "train_step", _zero_grad_dropped, about=(SECOND_STEP,)),
     Mistake(
         "zero_grad moved after backward",
         "train_step",
         _zero_grad_after_backward,
         about=(FIRST_STEP,),
     ),
-    Mistake(
-        "the loss taken after the step",
-        "train_step",
-        ("return loss.item()", "return loss_fn(model(inputs), targets).item()"),
-        about=(RETURNS_LOSS,),
-    ),
-    Mistake(
-        "the loss returned as a tensor",
-        "train_step",
-        ("return loss.item()", "return loss"),
-        about=(RETURNS_LOSS,),
-    ),
+    Mistake("the loss taken after the step", "train_step", _loss_after_step, about=(RETURNS_LOSS,)),
+    Mistake("the loss returned as a tensor", "train_step", (".item()", ""), about=(RETURNS_LOSS,)),
     Mistake(
         "batch slice one row too long",
         "train_model",
-        ("order[start : start + batch_size]", "order[start : start + batch_size + 1]"),
+        ("+ batch_size]", "+ batch_size + 1]"),
         about=(VISITS_ROWS,),
     ),
     Mistake(
         "batch slice one row short",
         "train_model",
-        ("order[start : start + batch_size]", "order[start + 1 : start + batch_size]"),
+        ("[start", "[start + 1"),
         about=(VISITS_ROWS,),
     ),
     Mistake(
         "the last, smaller batch dropped",
         "train_model",
-        ("range(0, len(inputs), batch_size)", "range(0, len(inputs) - batch_size + 1, batch_size)"),
+        ("len(inputs), batch_size)", "len(inputs) - batch_size + 1, batch_size)"),
         about=(VISITS_ROWS,),
     ),
-    Mistake(
-        "never shuffled",
-        "train_model",
-        ("torch.randperm(len(inputs))", "torch.arange(len(inputs))"),
-        about=(VISITS_ROWS,),
-    ),
+    Mistake("never shuffled", "train_model", ("randperm", "arange"), about=(VISITS_ROWS,)),
     Mistake(
         "epoch losses summed, not averaged",
         "train_model",
-        ("np.mean(batch_losses)", "np.sum(batch_losses)"),
+        ("mean(", "sum("),
         about=(EPOCH_LOSSES,),
     ),
 )

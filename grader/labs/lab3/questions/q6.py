@@ -330,8 +330,27 @@ def judges(inputs: dict[str, Any]) -> Judges:
 
 # ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
 # The mistakes students make in mse_loss and custom_loss, and the mutants that rightly lose no
-# points. Kept apart from the judges above: the engine's general operators know nothing of this lab.
+# points, for `python -m grader mutants`. This module ships in the student kit: a rewrite never
+# spells a line of the solution (a short fragment, or a function that finds the line by its shape).
+import re  # noqa: E402
+
 from grader.model.lab import Declared, Mistake  # noqa: E402
+
+
+def _library_loss(source: str) -> str:
+    return re.sub(
+        r"return .*", "return torch.nn.functional.mse_loss(pred, target)", source, count=1
+    )
+
+
+def _not_squared(source: str) -> str:
+    """The error's absolute value where its square was."""
+    return re.sub(r"\s*\*\*\s*2", ".abs()", source, count=1)
+
+
+def _returns_a_float(source: str) -> str:
+    return re.sub(r"return (.*)", r"return float(\1)", source, count=1)
+
 
 MISTAKES = (
     Mistake(
@@ -341,38 +360,20 @@ MISTAKES = (
         about=(MSE_VALUE, MSE_GRADIENT),
     ),
     Mistake(
-        "a float returned (.item())",
-        "mse_loss",
-        (".mean()", ".mean().item()"),
-        about=(MSE_GRADIENT,),
+        "a float returned (.item())", "mse_loss", (".mean()", ".mean().item()"), (MSE_GRADIENT,)
     ),
-    Mistake(
-        "the library's loss",
-        "mse_loss",
-        ("((pred - target) ** 2).mean()", "torch.nn.functional.mse_loss(pred, target)"),
-        about=(MSE_TENSOR_OPS,),
-    ),
-    Mistake(
-        "the error not squared",
-        "mse_loss",
-        ("((pred - target) ** 2)", "(pred - target).abs()"),
-        about=(MSE_VALUE,),
-    ),
-    Mistake(
-        "a float returned (.item())",
-        "custom_loss",
-        (").mean()", ").mean().item()"),
-        about=(CUSTOM_VALID,),
-    ),
+    Mistake("the library's loss", "mse_loss", _library_loss, about=(MSE_TENSOR_OPS,)),
+    Mistake("the error not squared", "mse_loss", _not_squared, about=(MSE_VALUE,)),
+    Mistake("a float returned", "custom_loss", _returns_a_float, about=(CUSTOM_VALID,)),
 )
-# custom_loss is the student's own: the solution's pseudo-Huber loss with another scale, or times
-# another positive factor, is still a valid loss that trains.
+# custom_loss is the student's own: the solution's loss with another scale, or times another
+# positive factor, is still a valid loss that trains.
 OWN_LOSS = (
-    "another scale or positive factor of the pseudo-Huber loss: still a valid loss of one's own"
+    "another scale or positive factor of the solution's loss: still a valid loss of one's own"
 )
 EQUIVALENT = (
-    Declared("custom_loss", ("scale = 0.1", "scale = 1.1"), OWN_LOSS),
-    Declared("custom_loss", ("scale = 0.1", "scale = -0.9"), OWN_LOSS),
+    Declared("custom_loss", ("0.1", "1.1"), OWN_LOSS),
+    Declared("custom_loss", ("0.1", "-0.9"), OWN_LOSS),
     Declared("custom_loss", ("/ scale", "* scale"), OWN_LOSS),
     Declared("custom_loss", ("scale**2", "scale*2"), OWN_LOSS),
     Declared("custom_loss", ("scale**2", "scale**3"), OWN_LOSS),
