@@ -15,7 +15,14 @@ runs past its timeout is interrupted. A crash costs only what it breaks:
   large as the cells'), so a hang in a probe never costs the questions after it;
 - a call of a student's function that outlives its timeout (it stopped the kernel's timer, or
   ignores its signals, or sleeps in C code) is stopped from outside by the `watchdog`, which kills
-  the kernel KILL_DELAY seconds after the call's deadline.
+  the kernel KILL_DELAY seconds after the call's deadline;
+- a hang costs one deadline: once a graded function has hung (a cell ran over its time inside it,
+  or the watchdog stopped a call of it), no later cell that calls it and no later probe waits on
+  it again (`hangs`); the cells are passed over, their definitions still run, and the function's
+  tests say it was not called;
+- what the grading keeps of the kernel's output is bounded as it arrives (`bounded`).
+
+The core, `run_in`, takes the way it starts a kernel (`Kernel`, or a test's fake) and its clock.
 
 Everything a grading starts is inside one resource boundary (`resources`: a cgroup with memory,
 process and CPU limits, or rlimits where none can be had), whose counters the report keeps; what
