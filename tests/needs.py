@@ -7,6 +7,9 @@ import os
 
 import pytest
 
+from grader.execution import resources
+from grader.model.results import HeldLimits
+
 
 def skip_unless_available(
     problem: str | None, purpose: str, hint: str
@@ -18,3 +21,15 @@ def skip_unless_available(
     if os.environ.get("CI"):
         pytest.fail(f"CI must {purpose}: {problem}; {hint}", pytrace=False)
     return [pytest.mark.skip(reason=f"{problem}; {hint}")]
+
+
+def cgroup_problem(environ: dict[str, str]) -> str | None:
+    """Why a grading here gets no cgroup, and so only rlimits (None when it gets one): a cgroup
+    made for the question and closed at once."""
+    try:
+        groups = resources._cgroup_groups("grader-check-", environ)
+    except resources.NoCgroup as error:
+        return str(error)
+    held = HeldLimits(None, None, None, None, "rlimit")
+    resources.Boundary(resources.ResourceLimits(), held, groups).close()
+    return None

@@ -14,6 +14,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from needs import cgroup_problem
 
 from grader.execution import resources
 from grader.execution.resources import Hierarchy, ResourceLimits
@@ -117,7 +118,7 @@ def test_a_cgroup_shared_with_other_processes_gives_a_normal_user_rlimits(v2, mo
 
     assert limits[resource.RLIMIT_AS] == 2**30 and limits[resource.RLIMIT_FSIZE] == 2**28
     assert limits[resource.RLIMIT_NPROC] > 64  # what the user runs now, and 64 more
-    assert "systemd-run --user --scope -p Delegate=yes" in resources.cgroup_problem({})
+    assert "systemd-run --user --scope -p Delegate=yes" in cgroup_problem({})
 
 
 def test_root_in_a_shared_cgroup_makes_a_parent_of_its_own_at_the_top(v2):

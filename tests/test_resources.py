@@ -26,7 +26,7 @@ import pytest
 from conftest import KERNELS_FROM_ZYGOTE
 from corpus import grade, lost, make_submission
 from lab3 import LAB, QUESTIONS
-from needs import skip_unless_available
+from needs import cgroup_problem, skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
 from grader.execution import resources
@@ -35,7 +35,7 @@ from grader.model.results import GradingResults
 from grader.pipeline import GradingConfig
 
 pytestmark = skip_unless_available(
-    resources.cgroup_problem({}) or bwrap_problem(),
+    cgroup_problem({}) or bwrap_problem(),
     "bound every grading with a cgroup",
     "run the tests as root, with bubblewrap (apt-get install bubblewrap)",
 )

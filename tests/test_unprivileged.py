@@ -24,6 +24,7 @@ from pathlib import Path
 
 import nbformat
 import pytest
+from needs import cgroup_problem
 
 from grader.execution.isolation import bwrap_problem
 
@@ -164,8 +165,6 @@ def test_a_normal_user_s_grading_holds_its_rlimits(nobody_python):
 def test_a_kernel_run_as_another_user_joins_the_grading_s_cgroup(nobody_python):
     # As root with `--isolation user`: the kernel drops to `nobody` after it has joined the
     # grading's cgroup (a normal user could not join it any more), so the cgroup's limits hold.
-    from grader.execution.resources import cgroup_problem
-
     if cgroup_problem({}) is not None:
         pytest.skip(f"no cgroup here: {cgroup_problem({})}")
     python, home = nobody_python
