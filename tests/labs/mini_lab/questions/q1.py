@@ -68,11 +68,20 @@ MISTAKES = (
     Mistake("divided by the variance", "standardise", ("x.std()", "x.var()"), (VALUES,)),
     Mistake("not centred", "standardise", ("(x - x.mean())", "x"), (VALUES,)),
 )
-# The probe passes float arrays (the contract: "x, a 1-D array"), on which np.asarray(x, dtype=float)
+# The probe passes float arrays (the contract: "x, a 1-D array"), which converting to floats
 # changes nothing.
-AS_FLOATS = "x is always a float array: np.asarray(x, dtype=float) changes nothing of it"
+AS_FLOATS = "x is always a float array: converting it to one changes nothing"
+
+
+def _no_conversion(solution: str, mutant: str) -> bool:
+    """The conversion's line removed, the rest as it was (a predicate: no line of the solution
+    spelled here, as this module ships in the student kit)."""
+    kept = [line for line in solution.splitlines() if "asarray" not in line]
+    return mutant.splitlines() == kept
+
+
 EQUIVALENT = (
-    Declared("standardise", ("x = np.asarray(x, dtype=float)", ""), AS_FLOATS),
+    Declared("standardise", _no_conversion, AS_FLOATS),
     Declared("standardise", (", dtype=float", ""), AS_FLOATS),
 )
 
