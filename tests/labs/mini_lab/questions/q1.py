@@ -68,7 +68,7 @@ MISTAKES = (
     Mistake("divided by the variance", "standardise", ("x.std()", "x.var()"), (VALUES,)),
     Mistake("not centred", "standardise", ("(x - x.mean())", "x"), (VALUES,)),
 )
-# The probe passes float arrays (the contract: "x, a 1-D array"), which converting to floats
+# The probe passes float arrays (the contract: "x, a 1-D array"): converting them to floats
 # changes nothing.
 AS_FLOATS = "x is always a float array: converting it to one changes nothing"
 
