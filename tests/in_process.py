@@ -20,6 +20,11 @@ mistake; a notebook whose functions need anything a kernel would have decided (a
 not parse, a name bound only in a loop, a definition that raises) raises `NeedsKernel`.
 `tests/test_in_process.py` grades notebooks both ways and compares every test's score, status
 and feedback.
+
+The defining and the probing are the grader's own (grader/execution/in_process.py, which
+`python -m grader mutants` grades the solution's mutants with); this module adds what the tests
+need around them: this process's torch thread count given back, a hang guard, and the results'
+shape that corpus.lost and corpus.scores read.
 """
 
 from __future__ import annotations
