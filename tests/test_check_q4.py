@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from corpus import lost, make_submission, mutated
 from in_process import grade_in_process
-from lab3 import LAB, items_of, probe, question
+from lab3 import LAB, items_of, namespace_of, probe, question
 
 from grader import checks
 from grader.labs.lab3.questions import q4
@@ -45,7 +45,7 @@ def inputs(reference):
 
 def _outputs_of(reference, inputs, source: str | None = None) -> dict:
     """What the probe returns for the solution's collect_data (or for `source`), run in-process."""
-    namespace = reference.namespace("simple_policy", "collect_data")
+    namespace = namespace_of(reference, "simple_policy", "collect_data")
     if source is not None:
         exec(source, namespace)
     return probe_q4.probe(namespace, inputs)
