@@ -157,6 +157,16 @@ def test_a_probe_that_kills_the_kernel_costs_only_its_question(tmp_path):
     assert "The kernel died while checking Q2" in result.message
 
 
+def test_a_question_whose_functions_all_hung_costs_no_rerun(tmp_path):
+    # Q2's probe stops simple_policy (the kernel is killed); Q2bis, all of whose functions hung,
+    # is answered without a kernel; Q4 then has the notebook run again for it
+    script = Script(probes={"Q2": {"do": "defeat", "function": "simple_policy"}})
+    config = replace(CONFIG, question_functions=(*FUNCTIONS, ("Q2bis", ("simple_policy",))))
+    _, runs, _ = grade(tmp_path, notebook(POLICY), script, ("Q2", "Q2bis", "Q4"), config)
+    assert script.probed == [(1, "Q2"), (2, "Q4")] and script.started == 2
+    assert runs["Q2bis"].outputs["errors"]["simple_policy"]["kind"] == "timeout"
+
+
 def test_a_probe_that_runs_over_its_time_is_a_timeout(tmp_path):
     script = Script(probes={"Q2": {"do": "timeout"}})
     _, runs, _ = grade(tmp_path, notebook(POLICY), script)

@@ -256,16 +256,16 @@ class _Grading:
     def probe(self, request: ProbeRequest) -> ProbeRun:
         """Run one question's probe, in a fresh kernel if the last one died."""
         question = request.question
+        functions = dict(self.config.question_functions).get(question, ())
+        hung = {f: self.hung[f] for f in functions if f in self.hung}
+        if functions and len(hung) == len(functions):  # nothing of it can run: no wait at all
+            return ProbeRun(question, "ok", {"errors": {f: h.error() for f, h in hung.items()}})
         if self.kernel is None and not self.probe_deaths:
             return ProbeRun(question, "kernel_died", {}, "the kernel had died before this check")
         if self.kernel is None:  # a probe killed it: run the notebook again for this question
             self._rerun()
         if self.kernel is None:
             return ProbeRun(question, "kernel_died", {}, "no kernel could run the notebook again")
-        functions = dict(self.config.question_functions).get(question, ())
-        hung = {f: self.hung[f] for f in functions if f in self.hung}
-        if functions and len(hung) == len(functions):  # nothing of it can run: no wait at all
-            return ProbeRun(question, "ok", {"errors": {f: h.error() for f, h in hung.items()}})
         self._stub_hung(self.kernel)
         run, stopped = _run_probe(self.kernel, request, self.config.probe_timeout)
         if run.status == "error" and not self.kernel.alive():
@@ -325,7 +325,7 @@ class Hang:
         return {
             "kind": "timeout",
             "message": f"{self.function} was not called: {self.why()}, and the grader does "
-            "not wait on a function that hung twice",
+            "not wait on a function that hung again",
         }
 
 
