@@ -53,7 +53,7 @@ def graded_folder(boundary: resources.Boundary) -> Path:
 def test_in_the_hierarchy_s_root_a_grading_gets_a_cgroup_of_its_own_with_its_limits(v2):
     mount, use = v2
     use("")  # a container: the grader's own cgroup is the root of its namespace
-    boundary = resources.open_boundary(LIMITS, "lab3-grading-", {})
+    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
     cgroup = graded_folder(boundary)
     assert cgroup.parent == mount and cgroup.name.startswith("lab3-grading-")
     assert set((mount / "cgroup.subtree_control").read_text().split()) == {
@@ -81,7 +81,7 @@ def test_a_swap_limit_is_written_where_the_kernel_counts_swap(v2, monkeypatch):
         return original(group, limits)
 
     monkeypatch.setattr(resources, "_set_limits", with_swap)
-    cgroup = graded_folder(resources.open_boundary(LIMITS, "g-", {}))
+    cgroup = graded_folder(resources.open_boundary(LIMITS, "g-"))
     assert (cgroup / "memory.swap.max").read_text() == "0"
 
 
@@ -89,7 +89,7 @@ def test_a_cgroup_delegated_to_the_grader_alone_is_split_into_a_leaf_and_its_gra
     mount, use = v2
     own = folder(use("user.slice/grader.scope"), procs=f"{os.getpid()}\n")
     folder(own / "grader")  # the leaf the grader moves into (the kernel makes its files)
-    boundary = resources.open_boundary(LIMITS, "g-", {})
+    boundary = resources.open_boundary(LIMITS, "g-")
     assert (own / "grader" / "cgroup.procs").read_text() == str(os.getpid())  # moved out of the way
     assert set((own / "cgroup.subtree_control").read_text().split()) == {"+cpu", "+memory", "+pids"}
     assert graded_folder(boundary).parent == own
@@ -103,14 +103,15 @@ def test_a_batch_settles_the_parent_once_and_its_workers_use_it(v2, tmp_path):
     assert handed_on == {resources.PARENT_VARIABLE: str(own)}
     # a worker: a process of its own, no longer alone anywhere, finds the parent it was given
     use("user.slice/grader.scope/grader")
-    assert graded_folder(resources.open_boundary(LIMITS, "g-", handed_on)).parent == own
+    parent = handed_on[resources.PARENT_VARIABLE]  # (the worker's entry reads it: handed_over)
+    assert graded_folder(resources.open_boundary(LIMITS, "g-", parent)).parent == own
 
 
 def test_a_cgroup_shared_with_other_processes_gives_a_normal_user_rlimits(v2, monkeypatch):
     mount, use = v2
     folder(use("user.slice/session.scope"), procs=f"1\n{os.getpid()}\n")  # a shell is in it too
     monkeypatch.setattr(os, "geteuid", lambda: 1000)
-    boundary = resources.open_boundary(LIMITS, "g-", {})
+    boundary = resources.open_boundary(LIMITS, "g-")
     assert boundary.groups == []
     assert boundary.held.held_by == "rlimit" and boundary.held.cpus is None
     limits = boundary.rlimits(os.getuid(), file_size=True)
@@ -127,14 +128,14 @@ def test_root_in_a_shared_cgroup_makes_a_parent_of_its_own_at_the_top(v2):
     if os.geteuid() != 0:
         pytest.skip("the top of the hierarchy is root's")
     folder(mount / resources.TOP_LEVEL)  # (the kernel fills a new cgroup's folder with its files)
-    cgroup = graded_folder(resources.open_boundary(LIMITS, "g-", {}))
+    cgroup = graded_folder(resources.open_boundary(LIMITS, "g-"))
     assert cgroup.parent == mount / resources.TOP_LEVEL
 
 
 def test_what_a_grading_used_is_read_from_the_cgroup_s_own_counters(v2):
     mount, use = v2
     use("")
-    boundary = resources.open_boundary(LIMITS, "g-", {})
+    boundary = resources.open_boundary(LIMITS, "g-")
     cgroup = graded_folder(boundary)
     (cgroup / "memory.peak").write_text("812000000\n")
     (cgroup / "pids.peak").write_text("9\n")
@@ -176,6 +177,6 @@ def test_the_cgroups_of_a_grader_that_was_killed_are_removed_by_the_next_grading
     busy.mkdir()
     other = mount / "lab3-gradingXYZ"  # not a grading's name: kept
     other.mkdir()
-    boundary = resources.open_boundary(LIMITS, "lab3-grading-", {})
+    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
     assert not left.exists() and busy.exists() and other.exists()
     assert graded_folder(boundary).name.startswith(f"lab3-grading-{os.getpid()}-")

@@ -369,11 +369,10 @@ def _alone_in(folder: Path) -> bool:
 WANTED = {"memory", "pids", "cpu"}
 
 
-def _v2_parent(hierarchy: Hierarchy, environ: dict[str, str]) -> Path:
-    """A v2 folder under which a grading's cgroup may be created, with the controllers enabled
-    for its children; NoCgroup when there is none."""
+def _v2_parent(hierarchy: Hierarchy, given: str | None) -> Path:
+    """A v2 folder under which a grading's cgroup may be created (`given`, a batch's, else found),
+    with the controllers enabled for its children; NoCgroup when there is none."""
     wanted = WANTED & hierarchy.controllers
-    given = environ.get(PARENT_VARIABLE)
     if given:
         return Path(given)
     own = hierarchy.own
@@ -405,7 +404,8 @@ def prepare_parent(environ: dict[str, str]) -> dict[str, str]:
     for hierarchy in hierarchies():
         if hierarchy.version == 2 and WANTED <= hierarchy.controllers:
             try:
-                return {PARENT_VARIABLE: str(_v2_parent(hierarchy, environ))}
+                given = environ.get(PARENT_VARIABLE)
+                return {PARENT_VARIABLE: str(_v2_parent(hierarchy, given))}
             except (NoCgroup, OSError):
                 return {}
     return {}
@@ -472,7 +472,7 @@ def _sweep(parent: Path, prefix: str) -> None:
                 entry.rmdir()
 
 
-def _cgroup_groups(name: str, environ: dict[str, str]) -> list[_Group]:
+def _cgroup_groups(name: str, parent: str | None) -> list[_Group]:
     """Create the grading's folders, one per hierarchy that holds a controller it uses (v2
     first), named `name` with the grader's PID (and the leftovers of dead graders of the same
     name removed first); NoCgroup when none can be."""
@@ -485,7 +485,7 @@ def _cgroup_groups(name: str, environ: dict[str, str]) -> list[_Group]:
             if not wanted:
                 continue
             try:
-                parent = _v2_parent(hierarchy, environ)
+                under = _v2_parent(hierarchy, parent)
             except (NoCgroup, OSError) as error:
                 problems.append(str(error))
                 continue
@@ -493,13 +493,13 @@ def _cgroup_groups(name: str, environ: dict[str, str]) -> list[_Group]:
         else:
             if os.geteuid() != 0 or not _writable(hierarchy.own):
                 continue
-            parent = hierarchy.own
+            under = hierarchy.own
             controllers = hierarchy.controllers
         controllers = frozenset(c for c in controllers if c not in covered)
         if not controllers:
             continue
-        _sweep(parent, name)
-        folder = parent / f"{name}{os.getpid()}-{uuid.uuid4().hex[:12]}"
+        _sweep(under, name)
+        folder = under / f"{name}{os.getpid()}-{uuid.uuid4().hex[:12]}"
         try:
             folder.mkdir()
         except OSError as error:
@@ -512,12 +512,13 @@ def _cgroup_groups(name: str, environ: dict[str, str]) -> list[_Group]:
     return groups
 
 
-def open_boundary(limits: ResourceLimits, name: str, environ: dict[str, str]) -> Boundary:
-    """The boundary of one grading named `name`: its cgroup where one can be had (its counters
-    then say what the grading used, whatever limits are asked), else rlimits."""
+def open_boundary(limits: ResourceLimits, name: str, parent: str | None = None) -> Boundary:
+    """The boundary of one grading named `name`: its cgroup where one can be had (under a batch's
+    `parent`, else where the grader is allowed; its counters then say what the grading used,
+    whatever limits are asked), else rlimits."""
     fallback = HeldLimits(limits.memory, limits.processes, None, limits.disk, "rlimit")
     try:
-        groups = _cgroup_groups(name, environ)
+        groups = _cgroup_groups(name, parent)
     except NoCgroup:
         return Boundary(limits, fallback)
     held: set[str] = set()
@@ -542,7 +543,7 @@ def open_boundary(limits: ResourceLimits, name: str, environ: dict[str, str]) ->
 def cgroup_problem(environ: dict[str, str]) -> str | None:
     """Why a grading here gets no cgroup, and so only rlimits (None when it gets one)."""
     try:
-        groups = _cgroup_groups("grader-check-", environ)
+        groups = _cgroup_groups("grader-check-", environ.get(PARENT_VARIABLE))
     except NoCgroup as error:
         return str(error)
     Boundary(ResourceLimits(), HeldLimits(None, None, None, None, "rlimit"), groups).close()
@@ -550,9 +551,10 @@ def cgroup_problem(environ: dict[str, str]) -> str | None:
 
 
 @contextlib.contextmanager
-def bounded(limits: ResourceLimits, name: str, environ: dict[str, str]) -> Iterator[Boundary]:
-    """A grading's boundary for the block: everything left in it is killed at the end."""
-    boundary = open_boundary(limits, name, environ)
+def bounded(limits: ResourceLimits, name: str, parent: str | None) -> Iterator[Boundary]:
+    """A grading's boundary for the block (under a batch's cgroup `parent`): everything left in it
+    is killed at the end."""
+    boundary = open_boundary(limits, name, parent)
     try:
         yield boundary
     finally:

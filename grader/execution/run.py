@@ -359,9 +359,8 @@ def run_submission(
     Raises only when no kernel can be started at all.
     """
     started = time.monotonic()
-    environ = {"GRADER_CGROUP_PARENT": config.cgroup_parent} if config.cgroup_parent else {}
     with (
-        bounded(config.limits, config.scratch_prefix, environ) as boundary,
+        bounded(config.limits, config.scratch_prefix, config.cgroup_parent) as boundary,
         scratch_folder(folder, notebook_name, config) as scratch,
     ):
         return run_in(
