@@ -33,6 +33,8 @@ TESTS = Path(__file__).resolve().parents[1] / "tests"
 sys.path.insert(0, str(TESTS))
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
+from needs import cgroup_problem  # noqa: E402
+
 from grader.execution import resources  # noqa: E402
 from grader.execution.limits import default_resources  # noqa: E402
 
@@ -213,8 +215,8 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=50)
     parser.add_argument("--class-size", type=int, default=6)
     args = parser.parse_args()
-    if resources.cgroup_problem({}) is not None:
-        print(f"no cgroup here: {resources.cgroup_problem({})}")
+    if cgroup_problem({}) is not None:
+        print(f"no cgroup here: {cgroup_problem({})}")
     cgroup_cost(args.rounds)
     per_submission(args.class_size)
     scenario_figures()

@@ -27,7 +27,7 @@ def cgroup_problem(environ: dict[str, str]) -> str | None:
     """Why a grading here gets no cgroup, and so only rlimits (None when it gets one): a cgroup
     made for the question and closed at once."""
     try:
-        groups = resources._cgroup_groups("grader-check-", environ)
+        groups = resources._cgroup_groups("grader-check-", environ.get(resources.PARENT_VARIABLE))
     except resources.NoCgroup as error:
         return str(error)
     held = HeldLimits(None, None, None, None, "rlimit")

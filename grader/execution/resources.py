@@ -540,16 +540,6 @@ def open_boundary(limits: ResourceLimits, name: str, parent: str | None = None) 
     return Boundary(limits, held_limits, groups)
 
 
-def cgroup_problem(environ: dict[str, str]) -> str | None:
-    """Why a grading here gets no cgroup, and so only rlimits (None when it gets one)."""
-    try:
-        groups = _cgroup_groups("grader-check-", environ.get(PARENT_VARIABLE))
-    except NoCgroup as error:
-        return str(error)
-    Boundary(ResourceLimits(), HeldLimits(None, None, None, None, "rlimit"), groups).close()
-    return None
-
-
 @contextlib.contextmanager
 def bounded(limits: ResourceLimits, name: str, parent: str | None) -> Iterator[Boundary]:
     """A grading's boundary for the block (under a batch's cgroup `parent`): everything left in it
