@@ -22,8 +22,9 @@ from grader.answers import extract_answers, solution_answers
 from grader.authoring.build import optional_stubs
 from grader.checks import grading
 from grader.execution import hangs, limits
+from grader.execution.config import ExecutionConfig
 from grader.execution.isolation import IsolationChoice, resolve_isolation
-from grader.execution.kernel import RESPONSE_TIMEOUT, ExecutionConfig
+from grader.execution.kernel import RESPONSE_TIMEOUT
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
 from grader.execution.run import run_submission

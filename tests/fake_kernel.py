@@ -19,7 +19,7 @@ import nbformat
 from nbclient.exceptions import DeadKernelError
 
 from grader.execution.bounded import OutputBound
-from grader.execution.kernel import ExecutionConfig
+from grader.execution.config import ExecutionConfig
 from grader.execution.resources import Boundary, Events, ResourceLimits
 from grader.execution.scratch import PROBE_PACKAGE, Scratch
 from grader.kernel_side import artefact_io

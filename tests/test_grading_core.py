@@ -10,7 +10,7 @@ import nbformat
 import pytest
 from fake_kernel import Script, fake_boundary
 
-from grader.execution.kernel import ExecutionConfig
+from grader.execution.config import ExecutionConfig
 from grader.execution.messages import over_memory_text
 from grader.execution.run import CRASHED, HUNG, run_in
 from grader.execution.scratch import Scratch

@@ -13,7 +13,8 @@ import pytest
 from nbclient import NotebookClient
 from nbclient.util import run_sync
 
-from grader.execution.kernel import KERNEL_START_ATTEMPTS, ExecutionConfig
+from grader.execution.config import ExecutionConfig
+from grader.execution.kernel import KERNEL_START_ATTEMPTS
 from grader.execution.manager import SandboxedKernelManager
 from grader.execution.run import HUNG, run_submission
 

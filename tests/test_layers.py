@@ -185,10 +185,7 @@ def upward(root: Path) -> list[str]:
 
 # Circles left to break, each named here until it is gone (the test fails on any other, and on one
 # of these once it is gone, so that the list stays true).
-KNOWN_CIRCLES = [
-    ["grader.execution.kernel", "grader.execution.scratch"],
-    ["grader.execution.messages", "grader.execution.run"],
-]
+KNOWN_CIRCLES: list[list[str]] = []
 
 
 def test_no_two_grader_modules_import_each_other():

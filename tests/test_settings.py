@@ -10,7 +10,7 @@ from lab3 import LAB
 from grader import pipeline
 from grader.cli import grade as grade_command
 from grader.execution import limits
-from grader.execution.kernel import ExecutionConfig
+from grader.execution.config import ExecutionConfig
 from grader.execution.resources import PARENT_VARIABLE
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE
 from grader.pipeline import GradingConfig, handed_over

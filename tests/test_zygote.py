@@ -20,7 +20,7 @@ from corpus import make_submission
 from needs import skip_unless_available
 
 from grader.batch import BatchConfig, discover, run_batch
-from grader.execution.kernel import ExecutionConfig
+from grader.execution.config import ExecutionConfig
 from grader.execution.run import run_submission
 from grader.execution.zygote import OFF, ZYGOTE_VARIABLE, zygote_problem, zygote_socket
 from grader.model.lab import load_lab

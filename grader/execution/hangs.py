@@ -112,3 +112,30 @@ def hung_in_source(
     leaves = [g for g in called if all(g not in callers(h, cells) for h in called if h != g)]
     chosen = leaves or called
     return chosen[0] if chosen else None
+
+
+@dataclass(frozen=True)
+class Hang:
+    """A graded function that hung: in a cell of the notebook (its number), or in the probe of a
+    question (`cell` None), past `timeout` seconds."""
+
+    function: str
+    cell: int | None
+    timeout: float
+    question: str = ""
+
+    def why(self) -> str:
+        if self.cell is not None:
+            return f"it hung in cell {self.cell} (it ran past the cell's {self.timeout:g} s)"
+        return (
+            f"it hung while {self.question} was checked (it ran past its {self.timeout:g} s "
+            "and could not be interrupted)"
+        )
+
+    def error(self) -> dict[str, str]:
+        """What the probe would have said of a call of it that ran over: a timeout."""
+        return {
+            "kind": "timeout",
+            "message": f"{self.function} was not called: {self.why()}, and the grader does "
+            "not wait on a function that hung again",
+        }

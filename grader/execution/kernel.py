@@ -1,5 +1,5 @@
 """One sandboxed kernel of a grading, and the nbclient client that talks to it: its start (again
-when it dies before it first answers), its cells, its death; and the execution's settings.
+when it dies before it first answers), its cells, its death (its settings: `config.ExecutionConfig`).
 
 Timeouts go through nbclient's own `interrupt_on_timeout`: it interrupts the kernel and finishes the
 cell with a made-up error reply, so that cell's output is still collected. (Letting nbclient raise
@@ -15,7 +15,6 @@ import os
 import signal
 import subprocess
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,9 +22,9 @@ import nbformat
 from nbclient import NotebookClient
 from traitlets.config import Config
 
-from grader.execution import limits
 from grader.execution.bounded import DROPPED, ERROR_TEXT_CHARS, OutputBound
 from grader.execution.bwrap import bwrap_arguments, default_unseen, sandbox_view
+from grader.execution.config import ExecutionConfig
 from grader.execution.isolation import (
     KERNEL_SETTINGS,
     MARKER_VARIABLE,
@@ -36,12 +35,11 @@ from grader.execution.isolation import (
     user_ids,
 )
 from grader.execution.manager import SandboxedKernelManager
-from grader.execution.resources import Boundary, ResourceLimits
+from grader.execution.resources import Boundary
 from grader.execution.scratch import PROBE_PACKAGE, Scratch, copy_limit, copy_submission
 from grader.execution.zygote import zygote_can_serve
 from grader.kernel_side import artefact_io
 from grader.kernel_side.calls import DEADLINE
-from grader.model.results import Isolation
 
 WARM_UP = '__import__("{package}").warm_up({modules!r})'
 # Prints the functions of the last error's traceback (a hang's interrupt), leaving no name behind
@@ -67,37 +65,6 @@ MIN_CELL_TIME = 1.0  # seconds: with less budget left, no further cell is starte
 # Bytes of the probes' own folder in a sandbox: one probe's inputs and outputs at most (each
 # output file is refused beyond artefact_io.MAX_ARTEFACT_BYTES), removed after each probe.
 PROBES_SIZE = 4 * artefact_io.MAX_ARTEFACT_BYTES
-
-
-@dataclass(frozen=True)
-class ExecutionConfig:
-    grading_mode: bool = True  # sets LAB_GRADING=1 in the kernel: no videos, short training
-    cell_timeout: float = limits.CELL_TIMEOUT  # seconds for one cell of the submission
-    probe_timeout: float = limits.PROBE_TIMEOUT  # seconds for the probes of one question
-    budget: float = limits.BUDGET  # seconds for the notebook's cells, all runs of it together
-    # (and as many again for the reruns after a probe's kernel died, all of them together)
-    limits: ResourceLimits = field(default_factory=limits.default_resources)
-    cgroup_parent: str | None = None  # a batch's cgroup parent (resources.prepare_parent)
-    isolation: Isolation = "none"  # as chosen by isolation.resolve_isolation
-    run_as: str | None = None  # run the kernel as this user (the grader must be root)
-    unseen: tuple[Path, ...] = ()  # more folders no kernel may see (the solution's, a batch's)
-    max_restarts: int = 3  # fresh kernels after cells that kill one
-    probes: Path | None = None  # the lab's probes folder, copied into the kernel-side package
-    scratch_prefix: str = "grading-"  # the scratch folder's name starts so (the lab's name)
-    zygote: str | None = None  # a zygote's socket: bwrap kernels are forked from it (zygote.py)
-    # The stubs of the optional parts (their NotImplementedError's messages): a cell that fails
-    # only with one of them is an optional part not done yet, not an error.
-    optional_stubs: frozenset[str] = frozenset()
-    kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
-    # Each question's graded functions, in the lab's order: a function that hung is not waited on
-    # again, neither by a later cell nor by a question's probe (hangs.py)
-    question_functions: tuple[tuple[str, tuple[str, ...]], ...] = ()
-
-    @property
-    def graded_functions(self) -> tuple[str, ...]:
-        return tuple(
-            dict.fromkeys(f for _, functions in self.question_functions for f in functions)
-        )
 
 
 def _reply_error(hook: dict[str, Any]) -> tuple[str, str]:

@@ -3,11 +3,31 @@ the report, and why a cell was skipped."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Mapping, Sequence
+from typing import Protocol
 
-if TYPE_CHECKING:
-    from grader.execution.kernel import ExecutionConfig
-    from grader.execution.run import _Grading
+from grader.execution.bounded import OutputBound
+from grader.execution.config import ExecutionConfig
+from grader.execution.hangs import Hang
+from grader.execution.watchdog import Stopped
+from grader.model.results import ExecutionError
+
+
+class _Grading(Protocol):
+    """What the messages read of a grading (execution/run.py's): what happened to its cells, its
+    probes and its output."""
+
+    own_cells: int
+    errors: Sequence[ExecutionError]
+    skipped: Mapping[int, str]  # cell index -> why
+    passed_over: Mapping[int, str]  # cell index -> why, after a hang
+    notes: Mapping[str, list[int]]  # a limit reached -> its cells
+    not_done: Mapping[int, str]
+    probe_deaths: Sequence[str]
+    stopped_calls: Mapping[str, Stopped]
+    unread: Mapping[str, str]
+    hung: Mapping[str, Hang]
+    bound: OutputBound
 
 
 def _size(size: int | None) -> str:

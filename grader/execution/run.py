@@ -44,7 +44,9 @@ from nbclient.exceptions import DeadKernelError
 
 from grader.execution import hangs
 from grader.execution.bounded import OutputBound
-from grader.execution.kernel import MIN_CELL_TIME, ExecutionConfig, Kernel
+from grader.execution.config import ExecutionConfig
+from grader.execution.hangs import Hang
+from grader.execution.kernel import MIN_CELL_TIME, Kernel
 from grader.execution.messages import over_memory_text, status_message
 from grader.execution.resources import Boundary, Events, bounded
 from grader.execution.scratch import PROBE_PACKAGE, Scratch, scratch_folder
@@ -300,33 +302,6 @@ class _Grading:
         with contextlib.suppress(DeadKernelError):
             kernel.extra(stubs, timeout=MIN_CELL_TIME * 5)
         self.stubbed = (self.kernels_started, names)
-
-
-@dataclass(frozen=True)
-class Hang:
-    """A graded function that hung: in a cell of the notebook (its number), or in the probe of a
-    question (`cell` None), past `timeout` seconds."""
-
-    function: str
-    cell: int | None
-    timeout: float
-    question: str = ""
-
-    def why(self) -> str:
-        if self.cell is not None:
-            return f"it hung in cell {self.cell} (it ran past the cell's {self.timeout:g} s)"
-        return (
-            f"it hung while {self.question} was checked (it ran past its {self.timeout:g} s "
-            "and could not be interrupted)"
-        )
-
-    def error(self) -> dict[str, str]:
-        """What the probe would have said of a call of it that ran over: a timeout."""
-        return {
-            "kind": "timeout",
-            "message": f"{self.function} was not called: {self.why()}, and the grader does "
-            "not wait on a function that hung again",
-        }
 
 
 class StartKernel(Protocol):

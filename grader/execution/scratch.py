@@ -22,7 +22,7 @@ from grader import kernel_side
 from grader.execution.isolation import hand_over, user_ids
 
 if TYPE_CHECKING:
-    from grader.execution.kernel import ExecutionConfig
+    from grader.execution.config import ExecutionConfig
 
 PROBE_PACKAGE = (
     "grader_kernel_side"  # the name the kernel imports its copy of grader.kernel_side by
