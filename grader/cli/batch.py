@@ -27,6 +27,7 @@ from grader.cli.grade import add_limit_options, limit_arguments
 from grader.cli.similarity import run as run_similarity
 from grader.course import CourseError, load_course
 from grader.course.gradescope_export import prepare_input
+from grader.execution import limits
 from grader.execution.isolation import (
     ISOLATION_CHOICES,
     IsolationUnavailable,
@@ -78,9 +79,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--isolation",
         choices=ISOLATION_CHOICES,
-        default="auto",
-        help="how each student's kernel is kept apart: bubblewrap, another user, or none "
-        "[auto: the first of these that works here]",
+        default=limits.ISOLATION,
+        help=limits.ISOLATION_HELP,
     )
     p.add_argument(
         "--shard",

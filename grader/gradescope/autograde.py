@@ -21,6 +21,7 @@ from grader.execution.imports import skip_slow_optional_imports
 skip_slow_optional_imports()  # before grader.batch imports nbformat
 
 from grader.atomic import write_atomically  # noqa: E402
+from grader.execution import limits  # noqa: E402
 from grader.execution.limits import TIMEOUT_MARGIN  # noqa: E402
 from grader.gradescope.results import gradescope_results  # noqa: E402
 from grader.model.lab import Lab, load_lab  # noqa: E402
@@ -57,7 +58,7 @@ def run_as(environ: Mapping[str, str], euid: int) -> str | None:
 def isolation(environ: Mapping[str, str]) -> str:
     """How the student's kernel is kept apart: `auto` (bubblewrap as `student` where the container
     allows it, else `student` alone), unless GRADER_ISOLATION says otherwise."""
-    return environ.get("GRADER_ISOLATION", "") or "auto"
+    return environ.get("GRADER_ISOLATION", "") or limits.ISOLATION
 
 
 def grade_command(
