@@ -82,6 +82,8 @@ def test_the_verb_prints_its_address_serves_the_overview_and_stops_on_ctrl_c(tmp
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # As from a script or a test runner's worker that ignores SIGINT: Ctrl-C must still stop it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         deadline, url, seen = time.monotonic() + 60, None, ""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import functools
 import http.server
+import signal
 import sys
 import webbrowser
 from pathlib import Path
@@ -90,6 +91,10 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     )
     if args.browser and not webbrowser.open(base + first):
         print("open: no web browser found here: open the address above", file=sys.stderr)
+    # Ctrl-C stops it even when its parent started it with SIGINT ignored (Python then keeps
+    # SIGINT ignored: a TA's shell script or a test runner's worker), and so does a plain kill.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
