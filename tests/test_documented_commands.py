@@ -60,6 +60,7 @@ NOT_RUN = {
     "python -m grader gradebook graded/ --moodle moodle-import.csv": "tests/test_lms_formats.py",
     # a server that runs until Ctrl-C: started, fetched from and stopped by tests/test_open_pages.py
     "python -m grader open graded/": "tests/test_open_pages.py",
+    "python -m grader mutants": "tests/test_mutants.py (the mini lab, and Lab 3's Q2)",
     "python -m grader open graded/ --port 8765": "tests/test_open_pages.py",
 }
 VERBS = ("grade", "batch", "gradebook", "merge", "build", "gradescope-zip", "student-kit")
