@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 from typing import TYPE_CHECKING, Any
 
@@ -12,7 +13,7 @@ from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.cartpole import VARIABLES, sensible_actions
 from grader.labs.lab3.probes.records import Q2_P_RANDOM, Q2Inputs, Q2Outputs
 from grader.labs.lab3.stats import bounds
-from grader.model.lab import Question, Test
+from grader.model.lab import Declared, Mistake, Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -263,9 +264,6 @@ def judges(inputs: dict[str, Any]) -> Judges:
 # The mistakes students make in simple_policy, and the mutants that rightly lose no points, for
 # `python -m grader mutants`. This module ships in the student kit: a rewrite never spells a line
 # of the solution (a short fragment, or a function that finds the line by its shape).
-import re  # noqa: E402
-
-from grader.model.lab import Declared, Mistake  # noqa: E402
 
 
 def _never_random(source: str) -> str:

@@ -19,6 +19,7 @@ first of two calls on differently seeded envs) show an env.reset() given a seed:
 from __future__ import annotations
 
 import functools
+import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -30,7 +31,7 @@ from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.cartpole import ENV_ID, past_limits, replay, sensible_actions
 from grader.labs.lab3.probes.records import Q4_ARRAYS, Q4Call, Q4Inputs, Q4Outputs
 from grader.labs.lab3.stats import bounds
-from grader.model.lab import Lend, Question, Test
+from grader.model.lab import Lend, Mistake, Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -475,9 +476,6 @@ def judges(inputs: dict[str, Any]) -> Judges:
 # The mistakes students make in collect_data, for `python -m grader mutants`. This module ships in
 # the student kit: a rewrite never spells a line of the solution (a short fragment, or a function
 # that finds the line by its shape).
-import re  # noqa: E402
-
-from grader.model.lab import Mistake  # noqa: E402
 
 
 def _state_stored_after_step(source: str) -> str:

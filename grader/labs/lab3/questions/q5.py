@@ -10,6 +10,7 @@ predicts is a hidden test (hidden/q5.py).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -32,7 +33,7 @@ from grader.labs.lab3.sgd import (
     largest_difference,
     plus,
 )
-from grader.model.lab import Lend, Question, Test
+from grader.model.lab import Lend, Mistake, Question, Test
 from grader.model.results import Rollout
 from grader.model.runs import ProbeRun
 
@@ -456,9 +457,6 @@ def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
 # The mistakes students make in train_step and train_model, for `python -m grader mutants`. This
 # module ships in the student kit: a rewrite never spells a line of the solution (a short
 # fragment, or a function that finds the line by its shape).
-import re  # noqa: E402
-
-from grader.model.lab import Mistake  # noqa: E402
 
 
 def _line_with(lines: list[str], text: str) -> int:

@@ -10,6 +10,7 @@ whether training with it lowers the error is a hidden test (hidden/q6.py).
 from __future__ import annotations
 
 import ast
+import re
 import textwrap
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +20,7 @@ from grader.checks.common import Judges, Verdict
 from grader.checks.source import SUBMITTED, function_source
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.probes.records import Q6Inputs, Q6Outputs, in_order
-from grader.model.lab import Question, Test
+from grader.model.lab import Declared, Mistake, Question, Test
 
 if TYPE_CHECKING:
     from grader.reference import Reference
@@ -332,9 +333,6 @@ def judges(inputs: dict[str, Any]) -> Judges:
 # The mistakes students make in mse_loss and custom_loss, and the mutants that rightly lose no
 # points, for `python -m grader mutants`. This module ships in the student kit: a rewrite never
 # spells a line of the solution (a short fragment, or a function that finds the line by its shape).
-import re  # noqa: E402
-
-from grader.model.lab import Declared, Mistake  # noqa: E402
 
 
 def _library_loss(source: str) -> str:
