@@ -1,16 +1,29 @@
-"""Issue 11's figures: `python -m grader grade` on the solution against a bare nbclient run, both as
-whole processes, and where one grading's time goes.
+"""Issues 11 and 31: `python -m grader grade` of the solution against a bare nbclient run, as whole
+processes; where one grading's time goes, phase by phase, beside the bare run's; and what a batch
+costs a submission.
 
-1. Interleaved rounds (bare, bare without rfc3987_syntax, grade, bare, ...): each run is a fresh process in a cgroup of its
-   own (cpuacct, v1 or v2), so its CPU counts every process it started, the sandboxed kernel too,
-   although the kernel is killed with its sandbox and never reaches the grader's RUSAGE_CHILDREN.
-   Without a writable cgroup the CPU is the machine's, from /proc/stat deltas: measure on an idle
-   machine then. The grade's CPU is split into the kernel's (sampled from /proc while it runs: it
-   misses at most the sampling interval of a kernel's last moments) and the rest, the grader's.
-2. One grading, instrumented in a child process: start-up and imports, the sandbox, the kernel's
-   start, each cell, each probe, judging, reports and exit, each with the kernel's CPU in it.
+1. Interleaved pairs (bare, grade, bare, grade, ...; `--lean` adds the bare run without
+   rfc3987_syntax): each run is a fresh process in a cgroup of its own (cpuacct, v1 or v2), so its
+   CPU counts every process it started, the sandboxed kernel too, although the kernel is killed with
+   its sandbox and never reaches the grader's RUSAGE_CHILDREN. Without a writable cgroup the CPU is
+   the machine's, from /proc/stat deltas: measure on an idle machine then. The grade's CPU is split
+   into the kernel's (sampled from /proc while it runs) and the rest, the grader's.
+2. One grading and one bare run, each instrumented in a child process of this one: python's start,
+   the imports, the isolation and the cgroup, the kernel's start, each cell, each question's probe,
+   the wait for the reference and the inputs (prepared in a thread meanwhile), the judging, the
+   reports, the kernel's end and the process's exit; each phase with its wall time, the grader's
+   CPU in it (its main thread's) and the kernel's; then both side by side by kind of phase.
+3. A batch of `--batch` copies of the solution at `-j --jobs`: its CPU a submission, every process
+   of it (the batch, its forkserver and workers, the zygote, the kernels), split into the kernels'
+   (and the zygote's) and the grader's own.
 
-Run: .venv/bin/python benchmarks/whole_process.py [--pairs 5] [--no-phases]  (prints; asserts nothing)
+The LAST line holds the two figures of issue 31: grade/bare (median wall of the pairs) and the
+batch's CPU seconds a submission. `--quick` (what CI runs): one pair and a batch of QUICK_BATCH,
+no phases; it exits 1 only on a gross regression, when a figure is over twice its RECORDED value
+(this machine's, in the closing note of issue 31), never on noise.
+
+Run: .venv/bin/python benchmarks/whole_process.py [--pairs 5] [--batch 40] [--jobs 2] [--no-phases]
+     [--quick]          (make bench: the whole of it)
 """
 
 from __future__ import annotations
@@ -95,10 +108,12 @@ class Cgroup:
         (self.folder / "cgroup.procs").write_text(str(os.getpid()))
 
     def pids(self) -> list[int]:
-        try:
-            return [int(p) for p in (self.folder / "cgroup.procs").read_text().split()]
-        except OSError:
-            return []
+        """Every process in it, those of the cgroups below it too (a grading's own, v2)."""
+        found = []
+        for procs in [self.folder / "cgroup.procs", *self.folder.glob("**/cgroup.procs")]:
+            with contextlib.suppress(OSError):
+                found += [int(p) for p in procs.read_text().split()]
+        return list(dict.fromkeys(found))
 
     def cpu(self) -> float:
         text = (self.folder / self._usage).read_text()
@@ -183,9 +198,10 @@ def run_measured(
 # ---- the pairs -----------------------------------------------------------------------------------
 
 
-def pairs(count: int, checkout: Path) -> None:
-    """`count` rounds of: the bare script, the bare script without rfc3987_syntax (the import the
-    grader skips, 2.3 CPU-s here: a floor that does not pay it), and the grade of `checkout`."""
+def pairs(count: int, checkout: Path, lean: bool = False) -> dict[str, float]:
+    """`count` rounds of: the bare script (with `lean`, the bare script without rfc3987_syntax
+    too: the import the grader skips) and the grade of the solution with `checkout`'s grader.
+    The medians: bare and grade wall, their CPU, the grade's kernel CPU."""
     with tempfile.TemporaryDirectory(prefix="whole-process-") as tmp:
         bare_script, lean_script = Path(tmp) / "bare.py", Path(tmp) / "lean.py"
         bare_script.write_text(BARE)
@@ -200,15 +216,20 @@ def pairs(count: int, checkout: Path) -> None:
         print(f"grading with {checkout}; CPU by {accounting}; load {os.getloadavg()[0]:.2f}")
         for i in range(count):
             runs["bare"].append(run_measured([sys.executable, str(bare_script)], Path(tmp)))
-            runs["lean"].append(run_measured([sys.executable, str(lean_script)], Path(tmp)))
+            if lean:
+                runs["lean"].append(run_measured([sys.executable, str(lean_script)], Path(tmp)))
             runs["grade"].append(run_measured(grade, checkout, env))
             score = json.loads(report.read_text())["score"]
-            b, n, g = (runs[k][-1] for k in ("bare", "lean", "grade"))
+            b, g = runs["bare"][-1], runs["grade"][-1]
+            extra = ""
+            if lean:
+                n = runs["lean"][-1]
+                extra = f" | bare without rfc3987 {n['wall']:5.2f} s {n['cpu']:5.2f} CPU-s"
             print(
-                f"round {i + 1}: bare {b['wall']:5.2f} s {b['cpu']:5.2f} CPU-s | bare without "
-                f"rfc3987 {n['wall']:5.2f} s {n['cpu']:5.2f} CPU-s | grade {g['wall']:5.2f} s "
-                f"{g['cpu']:5.2f} CPU-s (kernel {g['kernel']:4.2f}, grader "
-                f"{g['cpu'] - g['kernel']:4.2f}) score {score:g} | load {os.getloadavg()[0]:.2f}"
+                f"pair {i + 1}: bare {b['wall']:5.2f} s {b['cpu']:5.2f} CPU-s{extra} | grade "
+                f"{g['wall']:5.2f} s {g['cpu']:5.2f} CPU-s (kernel {g['kernel']:4.2f}, grader "
+                f"{g['cpu'] - g['kernel']:4.2f}) score {score:g} | ratio {g['wall'] / b['wall']:.2f}x"
+                f" | load {os.getloadavg()[0]:.2f}"
             )
 
     def median(name: str, key: str) -> float:
@@ -220,35 +241,121 @@ def pairs(count: int, checkout: Path) -> None:
         f"{gc - gk:.2f})"
     )
     for name, label in (("bare", "bare"), ("lean", "bare without rfc3987")):
+        if not runs[name]:
+            continue
         w, c = median(name, "wall"), median(name, "cpu")
         print(
             f"  {label}: {w:.2f} s wall, {c:.2f} CPU-s; grade/{label}: wall {gw / w:.2f}x "
-            f"(target <= 1.5x), CPU {gc / c:.2f}x"
+            f"(target <= {TARGET_RATIO}x), CPU {gc / c:.2f}x"
         )
-    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return {
+        "bare": median("bare", "wall"),
+        "grade": gw,
+        "bare_cpu": median("bare", "cpu"),
+        "grade_cpu": gc,
+        "grade_kernel": gk,
+    }
 
 
-# ---- one grading, phase by phase (runs in a child process) ---------------------------------------
+# ---- one run, phase by phase (each in a child process) -------------------------------------------
+
+
+def _process_cpu() -> float:
+    return time.process_time()
 
 
 class Phases:
-    """Wall-clock marks of one grading, each with the kernel's CPU so far."""
+    """Spans of one run: (label, thread, begin, end, its thread's CPU in it, the kernel's CPU at
+    its begin and end, or None while no kernel is known)."""
 
-    def __init__(self, spawned: float) -> None:
-        self.marks: list[tuple[str, float, float | None]] = [("spawned", spawned, None)]
+    def __init__(self) -> None:
+        self.spans: list[dict[str, Any]] = []
         self.kernel_pid: int | None = None
+        self.kernel_cpu_before = 0.0  # a finished kernel's CPU (a grading may run several)
 
-    def mark(self, name: str) -> None:
-        cpu = _cpu_of(self.kernel_pid) if self.kernel_pid else None
-        self.marks.append((name, time.time(), cpu))
+    def kernel_cpu(self) -> float | None:
+        if self.kernel_pid is None:
+            return None
+        cpu = _cpu_of(self.kernel_pid)
+        return None if cpu is None else self.kernel_cpu_before + cpu
 
     @contextlib.contextmanager
-    def span(self, name: str) -> Iterator[None]:
-        self.mark(f"{name} (begin)")
+    def span(self, label: str) -> Iterator[None]:
+        begin, cpu, kernel = time.time(), time.thread_time(), self.kernel_cpu()
         try:
             yield
         finally:
-            self.mark(name)
+            self.spans.append(
+                {
+                    "label": label,
+                    "thread": threading.current_thread().name,
+                    "begin": begin,
+                    "end": time.time(),
+                    "cpu": time.thread_time() - cpu,
+                    "kernel": (kernel, self.kernel_cpu()),
+                }
+            )
+
+    def wrap(self, owner: Any, name: str, label: Any) -> None:
+        """Time every call of `owner.name` (a function or a coroutine function) as a span labelled
+        `label` (or `label(*args)`)."""
+        original = getattr(owner, name)
+        phases = self
+
+        def text(args: tuple, kwargs: dict) -> str:
+            return label(*args, **kwargs) if callable(label) else label
+
+        if asyncio_iscoroutinefunction(original):
+
+            async def wrapper(*args: Any, **kwargs: Any) -> Any:
+                with phases.span(text(args, kwargs)):
+                    return await original(*args, **kwargs)
+
+        else:
+
+            def wrapper(*args: Any, **kwargs: Any) -> Any:
+                with phases.span(text(args, kwargs)):
+                    return original(*args, **kwargs)
+
+        setattr(owner, name, wrapper)
+
+    def wrap_context(self, owner: Any, name: str, enter: str, leave: str) -> None:
+        """Time the entry and the exit of the context manager `owner.name(...)` returns."""
+        original = getattr(owner, name)
+        phases = self
+
+        @contextlib.contextmanager
+        def wrapper(*args: Any, **kwargs: Any) -> Iterator[Any]:
+            with phases.span(enter):
+                context = original(*args, **kwargs)
+                value = context.__enter__()
+            try:
+                yield value
+            except BaseException as error:
+                with phases.span(leave):
+                    if not context.__exit__(type(error), error, error.__traceback__):
+                        raise
+            else:
+                with phases.span(leave):
+                    context.__exit__(None, None, None)
+
+        setattr(owner, name, wrapper)
+
+    def found_kernel(self, client: Any) -> None:
+        process = getattr(getattr(client.km, "provisioner", None), "process", None)
+        self.kernel_pid = _kernel_pid(process.pid) if process else None
+        if self.spans and self.kernel_pid is not None:  # the launch's span: the kernel's start
+            self.spans[-1]["kernel"] = (0.0, self.kernel_cpu())
+
+    def lost_kernel(self) -> None:
+        self.kernel_cpu_before = self.kernel_cpu() or self.kernel_cpu_before
+        self.kernel_pid = None
+
+
+def asyncio_iscoroutinefunction(function: Any) -> bool:
+    import inspect
+
+    return inspect.iscoroutinefunction(function)
 
 
 def _kernel_pid(root: int) -> int | None:
@@ -270,140 +377,360 @@ def _kernel_pid(root: int) -> int | None:
     return None
 
 
-def instrumented_grading(spawned: float, out: Path) -> None:
-    phases = Phases(spawned)
-    phases.marks.append(("python started", STARTED, None))
+def _write_phases(phases: Phases, out: Path, started_cpu: float) -> None:
+    (out / "phases.json").write_text(
+        json.dumps(
+            {
+                "started": STARTED,
+                "cpu_at_start": started_cpu,
+                "cpu": _process_cpu(),
+                "kernel": phases.kernel_cpu_before,
+                "spans": phases.spans,
+            }
+        )
+    )
+
+
+def instrumented_bare(out: Path) -> None:
+    """The bare script's run (BARE), phase by phase; ends as the script does."""
+    started_cpu = _process_cpu()
+    phases = Phases()
+    with phases.span("imports (nbformat, nbclient)"):
+        import nbformat
+        from nbclient import NotebookClient
+
+    phases.wrap(NotebookClient, "async_start_new_kernel", "kernel launch")
+    original_client = NotebookClient.async_start_new_kernel_client
+
+    async def start_client(client: Any) -> Any:
+        with phases.span("kernel start: to its first answer"):
+            kc = await original_client(client)
+        phases.found_kernel(client)
+        return kc
+
+    NotebookClient.async_start_new_kernel_client = start_client  # type: ignore[method-assign]
+    phases.wrap(NotebookClient, "async_execute_cell", "cell 1: import torch, gymnasium; make env")
+    original_cleanup = NotebookClient._async_cleanup_kernel
+
+    async def cleanup(client: Any) -> None:
+        phases.lost_kernel()
+        with phases.span("kernel shutdown"):
+            await original_cleanup(client)
+
+    NotebookClient._async_cleanup_kernel = cleanup  # type: ignore[method-assign]
+    source = (
+        "import torch\nimport gymnasium as gym\nenv = gym.make('CartPole-v1')\nenv.reset(seed=0)"
+    )
+    with phases.span("notebook made"):
+        nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(source)])
+        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3"}
+    with tempfile.TemporaryDirectory() as d:
+        NotebookClient(nb, kernel_name="python3", resources={"metadata": {"path": d}}).execute()
+    _write_phases(phases, out, started_cpu)  # then Python's own exit, as the script's
+
+
+def _as_the_forkserver() -> None:
+    """What a batch's forkserver imports and makes before it forks a worker (workers.PRELOAD)."""
+    import importlib
+
+    from grader.batch import workers
+    from grader.model.lab import LAB_VARIABLE, load_lab
+
+    for module in workers.PRELOAD:
+        importlib.import_module(module)
+    lab = load_lab()
+    for module in workers.judging_modules(lab):
+        importlib.import_module(module)
+    os.environ[LAB_VARIABLE] = lab.spec
+    importlib.import_module(getattr(workers, "PREPARE", "grader.execution.warm"))
+    del os.environ[LAB_VARIABLE]
+
+
+def instrumented_grading(out: Path, worker: bool = False) -> None:
+    """`python -m grader grade SOLUTION --json R` as the real process runs it, phase by phase;
+    ends as it does (exit_now). As a batch's `worker`: preloaded first as the forkserver is
+    (not counted), and writing the reports a batch asks for."""
+    if worker:
+        _as_the_forkserver()
+    started_cpu = _process_cpu()
+    phases = Phases()
     with phases.span("grader imports"):
+        import grader.cli as cli
         import grader.cli.grade as cli_grade
         from grader import pipeline
         from grader.execution import kernel as K
         from grader.execution import run as R
+        from grader.model import lab as lab_model
 
-    def wrap(owner: Any, name: str, label: Any) -> None:
-        original = getattr(owner, name)
+    phases.wrap(pipeline.GradingConfig, "resolved", "isolation resolved (bwrap tried)")
+    phases.wrap(pipeline, "read_submission", "submission read and validated")
+    phases.wrap(pipeline.GradingConfig, "execution", "execution settings")
+    phases.wrap_context(R, "bounded", "cgroup set up", "cgroup removed")
+    phases.wrap_context(R, "scratch_folder", "scratch folder made", "scratch folder removed")
+    phases.wrap(K.NotebookClient, "start_new_kernel", "kernel launch")
+    original_client = K.NotebookClient.start_new_kernel_client
 
-        def wrapper(*args: Any, **kwargs: Any) -> Any:
-            with phases.span(label(*args, **kwargs) if callable(label) else label):
-                return original(*args, **kwargs)
+    def start_client(client: Any) -> Any:
+        with phases.span("kernel start: to its first answer"):
+            kc = original_client(client)
+        phases.found_kernel(client)
+        return kc
 
-        setattr(owner, name, wrapper)
+    K.NotebookClient.start_new_kernel_client = start_client  # type: ignore[method-assign]
+    original_cleanup = K.NotebookClient._cleanup_kernel
 
-    original_setup = K.NotebookClient.setup_kernel
+    def cleanup(client: Any) -> None:
+        phases.lost_kernel()
+        with phases.span("kernel shutdown"):
+            original_cleanup(client)
 
-    @contextlib.contextmanager
-    def setup_kernel(client: Any, **kw: Any) -> Iterator[None]:
-        with phases.span("kernel start (launch to first answer)"):
-            context = original_setup(client, **kw)
-            context.__enter__()
-        process = getattr(client.km.provisioner, "process", None)
-        phases.kernel_pid = _kernel_pid(process.pid) if process else None
-        phases.mark("kernel found")
-        try:
-            yield
-        finally:
-            context.__exit__(None, None, None)
-            phases.kernel_pid = None
-
-    K.NotebookClient.setup_kernel = setup_kernel  # type: ignore[method-assign]
+    K.NotebookClient._cleanup_kernel = cleanup  # type: ignore[method-assign]
 
     def cell_label(kernel: Any, cell: Any, index: int, *a: Any, **k: Any) -> str:
         first = cell.source.strip().splitlines()[0] if cell.source.strip() else ""
         if first.startswith('__import__("grader_kernel_side").warm_up'):
-            return "warm-up"
+            return "kernel start: warm-up"
         if first.startswith('__import__("grader_kernel_side").run'):
             return f"probe {first.split(',')[1].strip()}"
-        return f"cell {index + 1}: {first[:48]}"
+        return f"cell {index + 1}: {first[:40]}"
 
-    wrap(K.Kernel, "execute", cell_label)
-    wrap(K.Kernel, "close", "kernel close")
-    original_scratch = R.scratch_folder
+    phases.wrap(K.Kernel, "execute", cell_label)
+    phases.wrap(lab_model, "discovered_questions", "the lab's questions imported")
+    phases.wrap(lab_model, "check_questions", "the lab's questions checked")
+    phases.wrap(pipeline, "load_reference", "the reference read")
+    phases.wrap(pipeline.grading, "prepare", "the inputs made")
+    phases.wrap(pipeline, "_optional_stubs", "the student notebook's stubs read")
+    import concurrent.futures
 
-    @contextlib.contextmanager
-    def scratch(*args: Any, **kwargs: Any) -> Iterator[Any]:
-        with phases.span("scratch folder"):
-            context = original_scratch(*args, **kwargs)
-            folder = context.__enter__()
-        try:
-            yield folder
-        finally:
-            with phases.span("scratch removed"):
-                context.__exit__(None, None, None)
+    original_result = concurrent.futures.Future.result
 
-    R.scratch_folder = scratch
-    wrap(pipeline, "read_submission", "read the submission")
-    wrap(pipeline.grading, "judge", lambda q, *a: f"judge {q.id}")
-    wrap(pipeline, "written_answers", "written answers")
-    wrap(pipeline, "fingerprint", "environment fingerprint")
-    wrap(cli_grade, "resolve_isolation", "resolve isolation (bwrap check)")
-    wrap(cli_grade, "write_reports", "write reports")
-    wrap(cli_grade, "score_table", "score table")
-    original_prepare = pipeline.grading.prepare
+    def result(future: Any, timeout: float | None = None) -> Any:
+        if future.done():
+            return original_result(future, timeout)
+        with phases.span("wait for the inputs"):
+            return original_result(future, timeout)
 
-    def prepare(*args: Any, **kwargs: Any) -> Any:  # in its thread: overlaps the kernel
-        begun = time.time()
-        try:
-            return original_prepare(*args, **kwargs)
-        finally:
-            phases.marks.append(("[thread] grader's preparation (overlaps)", time.time(), None))
-            phases.marks.append(("[thread began]", begun, None))
-
-    pipeline.grading.prepare = prepare
+    concurrent.futures.Future.result = result  # type: ignore[method-assign]
+    phases.wrap(pipeline.grading, "judge", lambda q, *a, **k: f"judge {q.id}")
+    phases.wrap(pipeline, "written_answers", "written answers read")
+    phases.wrap(pipeline, "fingerprint", "environment fingerprint")
+    phases.wrap(cli_grade, "write_reports", "reports written")
+    phases.wrap(cli_grade, "score_table", "score table")
+    argv = ["grade", str(SOLUTION), "--json", str(out / "r.json")]
+    if worker:
+        argv += ["--feedback", str(out / "r.md"), "--html", str(out / "r.html")]
     with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink):
-        cli_grade.main([str(SOLUTION), "--json", str(out / "r.json")])
-    phases.mark("grade done")
-    (out / "phases.json").write_text(json.dumps(phases.marks))
+        status = cli.main(argv)  # (with arguments it returns: the exit is below)
+    _write_phases(phases, out, started_cpu)
+    cli.exit_now(status)
+
+
+CATEGORIES = (  # (a phase's label starts so, its kind)
+    ("python start", "python's start"),
+    ("imports", "imports"),
+    ("grader imports", "imports"),
+    ("command line", "command line, the lab"),
+    ("notebook made", "command line, the lab"),
+    ("isolation", "isolation and cgroup set-up"),
+    ("submission read", "reading the submission"),
+    ("execution settings", "isolation and cgroup set-up"),
+    ("the student notebook", "isolation and cgroup set-up"),
+    ("cgroup set up", "isolation and cgroup set-up"),
+    ("scratch folder made", "isolation and cgroup set-up"),
+    ("kernel launch", "kernel start"),
+    ("kernel start", "kernel start"),
+    ("cell ", "the notebook's cells"),
+    ("probe ", "the probes"),
+    ("the lab's questions", "the lab's questions, the reference, the inputs"),
+    ("the reference read", "the lab's questions, the reference, the inputs"),
+    ("the inputs made", "the lab's questions, the reference, the inputs"),
+    ("wait for the inputs", "the lab's questions, the reference, the inputs"),
+    ("judge ", "judging"),
+    ("written answers", "reports"),
+    ("environment fingerprint", "reports"),
+    ("reports written", "reports"),
+    ("score table", "reports"),
+    ("kernel shutdown", "kernel shutdown, clean-up"),
+    ("scratch folder removed", "kernel shutdown, clean-up"),
+    ("cgroup removed", "kernel shutdown, clean-up"),
+    ("exit", "process exit"),
+)
+
+
+def _category(label: str) -> str:
+    for start, kind in CATEGORIES:
+        if label.startswith(start):
+            return kind
+    return "other (between phases)"
+
+
+def _instrumented(kind: str) -> tuple[dict[str, Any], dict[str, float]]:
+    """One instrumented child run: its phases, and its whole process's wall and CPU."""
+    with tempfile.TemporaryDirectory(prefix=f"whole-process-{kind}-") as tmp:
+        spawned = time.time()
+        measured = run_measured([sys.executable, __file__, f"--{kind}-child", tmp], ROOT)
+        ended = spawned + measured["wall"]
+        data = json.loads((Path(tmp) / "phases.json").read_text())
+    data.update(spawned=spawned, ended=ended, measured=measured)
+    return data, measured
+
+
+def _rows(data: dict[str, Any]) -> list[tuple[str, float, float, float | None, float | None]]:
+    """The main thread's phases in order, gaps included: (label, start, wall, CPU, kernel CPU)."""
+    spawned = data["spawned"]
+    spans = sorted(
+        (s for s in data["spans"] if s["thread"] == "MainThread"), key=lambda s: s["begin"]
+    )
+    leaves = [  # the innermost spans only (a probe's execute is within nothing else here)
+        s
+        for s in spans
+        if not any(o is not s and o["begin"] >= s["begin"] and o["end"] <= s["end"] for o in spans)
+    ]
+    rows: list[tuple[str, float, float, float | None, float | None]] = [
+        ("python start", 0.0, data["started"] - spawned, None, None)
+    ]
+    last = data["started"]
+    for s in leaves:
+        if s["begin"] - last > 0.005:
+            rows.append(("(between)", last - spawned, s["begin"] - last, None, None))
+        k0, k1 = s["kernel"]
+        kernel = k1 - k0 if k0 is not None and k1 is not None else None
+        rows.append((s["label"], s["begin"] - spawned, s["end"] - s["begin"], s["cpu"], kernel))
+        last = max(last, s["end"])
+    rows.append(("exit", last - spawned, data["ended"] - last, None, None))
+    return rows
+
+
+def _print_run(title: str, data: dict[str, Any]) -> dict[str, list[float]]:
+    """Prints one run's phases; its wall, CPU and kernel CPU by kind of phase."""
+    measured = data["measured"]
+    print(
+        f"\n{title}: {measured['wall']:.2f} s wall, {measured['cpu']:.2f} CPU-s (kernel "
+        f"{measured['kernel']:.2f}, the rest {measured['cpu'] - measured['kernel']:.2f}); "
+        f"load {os.getloadavg()[0]:.2f}"
+    )
+    print("   start    wall  main CPU  kernel CPU  phase")
+    kinds: dict[str, list[float]] = {}
+    for label, start, wall, cpu, kernel in _rows(data):
+        c = f"{cpu:8.2f}" if cpu is not None else " " * 8
+        k = f"{kernel:10.2f}" if kernel is not None else " " * 10
+        print(f"  {start:6.2f} {wall:7.2f}  {c}  {k}  {label}")
+        kind = kinds.setdefault(_category(label), [0.0, 0.0, 0.0])
+        kind[0] += wall
+        kind[1] += cpu or 0.0
+        kind[2] += kernel or 0.0
+    threaded = [s for s in data["spans"] if s["thread"] != "MainThread"]
+    for s in sorted(threaded, key=lambda s: s["begin"]):
+        print(
+            f"  {s['begin'] - data['spawned']:6.2f} {s['end'] - s['begin']:7.2f}  "
+            f"{s['cpu']:8.2f}              {s['label']} (in a thread, overlaps)"
+        )
+    return kinds
 
 
 def phase_table() -> None:
-    with tempfile.TemporaryDirectory(prefix="whole-process-phases-") as tmp:
-        env = {**os.environ, "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
-        spawned = time.time()
-        subprocess.run(
-            [sys.executable, __file__, "--child", str(spawned), tmp], env=env, cwd=ROOT, check=True
-        )
-        ended = time.time()
-        marks = json.loads((Path(tmp) / "phases.json").read_text())
-    print(f"\none grading, phase by phase (load average {os.getloadavg()[0]:.2f}):")
-    print("   start    wall  kernel CPU  phase")
-    last_time, last_cpu = spawned, None
-    threaded = []
-    for name, at, cpu in marks[1:]:
-        if name.startswith("[thread"):
-            threaded.append((name, at))
+    bare, _ = _instrumented("bare")
+    grade, _ = _instrumented("grade")
+    worker, _ = _instrumented("worker")
+    bare_kinds = _print_run("the bare run, phase by phase", bare)
+    grade_kinds = _print_run("one grading, phase by phase", grade)
+    worker_kinds = _print_run(
+        "a batch's worker (preloaded as its forkserver is; its kernel starts afresh here), "
+        "phase by phase",
+        worker,
+    )
+    cpu = sum(kind[1] for kind in worker_kinds.values())
+    print(f"  the worker's own CPU (main thread): {cpu:.2f} s")
+    print("\nside by side (wall s / main-thread CPU-s / kernel CPU-s):")
+    print(f"  {'phase':38s} {'bare':>20s}   {'grade':>20s}   grade - bare")
+    order = list(dict.fromkeys([kind for _, kind in CATEGORIES] + ["other (between phases)"]))
+    for kind in order:
+        b = bare_kinds.get(kind, [0.0, 0.0, 0.0])
+        g = grade_kinds.get(kind, [0.0, 0.0, 0.0])
+        if not any(b) and not any(g):
             continue
-        if name.endswith("(begin)"):
-            if at - last_time > 0.01:
-                print(f"  {last_time - spawned:6.2f} {at - last_time:6.2f}              (between)")
-            last_time, last_cpu = at, cpu
-            continue
-        used = f"{cpu - last_cpu:6.2f}" if cpu is not None and last_cpu is not None else "      "
-        print(f"  {last_time - spawned:6.2f} {at - last_time:6.2f}      {used}  {name}")
-        last_time, last_cpu = at, cpu
-    print(f"  {last_time - spawned:6.2f} {ended - last_time:6.2f}              interpreter exit")
-    print(f"  total {ended - spawned:.2f} s")
-    if len(threaded) == 2:
-        (_, end), (_, begin) = threaded
         print(
-            f"  meanwhile, in a thread: the grader's preparation {begin - spawned:.2f} to "
-            f"{end - spawned:.2f} s ({end - begin:.2f} s)"
+            f"  {kind:38s} {b[0]:6.2f} {b[1]:6.2f} {b[2]:6.2f}   {g[0]:6.2f} {g[1]:6.2f} "
+            f"{g[2]:6.2f}   {g[0] - b[0]:+6.2f} s"
         )
+    total_b = bare["ended"] - bare["spawned"]
+    total_g = grade["ended"] - grade["spawned"]
+    print(
+        f"  {'total':38s} {total_b:6.2f}{'':14s}   {total_g:6.2f}{'':14s}   {total_g - total_b:+6.2f} s"
+    )
+
+
+# ---- a batch -------------------------------------------------------------------------------------
+
+
+def batch(count: int, jobs: int) -> dict[str, float]:
+    """A batch of `count` copies of the solution at -j `jobs`: its wall and CPU a submission."""
+    from batch_speedup import make_class, run_batch
+
+    with tempfile.TemporaryDirectory(prefix="whole-process-batch-") as tmp:
+        make_class(Path(tmp) / "class", count)
+        wall, cpu, kernels = run_batch(Path(tmp) / "class", Path(tmp) / "out", jobs, True)
+    print(
+        f"\nbatch of {count} copies at -j {jobs}: {wall:.1f} s ({count / wall * 60:.1f} a minute), "
+        f"{cpu / count:.2f} CPU-s a submission (kernels and zygote {kernels / count:.2f}, the "
+        f"grader's own {(cpu - kernels) / count:.2f}); load {os.getloadavg()[0]:.2f}"
+    )
+    return {"wall": wall, "cpu": cpu / count, "grader": (cpu - kernels) / count}
+
+
+# ---- the figures, the guard ------------------------------------------------------------------------
+
+TARGET_RATIO = 1.15  # issue 31: grade of the solution / the bare run, wall
+TARGET_CPU = 1.6  # CPU-s a submission, a batch of 40 copies at -j 2, machine-wide
+TARGET_GRADER_CPU = 0.3  # ... of it the grader's own
+QUICK_BATCH = 4
+# This machine's figures (2 cores), from the closing note of issue 31: the guard fails at twice
+# these. (A batch of QUICK_BATCH pays the zygote's start over fewer submissions: its own figure.)
+RECORDED = {"ratio": 1.63, "cpu": 2.43, "quick_cpu": 4.0}
 
 
 def main() -> None:
-    if len(sys.argv) == 4 and sys.argv[1] == "--child":
-        instrumented_grading(float(sys.argv[2]), Path(sys.argv[3]))
+    if len(sys.argv) == 3 and sys.argv[1] in ("--grade-child", "--bare-child", "--worker-child"):
+        kind, out = sys.argv[1], Path(sys.argv[2])
+        if kind == "--bare-child":
+            instrumented_bare(out)
+        else:
+            instrumented_grading(out, worker=kind == "--worker-child")
         return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--pairs", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=40, help="copies graded by a batch (0: none)")
+    parser.add_argument("--jobs", type=int, default=2)
     parser.add_argument("--no-phases", action="store_true")
+    parser.add_argument("--lean", action="store_true", help="also the bare run without rfc3987")
+    parser.add_argument("--quick", action="store_true", help="the guard: a pair, a small batch")
     parser.add_argument(
         "--checkout", type=Path, default=ROOT, help="grade with the grader of this checkout"
     )
     args = parser.parse_args()
-    if args.pairs:
-        pairs(args.pairs, args.checkout.resolve())
+    if args.quick:
+        args.pairs, args.batch, args.no_phases = 1, QUICK_BATCH, True
+    figures = pairs(max(args.pairs, 1), args.checkout.resolve(), args.lean)
     if not args.no_phases:
         phase_table()
+    batched = batch(args.batch, args.jobs) if args.batch else None
+    ratio = figures["grade"] / figures["bare"]
+    line = f"grade/bare {ratio:.2f}x (target {TARGET_RATIO}x)"
+    if batched:
+        line += (
+            f" | batch of {args.batch} at -j {args.jobs}: {batched['cpu']:.2f} CPU-s a submission "
+            f"(target {TARGET_CPU}), the grader's own {batched['grader']:.2f} "
+            f"(target {TARGET_GRADER_CPU})"
+        )
+    if args.quick:
+        gross = ratio > 2 * RECORDED["ratio"]
+        cpu_counted = Cgroup.available()  # else the machine's: anything else running counts
+        if batched and cpu_counted and batched["cpu"] > 2 * RECORDED["quick_cpu"]:
+            gross = True
+        line += " | GROSS REGRESSION" if gross else " | no gross regression"
+        print(line)
+        raise SystemExit(1 if gross else 0)
+    print(line)
 
 
 if __name__ == "__main__":

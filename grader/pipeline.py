@@ -8,12 +8,14 @@ the inputs (in a thread, while the kernel starts and runs the notebook), probe (
 
 from __future__ import annotations
 
+import copy
 import functools
 import time
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import nbformat
 
@@ -23,7 +25,7 @@ from grader.authoring.build import optional_stubs
 from grader.checks import grading
 from grader.execution import hangs, limits
 from grader.execution.config import ExecutionConfig
-from grader.execution.isolation import IsolationChoice, resolve_isolation
+from grader.execution.isolation import IsolationChoice, bwrap_problem, resolve_isolation
 from grader.execution.kernel import RESPONSE_TIMEOUT
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
@@ -43,6 +45,9 @@ from grader.reference import load_reference
 from grader.reports.environment import fingerprint
 
 DEFAULT_SEED = 20261212
+# What `warm` made once for the gradings this process forks (a batch's forkserver): each
+# question's inputs, by (the lab, the seed, the probe time)
+_WARMED: dict[tuple[str, int, float], dict[str, dict[str, Any]]] = {}
 
 
 @dataclass(frozen=True)
@@ -118,7 +123,7 @@ class GradingConfig:
             scratch_prefix=f"{lab.name}-grading-",
             optional_stubs=_optional_stubs(lab.student_path),
             kernel_imports=lab.kernel_imports,
-            question_functions=tuple((q.id, q.functions) for q in lab.questions),
+            question_functions=functools.partial(_question_functions, lab),
             zygote=self.zygote,  # the kernel decides whether it can be used
         )
 
@@ -128,6 +133,12 @@ def handed_over(environ: Mapping[str, str]) -> dict[str, str | None]:
     across into the worker process), as GradingConfig's fields: read once, at the worker's entry
     (the `grade` command)."""
     return {"zygote": zygote_socket(environ), "cgroup_parent": environ.get(PARENT_VARIABLE)}
+
+
+def _question_functions(lab: Lab) -> tuple[tuple[str, tuple[str, ...]], ...]:
+    """Each question's graded functions (asked by the execution once a cell hangs, or for the
+    probes: the lab's questions are imported by then, in the preparation's thread)."""
+    return tuple((q.id, q.functions) for q in lab.questions)
 
 
 @functools.cache
@@ -199,11 +210,7 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     # The grader's own preparation (importing the lab's questions, reading the reference,
     # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
-        prepared = pool.submit(
-            lambda: grading.prepare(
-                lab, config.seed, load_reference(lab), probe_timeout=config.probe_timeout
-            )
-        )
+        prepared = pool.submit(prepared_inputs, lab, config.seed, config.probe_timeout)
         try:
             execution, runs = run_submission(
                 nb,
@@ -224,6 +231,30 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     return GradingResults(
         path.name, questions, execution, __version__, answers, environment, lab.name, lab.title
     )
+
+
+def prepared_inputs(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict[str, Any]]:
+    """Every question's inputs (`grading.prepare` with the lab's reference): a copy of those
+    `warm` made, when it made them for this lab, seed and probe time, else made now. The same
+    either way: they come from the seed alone."""
+    warmed = _WARMED.get((lab.spec, seed, probe_timeout))
+    if warmed is not None:
+        return copy.deepcopy(warmed)  # (a grading's inputs are its own, whatever it does to them)
+    return grading.prepare(lab, seed, load_reference(lab), probe_timeout=probe_timeout)
+
+
+def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE_TIMEOUT) -> None:
+    """Make once, in a process that forks gradings (a batch's forkserver), what each of them would
+    otherwise make alike: the lab's questions, its reference, every question's inputs for `seed`
+    (a batch's seed is the default), the solution's written questions, the student notebook's
+    stubs, the environment's versions and the isolation's check. Nothing here runs a submission's
+    code, nor starts a thread (torch computes only the inputs' small tensors, on one thread): what
+    a fork inherits is plain data."""
+    _WARMED[(lab.spec, seed, probe_timeout)] = prepared_inputs(lab, seed, probe_timeout)
+    written_answers(lab, None)
+    _optional_stubs(lab.student_path)
+    fingerprint(lab.packages, grader=__version__)
+    bwrap_problem()
 
 
 def submitted_cells(nb: nbformat.NotebookNode, execution: ExecutionResult) -> list[str]:

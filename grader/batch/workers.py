@@ -15,6 +15,7 @@ import json
 import multiprocessing
 import multiprocessing.connection
 import multiprocessing.context
+import multiprocessing.forkserver
 import multiprocessing.popen_forkserver
 import os
 import runpy
@@ -28,7 +29,7 @@ from pathlib import Path
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import read_json
-from grader.model.lab import Lab
+from grader.model.lab import LAB_VARIABLE, Lab
 from grader.model.results import ExecutionStatus, GradingResults
 from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
@@ -38,13 +39,15 @@ STOP_GRACE = 5.0  # seconds a stopped worker gets before it is killed
 # the forkserver itself died (its pipe closed unwritten); before _StatusReadOnce, also a race.
 FORKSERVER_LOST = 255
 # What a forked grader would otherwise import itself, once per submission: the grader's own
-# modules, then what the lab's judges need (its question modules, imported by `warm`).
+# modules, then what the lab's judges need (its question modules: `judging_modules`), then
+# PREPARE: what every grading of the batch makes alike (its lab's inputs, ...), made once.
 PRELOAD = [
     "grader.batch.workers",  # the worker's function: each fork would import it to find it
     "grader.cli.grade",
     "grader.reports.html",
-    "grader.execution.warm",  # last: the caches every grading fills alike (the lab's questions)
+    "grader.execution.warm",  # the caches every grading fills alike (nbformat's, jupyter's)
 ]
+PREPARE = "grader.batch.preload"  # last: it names the batch's lab by GRADER_LAB
 
 
 # ---- the forkserver --------------------------------------------------------------------------
@@ -136,6 +139,20 @@ class _Forked:
                 os.kill(self.pid, sig)
 
 
+def _start_server(lab: Lab) -> None:
+    """Start the forkserver, its environment naming the batch's `lab` (for PREPARE): the
+    server inherits this process's environment as it starts, and only then."""
+    before = os.environ.get(LAB_VARIABLE)
+    os.environ[LAB_VARIABLE] = lab.spec
+    try:
+        multiprocessing.forkserver.ensure_running()
+    finally:
+        if before is None:
+            del os.environ[LAB_VARIABLE]
+        else:
+            os.environ[LAB_VARIABLE] = before
+
+
 # ---- running workers -------------------------------------------------------------------------
 
 
@@ -161,7 +178,8 @@ class Workers:
     def _start_forked(self, args: list[str], log: Path) -> _Forked:
         if self._server is None:
             self._server = multiprocessing.get_context("forkserver")
-            self._server.set_forkserver_preload([*PRELOAD, *judging_modules(self.lab)])
+            self._server.set_forkserver_preload([*PRELOAD, *judging_modules(self.lab), PREPARE])
+            _start_server(self.lab)
         process = _ForkServerProcess(target=_forked_worker, args=(args, str(log), self.env))
         process.start()
         return _Forked(process)

@@ -3,12 +3,16 @@ pipeline's, builds it for a lab)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from grader.execution import limits
 from grader.execution.resources import ResourceLimits
 from grader.model.results import Isolation
+
+# Each question's id and its graded functions, in the lab's order
+QuestionFunctions = tuple[tuple[str, tuple[str, ...]], ...]
 
 
 @dataclass(frozen=True)
@@ -32,11 +36,17 @@ class ExecutionConfig:
     optional_stubs: frozenset[str] = frozenset()
     kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
     # Each question's graded functions, in the lab's order: a function that hung is not waited on
-    # again, neither by a later cell nor by a question's probe (hangs.py)
-    question_functions: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    # again, neither by a later cell nor by a question's probe (hangs.py). Or how to have them,
+    # asked when first needed (a cell that hung, the probes): the grader's process then imports
+    # the lab's questions while the kernel starts, not before (a second and more, torch's import).
+    question_functions: QuestionFunctions | Callable[[], QuestionFunctions] = ()
+
+    def functions_by_question(self) -> QuestionFunctions:
+        given = self.question_functions
+        return given() if callable(given) else given
 
     @property
     def graded_functions(self) -> tuple[str, ...]:
         return tuple(
-            dict.fromkeys(f for _, functions in self.question_functions for f in functions)
+            dict.fromkeys(f for _, functions in self.functions_by_question() for f in functions)
         )

@@ -258,7 +258,7 @@ class _Grading:
     def probe(self, request: ProbeRequest) -> ProbeRun:
         """Run one question's probe, in a fresh kernel if the last one died."""
         question = request.question
-        functions = dict(self.config.question_functions).get(question, ())
+        functions = dict(self.config.functions_by_question()).get(question, ())
         hung = {f: self.hung[f] for f in functions if f in self.hung}
         if functions and len(hung) == len(functions):  # nothing of it can run: no wait at all
             return ProbeRun(question, "ok", {"errors": {f: h.error() for f, h in hung.items()}})

@@ -9,6 +9,7 @@ also says which versions differ from it (`untested`)."""
 
 from __future__ import annotations
 
+import functools
 import platform
 from importlib import metadata
 from pathlib import Path
@@ -22,6 +23,7 @@ TESTED_FILE = "tested-versions.txt"
 KIT_ROOT = Path(__file__).resolve().parents[2]  # the checkout (or the unpacked zip) around grader/
 
 
+@functools.cache  # (what this process runs: a package installed since is not what it imported)
 def _version(package: str) -> str:
     try:
         return metadata.version(package)

@@ -1,0 +1,28 @@
+"""Imported last by a batch's forkserver (after `workers.PRELOAD` and the lab's question modules):
+what every grading of the batch makes alike is made here once, and each worker forked from the
+server starts with it (`pipeline.warm`: the lab's questions, the reference, every question's inputs
+for the batch's seed, ...). Each submission is still graded in a process of its own.
+
+The batch names its lab to the server by `GRADER_LAB` (`workers.Workers`), the one way across into
+that process; without it, nothing is made here.
+"""
+
+from __future__ import annotations
+
+import os
+
+from grader.model.lab import LAB_VARIABLE, lab_of_environment
+from grader.pipeline import warm
+
+
+def preload() -> None:
+    """Warm the batch's lab; what fails is left for each grading to report (as it would)."""
+    if not os.environ.get(LAB_VARIABLE):
+        return
+    try:
+        warm(lab_of_environment(os.environ))
+    except Exception:  # noqa: BLE001 - each grading says what is wrong, as it would without
+        pass
+
+
+preload()
