@@ -6,7 +6,7 @@ CONSTRAINTS := $(if $(wildcard /opt/wheels/torch-2.13.0+cpu-*),-c constraints/th
 export SDL_VIDEODRIVER ?= dummy
 export MPLBACKEND ?= Agg
 
-.PHONY: setup grade test check lint format clean
+.PHONY: setup grade test check lint format clean bench
 
 setup: $(VENV)/.installed
 	@command -v bwrap >/dev/null 2>&1 || echo "NOTE: bubblewrap is not installed: the grader will fall back to weaker isolation. Install it: sudo apt-get install bubblewrap (Debian/Ubuntu), sudo dnf install bubblewrap (Fedora)."
@@ -36,6 +36,11 @@ check: setup
 	$(PY) -m ruff format --check .
 	$(PY) -m grader build --check
 	GRADER_ZYGOTE=off $(PY) -m pytest -n 2 -q -m "not kernel and not browser and not slow"
+
+# How fast grading is (issue 31): grade against a bare notebook run, phase by phase, and a batch of
+# 40 at -j 2; its last line has the two figures. (make test runs its quick mode: tests/test_bench_guard.py)
+bench: setup
+	$(PY) benchmarks/whole_process.py
 
 lint: setup
 	$(PY) -m ruff check .

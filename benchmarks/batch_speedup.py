@@ -39,13 +39,18 @@ def make_class(folder: Path, count: int) -> None:
         shutil.copy(LAB.solution_path, student / "lab3.ipynb")
 
 
-def run_batch(submissions: Path, out: Path, jobs: int, zygote: bool) -> tuple[float, float, float]:
+def run_batch(
+    submissions: Path, out: Path, jobs: int, zygote: bool, checkout: Path | None = None
+) -> tuple[float, float, float]:
     """Wall-clock, CPU and kernel CPU seconds of one batch (the kernels' NaN without a cgroup,
     whose CPU is then the whole machine's: measure on an idle machine); fails loudly unless every
-    submission ran ok."""
+    submission ran ok. With `checkout`, that checkout's grader grades."""
     argv = [sys.executable, "-m", "grader", "batch", str(submissions), "--out", str(out)]
     env = {ZYGOTE_VARIABLE: "" if zygote else OFF}
-    measured = run_measured([*argv, "-j", str(jobs)], cwd=Path.cwd(), extra_env=env)
+    if checkout is not None:
+        env["PYTHONPATH"] = str(checkout)
+    cwd = checkout or Path.cwd()
+    measured = run_measured([*argv, "-j", str(jobs)], cwd=cwd, extra_env=env)
     with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
         rows = list(csv.DictReader(source))
     statuses = [row["status"] for row in rows]

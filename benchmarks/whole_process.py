@@ -110,9 +110,9 @@ class Cgroup:
     def pids(self) -> list[int]:
         """Every process in it, those of the cgroups below it too (a grading's own, v2)."""
         found = []
-        for procs in [self.folder / "cgroup.procs", *self.folder.glob("**/cgroup.procs")]:
-            with contextlib.suppress(OSError):
-                found += [int(p) for p in procs.read_text().split()]
+        for folder, _, _ in os.walk(self.folder):  # (a grading's cgroup may go meanwhile)
+            with contextlib.suppress(OSError, ValueError):
+                found += [int(p) for p in Path(folder, "cgroup.procs").read_text().split()]
         return list(dict.fromkeys(found))
 
     def cpu(self) -> float:
@@ -146,29 +146,68 @@ def _is_kernel(pid: int) -> bool:
     return b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline
 
 
+def _kind(pid: int) -> str:
+    """What a process of a grading or a batch is, by its command line (a forked worker keeps its
+    forkserver's, a zygote's kernel its zygote's)."""
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return "gone"
+    if not cmdline:  # it has ended (a zombie): it was what it was last seen as
+        return "gone"
+    if b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline:
+        return "kernels and zygote"
+    if b"multiprocessing.forkserver" in cmdline:
+        try:
+            ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            parent = Path(f"/proc/{ppid}/cmdline").read_bytes()
+        except (OSError, ValueError, IndexError):
+            return "gone"
+        return "workers" if b"multiprocessing.forkserver" in parent else "forkserver"
+    if cmdline.split(b"\0", 1)[0].endswith(b"bwrap"):
+        return "bubblewrap"
+    if b"\0-I\0-S\0-c\0" in cmdline:
+        return "sandbox placeholders"
+    if b"\0grader\0" in cmdline:
+        return "grader command"
+    return "other: " + cmdline.replace(b"\0", b" ").decode(errors="replace")[:60]
+
+
 class KernelSampler(threading.Thread):
-    """Samples the CPU of every kernel in a cgroup until stopped: the kernels' CPU, to the last
-    sample of each (the cgroup's total counts all of it)."""
+    """Samples the CPU of every process in a cgroup until stopped: the kernels' CPU, to the last
+    sample of each (the cgroup's total counts all of it), and every process's by its kind."""
 
     def __init__(self, cgroup: Cgroup) -> None:
         super().__init__(daemon=True)
         self.cgroup, self.done = cgroup, threading.Event()
         self.seen: dict[int, float] = {}
+        self.every: dict[int, tuple[str, float]] = {}
 
     def run(self) -> None:
         while not self.done.wait(SAMPLE_EVERY):
             for pid in self.cgroup.pids():
+                cpu = _cpu_of(pid)
+                if cpu is None:
+                    continue
                 # (looked at again each time: a kernel is bwrap's fork until it has exec'd python)
+                kind = _kind(pid)
+                if kind != "gone":
+                    self.every[pid] = (kind, max(cpu, self.every.get(pid, ("", 0.0))[1]))
                 if pid not in self.seen and not _is_kernel(pid):
                     continue
-                cpu = _cpu_of(pid)
-                if cpu is not None:
-                    self.seen[pid] = max(cpu, self.seen.get(pid, 0.0))
+                self.seen[pid] = max(cpu, self.seen.get(pid, 0.0))
 
     def total(self) -> float:
         self.done.set()
         self.join()
         return sum(self.seen.values())
+
+    def kinds(self) -> dict[str, float]:
+        """CPU seconds by kind of process, as last sampled."""
+        found: dict[str, float] = {}
+        for kind, cpu in self.every.values():
+            found[kind] = found.get(kind, 0.0) + cpu
+        return found
 
 
 def run_measured(
@@ -187,12 +226,13 @@ def run_measured(
     )
     wall = time.perf_counter() - started
     kernel = sampler.total() if sampler else float("nan")
+    kinds = sampler.kinds() if sampler else {}
     cpu = cgroup.cpu() if cgroup else machine_cpu() - machine
     if cgroup:
         cgroup.remove()
     if done.returncode != 0:
         raise SystemExit(f"{argv} exited {done.returncode}:\n{done.stderr[-2000:]}")
-    return {"wall": wall, "cpu": cpu, "kernel": kernel}
+    return {"wall": wall, "cpu": cpu, "kernel": kernel, "kinds": kinds}  # type: ignore[dict-item]
 
 
 # ---- the pairs -----------------------------------------------------------------------------------
@@ -299,7 +339,9 @@ class Phases:
     def wrap(self, owner: Any, name: str, label: Any) -> None:
         """Time every call of `owner.name` (a function or a coroutine function) as a span labelled
         `label` (or `label(*args)`)."""
-        original = getattr(owner, name)
+        original = getattr(owner, name, None)
+        if original is None:  # (another checkout's grader, without it)
+            return
         phases = self
 
         def text(args: tuple, kwargs: dict) -> str:
@@ -564,11 +606,14 @@ def _category(label: str) -> str:
     return "other (between phases)"
 
 
-def _instrumented(kind: str) -> tuple[dict[str, Any], dict[str, float]]:
-    """One instrumented child run: its phases, and its whole process's wall and CPU."""
+def _instrumented(kind: str, checkout: Path = ROOT) -> tuple[dict[str, Any], dict[str, float]]:
+    """One instrumented child run (with `checkout`'s grader): its phases, and its whole process's
+    wall and CPU."""
+    env = {"PYTHONPATH": str(checkout)} if checkout != ROOT else {}
     with tempfile.TemporaryDirectory(prefix=f"whole-process-{kind}-") as tmp:
         spawned = time.time()
-        measured = run_measured([sys.executable, __file__, f"--{kind}-child", tmp], ROOT)
+        argv = [sys.executable, __file__, f"--{kind}-child", tmp]
+        measured = run_measured(argv, checkout, env)
         ended = spawned + measured["wall"]
         data = json.loads((Path(tmp) / "phases.json").read_text())
     data.update(spawned=spawned, ended=ended, measured=measured)
@@ -628,10 +673,10 @@ def _print_run(title: str, data: dict[str, Any]) -> dict[str, list[float]]:
     return kinds
 
 
-def phase_table() -> None:
+def phase_table(checkout: Path = ROOT) -> None:
     bare, _ = _instrumented("bare")
-    grade, _ = _instrumented("grade")
-    worker, _ = _instrumented("worker")
+    grade, _ = _instrumented("grade", checkout)
+    worker, _ = _instrumented("worker", checkout)
     bare_kinds = _print_run("the bare run, phase by phase", bare)
     grade_kinds = _print_run("one grading, phase by phase", grade)
     worker_kinds = _print_run(
@@ -663,18 +708,35 @@ def phase_table() -> None:
 # ---- a batch -------------------------------------------------------------------------------------
 
 
-def batch(count: int, jobs: int) -> dict[str, float]:
-    """A batch of `count` copies of the solution at -j `jobs`: its wall and CPU a submission."""
-    from batch_speedup import make_class, run_batch
+def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
+    """A batch of `count` copies of the solution at -j `jobs` (with `checkout`'s grader): its wall
+    and CPU a submission, every copy graded ok and alike (else it stops)."""
+    import csv
+
+    from batch_speedup import make_class
 
     with tempfile.TemporaryDirectory(prefix="whole-process-batch-") as tmp:
         make_class(Path(tmp) / "class", count)
-        wall, cpu, kernels = run_batch(Path(tmp) / "class", Path(tmp) / "out", jobs, True)
+        out = Path(tmp) / "out"
+        argv = [sys.executable, "-m", "grader", "batch", str(Path(tmp) / "class"), "--out"]
+        env = {"PYTHONPATH": str(checkout)} if checkout != ROOT else {}
+        measured = run_measured([*argv, str(out), "-j", str(jobs)], checkout, env)
+        with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
+            rows = list(csv.DictReader(source))
+    if [row["status"] for row in rows] != ["ok"] * count or len({r["total"] for r in rows}) != 1:
+        raise SystemExit(f"the batch did not grade every copy ok and alike: {rows}")
+    wall, cpu, kernels = measured["wall"], measured["cpu"], measured["kernel"]
     print(
         f"\nbatch of {count} copies at -j {jobs}: {wall:.1f} s ({count / wall * 60:.1f} a minute), "
         f"{cpu / count:.2f} CPU-s a submission (kernels and zygote {kernels / count:.2f}, the "
         f"grader's own {(cpu - kernels) / count:.2f}); load {os.getloadavg()[0]:.2f}"
     )
+    kinds: dict[str, float] = measured["kinds"]  # type: ignore[assignment]
+    counted = sum(kinds.values())
+    print("  CPU-s a submission by process, as sampled every 20 ms (short-lived ones are missed):")
+    for kind, seconds in sorted(kinds.items(), key=lambda item: -item[1]):
+        print(f"    {kind:24s} {seconds / count:5.3f}")
+    print(f"    {'not sampled':24s} {(cpu - counted) / count:5.3f}")
     return {"wall": wall, "cpu": cpu / count, "grader": (cpu - kernels) / count}
 
 
@@ -710,12 +772,15 @@ def main() -> None:
     args = parser.parse_args()
     if args.quick:
         args.pairs, args.batch, args.no_phases = 1, QUICK_BATCH, True
-    figures = pairs(max(args.pairs, 1), args.checkout.resolve(), args.lean)
+    checkout = args.checkout.resolve()
+    figures = pairs(args.pairs, checkout, args.lean) if args.pairs else None
     if not args.no_phases:
-        phase_table()
-    batched = batch(args.batch, args.jobs) if args.batch else None
-    ratio = figures["grade"] / figures["bare"]
-    line = f"grade/bare {ratio:.2f}x (target {TARGET_RATIO}x)"
+        phase_table(checkout)
+    batched = batch(args.batch, args.jobs, checkout) if args.batch else None
+    ratio = figures["grade"] / figures["bare"] if figures else None
+    line = (
+        f"grade/bare {ratio:.2f}x (target {TARGET_RATIO}x)" if ratio else "grade/bare not measured"
+    )
     if batched:
         line += (
             f" | batch of {args.batch} at -j {args.jobs}: {batched['cpu']:.2f} CPU-s a submission "
@@ -723,7 +788,7 @@ def main() -> None:
             f"(target {TARGET_GRADER_CPU})"
         )
     if args.quick:
-        gross = ratio > 2 * RECORDED["ratio"]
+        gross = ratio is not None and ratio > 2 * RECORDED["ratio"]
         cpu_counted = Cgroup.available()  # else the machine's: anything else running counts
         if batched and cpu_counted and batched["cpu"] > 2 * RECORDED["quick_cpu"]:
             gross = True

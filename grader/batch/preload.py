@@ -9,6 +9,7 @@ that process; without it, nothing is made here.
 
 from __future__ import annotations
 
+import gc
 import os
 
 from grader.model.lab import LAB_VARIABLE, lab_of_environment
@@ -16,13 +17,15 @@ from grader.pipeline import warm
 
 
 def preload() -> None:
-    """Warm the batch's lab; what fails is left for each grading to report (as it would)."""
-    if not os.environ.get(LAB_VARIABLE):
-        return
-    try:
-        warm(lab_of_environment(os.environ))
-    except Exception:  # noqa: BLE001 - each grading says what is wrong, as it would without
-        pass
+    """Warm the batch's lab (what fails is left for each grading to report, as it would), then
+    freeze what the server holds: a worker's collections of garbage no longer visit (and so
+    copy, page by page) the objects it inherited, a third of a worker's CPU."""
+    if os.environ.get(LAB_VARIABLE):
+        try:
+            warm(lab_of_environment(os.environ))
+        except Exception:  # noqa: BLE001 - each grading says what is wrong, as it would without
+            pass
+    gc.freeze()
 
 
 preload()

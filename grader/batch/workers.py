@@ -46,6 +46,8 @@ PRELOAD = [
     "grader.cli.grade",
     "grader.reports.html",
     "grader.execution.warm",  # the caches every grading fills alike (nbformat's, jupyter's)
+    "numpy.ma",  # (what the judges import on their first use)
+    "encodings.cp437",
 ]
 PREPARE = "grader.batch.preload"  # last: it names the batch's lab by GRADER_LAB
 

@@ -31,8 +31,9 @@ def read_submission(path: Path) -> nbformat.NotebookNode:
         raise InvalidNotebook(
             f"{path.name} is nbformat {raw.get('nbformat')}: save it with Jupyter 4 or later"
         )
-    try:
-        nb = nbformat.reads(text, as_version=4)
+    try:  # (what nbformat.reads does, from the JSON read above, validated once)
+        nb = nbformat.versions[4].to_notebook_json(raw, minor=raw.get("nbformat_minor") or 0)
+        nb = nbformat.convert(nb, 4)
         nbformat.validate(nb)
     except Exception as error:  # nbformat raises several kinds; all mean the same to a student
         message = str(error).splitlines()[0][:200]

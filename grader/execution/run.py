@@ -103,10 +103,18 @@ class _Grading:
     def __post_init__(self) -> None:
         self.own_cells = len(self.nb.cells)  # the grader's cells are appended after these
         self.rerun_left = self.config.budget
-        self.names = [
-            hangs.cell_names(c.source) if c.cell_type == "code" else hangs.cell_names("")
-            for c in self.nb.cells
-        ]
+        self._names: list[hangs.CellNames] | None = None
+
+    @property
+    def names(self) -> list[hangs.CellNames]:
+        """Each cell's names (`hangs.cell_names`), read once a cell has hung: until then the
+        grading has no use for them."""
+        if self._names is None:
+            self._names = [
+                hangs.cell_names(c.source) if c.cell_type == "code" else hangs.cell_names("")
+                for c in self.nb.cells[: self.own_cells]
+            ]
+        return self._names
 
     def _new_kernel(self) -> Kernel:
         self.kernels_started += 1
