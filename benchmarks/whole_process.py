@@ -748,7 +748,7 @@ TARGET_GRADER_CPU = 0.3  # ... of it the grader's own
 QUICK_BATCH = 4
 # This machine's figures (2 cores), from the closing note of issue 31: the guard fails at twice
 # these. (A batch of QUICK_BATCH pays the zygote's start over fewer submissions: its own figure.)
-RECORDED = {"ratio": 1.63, "cpu": 2.43, "quick_cpu": 4.0}
+RECORDED = {"ratio": 1.43, "cpu": 1.79, "quick_cpu": 3.56}  # 2026-12-22, idle, after issue 31
 
 
 def main() -> None:

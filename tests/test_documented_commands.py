@@ -36,6 +36,7 @@ NOT_RUN = {
     "make test": "it runs this suite",
     "make check": "it runs this suite's fast part (and tests/test_layers.py checks its marker)",
     "make setup": "the environment is set up already; `make grade` below runs it as a no-op",
+    "make bench": "minutes of benchmark: tests/test_bench_guard.py runs its quick mode",
     "source .venv/bin/activate": "what every command here runs in: .venv/bin first on PATH",
     "python -m grader": "a name in a sentence, not a command",
     "python -m grader grade": "a name in a sentence, not a command",
