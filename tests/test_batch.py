@@ -254,6 +254,8 @@ def test_a_killed_or_crashed_grader_still_gives_a_report_and_a_row(tmp_path):
         report = json.loads(sub.output(out, ".json").read_text(encoding="utf-8"))
         assert [q["id"] for q in report["questions"]] == list(QUESTIONS)
         assert report["execution"]["status"] == "grader_error"
+        # the isolation the batch handed the grader, not "none": the overview lists "none" apart
+        assert report["execution"]["isolation"] == "bwrap"
         assert words in report["execution"]["message"]
         assert words in sub.output(out, ".md").read_text(encoding="utf-8")
     # A report the batch had to write itself is tried again next time; real ones are not.

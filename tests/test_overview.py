@@ -245,6 +245,15 @@ def test_the_blank_and_the_ungraded_are_a_short_list_apart_from_the_mistakes():
         assert page not in mistakes, page
 
 
+def test_pass_rates_count_the_attempted_and_graded_only_and_say_so():
+    html = overview_html(swamped_class(), LAB)
+    table = section(html, "Questions and tests")
+    assert "Of the 5 submissions attempted and graded (the 3 not attempted or not graded" in table
+    # the three set aside scored 0 everywhere: counted, no question would read 5 / 8
+    for question in LAB.questions:
+        assert re.search(rf"<th>{question.id}</th><td>all tests</td><td[^>]*>\d / 5</td>", table)
+
+
 def test_a_mistake_is_one_row_counted_in_submissions_however_many_tests_it_failed():
     mistakes = section(overview_html(swamped_class(), LAB), "Mistakes")
     table = rows(mistakes)

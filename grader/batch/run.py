@@ -136,7 +136,7 @@ def grade_one(submission: Submission, config: BatchConfig, workers: Workers) -> 
             seconds = time.monotonic() - started
             status = "timeout" if returncode is None else "grader_error"
             results = write_fallback_report(
-                submission, report, feedback, config.lab, status, why, seconds
+                submission, report, feedback, config.lab, status, why, seconds, config.isolation
             )
             outcome = "fallback"
         if outcome == "fallback" or not page_of(report).exists():  # the worker writes it otherwise

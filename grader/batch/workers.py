@@ -30,7 +30,7 @@ from grader.atomic import write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import read_json
 from grader.model.lab import LAB_VARIABLE, Lab
-from grader.model.results import ExecutionStatus, GradingResults
+from grader.model.results import ExecutionStatus, GradingResults, Isolation
 from grader.pipeline import not_graded
 from grader.reports.render import feedback_markdown
 
@@ -306,11 +306,12 @@ def write_fallback_report(
     status: ExecutionStatus,
     why: str,
     seconds: float,
+    isolation: Isolation,
 ) -> GradingResults:
     """For a grader that crashed, hung or was killed: its report and feedback, every question at
     0, `execution.status` `status` (grader_error, or timeout for one that ran over its time),
-    saying `why`."""
-    results = not_graded(lab, submission.path.name, status, why, seconds)
+    saying `why`, and `isolation` the one the batch handed it (its kernel ran so, if it ran)."""
+    results = not_graded(lab, submission.path.name, status, why, seconds, isolation)
     write_atomically(report, json.dumps(results.to_dict(), indent=2) + "\n")
     write_atomically(feedback, feedback_markdown(results))
     return results

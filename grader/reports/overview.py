@@ -178,6 +178,14 @@ def _rate_cell(part: int, whole: int) -> str:
     )
 
 
+def _rates_note(counted: int, set_aside: int) -> str:
+    """What the pass rates count: the submissions attempted and graded, not those set aside."""
+    apart = (
+        f" (the {set_aside} not attempted or not graded, below, are left out)" if set_aside else ""
+    )
+    return f'<p class="note">Of the {counted} submissions attempted and graded{apart}.</p>'
+
+
 def _questions_table(entries: Sequence[ClassEntry], lab: Lab) -> str:
     full: Counter[str] = Counter()
     points: defaultdict[str, float] = defaultdict(float)
@@ -398,7 +406,8 @@ def overview_html(entries: Sequence[ClassEntry], lab: Lab, final_max: float | No
         "<h2>Scores</h2>",
         *_scores(entries, lab, final_max, len(set_aside)),
         "<h2>Questions and tests</h2>",
-        _questions_table(entries, lab),
+        _rates_note(len(others), len(set_aside)),
+        _questions_table(others, lab),
         "<h2>Not attempted or not graded</h2>",
         '<p class="note">These score 0 and are left out of the mistakes below.</p>',
         _set_aside(set_aside),
