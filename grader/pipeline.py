@@ -8,7 +8,6 @@ the inputs (in a thread, while the kernel starts and runs the notebook), probe (
 
 from __future__ import annotations
 
-import copy
 import functools
 import time
 from collections.abc import Mapping
@@ -234,12 +233,14 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
 
 
 def prepared_inputs(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict[str, Any]]:
-    """Every question's inputs (`grading.prepare` with the lab's reference): a copy of those
-    `warm` made, when it made them for this lab, seed and probe time, else made now. The same
-    either way: they come from the seed alone."""
-    warmed = _WARMED.get((lab.spec, seed, probe_timeout))
+    """Every question's inputs (`grading.prepare` with the lab's reference): those `warm` made,
+    when it made them for this lab, seed and probe time, else made now. The same either way: they
+    come from the seed alone. The warmed ones are handed over once, not copied: a forked grading
+    has them as its own (copying would touch every page the fork shares), and a later grading in
+    the same process makes its own."""
+    warmed = _WARMED.pop((lab.spec, seed, probe_timeout), None)
     if warmed is not None:
-        return copy.deepcopy(warmed)  # (a grading's inputs are its own, whatever it does to them)
+        return warmed
     return grading.prepare(lab, seed, load_reference(lab), probe_timeout=probe_timeout)
 
 
