@@ -11,7 +11,7 @@ from collections.abc import Iterable
 
 from grader.answers import manual
 from grader.model.lab import Lab
-from grader.model.results import GradingResults
+from grader.model.results import GradingResults, LateInfo
 
 NOT_SCORED = "not scored yet"  # the comment of a row whose written answers are not all scored
 # What each grading used, from its cgroup's counters (empty where the machine keeps none).
@@ -61,10 +61,13 @@ def course_cells(report: GradingResults, written: float | None) -> dict[str, str
         if late.days is None:
             cells.update(late_days=UNKNOWN_TIME, penalty="", final="")
         else:
-            penalty = late.penalty
-            total = report.score + (written or 0.0)
-            final = 0.0 if late.zeroed else max(0.0, total - penalty)
             cells["late_days"] = str(late.days)
-            cells["penalty"] = f"{penalty:g}"
-            cells["final"] = f"{round(final, 6):g}"
+            cells["penalty"] = f"{late.penalty:g}"
+            cells["final"] = f"{late_final(report.score + (written or 0.0), late):g}"
     return cells
+
+
+def late_final(score: float, late: LateInfo) -> float:
+    """`score` after the late policy's verdict: 0 when zeroed, else less the penalty, never
+    below 0."""
+    return 0.0 if late.zeroed else round(max(0.0, score - late.penalty), 6)

@@ -24,6 +24,7 @@ import unicodedata
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
+from grader.course.columns import late_final
 from grader.course.policy import CourseError
 from grader.model.results import GradingResults, Submitter
 
@@ -290,10 +291,7 @@ def entry_of(
             return GradedEntry(file, people, float(row["final"]))
         if late is None:
             return GradedEntry(file, people, float(row.get("total") or 0.0))
-        if late.zeroed:
-            return GradedEntry(file, people, 0.0)
-        automatic = float(row.get("total") or 0.0) - late.penalty
-        return GradedEntry(file, people, round(max(0.0, automatic), 6))
+        return GradedEntry(file, people, late_final(float(row.get("total") or 0.0), late))
     total = float(row.get("total") or 0.0)
     if not automatic_only:
         total += float(row.get("written") or 0.0)
