@@ -47,6 +47,7 @@ from grader.course.lms import (
     unscored_answers,
 )
 from grader.model.lab import Lab, load_lab
+from grader.model.results import GradingResults
 
 EXIT_MISFIT, EXIT_USAGE = 1, 2
 
@@ -110,9 +111,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         scores = saved_scores(out, known, lab)
         for problem in scores.problems:
             print(f"gradebook: left out: {problem}", file=sys.stderr)
-        write_gradebook_rows(out, graded, scores, lab)
-        for note in refresh_overview(out, graded, lab):  # (its finals are the gradebook's)
-            print(f"gradebook: {note}", file=sys.stderr)
+        _write_gradebook(out, graded, scores, lab)
         print(f"gradebook: {out / GRADEBOOK}: {len(graded)} rows")
         return lms_files(args, out, lab, graded)
     if not args.manual.is_file():
@@ -142,9 +141,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
     current = {relative: manual.report_digests(report, lab) for relative, report in graded}
     scores, stale = manual.settled(scores, current)
     write_atomically(out / manual.MERGED, manual.merged_text(scores, lab, stale))
-    write_gradebook_rows(out, graded, scores, lab)
-    for note in refresh_overview(out, graded, lab):  # (its finals are the gradebook's)
-        print(f"gradebook: {note}", file=sys.stderr)
+    _write_gradebook(out, graded, scores, lab)
     for file, ids in sorted(stale.items()):
         row = scores.rows[file]
         print(
@@ -192,7 +189,9 @@ def _unscored_lines(
     return lines
 
 
-def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[str, dict]]) -> int:
+def lms_files(
+    args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[str, GradingResults]]
+) -> int:
     """The LMS's import files asked for, from the gradebook just written: every problem (a
     submission with no student, a student the roster lacks) printed and nothing written (exit 1);
     students with no submission listed. Written answers not all scored: named, and nothing
@@ -262,3 +261,13 @@ def lms_files(args: argparse.Namespace, out: Path, lab: Lab, graded: list[tuple[
                 file=sys.stderr,
             )
     return status
+
+
+def _write_gradebook(
+    out: Path, graded: list[tuple[str, GradingResults]], scores: manual.ManualScores, lab: Lab
+) -> None:
+    """gradebook.csv from the reports and the TA's `scores`, and the class overview rewritten
+    with its finals (the overview's finals are the gradebook's)."""
+    write_gradebook_rows(out, graded, scores, lab)
+    for note in refresh_overview(out, graded, lab):
+        print(f"gradebook: {note}", file=sys.stderr)
