@@ -155,9 +155,8 @@ class OutputBound:
             self.dropped[cell_index] = self.dropped.get(cell_index, 0) + dropped_on_arrival
         if output.get("output_type") == "error":
             cut_error(output)
-        size = output_size(output)
-        if output.get("output_type") == "error":
             return True
+        size = output_size(output)
         here = self.cell_kept.get(cell_index, 0)
         if here + size > self.per_cell or self.kept + size > self.per_grading:
             if size:

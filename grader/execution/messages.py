@@ -8,7 +8,7 @@ from typing import Protocol
 
 from grader.execution.bounded import OutputBound
 from grader.execution.config import ExecutionConfig
-from grader.execution.hangs import Hang
+from grader.execution.hangs import PASSED_OVER, Hang
 from grader.execution.watchdog import Stopped
 from grader.model.results import ExecutionError
 
@@ -112,7 +112,8 @@ def _hang_notes(grading: _Grading) -> list[str]:
     for hang in grading.hung.values():
         if hang.cell is None:  # it hung in a probe: the probe's note says so
             continue
-        over = [i + 1 for i, why in grading.passed_over.items() if f"calls {hang.function}," in why]
+        why_over = PASSED_OVER.format(function=hang.function, cell=hang.cell)
+        over = [i + 1 for i, why in grading.passed_over.items() if why == why_over]
         text = f"{hang.function} hung in cell {hang.cell}: the grader did not wait on it again"
         if over:
             verb = "calls" if len(over) == 1 else "call"
