@@ -17,6 +17,7 @@ from typing import Any
 import zmq
 from jupyter_client.asynchronous import AsyncKernelClient
 from jupyter_client.connect import channel_socket_types
+from jupyter_client.kernelspec import KernelSpec
 from jupyter_client.manager import AsyncKernelManager
 from jupyter_client.session import Session
 from traitlets import Bool, Dict, DottedObjectName, Integer, List, Type, Unicode, default
@@ -30,6 +31,10 @@ from grader.execution.bounded import (
 )
 from grader.execution.bwrap import sandbox_view
 from grader.execution.isolation import PYTHON
+
+# The kernel every grading runs: ipykernel on the grader's own interpreter, the one whose folders
+# the sandbox shows (python_dirs), whatever kernel specs the machine has installed.
+KERNEL_ARGV = (PYTHON, "-m", "ipykernel_launcher", "-f", "{connection_file}")
 
 
 class PromptKernelClient(AsyncKernelClient):
@@ -116,6 +121,20 @@ class SandboxedKernelManager(AsyncKernelManager):
     client_factory = Type(PromptKernelClient, klass=AsyncKernelClient)
     sandbox_init = 0  # the sandbox's first process, once started (0: not sandboxed)
 
+    @property
+    def kernel_spec(self) -> KernelSpec:
+        """The grader's own kernel (KERNEL_ARGV), never looked up: jupyter_client's lookup imports
+        IPython into the grader to find the kernel folders, about 0.4 s before every kernel's
+        launch, and an installed `python3` spec could name an interpreter the sandbox hides."""
+        if self._kernel_spec is None:
+            self._kernel_spec = KernelSpec(
+                argv=list(KERNEL_ARGV),
+                display_name="Python 3 (ipykernel)",
+                language="python",
+                interrupt_mode="signal",  # "message" in a sandbox: see _async_pre_start_kernel
+            )
+        return self._kernel_spec
+
     @default("session")
     def _bounded_session(self) -> Session:
         """The manager's and its client's session: oversized contents are never parsed."""
@@ -132,7 +151,6 @@ class SandboxedKernelManager(AsyncKernelManager):
             os.chown(self.connection_file, self.kernel_uid, self.kernel_gid)
         if self.interrupt_by_message and self.kernel_spec is not None:
             self.kernel_spec.interrupt_mode = "message"
-        cmd = [PYTHON if arg == sys.executable else arg for arg in cmd]
         return cmd, kw
 
     async def _async_launch_kernel(self, kernel_cmd: list[str], **kw: Any) -> None:
