@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 import nbformat
@@ -21,7 +22,6 @@ import nbformat
 from grader import __version__
 from grader.answers import extract_answers, solution_answers
 from grader.authoring.build import optional_stubs
-from grader.checks import grading
 from grader.execution import hangs, limits
 from grader.execution.config import ExecutionConfig
 from grader.execution.isolation import IsolationChoice, bwrap_problem, resolve_isolation
@@ -127,6 +127,14 @@ class GradingConfig:
         )
 
 
+def _grading() -> ModuleType:
+    """grader.checks.grading, imported when first needed: by a grading's preparation thread while
+    its kernel starts (it imports numpy: 0.2 s the kernel's launch no longer waits for)."""
+    from grader.checks import grading
+
+    return grading
+
+
 def handed_over(environ: Mapping[str, str]) -> dict[str, str | None]:
     """What a batch hands the gradings of its workers through their environment (their only way
     across into the worker process), as GradingConfig's fields: read once, at the worker's entry
@@ -159,7 +167,7 @@ def not_graded(
 ) -> GradingResults:
     """The report of a submission that could not be graded: every question present, at 0."""
     execution = ExecutionResult(status, seconds, (), message, isolation)
-    questions = tuple(grading.all_failed(q, f"not graded: {message}") for q in lab.questions)
+    questions = tuple(_grading().all_failed(q, f"not graded: {message}") for q in lab.questions)
     environment = fingerprint(lab.packages, grader=__version__, isolation=isolation)
     answers = written_answers(lab, None)
     return GradingResults(
@@ -214,7 +222,7 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
             execution, runs = run_submission(
                 nb,
                 path.parent,
-                lambda: grading.requests(lab, prepared.result()),
+                lambda: _grading().requests(lab, prepared.result()),
                 execution_config,
                 notebook_name=path.name,
             )
@@ -222,7 +230,7 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
             execution, runs = _not_run(lab, error, started, execution_config.isolation)
         inputs = prepared.result()
     cells = submitted_cells(nb, execution)
-    questions = tuple(grading.judge(q, inputs[q.id], runs[q.id], cells) for q in lab.questions)
+    questions = tuple(_grading().judge(q, inputs[q.id], runs[q.id], cells) for q in lab.questions)
     environment = fingerprint(
         lab.packages, grader=__version__, seed=config.seed, isolation=execution_config.isolation
     )
@@ -241,7 +249,7 @@ def prepared_inputs(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict
     warmed = _WARMED.pop((lab.spec, seed, probe_timeout), None)
     if warmed is not None:
         return warmed
-    return grading.prepare(lab, seed, load_reference(lab), probe_timeout=probe_timeout)
+    return _grading().prepare(lab, seed, load_reference(lab), probe_timeout=probe_timeout)
 
 
 def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE_TIMEOUT) -> None:

@@ -15,11 +15,9 @@ from grader.execution.isolation import (
     IsolationUnavailable,
     no_isolation_warning,
 )
-from grader.gradescope.results import gradescope_results
 from grader.model.lab import Lab, load_lab
 from grader.model.results import GradingResults
 from grader.pipeline import DEFAULT_SEED, GradingConfig, grade_notebook, handed_over
-from grader.reports.html import feedback_html
 from grader.reports.render import feedback_markdown, score_table
 
 UNITS = {"": 1, "K": 2**10, "M": 2**20, "G": 2**30, "T": 2**40}
@@ -153,12 +151,25 @@ def parser() -> argparse.ArgumentParser:
     return p
 
 
+def _gradescope(results: GradingResults) -> str:
+    # (imported only when asked for, as the HTML's renderer: not before every kernel's start)
+    from grader.gradescope.results import gradescope_results
+
+    return json.dumps(gradescope_results(results), indent=2)
+
+
+def _html(results: GradingResults) -> str:
+    from grader.reports.html import feedback_html  # markdown-it: 0.06 s, only for --html
+
+    return feedback_html(results)
+
+
 def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
     writes = {
         args.json: lambda: json.dumps(results.to_dict(), indent=2),
-        args.gradescope: lambda: json.dumps(gradescope_results(results), indent=2),
+        args.gradescope: lambda: _gradescope(results),
         args.feedback: lambda: feedback_markdown(results),
-        args.html: lambda: feedback_html(results),
+        args.html: lambda: _html(results),
     }
     for path, render in writes.items():
         if path is not None:

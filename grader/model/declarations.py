@@ -16,8 +16,6 @@ import inspect
 from pathlib import Path
 from types import ModuleType
 
-import numpy as np
-
 from grader.model.questions import Question
 
 
@@ -64,6 +62,8 @@ def question_problems(probes: Path, q: Question) -> list[str]:
         problems.append(f"a hidden module ({q.hidden_checks}) but no hidden test")
     if not (probes / f"{q.probe}.py").is_file():
         problems.append(f"no probe {q.probe}.py in {probes}")
+    import numpy as np  # here: the `grade` command imports this module before its kernel starts
+
     try:
         judged = set(q.judges(q.make_inputs(np.random.default_rng(0), None)))
     except Exception as error:  # noqa: BLE001 - named in the problem, whatever it is

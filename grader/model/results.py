@@ -13,11 +13,12 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Literal
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from grader.model.codec import decode, encode, json_field
+
+if TYPE_CHECKING:  # (numpy itself is not imported before a grading's kernel starts)
+    import numpy as np
 
 SCHEMA_VERSION = 1
 
