@@ -15,15 +15,18 @@ costs a submission.
    CPU in it (its main thread's) and the kernel's; then both side by side by kind of phase.
 3. A batch of `--batch` copies of the solution at `-j --jobs`: its CPU a submission, every process
    of it (the batch, its forkserver and workers, the zygote, the kernels), split into the kernels'
-   (and the zygote's) and the grader's own.
+   (and the zygote's) and the grader's own. Then a class of as many real, varied submissions
+   (tests/varied_class.py: the solution, single mistakes, a stub, errors, blank answers, repeated
+   to `--batch`), measured alike: its CPU a submission and that over the copies'.
 
-The LAST line holds the two figures of issue 31: grade/bare (median wall of the pairs) and the
-batch's CPU seconds a submission. `--quick` (what CI runs): one pair and a batch of QUICK_BATCH,
-no phases; it exits 1 only on a gross regression, when a figure is over twice its RECORDED value
-(this machine's, in the closing note of issue 31), never on noise.
+The LAST line holds the figures of issue 31: grade/bare (median wall of the pairs), the batch's
+CPU seconds a submission, and the varied class's with its ratio to it. `--quick` (what CI runs):
+one pair and a batch of QUICK_BATCH, no phases, no varied class (`--varied` adds it); it exits 1
+only on a gross regression, when a figure is over twice its RECORDED value (this machine's, in the
+closing note of issue 31), never on noise.
 
 Run: .venv/bin/python benchmarks/whole_process.py [--pairs 5] [--batch 40] [--jobs 2] [--no-phases]
-     [--quick]          (make bench: the whole of it)
+     [--quick [--varied]]          (make bench: the whole of it)
 """
 
 from __future__ import annotations
@@ -35,7 +38,10 @@ STARTED = time.time()  # first, for the child's start-up figure
 import argparse  # noqa: E402
 import contextlib  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import os  # noqa: E402
+import re  # noqa: E402
+import shutil  # noqa: E402
 import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
@@ -488,6 +494,32 @@ def _as_the_forkserver() -> None:
     del os.environ[LAB_VARIABLE]
 
 
+def _wrap_checks(phases: Phases, pipeline: Any) -> None:
+    """Time grader.checks.grading's preparation of the inputs and each question's judging. The
+    pipeline imports that module when first needed (`pipeline._grading()`, so that its numpy
+    waits for the preparation thread): it is wrapped then, not imported here sooner. (Another
+    checkout's pipeline may import it at the top: `pipeline.grading`.)"""
+
+    def wrap(module: Any) -> None:
+        phases.wrap(module, "prepare", "the inputs made")
+        phases.wrap(module, "judge", lambda q, *a, **k: f"judge {q.id}")
+
+    if hasattr(pipeline, "grading"):
+        wrap(pipeline.grading)
+        return
+    original, wrapped, lock = pipeline._grading, [], threading.Lock()
+
+    def checks() -> Any:
+        module = original()
+        with lock:  # (the preparation thread and the main thread may ask at once)
+            if not wrapped:
+                wrapped.append(module)
+                wrap(module)
+        return module
+
+    pipeline._grading = checks
+
+
 def instrumented_grading(out: Path, worker: bool = False) -> None:
     """`python -m grader grade SOLUTION --json R` as the real process runs it, phase by phase;
     ends as it does (exit_now). As a batch's `worker`: preloaded first as the forkserver is
@@ -540,7 +572,7 @@ def instrumented_grading(out: Path, worker: bool = False) -> None:
     phases.wrap(lab_model, "discovered_questions", "the lab's questions imported")
     phases.wrap(lab_model, "check_questions", "the lab's questions checked")
     phases.wrap(pipeline, "load_reference", "the reference read")
-    phases.wrap(pipeline.grading, "prepare", "the inputs made")
+    _wrap_checks(phases, pipeline)
     phases.wrap(pipeline, "_optional_stubs", "the student notebook's stubs read")
     import concurrent.futures
 
@@ -553,7 +585,6 @@ def instrumented_grading(out: Path, worker: bool = False) -> None:
             return original_result(future, timeout)
 
     concurrent.futures.Future.result = result  # type: ignore[method-assign]
-    phases.wrap(pipeline.grading, "judge", lambda q, *a, **k: f"judge {q.id}")
     phases.wrap(pipeline, "written_answers", "written answers read")
     phases.wrap(pipeline, "fingerprint", "environment fingerprint")
     phases.wrap(cli_grade, "write_reports", "reports written")
@@ -708,21 +739,32 @@ def phase_table(checkout: Path = ROOT) -> None:
 # ---- a batch -------------------------------------------------------------------------------------
 
 
-def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
-    """A batch of `count` copies of the solution at -j `jobs` (with `checkout`'s grader): its wall
-    and CPU a submission, every copy graded ok and alike (else it stops)."""
+def _graded_batch(
+    write: Any, count: int, jobs: int, checkout: Path
+) -> tuple[dict[str, Any], list[dict[str, str]]]:
+    """`write(folder)` a class, grade it by a batch at -j `jobs` (with `checkout`'s grader): the
+    whole batch's measures and its gradebook's rows."""
     import csv
 
-    from batch_speedup import make_class
-
     with tempfile.TemporaryDirectory(prefix="whole-process-batch-") as tmp:
-        make_class(Path(tmp) / "class", count)
+        write(Path(tmp) / "class")
         out = Path(tmp) / "out"
         argv = [sys.executable, "-m", "grader", "batch", str(Path(tmp) / "class"), "--out"]
         env = {"PYTHONPATH": str(checkout)} if checkout != ROOT else {}
         measured = run_measured([*argv, str(out), "-j", str(jobs)], checkout, env)
         with (out / "gradebook.csv").open(encoding="utf-8", newline="") as source:
             rows = list(csv.DictReader(source))
+    if len(rows) != count:
+        raise SystemExit(f"the batch graded {len(rows)} submissions, not {count}: {rows}")
+    return measured, rows
+
+
+def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
+    """A batch of `count` copies of the solution at -j `jobs` (with `checkout`'s grader): its wall
+    and CPU a submission, every copy graded ok and alike (else it stops)."""
+    from batch_speedup import make_class
+
+    measured, rows = _graded_batch(lambda folder: make_class(folder, count), count, jobs, checkout)
     if [row["status"] for row in rows] != ["ok"] * count or len({r["total"] for r in rows}) != 1:
         raise SystemExit(f"the batch did not grade every copy ok and alike: {rows}")
     wall, cpu, kernels = measured["wall"], measured["cpu"], measured["kernel"]
@@ -731,13 +773,53 @@ def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
         f"{cpu / count:.2f} CPU-s a submission (kernels and zygote {kernels / count:.2f}, the "
         f"grader's own {(cpu - kernels) / count:.2f}); load {os.getloadavg()[0]:.2f}"
     )
-    kinds: dict[str, float] = measured["kinds"]  # type: ignore[assignment]
+    _print_kinds(measured, count)
+    return {"wall": wall, "cpu": cpu / count, "grader": (cpu - kernels) / count}
+
+
+def _print_kinds(measured: dict[str, Any], count: int) -> None:
+    kinds: dict[str, float] = measured["kinds"]
     counted = sum(kinds.values())
     print("  CPU-s a submission by process, as sampled every 20 ms (short-lived ones are missed):")
     for kind, seconds in sorted(kinds.items(), key=lambda item: -item[1]):
         print(f"    {kind:24s} {seconds / count:5.3f}")
-    print(f"    {'not sampled':24s} {(cpu - counted) / count:5.3f}")
-    return {"wall": wall, "cpu": cpu / count, "grader": (cpu - kernels) / count}
+    print(f"    {'not sampled':24s} {(measured['cpu'] - counted) / count:5.3f}")
+
+
+GRADED = ("ok", "cell_errors")  # the statuses of a varied class's submissions, every one graded
+
+
+def varied_batch(
+    count: int, jobs: int, copies_cpu: float, checkout: Path = ROOT
+) -> dict[str, float]:
+    """A batch of `count` real, varied submissions (tests/varied_class.py's class, repeated and cut
+    to `count`) at -j `jobs`, measured as the copies' batch: its CPU a submission, and that over
+    `copies_cpu` (the copies' batch's). Every submission must be graded (its notebook ran, with or
+    without errors), and each case's copies alike."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from varied_class import cases, write_varied_class
+
+    def write(folder: Path) -> None:
+        written = write_varied_class(folder, copies=math.ceil(count / len(cases())))
+        for extra in written[count:]:
+            shutil.rmtree(extra.parent)
+
+    measured, rows = _graded_batch(write, count, jobs, checkout)
+    statuses = {row["status"] for row in rows}
+    totals: dict[str, set[str]] = {}
+    for row in rows:  # (`c01-s02-wrong-sign/lab3.ipynb` is a copy of `s02-wrong-sign/...`)
+        totals.setdefault(re.sub(r"^c\d+-", "", row["file"]), set()).add(row["total"])
+    if not statuses <= set(GRADED) or any(len(found) != 1 for found in totals.values()):
+        raise SystemExit(f"the varied batch did not grade every submission, alike by case: {rows}")
+    wall, cpu, kernels = measured["wall"], measured["cpu"], measured["kernel"]
+    print(
+        f"\nclass of {count} varied submissions at -j {jobs}: {cpu / count:.2f} CPU-s a submission "
+        f"({cpu / count / copies_cpu:.2f}x the copies'); {wall:.1f} s ({count / wall * 60:.1f} a "
+        f"minute), kernels and zygote {kernels / count:.2f}, the grader's own "
+        f"{(cpu - kernels) / count:.2f}; load {os.getloadavg()[0]:.2f}"
+    )
+    _print_kinds(measured, count)
+    return {"wall": wall, "cpu": cpu / count, "ratio": cpu / count / copies_cpu}
 
 
 # ---- the figures, the guard ------------------------------------------------------------------------
@@ -745,6 +827,7 @@ def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
 TARGET_RATIO = 1.15  # issue 31: grade of the solution / the bare run, wall
 TARGET_CPU = 1.6  # CPU-s a submission, a batch of 40 copies at -j 2, machine-wide
 TARGET_GRADER_CPU = 0.3  # ... of it the grader's own
+TARGET_VARIED = 1.2  # a class of as many real, varied submissions, over the copies' CPU-s
 QUICK_BATCH = 4
 # This machine's figures (2 cores), from the closing note of issue 31: the guard fails at twice
 # these. (A batch of QUICK_BATCH pays the zygote's start over fewer submissions: its own figure.)
@@ -767,6 +850,11 @@ def main() -> None:
     parser.add_argument("--lean", action="store_true", help="also the bare run without rfc3987")
     parser.add_argument("--quick", action="store_true", help="the guard: a pair, a small batch")
     parser.add_argument(
+        "--varied",
+        action="store_true",
+        help="with --quick, grade the class of varied submissions too (without --quick it is)",
+    )
+    parser.add_argument(
         "--checkout", type=Path, default=ROOT, help="grade with the grader of this checkout"
     )
     args = parser.parse_args()
@@ -777,6 +865,9 @@ def main() -> None:
     if not args.no_phases:
         phase_table(checkout)
     batched = batch(args.batch, args.jobs, checkout) if args.batch else None
+    varied = None
+    if batched and (args.varied or not args.quick):
+        varied = varied_batch(args.batch, args.jobs, batched["cpu"], checkout)
     ratio = figures["grade"] / figures["bare"] if figures else None
     line = (
         f"grade/bare {ratio:.2f}x (target {TARGET_RATIO}x)" if ratio else "grade/bare not measured"
@@ -786,6 +877,11 @@ def main() -> None:
             f" | batch of {args.batch} at -j {args.jobs}: {batched['cpu']:.2f} CPU-s a submission "
             f"(target {TARGET_CPU}), the grader's own {batched['grader']:.2f} "
             f"(target {TARGET_GRADER_CPU})"
+        )
+    if varied:
+        line += (
+            f" | varied class: {varied['cpu']:.2f} CPU-s a submission ({varied['ratio']:.2f}x, "
+            f"target {TARGET_VARIED}x)"
         )
     if args.quick:
         gross = ratio is not None and ratio > 2 * RECORDED["ratio"]
