@@ -12,6 +12,7 @@ from __future__ import annotations
 import gc
 import os
 
+from grader.execution.isolation import bwrap_problem
 from grader.model.lab import LAB_VARIABLE, lab_of_environment
 from grader.pipeline import warm
 
@@ -25,6 +26,10 @@ def preload() -> None:
             warm(lab_of_environment(os.environ))
         except Exception:  # noqa: BLE001 - each grading says what is wrong, as it would without
             pass
+        # What a worker's isolation asks (resolve_isolation: bwrap_problem(run_as), run_as None:
+        # a key of its own in the check's cache, which `warm` fills as bwrap_problem()): else
+        # every worker runs bubblewrap once more to learn what the server knows
+        bwrap_problem(None)
     gc.freeze()
 
 

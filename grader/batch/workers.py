@@ -50,6 +50,9 @@ PRELOAD = [
     "encodings.cp437",
 ]
 PREPARE = "grader.batch.preload"  # last: it names the batch's lab by GRADER_LAB
+# The thread pools' sizes, one thread each unless the TA says otherwise (`worker_environment`):
+# for the kernels and for the forkserver, whose workers' judges inherit its torch's
+THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 # ---- the forkserver --------------------------------------------------------------------------
@@ -141,18 +144,24 @@ class _Forked:
                 os.kill(self.pid, sig)
 
 
-def _start_server(lab: Lab) -> None:
-    """Start the forkserver, its environment naming the batch's `lab` (for PREPARE): the
-    server inherits this process's environment as it starts, and only then."""
-    before = os.environ.get(LAB_VARIABLE)
-    os.environ[LAB_VARIABLE] = lab.spec
+def _start_server(lab: Lab, env: dict[str, str]) -> None:
+    """Start the forkserver, its environment naming the batch's `lab` (for PREPARE) and holding
+    the workers' thread counts (`env`'s THREADS): the server inherits this process's environment
+    as it starts, and only then. The thread counts must be there before torch is imported: its
+    thread pool's size is read then, and a worker forked from the server keeps it whatever its
+    own environment says (two threads for the judges' tiny tensors cost a worker 0.15 CPU-s of
+    0.45, spinning, for the same results)."""
+    settings = {LAB_VARIABLE: lab.spec, **{name: env[name] for name in THREADS if name in env}}
+    before = {name: os.environ.get(name) for name in settings}
+    os.environ.update(settings)
     try:
         multiprocessing.forkserver.ensure_running()
     finally:
-        if before is None:
-            del os.environ[LAB_VARIABLE]
-        else:
-            os.environ[LAB_VARIABLE] = before
+        for name, value in before.items():
+            if value is None:
+                del os.environ[name]
+            else:
+                os.environ[name] = value
 
 
 # ---- running workers -------------------------------------------------------------------------
@@ -181,7 +190,7 @@ class Workers:
         if self._server is None:
             self._server = multiprocessing.get_context("forkserver")
             self._server.set_forkserver_preload([*PRELOAD, *judging_modules(self.lab), PREPARE])
-            _start_server(self.lab)
+            _start_server(self.lab, self.env)
         process = _ForkServerProcess(target=_forked_worker, args=(args, str(log), self.env))
         process.start()
         return _Forked(process)
@@ -243,7 +252,7 @@ def worker_environment() -> dict[str, str]:
     # The lab's networks are tiny: one torch thread per kernel does the work for less CPU than
     # several (measured: 6.7 against 8 to 9 CPU seconds per submission), and N kernels side by side
     # do not fight over the cores. The TA's own setting wins.
-    for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    for name in THREADS:
         env.setdefault(name, "1")
     return env
 
