@@ -9,6 +9,7 @@ the inputs (in a thread, while the kernel starts and runs the notebook), probe (
 from __future__ import annotations
 
 import functools
+import os
 import time
 from collections.abc import Mapping
 from concurrent.futures import ThreadPoolExecutor
@@ -24,6 +25,7 @@ from grader.answers import extract_answers, solution_answers
 from grader.authoring.build import optional_stubs
 from grader.execution import hangs, limits
 from grader.execution.config import ExecutionConfig
+from grader.execution.home import make_template, ready_template
 from grader.execution.isolation import IsolationChoice, bwrap_problem, resolve_isolation
 from grader.execution.kernel import RESPONSE_TIMEOUT
 from grader.execution.notebook import InvalidNotebook, read_submission
@@ -71,6 +73,9 @@ class GradingConfig:
     zygote: str | None = None  # kernels are forked from it (execution/zygote.py)
     cgroup_parent: str | None = None  # the gradings' cgroups go under it (resources.prepare_parent)
     isolation_resolved: bool = False  # `isolation` and `run_as` are this machine's already
+    # Where the kernels' warm home is kept (execution/home.py: the `grade` command gives the
+    # user's cache folder); None: every kernel's home starts empty.
+    kernel_cache: Path | None = None
 
     def resolved(self) -> tuple[GradingConfig, str]:
         """This config with its isolation resolved for this machine (and the kernel's user with
@@ -122,6 +127,7 @@ class GradingConfig:
             scratch_prefix=f"{lab.name}-grading-",
             optional_stubs=_optional_stubs(lab.student_path),
             kernel_imports=lab.kernel_imports,
+            home_template=ready_template(lab.home_caches, self.kernel_cache),
             question_functions=functools.partial(_question_functions, lab),
             zygote=self.zygote,  # the kernel decides whether it can be used
         )
@@ -218,6 +224,8 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook.
     with ThreadPoolExecutor(max_workers=1) as pool:
         prepared = pool.submit(prepared_inputs, lab, config.seed, config.probe_timeout)
+        if config.kernel_cache and lab.home_caches and execution_config.home_template is None:
+            pool.submit(make_template, lab.home_caches, config.kernel_cache, os.environ)  # (next)
         try:
             execution, runs = run_submission(
                 nb,

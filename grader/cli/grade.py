@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 from grader.execution import limits
+from grader.execution.home import cache_root
 from grader.execution.isolation import (
     ISOLATION_CHOICES,
     IsolationUnavailable,
@@ -197,6 +198,7 @@ def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
         run_as=args.run_as,
         seed=args.seed,
         **handed_over(os.environ),  # a batch's zygote and cgroup parent: read here, once
+        kernel_cache=cache_root(os.environ),  # the kernels' warm home (execution/home.py)
     )
     try:  # resolved once, here: the grading uses it as it is
         config, note = config.resolved()

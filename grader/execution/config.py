@@ -35,6 +35,7 @@ class ExecutionConfig:
     # only with one of them is an optional part not done yet, not an error.
     optional_stubs: frozenset[str] = frozenset()
     kernel_imports: tuple[str, ...] = ()  # imported in the background as the kernel starts
+    home_template: Path | None = None  # what each kernel's home starts as a copy of (home.py)
     # Each question's graded functions, in the lab's order: a function that hung is not waited on
     # again, neither by a later cell nor by a question's probe (hangs.py). Or how to have them,
     # asked when first needed (a cell that hung, the probes): the grader's process then imports

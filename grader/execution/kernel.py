@@ -25,6 +25,7 @@ from traitlets.config import Config
 from grader.execution.bounded import DROPPED, ERROR_TEXT_CHARS, OutputBound
 from grader.execution.bwrap import bwrap_arguments, default_unseen, sandbox_view
 from grader.execution.config import ExecutionConfig
+from grader.execution.home import warm_home
 from grader.execution.isolation import (
     KERNEL_SETTINGS,
     MARKER_VARIABLE,
@@ -129,7 +130,7 @@ class Kernel:
         self.marker = new_marker()
         self.become = user_ids(config.run_as) if config.run_as else None
         settings = {
-            "HOME": str(scratch.root / "home"),
+            "HOME": str(scratch.home),
             "TMPDIR": str(scratch.root / "tmp"),
             "PYTHONPATH": str(scratch.package),
             **KERNEL_SETTINGS,
@@ -218,6 +219,10 @@ class Kernel:
             copy_submission(folder, name, work, copy_limit(self.config))
             if self.become is not None:
                 hand_over(work, *self.become)
+        home = self.host(self.scratch.home)
+        warm_home(self.config.home_template, home)
+        if self.become is not None and self.config.home_template is not None:
+            hand_over(home, *self.become)
         deadline = self.host(self.scratch.probes / "deadline")
         deadline.write_bytes(bytes(DEADLINE.size))
         if self.become is not None:

@@ -43,6 +43,10 @@ class Scratch:
         return self.root / "work"
 
     @property
+    def home(self) -> Path:  # the kernel's home, a copy of the warm template (home.py) if any
+        return self.root / "home"
+
+    @property
     def package(self) -> Path:  # the kernel-side package, read-only for the kernel
         return self.root / "pkg"
 
@@ -62,7 +66,7 @@ class Scratch:
     def private(self) -> tuple[Path, ...]:
         """The folders the kernel writes to (under bubblewrap, made in its sandbox; the probes'
         a tmpfs of its own there, of kernel.PROBES_SIZE)."""
-        return (self.work, self.root / "home", self.root / "tmp", self.probes, self.ipc)
+        return (self.work, self.home, self.root / "tmp", self.probes, self.ipc)
 
 
 def copy_submission(folder: Path, notebook_name: str, into: Path, most: int) -> None:

@@ -39,6 +39,8 @@ SOLUTION=$("$VENV/bin/python" -c "import sys; from grader.model.lab import load_
 chmod -R go-rwx "$(dirname "$SOLUTION")"
 
 # 4. Smoke test: the image must give the solution notebook full marks, or the build fails here.
+#    This first grading also makes the kernels' warm home in root's cache (grader/execution/home.py:
+#    matplotlib's font list), which every submission's kernel then starts with a copy of.
 cd /autograder
 export SDL_VIDEODRIVER=dummy MPLBACKEND=Agg
 MAX=$("$VENV/bin/python" -c "import sys; from grader.model.lab import load_lab; print(load_lab(sys.argv[1]).max_score)" "$LAB")

@@ -100,6 +100,10 @@ class Lab:
     # Modules every grading's kernel imports in the background as it starts, while the first
     # cells run (Lab 3: torch._dynamo, which its first optimiser would otherwise wait for).
     kernel_imports: tuple[str, ...] = ()
+    # Modules whose import fills a per-user cache that each kernel's fresh home would otherwise
+    # make again (Lab 3: matplotlib's font list): imported once by the grader into a template
+    # home that every kernel's home starts as a copy of (execution/home.py).
+    home_caches: tuple[str, ...] = ()
     source: str = ""  # what load_lab was given: its module, or its folder
 
     def path(self, relative: Path) -> Path:

@@ -24,6 +24,7 @@ LAB = Lab(
     preload=("numpy", "torch", "torch._dynamo", "gymnasium", "matplotlib.pyplot"),
     packages=("torch", "gymnasium", "numpy", "matplotlib", "moviepy", "pygame-ce"),
     kernel_imports=("torch._dynamo",),
+    home_caches=("matplotlib.font_manager",),  # its font list, 0.2 s for each kernel to make
     docs=(REPO_ROOT / "README.md", REPO_ROOT / "docs" / "ta-guide.md"),
     # Written answers earn no automatic points (the automatic total stays the tests'); a TA scores
     # them by hand up to these points, and the gradebook adds those scores beside the automatic
