@@ -11,6 +11,7 @@ import os
 import queue
 import sys
 import time
+import uuid
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +20,7 @@ from jupyter_client.asynchronous import AsyncKernelClient
 from jupyter_client.connect import channel_socket_types
 from jupyter_client.kernelspec import KernelSpec
 from jupyter_client.manager import AsyncKernelManager
+from jupyter_client.provisioning import LocalProvisioner
 from jupyter_client.session import Session
 from traitlets import Bool, Dict, DottedObjectName, Integer, List, Type, Unicode, default
 
@@ -146,6 +148,13 @@ class SandboxedKernelManager(AsyncKernelManager):
         await super()._async_wait(pollinterval=min(pollinterval, 0.01))
 
     async def _async_pre_start_kernel(self, **kw: Any) -> tuple[list[str], dict[str, Any]]:
+        if self.provisioner is None:  # jupyter_client's local one, as its factory would choose for
+            # this spec, but without the factory's scan of every installed distribution's entry
+            # points (0.05 s before each kernel's launch, in every grading of a batch too)
+            self.kernel_id = self.kernel_id or kw.pop("kernel_id", str(uuid.uuid4()))
+            self.provisioner = LocalProvisioner(
+                kernel_id=self.kernel_id, kernel_spec=self.kernel_spec, parent=self
+            )
         cmd, kw = await super()._async_pre_start_kernel(**kw)
         if self.kernel_uid >= 0:
             os.chown(self.connection_file, self.kernel_uid, self.kernel_gid)
