@@ -66,6 +66,12 @@ def test_a_failing_import_leaves_no_template_and_the_kernels_start_cold(tmp_path
     assert not list((tmp_path / home.FOLDER).iterdir())  # nor a half-made one
 
 
+def test_a_cache_folder_that_cannot_be_written_is_no_error(tmp_path):
+    blocked = tmp_path / "file"
+    blocked.write_text("not a folder")
+    assert home.make_template(("json",), blocked, os.environ) is None
+
+
 def _warm_lab(folder: Path) -> Path:
     """A copy of the mini lab (its package keeps its name) declaring matplotlib's font list as
     its kernels' home cache."""

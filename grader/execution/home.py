@@ -67,8 +67,11 @@ def make_template(modules: Sequence[str], root: Path, base: Mapping[str, str]) -
     final = template_path(modules, root)
     if final.is_dir():
         return final
-    final.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    work = Path(tempfile.mkdtemp(prefix="making-", dir=final.parent))
+    try:  # (a cache folder that cannot be written: no template, the kernels start cold)
+        final.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+        work = Path(tempfile.mkdtemp(prefix="making-", dir=final.parent))
+    except OSError:
+        return None
     env = kernel_environment(base, {"HOME": str(work), **KERNEL_SETTINGS}, "bwrap")
     try:
         made = subprocess.run(
