@@ -48,3 +48,20 @@ def test_a_worker_does_not_run_bubblewrap_to_learn_what_its_server_knows(tmp_pat
         "print(resolve_isolation('bwrap', None)[0], len(ran))"
     )
     assert _worker_prints(code, tmp_path, monkeypatch) == "bwrap 0"
+
+
+def test_a_worker_has_the_bounds_of_its_statistical_tests_made(tmp_path, monkeypatch):
+    """The exact binomial bounds of Lab 3's statistical tests (thousands of log-gamma terms each)
+    are made once, by the forkserver as it imports the lab's questions, not once a grading."""
+    code = (
+        "from grader.checks.stats import binomial_bounds\n"
+        "from grader.labs.lab3.questions.q2 import NUM_RANDOM_CALLS\n"
+        "from grader.labs.lab3.questions.q4 import MAX_POLICY_ROWS, P_HALF\n"
+        "from grader.labs.lab3.stats import bounds\n"
+        "made = binomial_bounds.cache_info().misses\n"
+        "bounds(NUM_RANDOM_CALLS, 0.5), bounds(NUM_RANDOM_CALLS, 0.25)\n"
+        "bounds(MAX_POLICY_ROWS, P_HALF / 2)\n"
+        "print(made, binomial_bounds.cache_info().misses - made)"
+    )
+    made, now = _worker_prints(code, tmp_path, monkeypatch).split()
+    assert int(made) >= 3 and now == "0"

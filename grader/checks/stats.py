@@ -4,10 +4,15 @@ before a correct answer is failed, with two-sided, exact binomial tails.
 A lab gives each of its statistical decisions a share of the false-fail rate it allows one grading
 (`per_decision`): by the union bound, all of them together then fail a correct submission no more
 often than that.
+
+The bounds are made once a process for each (n, p, rate) (`binomial_bounds` is cached): a lab that
+asks for them as its question modules are imported has them made once a batch, by the batch's
+forkserver, for every worker it forks.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 
@@ -26,6 +31,7 @@ def _log_pmf(k: int, n: int, p: float) -> float:
     )
 
 
+@functools.cache
 def binomial_bounds(n: int, p: float, false_fail_rate: float) -> tuple[int, int]:
     """Smallest [low, high] such that P(X < low) + P(X > high) <= false_fail_rate for X~Bin(n, p)."""
     pmf = [math.exp(_log_pmf(k, n, p)) for k in range(n + 1)]

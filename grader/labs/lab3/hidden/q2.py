@@ -25,6 +25,12 @@ if TYPE_CHECKING:
     from grader.reference import Reference
 
 
+# The changed actions a random action half the time allows in NUM_RANDOM_CALLS calls (it differs
+# from the policy's own choice a quarter of the time): made as the module is imported (a batch's
+# forkserver makes them once for all its workers)
+RANDOM_WITH_P_BOUNDS = bounds(NUM_RANDOM_CALLS, 0.25)
+
+
 def make_inputs(
     rng: np.random.Generator, reference: Reference | None, public: dict[str, Any]
 ) -> dict[str, Any]:
@@ -47,7 +53,7 @@ def random_with_p_verdict(outputs: Q2Outputs) -> Verdict:
             f"with p_random=0 or 0.5 your policy returned no action (0 or 1) in {invalid} of {n} "
             "calls",
         )
-    low, high = bounds(n, 0.25)
+    low, high = RANDOM_WITH_P_BOUNDS
     off = int(np.sum(actions != own))
     if low <= off <= high:
         return Verdict.passed(RANDOM_WITH_P)

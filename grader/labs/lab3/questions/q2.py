@@ -20,6 +20,9 @@ if TYPE_CHECKING:
 
 NUM_SENSIBLE_STATES = 400
 NUM_RANDOM_CALLS = 4000
+# The counts of 1s and of changed actions a uniform random action allows in NUM_RANDOM_CALLS calls:
+# made as the module is imported (a batch's forkserver makes them once for all its workers)
+UNIFORM_BOUNDS = bounds(NUM_RANDOM_CALLS, 0.5)
 CALL_TIMEOUT = 10.0  # seconds for one call of simple_policy: a correct one takes microseconds
 KEYS = tuple(Q2_P_RANDOM)  # the calls at p_random = 0, 1 and (hidden) 0.5, in the probe's order
 INVALID = -1  # the action of a return value that is not 0 or 1
@@ -101,20 +104,27 @@ def bad_return(outputs: Q2Outputs) -> str:
     for key in KEYS:
         if not outputs.completed(key):
             continue
-        for index in np.asarray(outputs.returns_at(key), np.int64):
+        for index in np.asarray(outputs.returns_at(key), np.int64).tolist():
             returned = returns[index] if 0 <= index < len(returns) else {}
-            shown = (
-                f"simple_policy returned {returned.get('type', '?')} {returned.get('shown', '?')}"
-            )
-            if action_of(returned) != INVALID and is_numpy_bool(returned):
-                shown = f"simple_policy returned {returned['value_type']} {returned.get('shown')}"
-                return (
-                    f"{shown}: env.step rejects numpy booleans (CartPole's actions are the "
-                    "integers 0 and 1), so the lab's own cells would fail; return int(...) of it"
-                )
-            if action_of(returned) == INVALID or not is_integer(returned):
-                return f"{shown}: return 0 or 1"
+            if problem := _return_problem(returned):
+                return problem
     return ""
+
+
+def _return_problem(returned: dict[str, Any]) -> str:
+    """What is wrong with one return value as an action ("" when it is an integer 0 or 1). Said
+    only when something is: a grading asks it of 8,400 values, and a correct policy's are fine."""
+    valid = action_of(returned) != INVALID
+    if valid and is_integer(returned):  # (not a numpy bool)
+        return ""
+    if valid and is_numpy_bool(returned):
+        shown = f"simple_policy returned {returned['value_type']} {returned.get('shown')}"
+        return (
+            f"{shown}: env.step rejects numpy booleans (CartPole's actions are the "
+            "integers 0 and 1), so the lab's own cells would fail; return int(...) of it"
+        )
+    shown = f"simple_policy returned {returned.get('type', '?')} {returned.get('shown', '?')}"
+    return f"{shown}: return 0 or 1"
 
 
 def failed_at(name: str, outputs: Q2Outputs, keys: tuple[str, ...]) -> Verdict | None:
@@ -206,8 +216,7 @@ def uniform_verdict(inputs: Q2Inputs, outputs: Q2Outputs) -> Verdict:
     if failed := failed_at(name, outputs, ("p1",)):
         return failed
     p1 = actions_of(outputs, "p1")
-    n = NUM_RANDOM_CALLS
-    low, high = bounds(n, 0.5)
+    low, high = UNIFORM_BOUNDS
     ones = int(np.sum(p1 == 1))
     off = int(np.sum(p1 != sensible_actions(inputs.p1_states)))
     if low <= ones <= high and low <= off <= high:

@@ -42,6 +42,7 @@ TOLERANCE = {"rtol": 1e-5, "atol": 1e-5}  # float32 observations replayed in flo
 THRESHOLD_MARGIN = 1e-5  # float32 rounding at the termination thresholds
 MAX_POLICY_ROWS = 600  # the p_random = 0.5 rate is counted on this many rows
 MIN_POLICY_ROWS = 100
+P_HALF = 0.5  # the second call's p_random: enough random actions to count their rate
 # Seconds for one call of collect_data: a correct one (at most a thousand steps) takes well under one.
 # The probe stops at the first call that fails, so one hang (after at most one correct call) must
 # end within the question's probe budget (60 s) to be reported as the call's own timeout.
@@ -59,13 +60,18 @@ UNSEEDED_RESET = (
 # collect_data calls simple_policy: the grader lends it the reference's (the self-check cannot).
 LENT = Lend("collect_data", "simple_policy")
 
+# The bounds of the policy's test on a whole MAX_POLICY_ROWS at P_HALF (half its actions random,
+# half of those not the sensible one), made as the module is imported: `bounds` keeps them, and a
+# batch's forkserver makes them once for all its workers
+bounds(MAX_POLICY_ROWS, P_HALF / 2)
+
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
     # Two calls: p_random = 0 (few episodes) and p_random = 0.5 (enough steps for the rate).
     episodes = {"p0": int(rng.integers(6, 10)), "p_half": int(rng.integers(36, 44))}
     calls = [
         Q4Call(key, p_random, episodes[key], int(rng.integers(2**31)))
-        for key, p_random in (("p0", 0.0), ("p_half", 0.5))
+        for key, p_random in (("p0", 0.0), ("p_half", P_HALF))
     ]
     inputs = Q4Inputs(
         env_id=ENV_ID,
