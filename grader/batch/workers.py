@@ -45,7 +45,7 @@ PRELOAD = [
     "grader.batch.workers",  # the worker's function: each fork would import it to find it
     "grader.cli.grade",
     "grader.reports.html",
-    "grader.execution.warm",  # the caches every grading fills alike (nbformat's, jupyter's)
+    "grader.execution.warm",  # the caches every grading fills alike (nbformat's validators)
     "numpy.ma",  # (what the judges import on their first use)
     "encodings.cp437",
 ]

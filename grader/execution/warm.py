@@ -1,28 +1,22 @@
-"""Imported last by the batch's forkserver: fills the caches that every grading fills alike, once,
-so that each grader forked from the server starts with them.
+"""Imported by the batch's forkserver: fills the caches that every grading fills alike, once, so
+that each grader forked from the server starts with them.
 
-Only pure-Python, read-only state: nbformat's compiled schema validator and jupyter's kernel spec
-(the lab's question modules, and what they import, are the forkserver's preload list too:
+Only pure-Python, read-only state: nbformat's compiled schema validators (the lab's question
+modules, and what they import, are the forkserver's preload list too:
 `batch.workers.judging_modules`). Nothing here runs torch (whose thread pools must not be started
-before a fork) or any submission's code.
+before a fork) or any submission's code. (The kernel's spec is no longer looked up: a grading's
+kernel manager has its own, `execution.manager.KERNEL_ARGV`.)
 """
 
 from __future__ import annotations
 
 import nbformat
-from jupyter_client.kernelspec import KernelSpecManager
-
-from grader.execution.kernel import KERNEL_NAME
 
 
 def warm() -> None:
     """Fill the caches; what fails is left for the grading itself to report."""
     for minor in (4, nbformat.v4.nbformat_minor):  # each minor has its own; 4.4 and 4.5 are usual
         nbformat.validator.get_validator(version=4, version_minor=minor)
-    try:  # jupyter's paths and the kernel's spec, which every kernel's start looks up
-        KernelSpecManager().get_kernel_spec(KERNEL_NAME)
-    except Exception:  # noqa: BLE001 - the kernel's start says what is wrong
-        pass
 
 
 warm()
