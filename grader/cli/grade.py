@@ -181,6 +181,10 @@ def write_reports(results: GradingResults, args: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None, lab: Lab | None = None) -> int:
+    # One thread a pool unless the TA says otherwise, as a batch's workers have (limits): before
+    # torch is imported here (two threads spun through the judges' tiny tensors), and the kernel
+    # keeps them, so one notebook runs alike in `grade` and in a batch.
+    os.environ.update(limits.with_one_thread(dict(os.environ)))
     lab = lab or load_lab()
     args = parser().parse_args(argv)
     if not args.notebook.exists():

@@ -29,6 +29,10 @@ DISK_LIMIT = 2**30  # bytes the notebook's own folders may hold (its copy of the
 # folder, its home and temporary folder; /tmp and /dev/shm as much each)
 MIN_DISK_LIMIT = 16 * 2**20  # bytes: less is a unit mistake (the submission must fit)
 TIMEOUT_MARGIN = 300.0  # seconds a grader process gets beyond its own longest before it is stopped
+# The thread pools' sizes (OpenMP's, MKL's), one thread each unless the TA's environment says
+# otherwise: for the grader's own judges (torch reads them as it is imported) and, kept by the
+# kernel's environment, for the kernels; a batch's workers and a single `grade` alike.
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def cell_timeout(full: bool) -> float:
@@ -37,6 +41,11 @@ def cell_timeout(full: bool) -> float:
 
 def budget(full: bool) -> float:
     return FULL_BUDGET if full else BUDGET
+
+
+def with_one_thread(env: dict[str, str]) -> dict[str, str]:
+    """`env` with THREAD_VARIABLES set to one thread where it does not set them itself."""
+    return {**{name: "1" for name in THREAD_VARIABLES}, **env}
 
 
 def default_resources() -> ResourceLimits:
