@@ -33,10 +33,12 @@ NEVER_ANSWERS_WAIT = 5
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Start this test process's zygote before the tests are collected, so that its imports
-    overlap the collection's (an xdist controller runs no test and starts none)."""
+    overlap the collection's (an xdist controller runs no test and starts none, nor does a
+    --collect-only session: the course workflow's test step as tests/test_documented_commands.py
+    runs it, 3.5 CPU-seconds of imports for nothing)."""
     config = session.config
     controller = getattr(config.option, "numprocesses", None) and not hasattr(config, "workerinput")
-    if KERNELS_FROM_ZYGOTE and not controller:
+    if KERNELS_FROM_ZYGOTE and not controller and not config.option.collectonly:
         config.stash[STARTED_ZYGOTE] = Zygote(load_lab().preload, os.environ)
 
 

@@ -137,20 +137,29 @@ def shell(
     )
 
 
+def workflow_lines() -> set[str]:
+    """The lines of the course workflow's `run:` steps: a documented command that is one of them,
+    as written, runs in test_every_workflow_step_runs_in_a_fresh_copy and is not run twice."""
+    steps = [script for path in WORKFLOWS for _, _, script in workflow_steps(path)]
+    return {line.strip() for script in steps for line in script.splitlines()}
+
+
 def test_every_documented_command_is_run_here_or_said_why_not():
     shown = {c for doc in DOCS for c in documented_commands((REPO / doc).read_text())}
-    assert shown - set(RUN) - set(NOT_RUN) - {"python -m grader VERB --help"} == set()
+    run_here = set(RUN) | workflow_lines()
+    assert shown - run_here - set(NOT_RUN) - {"python -m grader VERB --help"} == set()
     assert "source .venv/bin/activate" in shown  # the docs say how to get the commands
 
 
 # The documented commands, in three groups that need nothing of each other (so that they run side
 # by side), each in an order a TA could type them (each after the files the ones before it wrote),
-# and what each must leave.
+# and what each must leave. Those the course workflow runs as written (`python -m grader build
+# --check`, `python -m grader student-kit lab3-student-kit.zip`) run as its steps (see
+# `workflow_lines`), not here again: each is a grader process of a few CPU-seconds.
 RUN_GROUPS = {
     "one notebook": {
         "make grade": "videos/solution-report.json",
         "python -m grader --help": "",
-        "python -m grader build --check": "",
         "python -m grader build": "notebooks/lab3.ipynb",
         "python -m grader grade notebooks/lab3.ipynb": "",
         "python -m grader grade submission.ipynb --json report.json --feedback feedback.md "
@@ -170,7 +179,6 @@ RUN_GROUPS = {
     },
     "the kits": {
         "python -m grader gradescope-zip autograder.zip": "autograder.zip",
-        "python -m grader student-kit lab3-student-kit.zip": "lab3-student-kit.zip",
     },
 }
 RUN = {command: leaves for group in RUN_GROUPS.values() for command, leaves in group.items()}
