@@ -11,8 +11,8 @@ from __future__ import annotations
 import functools
 import os
 import time
-from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
+from collections.abc import Mapping, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import ModuleType
@@ -34,11 +34,14 @@ from grader.execution.run import run_submission
 from grader.execution.watchdog import KILL_DELAY
 from grader.execution.zygote import zygote_socket
 from grader.model.lab import Lab, LabError, load_lab
+from grader.model.questions import Question
 from grader.model.results import (
     ExecutionResult,
     ExecutionStatus,
     GradingResults,
     Isolation,
+    QuestionResult,
+    SkippedCell,
     WrittenAnswer,
 )
 from grader.model.runs import ProbeRun
@@ -221,11 +224,22 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
         return not_graded(lab, path.name, "invalid_notebook", str(error), seconds)
     execution_config = config.execution(lab)
     # The grader's own preparation (importing the lab's questions, reading the reference,
-    # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook.
+    # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook;
+    # each question is judged there too, as soon as its probe has run, while the next one runs.
+    early: dict[str, Early] = {}
     with ThreadPoolExecutor(max_workers=1) as pool:
         prepared = pool.submit(prepared_inputs, lab, config.seed, config.probe_timeout)
         if config.kernel_cache and lab.home_caches and execution_config.home_template is None:
             pool.submit(make_template, lab.home_caches, config.kernel_cache, os.environ)  # (next)
+
+        def judge_early(run: ProbeRun, skipped: tuple[SkippedCell, ...]) -> None:
+            question = next(q for q in lab.questions if q.id == run.question)
+            cells = submitted_cells(nb, skipped)
+            inputs = prepared.result()[question.id]
+            early[question.id] = Early(
+                run, skipped, pool.submit(_judged, question, inputs, run, cells)
+            )
+
         try:
             execution, runs = run_submission(
                 nb,
@@ -233,12 +247,16 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
                 lambda: _grading().requests(lab, prepared.result()),
                 execution_config,
                 notebook_name=path.name,
+                on_run=judge_early,
             )
         except Exception as error:  # the kernel could not even start, or the client broke
             execution, runs = _not_run(lab, error, started, execution_config.isolation)
         inputs = prepared.result()
-    cells = submitted_cells(nb, execution)
-    questions = tuple(_grading().judge(q, inputs[q.id], runs[q.id], cells) for q in lab.questions)
+    cells = submitted_cells(nb, execution.skipped_cells)
+    judged = {q.id: _early(early.get(q.id), runs[q.id], execution) for q in lab.questions}
+    questions = tuple(
+        judged[q.id] or _judged(q, inputs[q.id], runs[q.id], cells) for q in lab.questions
+    )
     environment = fingerprint(
         lab.packages, grader=__version__, seed=config.seed, isolation=execution_config.isolation
     )
@@ -246,6 +264,33 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     return GradingResults(
         path.name, questions, execution, __version__, answers, environment, lab.name, lab.title
     )
+
+
+def _judged(
+    question: Question, inputs: dict[str, Any], run: ProbeRun, cells: list[str]
+) -> QuestionResult:
+    return _grading().judge(question, inputs, run, cells)
+
+
+@dataclass(frozen=True)
+class Early:
+    """A question judged as soon as its probe had run: the run it judged, the cells skipped then."""
+
+    run: ProbeRun
+    skipped: tuple[SkippedCell, ...]
+    verdict: Future[QuestionResult]
+
+
+def _early(early: Early | None, run: ProbeRun, execution: ExecutionResult) -> QuestionResult | None:
+    """The early verdict, if it judged what the grading's end has: the same run and the same
+    cells (a later probe's rerun of the notebook may have skipped another cell, or the grading
+    broke off: the question is then judged again, now, as it would have been)."""
+    if early is None or early.run is not run or early.skipped != execution.skipped_cells:
+        return None
+    try:
+        return early.verdict.result()
+    except Exception:  # noqa: BLE001 - judged again, now, where the error says what it is
+        return None
 
 
 def prepared_inputs(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict[str, Any]]:
@@ -274,10 +319,10 @@ def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE
     bwrap_problem()
 
 
-def submitted_cells(nb: nbformat.NotebookNode, execution: ExecutionResult) -> list[str]:
+def submitted_cells(nb: nbformat.NotebookNode, skipped_cells: Sequence[SkippedCell]) -> list[str]:
     """The submission's code cells as the judges may read them: all but those skipped (a cell
     passed over after a hang still defined its functions: it stays)."""
-    skipped = {c.cell for c in execution.skipped_cells if not hangs.passed_over(c.why)}
+    skipped = {c.cell for c in skipped_cells if not hangs.passed_over(c.why)}
     return [
         cell.source
         for number, cell in enumerate(nb.cells, start=1)

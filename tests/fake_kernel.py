@@ -5,7 +5,7 @@ are tested in milliseconds, without a kernel.
 
 A cell's cue is its metadata's "fake" entry (its source stays Python, for what the grader reads of
 it): {"do": "ok" | "error" | "hang" | "hang-dead" | "die" | "oom" | "flood", "seconds": S,
-"ename": ..., "frames": [...], "bytes": N}. A probe's cue is the script's `probes[question]`:
+"ename": ..., "frames": [...], "bytes": N, "kernels": [K, ...] (only in those kernels; else ok)}. A probe's cue is the script's `probes[question]`:
 {"do": "ok", "outputs": {...}} | {"do": "timeout"} | {"do": "die"} | {"do": "defeat", "function": F}.
 """
 
@@ -128,7 +128,7 @@ class FakeKernel:
             raise DeadKernelError("dead")
         cue = cell.get("metadata", {}).get("fake", {"do": "ok"})
         self.script.ran.append((self.number, index + 1))
-        do = cue.get("do", "ok")
+        do = cue.get("do", "ok") if self.number in cue.get("kernels", [self.number]) else "ok"
         seconds = float(cue.get("seconds", 0.01))
         if do in ("hang", "hang-dead") or seconds > timeout:
             self.script.clock.now += timeout

@@ -35,7 +35,7 @@ def notebook(*cells) -> nbformat.NotebookNode:
     return nb
 
 
-def grade(tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG):
+def grade(tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG, on_run=None):
     script = script or Script()
     for question in questions:
         script.probes.setdefault(question, {"do": "ok", "outputs": {"answer": 1}})
@@ -49,6 +49,7 @@ def grade(tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG):
         config,
         script.start_kernel,
         clock=script.clock,
+        on_run=on_run,
     )
     return result, runs, script
 
@@ -155,6 +156,18 @@ def test_a_probe_that_kills_the_kernel_costs_only_its_question(tmp_path):
     assert script.probed == [(1, "Q2"), (2, "Q4")]  # the next in a fresh kernel
     assert [n for k, n in script.ran if k == 2] == [1, 2]  # which ran the notebook again
     assert "The kernel died while checking Q2" in result.message
+
+
+def test_each_probe_s_run_is_told_as_it_ends_with_the_cells_skipped_so_far(tmp_path):
+    """So the grader judges a question while the next one's probe runs (pipeline.py); a later
+    rerun of the notebook that skips another cell shows in the later runs' skipped cells."""
+    told = []
+    script = Script(probes={"Q2": {"do": "die"}})  # Q4's probe then reruns the notebook ...
+    nb = notebook(POLICY, ("x = 1", {"do": "die", "kernels": [2]}))  # ... where cell 2 dies
+    result, runs, _ = grade(tmp_path, nb, script, on_run=lambda r, s: told.append((r, s)))
+    assert [(r.question, [c.cell for c in s]) for r, s in told] == [("Q2", []), ("Q4", [2])]
+    assert [r for r, _ in told] == [runs["Q2"], runs["Q4"]]
+    assert told[-1][1] == result.skipped_cells
 
 
 def test_a_question_whose_functions_all_hung_costs_no_rerun(tmp_path):

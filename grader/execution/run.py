@@ -297,6 +297,11 @@ class _Grading:
             self.unread[question] = run.message
         return run
 
+    def skipped_cells(self) -> tuple[SkippedCell, ...]:
+        """The cells skipped so far (numbered from 1), and why."""
+        every = {**self.passed_over, **self.skipped}
+        return tuple(SkippedCell(i + 1, why) for i, why in sorted(every.items()))
+
     def _stub_hung(self, kernel: Kernel) -> None:
         """In `kernel`, each function that hung is replaced by one that fails at once, so that no
         probe waits on it again (through another function that calls it)."""
@@ -310,6 +315,11 @@ class _Grading:
         with contextlib.suppress(DeadKernelError):
             kernel.extra(stubs, timeout=MIN_CELL_TIME * 5)
         self.stubbed = (self.kernels_started, names)
+
+
+# Told of each probe's run as it ends, with the cells skipped so far (a later probe's rerun of the
+# notebook may skip more: the final ExecutionResult's are the ones that count).
+ProbeDone = Callable[[ProbeRun, tuple[SkippedCell, ...]], None]
 
 
 class StartKernel(Protocol):
@@ -335,11 +345,14 @@ def run_submission(
     config: ExecutionConfig,
     notebook_name: str = "submission.ipynb",
     start_kernel: StartKernel = Kernel,
+    on_run: ProbeDone | None = None,
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     """Execute every cell of `nb`, then each probe; return what happened as plain values.
 
-    `probes` is called once the notebook has run, so the grader can prepare them meanwhile.
-    Raises only when no kernel can be started at all.
+    `probes` is called once the notebook has run, so the grader can prepare them meanwhile;
+    `on_run`, if given, is told of each probe's run as it ends (with the cells skipped so far), so
+    the grader can judge it while the next probe runs. Raises only when no kernel can be started
+    at all.
     """
     started = time.monotonic()
     with (
@@ -347,7 +360,15 @@ def run_submission(
         scratch_folder(folder, notebook_name, config) as scratch,
     ):
         return run_in(
-            nb, scratch, boundary, (folder, notebook_name), probes, config, start_kernel, started
+            nb,
+            scratch,
+            boundary,
+            (folder, notebook_name),
+            probes,
+            config,
+            start_kernel,
+            started,
+            on_run=on_run,
         )
 
 
@@ -361,6 +382,7 @@ def run_in(
     start_kernel: StartKernel = Kernel,
     started: float | None = None,
     clock: Callable[[], float] = time.monotonic,
+    on_run: ProbeDone | None = None,
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     """The grading's core, within a boundary and a scratch folder already made: the notebook's
     runs and the probes, with kernels from `start_kernel`, timed by `clock`."""
@@ -373,6 +395,8 @@ def run_in(
         grading.run_notebook()
         for request in probes():
             runs[request.question] = grading.probe(request)
+            if on_run is not None:
+                on_run(runs[request.question], grading.skipped_cells())
     finally:
         grading.close()
         usage = boundary.usage() if boundary.groups else Usage()
@@ -380,10 +404,7 @@ def run_in(
         status = "kernel_died"
     else:
         status = "timeout" if grading.timed_out else "cell_errors" if grading.errors else "ok"
-    skipped = tuple(
-        SkippedCell(i + 1, why)
-        for i, why in sorted({**grading.passed_over, **grading.skipped}.items())
-    )
+    skipped = grading.skipped_cells()
     disk_held_by = "tmpfs" if config.isolation == "bwrap" else "rlimit"
     held = replace(boundary.held, disk_held_by=disk_held_by if config.limits.disk else None)
     result = ExecutionResult(
