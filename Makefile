@@ -27,7 +27,9 @@ test: setup
 	@# Three workers on two cores: many tests' kernels wait out the limits they run into on
 	@# purpose; worksteal keeps the long tests from ending the run alone. The browser tests
 	@# (JupyterLab, Chromium, a full-mode kernel) run among the rest: their waits overlap the others'.
-	$(PY) -m pytest -n 3 --dist worksteal
+	@# Bytecode is written (to the ignored __pycache__ folders) even where PYTHONDONTWRITEBYTECODE
+	@# is set: else every grader, batch, forkserver and zygote process compiles the grader again.
+	env -u PYTHONDONTWRITEBYTECODE $(PY) -m pytest -n 3 --dist worksteal
 
 # The fast loop while changing the code (under 30 s here): the linters, the up-to-date check and
 # the tests that start no kernel, grader process or browser (those are marked: see pyproject.toml).
