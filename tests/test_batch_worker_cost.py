@@ -14,6 +14,10 @@ import grader.batch.workers
 from grader.batch.workers import Workers, worker_environment
 from grader.execution.isolation import bwrap_problem
 
+# Each test starts a batch's forkserver (the grader, the lab's questions, torch: seconds), as a
+# batch's first worker does.
+pytestmark = pytest.mark.kernel
+
 
 def _worker_prints(code: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> str:
     """What a worker forked from the batch's forkserver prints, running `code`."""
