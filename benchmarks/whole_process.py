@@ -133,13 +133,21 @@ class Cgroup:
 
 
 def _cpu_of(pid: int) -> float | None:
-    """utime + stime of one process (its threads included), None once it is gone."""
+    """The CPU one process has used so far (its threads included), None once it is gone: the
+    larger of utime + stime (whole clock ticks, rounded down: 10 ms lost a process on average,
+    dead threads included) and its live threads' run times in nanoseconds (schedstat)."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
     fields = stat.rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICK
+    ticks = (int(fields[11]) + int(fields[12])) / TICK
+    nanoseconds = 0
+    with contextlib.suppress(OSError, ValueError, IndexError):
+        for task in os.scandir(f"/proc/{pid}/task"):
+            with contextlib.suppress(OSError):
+                nanoseconds += int(Path(task.path, "schedstat").read_text().split()[0])
+    return max(ticks, nanoseconds / 1e9)
 
 
 def _is_kernel(pid: int) -> bool:
@@ -780,7 +788,10 @@ def batch(count: int, jobs: int, checkout: Path = ROOT) -> dict[str, float]:
 def _print_kinds(measured: dict[str, Any], count: int) -> None:
     kinds: dict[str, float] = measured["kinds"]
     counted = sum(kinds.values())
-    print("  CPU-s a submission by process, as sampled every 20 ms (short-lived ones are missed):")
+    print(
+        "  CPU-s a submission by process, as sampled every 20 ms (what a process uses after its "
+        "last sample, and short-lived ones, are missed):"
+    )
     for kind, seconds in sorted(kinds.items(), key=lambda item: -item[1]):
         print(f"    {kind:24s} {seconds / count:5.3f}")
     print(f"    {'not sampled':24s} {(measured['cpu'] - counted) / count:5.3f}")
