@@ -1,6 +1,7 @@
 """A lab whose declarations do not fit together does not load, and says what is wrong: copies of
 the mini lab, each with one mistake of the kind a maintainer makes, loaded as the command line
-loads a lab (no kernel: the judges' source is read, and their functions asked on fresh inputs)."""
+loads a lab (no kernel: the judges' source is read), and their judges asked on fresh inputs as a
+grading's first step asks them (`Lab.judged_questions`)."""
 
 from __future__ import annotations
 
@@ -45,9 +46,28 @@ def edit(path: Path, old: str, new: str) -> None:
 
 
 def load_error(folder: Path) -> str:
+    lab = load_lab(str(folder))
     with pytest.raises(LabError) as raised:
-        load_lab(str(folder)).questions  # noqa: B018 - loading them is the check
+        lab.questions  # noqa: B018 - loading them is the check
+        lab.judged_questions  # noqa: B018 - and asking their judges, as a grading does first
     return str(raised.value)
+
+
+def test_reading_the_declarations_imports_none_of_the_judges_libraries():
+    """The verbs that only read a lab's declarations (gradebook, similarity, merge, a batch's own
+    process) do not import torch, two seconds and more of every such command: Lab 3's judges
+    import it when they first make inputs or judge."""
+    script = (
+        "import sys\n"
+        "from grader.model.lab import load_lab\n"
+        "lab = load_lab()\n"
+        "print(len(lab.questions), 'torch' in sys.modules)\n"
+        "lab.judged_questions\n"
+        "print('torch' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split() == ["4", "False", "True"]
 
 
 def test_the_mini_lab_as_it_is_loads(mini_copy):

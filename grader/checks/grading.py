@@ -45,7 +45,8 @@ def prepare(
     the others still drawn, so that its inputs are the same); without a `reference` nothing is
     lent, and without `with_hidden` the hidden tests ask nothing."""
     rng = np.random.default_rng(seed)
-    inputs = {q.id: make_inputs(q, rng, reference, with_hidden=with_hidden) for q in lab.questions}
+    questions = lab.judged_questions  # (their judges checked first: LabError, naming them)
+    inputs = {q.id: make_inputs(q, rng, reference, with_hidden=with_hidden) for q in questions}
     return {
         qid: fit_call_timeouts(asked, probe_timeout)
         for qid, asked in inputs.items()

@@ -32,9 +32,10 @@ NAME_PARAMETER = "name"
 def check_questions(lab: str, probes: Path, questions: tuple[Question, ...]) -> None:
     """LabError, naming every problem, unless the lab's questions fit together: unique ids and
     test names, tests with a function and points, hidden tests exactly where a hidden module is
-    named, each probe in the lab's probes folder, judges for exactly the functions the tests
-    exercise (the public judges, asked on inputs made without a reference), and verdicts only for
-    declared tests, every test named by some judge (judging_problems)."""
+    named, each probe in the lab's probes folder, and verdicts only for declared tests, every test
+    named by some judge (judging_problems: read from the judges' source). Whether the judges
+    cover the tests' functions is `check_judges`: it makes inputs, which may need the lab's heavy
+    libraries."""
     problems = []
     ids = [q.id for q in questions]
     problems += [f"two questions are {i}" for i in sorted({i for i in ids if ids.count(i) > 1})]
@@ -62,18 +63,35 @@ def question_problems(probes: Path, q: Question) -> list[str]:
         problems.append(f"a hidden module ({q.hidden_checks}) but no hidden test")
     if not (probes / f"{q.probe}.py").is_file():
         problems.append(f"no probe {q.probe}.py in {probes}")
+    return problems + judging_problems(q) + mutant_problems(q)
+
+
+def check_judges(lab: str, questions: tuple[Question, ...]) -> None:
+    """LabError, naming every problem, unless each question's judges are for exactly the functions
+    its tests exercise: the public judges, asked on inputs made without a reference. Apart from
+    `check_questions` because making inputs may import the lab's heavy libraries (Lab 3's Q5 makes
+    torch's initial weights): the commands that only read the declarations (the gradebook,
+    similarity, a batch's own process) never pay for them; whatever makes inputs checks first."""
+    problems = [f"{q.id}: {problem}" for q in questions for problem in judges_problems(q)]
+    if problems:
+        raise LabError(f"the lab {lab} does not load: " + "; ".join(problems))
+
+
+def judges_problems(q: Question) -> list[str]:
     import numpy as np  # here: the `grade` command imports this module before its kernel starts
 
     try:
         judged = set(q.judges(q.make_inputs(np.random.default_rng(0), None)))
     except Exception as error:  # noqa: BLE001 - named in the problem, whatever it is
-        return [*problems, f"its judges could not be made: {type(error).__name__}: {error}"]
+        return [f"its judges could not be made: {type(error).__name__}: {error}"]
     public = {t.function for t in q.tests if not t.hidden}
-    for function in sorted(public - judged):
-        problems.append(f"no judge for {function}, which tests {_tests_of(q, function)}")
+    problems = [
+        f"no judge for {function}, which tests {_tests_of(q, function)}"
+        for function in sorted(public - judged)
+    ]
     for function in sorted(judged - set(q.functions)):
         problems.append(f"a judge for {function}, which no test declares")
-    return problems + judging_problems(q) + mutant_problems(q)
+    return problems
 
 
 def _is_pair(value: object) -> bool:

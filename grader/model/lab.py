@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from types import ModuleType
 
-from grader.model.declarations import LabError, check_questions
+from grader.model.declarations import LabError, check_judges, check_questions
 from grader.model.questions import Change, Declared, Judges, Lend, Mistake, Question, Rewrite, Test
 
 # What a lab declares of each question (grader/model/questions.py) and LabError, imported by labs
@@ -69,9 +69,11 @@ class Lab:
     salt); `title` heads the pages students and TAs read; `notebook_name` is what students submit.
     The questions are the `QUESTION`s of the modules of the lab's `questions` package (in the
     order of their ids), unless `load_questions` returns them. They are imported when first asked
-    for, because a lab's checks import its heavy libraries (torch) and the engine starts the
-    kernel before it needs them, and checked then (`check_questions`): a lab whose declarations
-    do not fit together does not load, and the error names what is wrong.
+    for, because the engine starts the kernel before it needs them, and checked then
+    (`check_questions`): a lab whose declarations do not fit together does not load, and the error
+    names what is wrong. Whether their judges cover their tests is checked when inputs are first
+    made (`judged_questions`): a lab's checks may import its heavy libraries (torch) only there,
+    so that the verbs that only read the declarations never pay for them.
 
     Adding a question takes three files: its module in `questions/` (its tests, inputs, judges),
     its probe in `probes/` (with the records it exchanges, if it has its own), and its cell in
@@ -133,6 +135,14 @@ class Lab:
         questions = tuple(found)
         check_questions(self.name, self.probes_path, questions)
         return questions
+
+    @functools.cached_property
+    def judged_questions(self) -> tuple[Question, ...]:
+        """The questions, their judges checked too (`check_judges`): what makes inputs asks for
+        these (a grading, the self-check, the mutants). The check makes each question's inputs,
+        which may import the lab's heavy libraries: `questions` alone does not."""
+        check_judges(self.name, self.questions)
+        return self.questions
 
     @property
     def question_ids(self) -> tuple[str, ...]:

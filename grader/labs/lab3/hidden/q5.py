@@ -11,7 +11,6 @@ from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.cartpole import transitions
-from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.labs.lab3.questions.q5 import (
     NUM_TEST,
@@ -35,6 +34,8 @@ def make_inputs(
 
 
 def predicts_well_verdict(inputs: Q5Inputs, held_out: Q5Judging, outputs: Q5Outputs) -> Verdict:
+    from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
+
     test = held_out.test_x, held_out.test_y
     trained = models.mse(models.model_of(outputs.trained or {}), *test)
     untrained = models.mse(models.model_of(inputs.model_init), *test)

@@ -12,7 +12,6 @@ from grader.checks import JUDGING, judging
 from grader.checks.common import BUILTIN_EXCEPTIONS, ON_HIDDEN, Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.cartpole import transitions
-from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q6Inputs, Q6Judging, Q6Outputs
 from grader.labs.lab3.questions.q5 import BATCH_SIZE, MODEL_LR, NUM_EPOCHS, STATE_RANGE
 from grader.labs.lab3.questions.q6 import CUSTOM_TRAINS
@@ -29,6 +28,8 @@ def make_inputs(
 ) -> dict[str, Any]:
     if reference is None:
         raise ValueError("the custom_loss training test needs the reference train_model")
+    from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
+
     x, y = transitions(rng, NUM_TRAIN + NUM_TEST, STATE_RANGE)
     asked = replace(
         as_record(Q6Inputs, public),
@@ -45,6 +46,8 @@ def make_inputs(
 
 
 def custom_trains_verdict(inputs: Q6Inputs, held_out: Q6Judging, outputs: Q6Outputs) -> Verdict:
+    from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
+
     if outputs.training_error is not None:
         error = outputs.training_error
         kind = error.get("kind", "error")

@@ -15,13 +15,11 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
 from grader.checks import JUDGING, judging
 from grader.checks.common import Judges, Verdict
 from grader.kernel_side.artefact_io import as_data, as_record
 from grader.labs.lab3.cartpole import episode, labelled_variables, transitions
-from grader.labs.lab3.probes import models
 from grader.labs.lab3.probes.records import Q5Inputs, Q5Judging, Q5Outputs
 from grader.labs.lab3.sgd import (
     Step,
@@ -69,6 +67,8 @@ LENT = Lend("train_model", "train_step")
 
 
 def make_inputs(rng: np.random.Generator, reference: Reference | None) -> dict[str, Any]:
+    from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
+
     x, y = transitions(rng, NUM_TRAIN + 2 * STEP_BATCH, STATE_RANGE)
     rollout_states, rollout_actions = episode(rng, ROLLOUT_STEPS, ROLLOUT_P_RANDOM)
     seed = int(rng.integers(2**31))
@@ -434,6 +434,10 @@ def judges(inputs: dict[str, Any]) -> Judges:
 def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
     """For the feedback page: the model the student's train_model trained, predicting the grader's
     episode open-loop (each prediction fed back as the next input); None when it did not train."""
+    import torch
+
+    from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
+
     outputs, episode = as_record(Q5Outputs, run.outputs), as_record(Q5Judging, judging(inputs))
     if run.status != "ok" or "train_model" in (outputs.errors or {}) or outputs.trained is None:
         return None
