@@ -2,18 +2,34 @@
 aside. A class of real, varied submissions (tests/varied_class.py: the solution, single mistakes
 in Q2, Q4, Q5 and Q6, a stub, a cell that raises, a syntax error, answers blank or in own words)
 graded by today's `python -m grader batch` gets, for each student, the report and the feedback
-page the grader before the speed work (88a735c) wrote: tests/fixtures/class-reports/."""
+page the grader before the speed work (88a735c) wrote: tests/fixtures/class-reports/.
+
+The same batch also shows that what a batch makes once, in its forkserver, for all its workers
+(grader/batch/preload.py: the lab's questions, the reference, the inputs of the batch's seed, ...)
+changes no report: a few of its students graded by plain `grade` processes, which make all of it
+themselves, get the same bytes, timings aside (the report, the feedback and its HTML page)."""
 
 from __future__ import annotations
 
 import difflib
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 from needs import cgroup_problem, skip_unless_available
-from varied_class import cases, golden, grade_class, graded, write_varied_class
+from varied_class import (
+    NOTEBOOK_NAME,
+    cases,
+    golden,
+    grade_class,
+    graded,
+    normalised,
+    outputs_of,
+    write_varied_class,
+)
 
 from grader.execution.isolation import bwrap_problem
 
@@ -75,13 +91,45 @@ def test_the_differences_name_the_submission_and_the_key():
     ]
 
 
+# Graded by plain `grade` processes too: a mistake judged by Q2 (and answers left blank), one by
+# Q5's training, and a cell that raises (grader processes are seconds each: three, not the class).
+ALONE = ("s02-wrong-sign", "s04-no-zero-grad", "s07-cell-raises")
+
+
+def graded_alone(folder: Path, alone: Path, student: str) -> tuple[dict[str, Any], str, str]:
+    """One student graded by `python -m grader grade`: its report (normalised), feedback, page."""
+    report, feedback, page = (alone / f"{student}{suffix}" for suffix in (".json", ".md", ".html"))
+    argv = ["grade", str(folder / student / NOTEBOOK_NAME), "--json", str(report)]
+    argv += ["--feedback", str(feedback), "--html", str(page)]
+    done = subprocess.run(
+        [sys.executable, "-m", "grader", *argv], capture_output=True, text=True, timeout=900
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    data = normalised(json.loads(report.read_text(encoding="utf-8")))
+    return data, feedback.read_text(encoding="utf-8"), page.read_text(encoding="utf-8")
+
+
 @pytest.mark.kernel
 def test_a_class_graded_today_gets_the_reports_of_the_grader_before_the_speed_work(
     tmp_path: Path,
 ):
-    folder, out = tmp_path / "class", tmp_path / "out"
+    folder, out, alone = tmp_path / "class", tmp_path / "out", tmp_path / "alone"
     write_varied_class(folder)
     grade_class(folder, out)
+    alone.mkdir()
+    for student in ALONE:  # what the batch's preloaded workers wrote, a plain grade writes
+        report, feedback, page = graded_alone(folder, alone, student)
+        batch_report, batch_feedback = outputs_of(out, student)
+        batch_page = batch_feedback.with_suffix(".html")
+        relative = f"{student}/{NOTEBOOK_NAME}"  # (a batch names the notebook by its folder too)
+        batched = normalised(json.loads(batch_report.read_text(encoding="utf-8")))
+        assert Path(batched.pop("submission")).name == report.pop("submission") == NOTEBOOK_NAME
+        assert batched == report, student
+        for got, want in ((batch_feedback, feedback), (batch_page, page)):
+            assert got.read_text(encoding="utf-8").replace(relative, NOTEBOOK_NAME) == want, (
+                student,
+                got.suffix,
+            )
     today, before = graded(out), golden()
     assert set(today) == set(before) == set(cases())
     found: list[str] = []

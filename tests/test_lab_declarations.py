@@ -53,6 +53,7 @@ def load_error(folder: Path) -> str:
     return str(raised.value)
 
 
+@pytest.mark.kernel  # (a process that imports torch: seconds, not what make check runs)
 def test_reading_the_declarations_imports_none_of_the_judges_libraries():
     """The verbs that only read a lab's declarations (gradebook, similarity, merge, a batch's own
     process) do not import torch, two seconds and more of every such command: Lab 3's judges
