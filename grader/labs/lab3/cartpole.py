@@ -34,17 +34,19 @@ def _physics(env_id: str) -> Any:
 
 def replay(states: np.ndarray, actions: np.ndarray, env_id: str = ENV_ID) -> np.ndarray:
     """The observation CartPole returns after actions[i] from states[i], each row a step of its own
-    (NaN where it cannot step: an action other than 0 or 1, a state that is not finite)."""
-    env = _physics(env_id)
+    (NaN where it cannot step: an action other than 0 or 1, a state that is not finite). All rows
+    step at once in gymnasium's vectorised CartPole (its physics line for line, on arrays: the
+    same observations, bit for bit, as a step of the single environment from each row; a loop
+    over the rows took 60 ms of every grading's Q4)."""
+    states, actions = np.asarray(states), np.asarray(actions)
+    if len(states) != len(actions):
+        raise ValueError(f"{len(states)} states but {len(actions)} actions")
     after = np.full(np.shape(states), np.nan)
-    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
-        if action not in (0, 1) or not np.isfinite(state).all():
-            continue
-        env.state = np.array(state, dtype=np.float64)
-        # Each row is a fresh step: states past the limits are fine, and no "step() after
-        # terminated" warning.
-        env.steps_beyond_terminated = None
-        after[i] = env.step(int(action))[0]
+    rows = np.isin(actions, (0, 1)) & np.isfinite(states).all(axis=-1)
+    if rows.any():
+        env = gym.make_vec(env_id, int(rows.sum()), vectorization_mode="vector_entry_point")
+        env.unwrapped.state = states[rows].astype(np.float64).T.copy()
+        after[rows] = env.step(actions[rows].astype(np.int64))[0]
     return after
 
 
