@@ -13,6 +13,7 @@ by tests/test_in_process.py, which also grades a differently written answer in a
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from corpus import lost, make_submission, mutated
@@ -20,6 +21,7 @@ from in_process import grade_in_process
 from lab3 import LAB, items_of, namespace_of, probe, question
 
 from grader import checks
+from grader.labs.lab3 import cartpole
 from grader.labs.lab3.questions import q4
 from grader.model.runs import ProbeRun
 from grader.reference import load_reference
@@ -31,6 +33,26 @@ SHAPES, PHYSICS, CHAIN, EPISODES, POLICY = q4.SHAPES, q4.PHYSICS, q4.CHAIN, q4.E
 
 
 # ------------------------------------------------------------------ check() on hand-made outputs
+
+
+def test_the_replay_is_a_step_of_gymnasium_s_own_cartpole_from_each_row():
+    """cartpole.replay steps every row at once (gymnasium's vectorised CartPole): each row's
+    observation is, bit for bit, what one step of the single environment gives from that state;
+    NaN where no step can be taken (an action other than 0 or 1, a state that is not finite)."""
+    rng = np.random.default_rng(5)
+    states = np.concatenate([rng.uniform(-0.3, 0.3, (200, 4)), rng.normal(0, 4, (200, 4))])
+    states = states.astype(np.float32)
+    actions = rng.integers(0, 2, len(states)).astype(np.float64)
+    states[3, 1], states[4, 2], actions[5], actions[6] = np.nan, np.inf, 2, 0.5
+    env = gym.make(cartpole.ENV_ID).unwrapped
+    expected = np.full(states.shape, np.nan)
+    for i, (state, action) in enumerate(zip(states, actions, strict=True)):
+        if action in (0, 1) and np.isfinite(state).all():
+            env.state, env.steps_beyond_terminated = state.astype(np.float64), None
+            expected[i] = env.step(int(action))[0]
+    replayed = cartpole.replay(states, actions)
+    assert replayed.tobytes() == expected.tobytes()
+    assert np.isnan(replayed).any(axis=1).sum() == 4
 
 
 @pytest.fixture(scope="module")
