@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -226,9 +227,13 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     # The grader's own preparation (importing the lab's questions, reading the reference,
     # choosing inputs: two seconds) runs in a thread while the kernel starts and runs the notebook;
     # each question is judged there too, as soon as its probe has run, while the next one runs.
+    # What imports the lab's heavy libraries waits until the kernel has started (`prepared_inputs`).
     early: dict[str, Early] = {}
+    kernel_started = threading.Event()
     with ThreadPoolExecutor(max_workers=1) as pool:
-        prepared = pool.submit(prepared_inputs, lab, config.seed, config.probe_timeout)
+        prepared = pool.submit(
+            prepared_inputs, lab, config.seed, config.probe_timeout, kernel_started
+        )
         if config.kernel_cache and lab.home_caches and execution_config.home_template is None:
             pool.submit(make_template, lab.home_caches, config.kernel_cache, os.environ)  # (next)
 
@@ -248,9 +253,12 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
                 execution_config,
                 notebook_name=path.name,
                 on_run=judge_early,
+                on_start=kernel_started.set,
             )
         except Exception as error:  # the kernel could not even start, or the client broke
             execution, runs = _not_run(lab, error, started, execution_config.isolation)
+        finally:
+            kernel_started.set()  # (no kernel started: the preparation need not wait)
         inputs = prepared.result()
     cells = submitted_cells(nb, execution.skipped_cells)
     judged = {q.id: _early(early.get(q.id), runs[q.id], execution) for q in lab.questions}
@@ -293,16 +301,28 @@ def _early(early: Early | None, run: ProbeRun, execution: ExecutionResult) -> Qu
         return None
 
 
-def prepared_inputs(lab: Lab, seed: int, probe_timeout: float) -> dict[str, dict[str, Any]]:
+def prepared_inputs(
+    lab: Lab, seed: int, probe_timeout: float, kernel_started: threading.Event | None = None
+) -> dict[str, dict[str, Any]]:
     """Every question's inputs (`grading.prepare` with the lab's reference): those `warm` made,
     when it made them for this lab, seed and probe time, else made now. The same either way: they
     come from the seed alone. The warmed ones are handed over once, not copied: a forked grading
     has them as its own (copying would touch every page the fork shares), and a later grading in
-    the same process makes its own."""
+    the same process makes its own.
+
+    Made now, the reference and the lab's declarations come first; the inputs, which import the
+    lab's heavy libraries, wait for `kernel_started`: torch's initialisation holds the interpreter
+    for a quarter of a second and more, which would keep this process from reading the starting
+    kernel's messages (the kernel's start took up to 0.4 s longer), while the notebook's first
+    cells, which import torch too, leave it only waiting."""
     warmed = _WARMED.pop((lab.spec, seed, probe_timeout), None)
     if warmed is not None:
         return warmed
-    return _grading().prepare(lab, seed, load_reference(lab), probe_timeout=probe_timeout)
+    grading, reference = _grading(), load_reference(lab)
+    lab.questions  # noqa: B018 - the declarations, imported and checked meanwhile
+    if kernel_started is not None:
+        kernel_started.wait()
+    return grading.prepare(lab, seed, reference, probe_timeout=probe_timeout)
 
 
 def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE_TIMEOUT) -> None:

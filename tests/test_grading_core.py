@@ -35,7 +35,9 @@ def notebook(*cells) -> nbformat.NotebookNode:
     return nb
 
 
-def grade(tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG, on_run=None):
+def grade(
+    tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG, on_run=None, on_start=None
+):
     script = script or Script()
     for question in questions:
         script.probes.setdefault(question, {"do": "ok", "outputs": {"answer": 1}})
@@ -50,6 +52,7 @@ def grade(tmp_path, nb, script=None, questions=("Q2", "Q4"), config=CONFIG, on_r
         script.start_kernel,
         clock=script.clock,
         on_run=on_run,
+        on_start=on_start,
     )
     return result, runs, script
 
@@ -168,6 +171,17 @@ def test_each_probe_s_run_is_told_as_it_ends_with_the_cells_skipped_so_far(tmp_p
     assert [(r.question, [c.cell for c in s]) for r, s in told] == [("Q2", []), ("Q4", [2])]
     assert [r for r, _ in told] == [runs["Q2"], runs["Q4"]]
     assert told[-1][1] == result.skipped_cells
+
+
+def test_the_kernel_s_start_is_told_once_before_the_first_cell_runs(tmp_path):
+    """So the grader's preparation can leave what holds up a starting kernel (importing torch)
+    until the notebook runs (pipeline.py): once, even when a crash restarts the kernel."""
+    told = []
+    script = Script()
+    nb = notebook("import numpy", ("boom()", {"do": "die"}), POLICY)
+    result, _, _ = grade(tmp_path, nb, script, on_start=lambda: told.append(list(script.ran)))
+    assert told == [[]]  # before any cell, and not again for the second kernel
+    assert script.started == 2 and result.status == "kernel_died"
 
 
 def test_a_question_whose_functions_all_hung_costs_no_rerun(tmp_path):

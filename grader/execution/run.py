@@ -99,6 +99,7 @@ class _Grading:
     hung: dict[str, Hang] = field(default_factory=dict)  # graded function -> where it hung
     passed_over: dict[int, str] = field(default_factory=dict)  # cell index -> why, after a hang
     stubbed: tuple[int, frozenset[str]] = (0, frozenset())  # the kernel's number, its stubs
+    on_start: Callable[[], None] | None = None  # told once, when the first kernel has started
 
     def __post_init__(self) -> None:
         self.own_cells = len(self.nb.cells)  # the grader's cells are appended after these
@@ -147,6 +148,8 @@ class _Grading:
         while True:
             self.close()
             self.kernel = self._new_kernel()
+            if self.on_start is not None and self.kernels_started == 1:
+                self.on_start()
             crashed = self._run_cells(self.kernel, record)
             if crashed is None:
                 return
@@ -346,13 +349,15 @@ def run_submission(
     notebook_name: str = "submission.ipynb",
     start_kernel: StartKernel = Kernel,
     on_run: ProbeDone | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     """Execute every cell of `nb`, then each probe; return what happened as plain values.
 
     `probes` is called once the notebook has run, so the grader can prepare them meanwhile;
-    `on_run`, if given, is told of each probe's run as it ends (with the cells skipped so far), so
-    the grader can judge it while the next probe runs. Raises only when no kernel can be started
-    at all.
+    `on_start`, if given, is told once the first kernel has started, just before the notebook's
+    first cell (what would hold up the kernel's start can wait for it); `on_run`, if given, is
+    told of each probe's run as it ends (with the cells skipped so far), so the grader can judge
+    it while the next probe runs. Raises only when no kernel can be started at all.
     """
     started = time.monotonic()
     with (
@@ -369,6 +374,7 @@ def run_submission(
             start_kernel,
             started,
             on_run=on_run,
+            on_start=on_start,
         )
 
 
@@ -383,6 +389,7 @@ def run_in(
     started: float | None = None,
     clock: Callable[[], float] = time.monotonic,
     on_run: ProbeDone | None = None,
+    on_start: Callable[[], None] | None = None,
 ) -> tuple[ExecutionResult, dict[str, ProbeRun]]:
     """The grading's core, within a boundary and a scratch folder already made: the notebook's
     runs and the probes, with kernels from `start_kernel`, timed by `clock`."""
@@ -391,6 +398,7 @@ def run_in(
     grading = _Grading(
         nb, scratch, config, started + config.budget, boundary, submission, start_kernel, clock
     )
+    grading.on_start = on_start
     try:
         grading.run_notebook()
         for request in probes():
