@@ -8,6 +8,7 @@ only a kernel runs."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from corpus import grade, lost, make_submission, mutated, without_body
 from in_process import grade_in_process
@@ -164,3 +165,37 @@ def test_differently_written_answers_get_full_marks(tmp_path, filename):
     assert results.question("Q2").score == results.question("Q2").max_score, lost(results)
     # and the lab's own cells work with it (a bool's actions replay through env.step as ints)
     assert not results.execution.errors, results.execution.errors
+
+
+def _returned(value, value_type, bases, shown):
+    return {
+        "type": value_type.rsplit(".", 1)[-1],
+        "value_type": value_type,
+        "number_bases": bases,
+        "value": value,
+        "shown": shown,
+    }
+
+
+def test_the_first_wrong_return_value_is_the_one_named_whichever_kind_it_is():
+    """bad_return looks at each kind of value once (`returns` holds each once) but names the one
+    that came back first, in the order of the calls, at each p_random in turn."""
+    from grader.labs.lab3.probes.records import Q2Outputs
+    from grader.labs.lab3.questions.q2 import bad_return
+
+    ok = _returned(1.0, "builtins.int", ["builtins.int", "builtins.object"], "1")
+    numpy_bool = _returned(0.0, "numpy.bool", ["numpy.bool", "numpy.generic"], "False")
+    a_float = _returned(0.0, "builtins.float", ["builtins.float", "builtins.object"], "0.0")
+    outputs = Q2Outputs(returns=[ok, numpy_bool, a_float])
+    outputs.set_returns("p0", np.array([0, 0, 2, 1, 0, 2]))
+    outputs.set_returns("p1", np.array([1, 1]))
+    outputs.set_returns("p_half", np.array([0]))
+    assert bad_return(outputs).startswith("simple_policy returned float 0.0")
+    outputs.set_returns("p0", np.array([0, 1, 2]))
+    assert "env.step rejects numpy booleans" in bad_return(outputs)
+    outputs.set_returns("p0", np.array([0, 0]))
+    assert "numpy.bool False" in bad_return(outputs)  # at the next p_random
+    outputs.set_returns("p1", np.array([0, 7]))  # an index past the kinds: no value at all
+    assert bad_return(outputs) == "simple_policy returned ? ?: return 0 or 1"
+    outputs.set_returns("p1", np.array([0]))
+    assert bad_return(outputs) == ""

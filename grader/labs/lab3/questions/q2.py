@@ -104,7 +104,10 @@ def bad_return(outputs: Q2Outputs) -> str:
     for key in KEYS:
         if not outputs.completed(key):
             continue
-        for index in np.asarray(outputs.returns_at(key), np.int64).tolist():
+        # `returns` holds each kind of value once: each is looked at where it first came back
+        indices = np.asarray(outputs.returns_at(key), np.int64)
+        kinds, first = np.unique(indices, return_index=True)
+        for index in kinds[np.argsort(first)].tolist():
             returned = returns[index] if 0 <= index < len(returns) else {}
             if problem := _return_problem(returned):
                 return problem
@@ -113,7 +116,7 @@ def bad_return(outputs: Q2Outputs) -> str:
 
 def _return_problem(returned: dict[str, Any]) -> str:
     """What is wrong with one return value as an action ("" when it is an integer 0 or 1). Said
-    only when something is: a grading asks it of 8,400 values, and a correct policy's are fine."""
+    only when something is."""
     valid = action_of(returned) != INVALID
     if valid and is_integer(returned):  # (not a numpy bool)
         return ""
