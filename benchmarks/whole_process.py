@@ -67,6 +67,7 @@ BARE = (
 )
 TICK = os.sysconf("SC_CLK_TCK")
 SAMPLE_EVERY = 0.02  # seconds between samples of the kernel's CPU
+KERNELS = "kernels and zygote"  # the kind of process that runs the students' code
 
 
 # ---- CPU accounting ------------------------------------------------------------------------------
@@ -150,6 +151,32 @@ def _cpu_of(pid: int) -> float | None:
     return max(ticks, nanoseconds / 1e9)
 
 
+def _reaped_cpu(pid: int) -> float:
+    """The CPU of the children a process has reaped, theirs in turn included (cutime + cstime:
+    whole clock ticks, of the sum, not of each child); 0 once it is gone."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return 0.0
+    return (int(fields[13]) + int(fields[14])) / TICK
+
+
+def _parent(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _is_zygote_side(pid: int) -> bool:
+    """The zygote, or a process forked from it (its kernels, and the child that puts each into
+    its sandbox): they keep the zygote's command line."""
+    try:
+        return b"zygote_server.py" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return False
+
+
 def _is_kernel(pid: int) -> bool:
     """A kernel, or the zygote that forks them (its kernels keep its command line; its own
     imports, made once, are the kernels' too)."""
@@ -170,7 +197,7 @@ def _kind(pid: int) -> str:
     if not cmdline:  # it has ended (a zombie): it was what it was last seen as
         return "gone"
     if b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline:
-        return "kernels and zygote"
+        return KERNELS
     if b"multiprocessing.forkserver" in cmdline:
         try:
             ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
@@ -188,18 +215,32 @@ def _kind(pid: int) -> str:
 
 
 class KernelSampler(threading.Thread):
-    """Samples the CPU of every process in a cgroup until stopped: the kernels' CPU, to the last
-    sample of each (the cgroup's total counts all of it), and every process's by its kind."""
+    """Samples the CPU of every process in a cgroup until stopped: the kernels' CPU, and every
+    process's by its kind (the cgroup's total counts all of it).
+
+    A kernel a zygote forked is its zygote's child once it runs (the zygote is their subreaper)
+    and is reaped by it when it ends: the zygote's own CPU and its reaped children's (cutime,
+    cstime) then hold the kernel's whole CPU, to its last instruction, and that of the child that
+    put it into its sandbox. Each round reads the zygotes first, then the live processes forked
+    from them (a kernel reaped in between is missed in that round, never counted twice); the
+    zygotes' side is the largest round's sum. A kernel started without a zygote (bubblewrap
+    exec'ing `ipykernel_launcher`) counts to its last sample (up to SAMPLE_EVERY of it missed)."""
 
     def __init__(self, cgroup: Cgroup) -> None:
         super().__init__(daemon=True)
         self.cgroup, self.done = cgroup, threading.Event()
-        self.seen: dict[int, float] = {}
+        self.seen: dict[int, float] = {}  # kernels without a zygote: each one's last sample
+        self.zygotes_side = 0.0  # the zygotes, their live forks and all they have reaped
         self.every: dict[int, tuple[str, float]] = {}
 
     def run(self) -> None:
         while not self.done.wait(SAMPLE_EVERY):
-            for pid in self.cgroup.pids():
+            pids = self.cgroup.pids()
+            side = [pid for pid in pids if _is_zygote_side(pid)]
+            zygotes = {pid for pid in side if _parent(pid) not in side}
+            reaped = {pid: _reaped_cpu(pid) for pid in zygotes}  # first: see above
+            round_total = sum(reaped.values())
+            for pid in pids:
                 cpu = _cpu_of(pid)
                 if cpu is None:
                     continue
@@ -207,20 +248,24 @@ class KernelSampler(threading.Thread):
                 kind = _kind(pid)
                 if kind != "gone":
                     self.every[pid] = (kind, max(cpu, self.every.get(pid, ("", 0.0))[1]))
-                if pid not in self.seen and not _is_kernel(pid):
-                    continue
-                self.seen[pid] = max(cpu, self.seen.get(pid, 0.0))
+                if pid in side:
+                    round_total += cpu
+                elif pid in self.seen or _is_kernel(pid):
+                    self.seen[pid] = max(cpu, self.seen.get(pid, 0.0))
+            self.zygotes_side = max(self.zygotes_side, round_total)
 
     def total(self) -> float:
         self.done.set()
         self.join()
-        return sum(self.seen.values())
+        return self.zygotes_side + sum(self.seen.values())
 
     def kinds(self) -> dict[str, float]:
-        """CPU seconds by kind of process, as last sampled."""
+        """CPU seconds by kind of process, as last sampled; the kernels' as `total` has them."""
         found: dict[str, float] = {}
         for kind, cpu in self.every.values():
             found[kind] = found.get(kind, 0.0) + cpu
+        if KERNELS in found:
+            found[KERNELS] = self.zygotes_side + sum(self.seen.values())
         return found
 
 
