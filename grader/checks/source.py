@@ -68,11 +68,23 @@ def function_source(cells: Sequence[str], name: str) -> str:
     return "\n\n".join(ast.unparse(s) for _, s in function_statements(cells, name))
 
 
-def function_statements(cells: Sequence[str], name: str) -> list[tuple[str, ast.stmt]]:
+def top_level_statements(cells: Sequence[str]) -> list[tuple[str, ast.stmt]]:
+    """Every cell's top-level statements, each with the text it was parsed from (its cell, or the
+    cell made Python), in the cells' order."""
+    return [(text, s) for cell in cells for text, body in [_parse(cell)] for s in body]
+
+
+def function_statements(
+    cells: Sequence[str],
+    name: str,
+    statements: list[tuple[str, ast.stmt]] | None = None,
+) -> list[tuple[str, ast.stmt]]:
     """The statements `function_source` joins, each with the text it was parsed from (its cell,
     or the cell made Python): `ast.get_source_segment(text, statement)` is what the student
-    wrote, comments and layout kept."""
-    statements = [(text, s) for cell in cells for text, body in [_parse(cell)] for s in body]
+    wrote, comments and layout kept. `statements`: the cells' `top_level_statements`, when the
+    caller has them already (asking for several functions, parse the cells once)."""
+    if statements is None:
+        statements = top_level_statements(cells)
     target = next(
         (
             (text, s)
