@@ -56,7 +56,7 @@ from grader.answers.pages import keys_for
 from grader.atomic import write_atomically
 from grader.batch.gradebook import class_outputs
 from grader.batch.resume import META, read_json
-from grader.checks.source import function_statements, top_level_statements
+from grader.checks.source import ParsedCells, function_statements
 from grader.model.lab import Lab
 from grader.model.results import GradingResults, load_report
 from grader.reports.similarity_page import (
@@ -154,12 +154,12 @@ def graded_sources(cells: Sequence[str], functions: Sequence[str]) -> dict[str, 
     """Each graded function's code in `cells` as written, with the statements it uses, less the
     other graded functions' definitions ("" for a function the cells do not define)."""
     place = {id(cell): n for n, cell in enumerate(cells)}
-    statements = top_level_statements(cells)  # (parsed once, for every function)
+    parsed = ParsedCells(cells)  # (each cell parsed once at most, for every function)
     sources = {}
     for name in functions:
         others = set(functions) - {name}
         chosen = sorted(  # in the notebook's order
-            function_statements(cells, name, statements),
+            function_statements(cells, name, parsed),
             key=lambda found: (place.get(id(found[0]), len(cells)), found[1].lineno),
         )
         kept = [

@@ -14,6 +14,7 @@ which never goes to the kernel.
 from __future__ import annotations
 
 import ast
+import unicodedata
 from collections.abc import Sequence
 
 SUBMITTED = "submitted"  # the inputs' key of the submission's code cells, for the judges only
@@ -68,31 +69,48 @@ def function_source(cells: Sequence[str], name: str) -> str:
     return "\n\n".join(ast.unparse(s) for _, s in function_statements(cells, name))
 
 
-def top_level_statements(cells: Sequence[str]) -> list[tuple[str, ast.stmt]]:
-    """Every cell's top-level statements, each with the text it was parsed from (its cell, or the
-    cell made Python), in the cells' order."""
-    return [(text, s) for cell in cells for text, body in [_parse(cell)] for s in body]
+class ParsedCells:
+    """A submission's code cells, each parsed when first asked for. A top-level statement binds a
+    name only where the name is written, so a cell whose text lacks it is never parsed for it
+    (the text compared as Python reads identifiers: NFKC-normalised). Parsing every cell was most
+    of what reading one function's source cost: a notebook's 30-odd cells, 10 ms."""
+
+    def __init__(self, cells: Sequence[str]) -> None:
+        self.cells = list(cells)
+        self._folded = [unicodedata.normalize("NFKC", cell) for cell in self.cells]
+        self._statements: dict[int, list[tuple[str, ast.stmt]]] = {}
+
+    def naming(self, name: str) -> list[int]:
+        """The indices of the cells whose text holds `name`, in order."""
+        return [i for i, text in enumerate(self._folded) if name in text]
+
+    def statements(self, index: int) -> list[tuple[str, ast.stmt]]:
+        """Cell `index`'s top-level statements, each with the text it was parsed from (the cell,
+        or the cell made Python); parsed once."""
+        if index not in self._statements:
+            text, body = _parse(self.cells[index])
+            self._statements[index] = [(text, s) for s in body]
+        return self._statements[index]
 
 
 def function_statements(
-    cells: Sequence[str],
-    name: str,
-    statements: list[tuple[str, ast.stmt]] | None = None,
+    cells: Sequence[str], name: str, parsed: ParsedCells | None = None
 ) -> list[tuple[str, ast.stmt]]:
     """The statements `function_source` joins, each with the text it was parsed from (its cell,
     or the cell made Python): `ast.get_source_segment(text, statement)` is what the student
-    wrote, comments and layout kept. `statements`: the cells' `top_level_statements`, when the
-    caller has them already (asking for several functions, parse the cells once)."""
-    if statements is None:
-        statements = top_level_statements(cells)
-    target = next(
-        (
+    wrote, comments and layout kept. `parsed`: the cells as `ParsedCells`, when the caller asks
+    for several functions of the same cells (each cell is then parsed once at most)."""
+    parsed = ParsedCells(cells) if parsed is None else parsed
+    target = None
+    for index in reversed(parsed.naming(name)):  # the last definition: the one that counts
+        defined = [
             (text, s)
-            for text, s in reversed(statements)
+            for text, s in parsed.statements(index)
             if isinstance(s, ast.FunctionDef | ast.AsyncFunctionDef) and s.name == name
-        ),
-        None,
-    )
+        ]
+        if defined:
+            target = defined[-1]
+            break
     if target is None:
         return []
     chosen: list[tuple[str, ast.stmt]] = [target]
@@ -102,8 +120,9 @@ def function_statements(
         if global_name in seen:
             continue
         seen.add(global_name)
-        for text, statement in statements:
-            if (text, statement) not in chosen and global_name in _bound_by(statement):
-                chosen.append((text, statement))
-                wanted.extend(_uses(statement))
+        for index in parsed.naming(global_name):
+            for text, statement in parsed.statements(index):
+                if (text, statement) not in chosen and global_name in _bound_by(statement):
+                    chosen.append((text, statement))
+                    wanted.extend(_uses(statement))
     return chosen
