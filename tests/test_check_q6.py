@@ -305,7 +305,6 @@ def test_the_source_read_follows_helpers_imports_and_aliases_across_cells():
     assert q6.library_uses_in(function_source(redefined, "mse_loss")) == []
 
 
-
 def test_a_helper_spelled_with_compatibility_characters_is_still_found():
     # Python reads identifiers NFKC-normalised: a fullwidth "ｍ" is an "m". The source reader looks
     # only at the cells whose text holds a name, and must compare as Python does.
@@ -316,6 +315,7 @@ def test_a_helper_spelled_with_compatibility_characters_is_still_found():
     assert q6.library_uses_in(function_source(cells, "mse_loss"))
     cells[1] = "def ｍse_loss(p, t):\n    return F.mse_loss(p, t)"  # the function itself, too
     assert q6.library_uses_in(function_source(cells, "mse_loss"))
+
 
 def test_library_calls_are_found_in_the_source():
     source = (
