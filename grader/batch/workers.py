@@ -29,6 +29,7 @@ from pathlib import Path
 from grader.atomic import write_atomically
 from grader.batch.discovery import Submission
 from grader.batch.resume import read_json
+from grader.execution import limits
 from grader.model.lab import LAB_VARIABLE, Lab
 from grader.model.results import ExecutionStatus, GradingResults, Isolation
 from grader.pipeline import not_graded
@@ -50,9 +51,6 @@ PRELOAD = [
     "encodings.cp437",
 ]
 PREPARE = "grader.batch.preload"  # last: it names the batch's lab by GRADER_LAB
-# The thread pools' sizes, one thread each unless the TA says otherwise (`worker_environment`):
-# for the kernels and for the forkserver, whose workers' judges inherit its torch's
-THREADS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 # ---- the forkserver --------------------------------------------------------------------------
@@ -146,12 +144,15 @@ class _Forked:
 
 def _start_server(lab: Lab, env: dict[str, str]) -> None:
     """Start the forkserver, its environment naming the batch's `lab` (for PREPARE) and holding
-    the workers' thread counts (`env`'s THREADS): the server inherits this process's environment
+    the workers' thread counts (`env`'s limits.THREAD_VARIABLES): the server inherits this process's environment
     as it starts, and only then. The thread counts must be there before torch is imported: its
     thread pool's size is read then, and a worker forked from the server keeps it whatever its
     own environment says (two threads for the judges' tiny tensors cost a worker 0.15 CPU-s of
     0.45, spinning, for the same results)."""
-    settings = {LAB_VARIABLE: lab.spec, **{name: env[name] for name in THREADS if name in env}}
+    settings = {
+        LAB_VARIABLE: lab.spec,
+        **{name: env[name] for name in limits.THREAD_VARIABLES if name in env},
+    }
     before = {name: os.environ.get(name) for name in settings}
     os.environ.update(settings)
     try:
@@ -252,9 +253,7 @@ def worker_environment() -> dict[str, str]:
     # The lab's networks are tiny: one torch thread per kernel does the work for less CPU than
     # several (measured: 6.7 against 8 to 9 CPU seconds per submission), and N kernels side by side
     # do not fight over the cores. The TA's own setting wins.
-    for name in THREADS:
-        env.setdefault(name, "1")
-    return env
+    return limits.with_one_thread(env)
 
 
 def available_cores() -> int:
