@@ -396,9 +396,16 @@ def run_in(
     started = clock() if started is None else started
     runs: dict[str, ProbeRun] = {}
     grading = _Grading(
-        nb, scratch, config, started + config.budget, boundary, submission, start_kernel, clock
+        nb,
+        scratch,
+        config,
+        started + config.budget,
+        boundary,
+        submission,
+        start_kernel,
+        clock,
+        on_start=on_start,
     )
-    grading.on_start = on_start
     try:
         grading.run_notebook()
         for request in probes():
