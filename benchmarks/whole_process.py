@@ -133,15 +133,30 @@ class Cgroup:
             self.folder.rmdir()
 
 
+def _stat(pid: int) -> list[str] | None:
+    """/proc/PID/stat's fields after the command's name (pid, command: fields 1 and 2; these from
+    3, state), None once the process is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+
+
+def _cmdline(pid: int) -> bytes | None:
+    """The process's command line (NUL-separated; empty for a zombie), None once it is gone."""
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return None
+
+
 def _cpu_of(pid: int) -> float | None:
     """The CPU one process has used so far (its threads included), None once it is gone: the
     larger of utime + stime (whole clock ticks, rounded down: 10 ms lost a process on average,
     dead threads included) and its live threads' run times in nanoseconds (schedstat)."""
-    try:
-        stat = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
+    fields = _stat(pid)
+    if fields is None:
         return None
-    fields = stat.rsplit(")", 1)[1].split()
     ticks = (int(fields[11]) + int(fields[12])) / TICK
     nanoseconds = 0
     with contextlib.suppress(OSError, ValueError, IndexError):
@@ -154,57 +169,46 @@ def _cpu_of(pid: int) -> float | None:
 def _reaped_cpu(pid: int) -> float:
     """The CPU of the children a process has reaped, theirs in turn included (cutime + cstime:
     whole clock ticks, of the sum, not of each child); 0 once it is gone."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[13]) + int(fields[14])) / TICK
+    fields = _stat(pid)
+    return 0.0 if fields is None else (int(fields[13]) + int(fields[14])) / TICK
 
 
 def _parent(pid: int) -> int | None:
-    try:
-        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
+    fields = _stat(pid)
+    return None if fields is None else int(fields[1])
 
 
-def _is_zygote_side(pid: int) -> bool:
+def _forked_from_zygote(cmdline: bytes | None) -> bool:
     """The zygote, or a process forked from it (its kernels, and the child that puts each into
     its sandbox): they keep the zygote's command line."""
-    try:
-        return b"zygote_server.py" in Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
+    return cmdline is not None and b"zygote_server.py" in cmdline
+
+
+def _runs_a_kernel(cmdline: bytes | None) -> bool:
+    """A kernel, or the zygote that forks them (its kernels keep its command line; its own
+    imports, made once, are the kernels' too)."""
+    return cmdline is not None and (
+        b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline
+    )
 
 
 def _is_kernel(pid: int) -> bool:
-    """A kernel, or the zygote that forks them (its kernels keep its command line; its own
-    imports, made once, are the kernels' too)."""
-    try:
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return False
-    return b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline
+    return _runs_a_kernel(_cmdline(pid))
 
 
-def _kind(pid: int) -> str:
+def _kind(pid: int, cmdline: bytes | None) -> str:
     """What a process of a grading or a batch is, by its command line (a forked worker keeps its
-    forkserver's, a zygote's kernel its zygote's)."""
-    try:
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
+    forkserver's, told apart by its parent's; a zygote's kernel keeps its zygote's)."""
+    if not cmdline:  # it is gone, or has ended (a zombie): it was what it was last seen as
         return "gone"
-    if not cmdline:  # it has ended (a zombie): it was what it was last seen as
-        return "gone"
-    if b"ipykernel_launcher" in cmdline or b"zygote_server.py" in cmdline:
+    if _runs_a_kernel(cmdline):
         return KERNELS
     if b"multiprocessing.forkserver" in cmdline:
-        try:
-            ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
-            parent = Path(f"/proc/{ppid}/cmdline").read_bytes()
-        except (OSError, ValueError, IndexError):
+        parent = _parent(pid)
+        above = None if parent is None else _cmdline(parent)
+        if above is None:
             return "gone"
-        return "workers" if b"multiprocessing.forkserver" in parent else "forkserver"
+        return "workers" if b"multiprocessing.forkserver" in above else "forkserver"
     if cmdline.split(b"\0", 1)[0].endswith(b"bwrap"):
         return "bubblewrap"
     if b"\0-I\0-S\0-c\0" in cmdline:
@@ -235,22 +239,22 @@ class KernelSampler(threading.Thread):
 
     def run(self) -> None:
         while not self.done.wait(SAMPLE_EVERY):
-            pids = self.cgroup.pids()
-            side = [pid for pid in pids if _is_zygote_side(pid)]
-            zygotes = {pid for pid in side if _parent(pid) not in side}
-            reaped = {pid: _reaped_cpu(pid) for pid in zygotes}  # first: see above
-            round_total = sum(reaped.values())
-            for pid in pids:
+            # (each command line read again each round: a kernel is bwrap's fork until it has
+            # exec'd python)
+            cmdlines = {pid: _cmdline(pid) for pid in self.cgroup.pids()}
+            side = {pid for pid, cmdline in cmdlines.items() if _forked_from_zygote(cmdline)}
+            zygotes = [pid for pid in side if _parent(pid) not in side]
+            round_total = sum(_reaped_cpu(pid) for pid in zygotes)  # first: see above
+            for pid, cmdline in cmdlines.items():
                 cpu = _cpu_of(pid)
                 if cpu is None:
                     continue
-                # (looked at again each time: a kernel is bwrap's fork until it has exec'd python)
-                kind = _kind(pid)
+                kind = _kind(pid, cmdline)
                 if kind != "gone":
                     self.every[pid] = (kind, max(cpu, self.every.get(pid, ("", 0.0))[1]))
                 if pid in side:
                     round_total += cpu
-                elif pid in self.seen or _is_kernel(pid):
+                elif pid in self.seen or _runs_a_kernel(cmdline):
                     self.seen[pid] = max(cpu, self.seen.get(pid, 0.0))
             self.zygotes_side = max(self.zygotes_side, round_total)
 
