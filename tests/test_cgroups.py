@@ -180,3 +180,36 @@ def test_the_cgroups_of_a_grader_that_was_killed_are_removed_by_the_next_grading
     boundary = resources.open_boundary(LIMITS, "lab3-grading-")
     assert not left.exists() and busy.exists() and other.exists()
     assert graded_folder(boundary).name.startswith(f"lab3-grading-{os.getpid()}-")
+
+
+def test_a_child_that_only_joins_is_started_by_a_shell_that_joins_and_becomes_it(v2):
+    _, use = v2
+    use("")
+    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+    prefix = boundary.joining_prefix(None, file_size=False)
+    assert prefix is not None
+    # the command runs in the process that joined: the PID in the cgroup's list is its own
+    ran = subprocess.run([*prefix, "sh", "-c", "echo $$"], capture_output=True, text=True)
+    assert ran.returncode == 0, ran.stderr
+    assert ran.stdout.split() == (graded_folder(boundary) / "cgroup.procs").read_text().split()
+
+
+def test_a_child_that_cannot_join_never_runs(v2, tmp_path):
+    _, use = v2
+    use("")
+    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+    procs = graded_folder(boundary) / "cgroup.procs"
+    procs.unlink(missing_ok=True)
+    procs.mkdir()  # unwritable as a file
+    marker = tmp_path / "ran"
+    prefix = boundary.joining_prefix(None, file_size=False)
+    ran = subprocess.run([*prefix, "touch", str(marker)], capture_output=True)
+    assert ran.returncode == 126 and not marker.exists()
+
+
+def test_a_child_that_needs_rlimits_or_another_user_is_left_to_preexec(v2):
+    _, use = v2
+    use("")
+    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+    assert boundary.joining_prefix((65534, 65534), file_size=False) is None  # another user
+    assert boundary.joining_prefix(None, file_size=True) is None  # RLIMIT_FSIZE

@@ -98,6 +98,38 @@ def disk_use_sampled(folder: Path) -> Iterator[list[int]]:
         thread.join()
 
 
+# --- joining: what the grader starts is inside the boundary -------------------------------------
+
+
+def _names_in(boundaries: list[resources.Boundary], done: threading.Event) -> set[str]:
+    """The programs seen in the gradings' cgroups until `done` (sampled every 10 ms)."""
+    seen: set[str] = set()
+    while not done.wait(0.01):
+        for boundary in list(boundaries):
+            for pid in boundary.processes():
+                try:
+                    seen.add(Path(f"/proc/{pid}/comm").read_text().strip())
+                except OSError:
+                    pass  # it ended meanwhile
+    return seen
+
+
+@pytest.mark.kernel
+def test_bubblewrap_runs_inside_the_grading_s_cgroup(tmp_path, boundaries):
+    # (started by a shell that joins, then becomes bubblewrap: resources.joining_prefix)
+    path = make_submission(tmp_path, "solution.ipynb")
+    done, seen = threading.Event(), set()
+    watcher = threading.Thread(target=lambda: seen.update(_names_in(boundaries, done)))
+    watcher.start()
+    try:
+        results = bounded_grading(path, boundaries)
+    finally:
+        done.set()
+        watcher.join()
+    full_marks_kept(results)
+    assert "bwrap" in seen, seen
+
+
 # --- memory: all the processes together ----------------------------------------------------------
 
 CHILDREN_OVER_MEMORY = """

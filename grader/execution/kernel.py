@@ -147,17 +147,21 @@ class Kernel:
             "env": env,
             "stdout": subprocess.DEVNULL,
             "stderr": subprocess.DEVNULL,
-            # (a sandbox's folders are sized tmpfs mounts; elsewhere each file is bounded)
-            "preexec_fn": boundary.preexec(self.become, file_size=config.isolation != "bwrap"),
         }
         manager = Config()
         settings_of = manager.SandboxedKernelManager
+        sandboxed = config.isolation == "bwrap"
+        # (a sandbox's folders are sized tmpfs mounts; elsewhere each file is bounded)
+        joining = boundary.joining_prefix(self.become, file_size=not sandboxed)
+        if sandboxed and joining is not None:  # bubblewrap joins by a shell it becomes: vfork
+            settings_of.launch_prefix = joining
+        else:
+            self.launch["preexec_fn"] = boundary.preexec(self.become, file_size=not sandboxed)
         settings_of.transport = "ipc"
         settings_of.ip = str(scratch.ipc / f"kernel{number}")
         settings_of.connection_file = str(scratch.connections / f"kernel{number}.json")
         if self.become is not None:
             settings_of.kernel_uid, settings_of.kernel_gid = self.become
-        sandboxed = config.isolation == "bwrap"
         if sandboxed:
             unseen = [*default_unseen(), *config.unseen]
             settings_of.sandbox_argv = bwrap_arguments(

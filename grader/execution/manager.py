@@ -105,6 +105,9 @@ class SandboxedKernelManager(AsyncKernelManager):
     sandbox_argv = List(Unicode(), help="command line the kernel's command is wrapped in").tag(
         config=True
     )
+    launch_prefix = List(
+        Unicode(), help="what bubblewrap's command line starts with (resources.joining_prefix)"
+    ).tag(config=True)
     interrupt_by_message = Bool(False, help="interrupt through the control channel").tag(
         config=True
     )
@@ -190,7 +193,7 @@ class SandboxedKernelManager(AsyncKernelManager):
         read, write = os.pipe()
         try:
             bwrap, *rest = self.sandbox_argv
-            argv = [bwrap, "--info-fd", str(write), *rest, *command]
+            argv = [*self.launch_prefix, bwrap, "--info-fd", str(write), *rest, *command]
             info = await self.provisioner.launch_kernel(argv, pass_fds=(write,), **kw)
             os.close(write)
             write = -1

@@ -13,9 +13,10 @@ Where the controllers are (each on its own, as a machine may mix them):
   controller's hierarchy, under the grader's own cgroup there, root only.
 
 Everything the grading starts joins the folders before it runs anything (`Boundary.preexec`, in
-the child between fork and exec, before it drops to the kernel's user; a zygote's kernel joins in
-the zygote, before it enters its sandbox), so no child escapes by forking early. When the grading
-ends, whatever is left in it is killed and the folders are removed.
+the child between fork and exec, before it drops to the kernel's user; or, where that is all there
+is to do, a shell that joins them and then becomes the command, `Boundary.joining_prefix`; a
+zygote's kernel joins in the zygote, before it enters its sandbox), so no child escapes by forking
+early. When the grading ends, whatever is left in it is killed and the folders are removed.
 
 Without a cgroup (a normal user on a machine that delegates none) the limits are rlimits, which
 hold per process: the address space (RLIMIT_AS), the user's processes (RLIMIT_NPROC, counted from
@@ -48,6 +49,11 @@ CPU_PERIOD_US = 100_000  # the CPU limit's period: `cpus` CPUs' worth of every 0
 TOP_LEVEL = "grader.slice"  # root's own parent at the top of a v2 hierarchy, when none is given
 KILL_ROUNDS = 200  # rounds of SIGKILL over a v1 folder's processes (a fork loop refills it)
 REMOVE_TIMEOUT = 10.0  # seconds for the killed processes to leave the folder
+# `sh -c JOIN_THEN_EXEC join PROCS... -- COMMAND...`: the shell writes its PID into each cgroup
+# folder's process list, then becomes COMMAND (exit status 126, COMMAND never run, when it cannot)
+JOIN_THEN_EXEC = (
+    'while [ "$1" != -- ]; do echo $$ > "$1" || exit 126; shift; done; shift; exec "$@"'
+)
 
 
 @dataclass(frozen=True)
@@ -196,14 +202,40 @@ class Boundary:
         space (not memory: a CUDA build of torch reserves gigabytes of it, which is why a cgroup
         sets none) and the user's processes (RLIMIT_NPROC counts all of the user's, so the limit
         is what the user runs now and `processes` more)."""
+        held = self._held_by_rlimits(file_size)
         limits: dict[int, int] = {}
-        if self.limits.disk and file_size:
-            limits[resource.RLIMIT_FSIZE] = self.limits.disk
-        if self.limits.memory and self._group("memory") is None:
-            limits[resource.RLIMIT_AS] = self.limits.memory
-        if self.limits.processes and self._group("pids") is None:
-            limits[resource.RLIMIT_NPROC] = _user_tasks(uid) + self.limits.processes
+        if "disk" in held:
+            limits[resource.RLIMIT_FSIZE] = held["disk"]
+        if "memory" in held:
+            limits[resource.RLIMIT_AS] = held["memory"]
+        if "processes" in held:
+            limits[resource.RLIMIT_NPROC] = _user_tasks(uid) + held["processes"]
         return limits
+
+    def _held_by_rlimits(self, file_size: bool) -> dict[str, int]:
+        """The limits that rlimits hold (no cgroup folder, no sized tmpfs does), by name."""
+        held = {
+            "disk": self.limits.disk if file_size else None,
+            "memory": self.limits.memory if self._group("memory") is None else None,
+            "processes": self.limits.processes if self._group("pids") is None else None,
+        }
+        return {name: value for name, value in held.items() if value}
+
+    def joining_prefix(
+        self, become: tuple[int, int] | None = None, file_size: bool = True
+    ) -> list[str] | None:
+        """The start of a command line that joins the cgroup folders, then runs the rest of it
+        in the same process (`exec`): what `preexec` does, when that is all it does (no rlimits,
+        no other user); None when it is not. Without a preexec_fn, subprocess starts the child
+        with vfork instead of a copy of the whole grader (a forked batch worker holds 300 MB):
+        the copy, its exec's unmapping and the parent's faults on its own pages after the fork
+        cost a batch's worker about 0.02 CPU-s a kernel. The shell writes its own PID (that of
+        the program it becomes) before it runs anything else, as `preexec` would."""
+        if become is not None or self._held_by_rlimits(file_size):
+            return None
+        if not self.groups:
+            return []
+        return ["/bin/sh", "-c", JOIN_THEN_EXEC, "join", *self.procs_files, "--"]
 
     def preexec(
         self, become: tuple[int, int] | None = None, file_size: bool = True
