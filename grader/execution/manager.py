@@ -214,18 +214,31 @@ class SandboxedKernelManager(AsyncKernelManager):
     async def _launch_from_zygote(self, kernel_cmd: list[str], **kw: Any) -> None:
         if kernel_cmd[1:3] != ["-m", "ipykernel_launcher"]:
             raise zygote.ZygoteError(f"not an ipykernel command: {kernel_cmd}")
-        info, init = await self._launch_sandboxed(zygote.placeholder_command(), **kw)
-        target = await asyncio.to_thread(zygote.placeholder_of, init)
-        await asyncio.to_thread(
-            zygote.request_kernel,
-            self.zygote,
-            target,
-            kernel_cmd[3:],
-            self.kernel_env,
-            self.kernel_cwd,
-            list(self.cgroup_procs),
-            {int(k): int(v) for k, v in self.kernel_rlimits.items()},
-        )
+        told, tell = os.pipe()  # the placeholder's input: the kernel's PID, once it has one
+        try:
+            info, init = await self._launch_sandboxed(
+                zygote.placeholder_command(), **{**kw, "stdin": told}
+            )
+            os.close(told)
+            told = -1
+            target = await asyncio.to_thread(zygote.placeholder_of, init)
+            pid = await asyncio.to_thread(
+                zygote.request_kernel,
+                self.zygote,
+                target,
+                kernel_cmd[3:],
+                self.kernel_env,
+                self.kernel_cwd,
+                list(self.cgroup_procs),
+                {int(k): int(v) for k, v in self.kernel_rlimits.items()},
+            )
+            inside = zygote.kernel_in_sandbox(pid)
+            if inside is not None:  # (else it has ended: the placeholder ends at end of input)
+                os.write(tell, f"{inside}\n".encode())
+        finally:
+            for fd in (told, tell):
+                if fd >= 0:
+                    os.close(fd)
         self._connect_through(info, init)
 
 

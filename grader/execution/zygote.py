@@ -176,24 +176,26 @@ def placeholder_of(init: int, timeout: float = 30.0) -> int:
     raise ZygoteError("the sandbox's placeholder did not start")
 
 
-# What bubblewrap runs in the sandbox while a zygote's kernel lives there: it waits for the
-# kernel (the first other process in the PID namespace) and ends when the kernel does. bubblewrap
-# then ends, the sandbox with it, and the grader sees the kernel as dead (as it would a fresh
-# kernel's end).
-PLACEHOLDER = """
-import os, select, time
-me, deadline = os.getpid(), time.monotonic() + 300
-while time.monotonic() < deadline:
-    others = [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) not in (1, me)]
-    if others:
-        try:
-            select.select([os.pidfd_open(min(others))], [], [])
-        except OSError:
-            pass
-        break
-    time.sleep(0.005)
-"""
+# What bubblewrap runs in the sandbox while a zygote's kernel lives there: it reads the kernel's
+# PID, as the sandbox numbers it, from its standard input (the grader writes it once the zygote has
+# forked the kernel: `kernel_in_sandbox`), then waits for the kernel to end (`tail --pid`, looking
+# every 0.05 s) and ends with it; at once when its input closes without a PID (no kernel came).
+# bubblewrap then ends, the sandbox with it, and the grader sees the kernel as dead (as it would a
+# fresh kernel's end). A shell and tail: 2 ms of CPU a grading, where a Python placeholder took 12.
+PLACEHOLDER = 'read -r kernel && exec tail --pid="$kernel" -s 0.05 -f /dev/null'
 
 
 def placeholder_command() -> list[str]:
-    return [PYTHON, "-I", "-S", "-c", PLACEHOLDER]
+    return ["/bin/sh", "-c", PLACEHOLDER]
+
+
+def kernel_in_sandbox(pid: int) -> int | None:
+    """The PID the sandbox's own namespace gives the process `pid` (its innermost, from the
+    kernel's NSpid); None when it has ended."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    line = next((ln for ln in status.splitlines() if ln.startswith("NSpid:")), "")
+    numbers = line.split()[1:]
+    return int(numbers[-1]) if numbers else None
