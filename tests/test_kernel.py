@@ -88,3 +88,31 @@ def test_a_kernel_that_ignores_its_interrupt_is_interrupted_once_and_restarted(
     assert interrupts == [1]
     assert result.status == "kernel_died"
     assert [(c.cell, c.why) for c in result.skipped_cells] == [(1, HUNG)]
+
+
+def test_a_grading_s_kernel_announces_only_what_the_grader_reads(monkeypatch, tmp_path):
+    # After its warm-up (kernel_side.warm_up) the kernel publishes no execute_input and no "busy":
+    # nbclient needs neither; every cell's outputs, errors and "idle" still arrive.
+    seen: list[tuple[int, str, str]] = []  # (cell index, message type, state)
+    original = NotebookClient.process_message
+
+    def recorded(self, msg, cell, cell_index):
+        state = msg["content"].get("execution_state", "")
+        seen.append((cell_index, msg["header"]["msg_type"], state))
+        return original(self, msg, cell, cell_index)
+
+    monkeypatch.setattr(NotebookClient, "process_message", recorded)
+    nb = nbformat.v4.new_notebook(
+        cells=[nbformat.v4.new_code_cell(s) for s in ('print("hi")', "6 * 7", "1 / 0")]
+    )
+    result, _ = run_submission(nb, tmp_path, lambda: [], ExecutionConfig())
+    assert [(e.cell, e.kind) for e in result.errors] == [(3, "ZeroDivisionError")]
+    of_cells = [(i, kind, state) for i, kind, state in seen if i < 3]
+    assert of_cells == [
+        (0, "stream", ""),
+        (0, "status", "idle"),
+        (1, "execute_result", ""),
+        (1, "status", "idle"),
+        (2, "error", ""),
+        (2, "status", "idle"),
+    ]

@@ -51,12 +51,32 @@ def warm_up(modules: list[str]) -> None:
     Tracebacks are formatted in IPython's minimal mode: the grader reads only an error's kind and
     message, and the default mode takes seconds to format a RecursionError's thousands of frames.
     The lab's `modules` (Lab 3's torch._dynamo, which its first optimiser imports: about a second)
-    are imported in the background while the first cells run.
+    are imported in the background while the first cells run. The kernel stops announcing what
+    the grader never reads (`_announce_less`).
     """
     from IPython import get_ipython
 
     shell = get_ipython()
     if shell is not None:
         shell.InteractiveTB.set_mode(mode="Minimal")
+        _announce_less(getattr(shell, "kernel", None))
     for module in modules:
         threading.Thread(target=importlib.import_module, args=(module,), daemon=True).start()
+
+
+def _announce_less(kernel: Any) -> None:
+    """From now on `kernel` (ipykernel's) publishes on IOPub neither each request's code
+    (execute_input) nor its start (status "busy"): a notebook front end shows them, the grader
+    reads neither (nbclient collects a cell's outputs until its "idle"). Each costs the grader
+    about 0.35 ms of CPU to receive and pass over, two for every cell and probe: 0.02 CPU-s of a
+    grading's 0.25. Outputs, errors and "idle" are published as before."""
+    publish_status = getattr(kernel, "_publish_status", None)
+    if publish_status is None or not hasattr(kernel, "_publish_execute_input"):
+        return  # not an ipykernel this knows: it announces everything, as before
+
+    def status_but_busy(status: str, channel: str, parent: Any = None) -> None:
+        if status != "busy":
+            publish_status(status, channel, parent)
+
+    kernel._publish_status = status_but_busy
+    kernel._publish_execute_input = lambda code, parent, execution_count: None
