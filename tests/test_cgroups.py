@@ -213,3 +213,19 @@ def test_a_child_that_needs_rlimits_or_another_user_is_left_to_preexec(v2):
     boundary = resources.open_boundary(LIMITS, "lab3-grading-")
     assert boundary.joining_prefix((65534, 65534), file_size=False) is None  # another user
     assert boundary.joining_prefix(None, file_size=True) is None  # RLIMIT_FSIZE
+
+
+def test_the_counters_are_read_afresh_after_every_cell(v2):
+    # (kept open between reads: each read is the kernel's counts at that moment)
+    mount, use = v2
+    use("")
+    boundary = resources.open_boundary(LIMITS, "g-")
+    cgroup = graded_folder(boundary)
+    (cgroup / "memory.events").write_text("max 0\noom_kill 0\n")
+    (cgroup / "pids.events").write_text("max 0\n")
+    assert boundary.events() == resources.Events(0, 0, 0)
+    (cgroup / "memory.events").write_text("max 3\noom_kill 1\n")
+    (cgroup / "pids.events").write_text("max 12\n")
+    assert boundary.events() == resources.Events(1, 3, 12)
+    boundary.close()
+    assert boundary.events() == resources.Events(1, 3, 12)  # after the end too

@@ -162,12 +162,16 @@ def _read_int(path: Path) -> int | None:
 def _read_keyed(path: Path, key: str) -> int:
     """`key N` from a flat keyed file (memory.events, pids.events, memory.oom_control)."""
     try:
-        for line in path.read_text().splitlines():
-            name, _, value = line.partition(" ")
-            if name == key and value.strip().isdigit():
-                return int(value)
+        return _keyed(path.read_text(), key)
     except OSError:
-        pass
+        return 0
+
+
+def _keyed(text: str, key: str) -> int:
+    for line in text.splitlines():
+        name, _, value = line.partition(" ")
+        if name == key and value.strip().isdigit():
+            return int(value)
     return 0
 
 
@@ -188,6 +192,7 @@ class Boundary:
     held: HeldLimits
     groups: list[_Group] = field(default_factory=list)
     _closed: bool = False
+    _open: dict[Path, int] = field(default_factory=dict, repr=False)  # counters files: `_counter`
 
     # -- joining --
 
@@ -264,17 +269,33 @@ class Boundary:
         return next((g for g in self.groups if controller in g.controllers), None)
 
     def events(self) -> Events:
+        """The counters so far (read after every cell: see `_counter`)."""
         memory, pids = self._group("memory"), self._group("pids")
         oom = full = refused = 0
         if memory is not None and memory.version == 2:
-            oom = _read_keyed(memory.folder / "memory.events", "oom_kill")
-            full = _read_keyed(memory.folder / "memory.events", "max")
+            text = self._counter(memory.folder / "memory.events")
+            oom, full = _keyed(text, "oom_kill"), _keyed(text, "max")
         elif memory is not None:
-            oom = _read_keyed(memory.folder / "memory.oom_control", "oom_kill")
-            full = _read_int(memory.folder / "memory.failcnt") or 0
+            oom = _keyed(self._counter(memory.folder / "memory.oom_control"), "oom_kill")
+            failures = self._counter(memory.folder / "memory.failcnt").strip()
+            full = int(failures) if failures.isdigit() else 0
         if pids is not None:
-            refused = _read_keyed(pids.folder / "pids.events", "max")
+            refused = _keyed(self._counter(pids.folder / "pids.events"), "max")
         return Events(oom, full, refused)
+
+    def _counter(self, path: Path) -> str:
+        """A counters file's text ("" when it cannot be read), through a descriptor kept open
+        until the boundary closes: a cgroup file is made anew at each read from its start, and
+        opening the three a grading reads after every cell cost 0.17 ms a cell (0.005 with one
+        read each)."""
+        try:
+            if self._closed:  # (a last read after the end keeps nothing open)
+                return path.read_text()
+            if path not in self._open:
+                self._open[path] = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+            return os.pread(self._open[path], 4096, 0).decode(errors="replace")
+        except OSError:
+            return ""
 
     def usage(self) -> Usage:
         memory, pids = self._group("memory"), self._group("pids")
@@ -325,6 +346,9 @@ class Boundary:
         if self._closed:
             return
         self._closed = True
+        for fd in self._open.values():
+            os.close(fd)
+        self._open.clear()
         if not self.groups:
             return
         self.kill()
