@@ -28,10 +28,8 @@ from grader.execution import hangs, limits
 from grader.execution.config import ExecutionConfig
 from grader.execution.home import make_template, ready_template
 from grader.execution.isolation import IsolationChoice, bwrap_problem, resolve_isolation
-from grader.execution.kernel import RESPONSE_TIMEOUT
 from grader.execution.notebook import InvalidNotebook, read_submission
 from grader.execution.resources import PARENT_VARIABLE, ResourceLimits
-from grader.execution.run import run_submission
 from grader.execution.watchdog import KILL_DELAY
 from grader.execution.zygote import zygote_socket
 from grader.model.lab import Lab, LabError, load_lab
@@ -100,7 +98,7 @@ class GradingConfig:
         probe's interrupt, and the watchdog's delay for a call that defeats its timeout), and the
         budget of the reruns after a probe's kernel died (one budget as large as the cells', for
         all of them together)."""
-        per_question = self.probe_timeout + RESPONSE_TIMEOUT + KILL_DELAY
+        per_question = self.probe_timeout + limits.RESPONSE_TIMEOUT + KILL_DELAY
         return 2 * self.cells_budget() + len(lab.questions) * per_question
 
     def resources(self) -> ResourceLimits:
@@ -244,6 +242,10 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
             early[question.id] = Early(
                 run, skipped, pool.submit(_judged, question, inputs, run, cells)
             )
+
+        # (imported here: nbclient, jupyter_client and zmq, 0.1 s, are for a grading's kernel,
+        # not for the commands that only read the pipeline's reports: a batch's own process)
+        from grader.execution.run import run_submission
 
         try:
             execution, runs = run_submission(

@@ -22,6 +22,7 @@ import nbformat
 from nbclient import NotebookClient
 from traitlets.config import Config
 
+from grader.execution import limits
 from grader.execution.bounded import DROPPED, ERROR_TEXT_CHARS, OutputBound
 from grader.execution.bwrap import bwrap_arguments, default_unseen, sandbox_view
 from grader.execution.config import ExecutionConfig
@@ -57,10 +58,7 @@ del _grader_frames
 """
 KERNEL_NAME = "python3"  # the kernel spec every grading's kernel is started from
 TIMEOUT_ERROR = "GraderTimeout"  # the error nbclient reports for a cell it interrupted
-# Seconds an interrupted kernel has to answer again, counted from the interrupt, before it counts
-# as dead: room for a busy machine, where a live kernel counted dead would be restarted and its
-# cell skipped. (A live kernel answers within milliseconds; the wait is a hung kernel's cost.)
-RESPONSE_TIMEOUT = 10
+RESPONSE_TIMEOUT = limits.RESPONSE_TIMEOUT  # (the tests shorten it here)
 KERNEL_START_ATTEMPTS = 3  # a kernel that dies while starting is started again
 MIN_CELL_TIME = 1.0  # seconds: with less budget left, no further cell is started
 # Bytes of the probes' own folder in a sandbox: one probe's inputs and outputs at most (each

@@ -28,6 +28,10 @@ CPUS = 1.0  # CPUs' worth of time: -j N gradings side by side do not starve each
 DISK_LIMIT = 2**30  # bytes the notebook's own folders may hold (its copy of the submission's
 # folder, its home and temporary folder; /tmp and /dev/shm as much each)
 MIN_DISK_LIMIT = 16 * 2**20  # bytes: less is a unit mistake (the submission must fit)
+# Seconds an interrupted kernel has to answer again, counted from the interrupt, before it counts
+# as dead: room for a busy machine, where a live kernel counted dead would be restarted and its
+# cell skipped. (A live kernel answers within milliseconds; the wait is a hung kernel's cost.)
+RESPONSE_TIMEOUT = 10
 TIMEOUT_MARGIN = 300.0  # seconds a grader process gets beyond its own longest before it is stopped
 # The thread pools' sizes (OpenMP's, MKL's), one thread each unless the TA's environment says
 # otherwise: for the grader's own judges (torch reads them as it is imported) and, kept by the
