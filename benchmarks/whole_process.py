@@ -211,8 +211,8 @@ def _kind(pid: int, cmdline: bytes | None) -> str:
         return "workers" if b"multiprocessing.forkserver" in above else "forkserver"
     if cmdline.split(b"\0", 1)[0].endswith(b"bwrap"):
         return "bubblewrap"
-    if b"\0-I\0-S\0-c\0" in cmdline:
-        return "sandbox placeholders"
+    if b"\0-I\0-S\0-c\0" in cmdline or cmdline.startswith((b"tail\0--pid=", b"/bin/sh\0-c\0read")):
+        return "sandbox placeholders"  # (Python's before 4f2dab1, then a shell that becomes tail)
     if b"\0grader\0" in cmdline:
         return "grader command"
     return "other: " + cmdline.replace(b"\0", b" ").decode(errors="replace")[:60]
