@@ -111,6 +111,14 @@ class BoundedSession(Session):
 class BoundedChannel(AsyncZMQSocketChannel):
     """jupyter_client's channel, receiving without a copy (a large message is held once)."""
 
+    async def get_msg(self, timeout: float | None = None) -> dict[str, Any]:  # type: ignore[override]
+        """jupyter_client's, but a message waited for without a timeout (nbclient's reading of a
+        cell's outputs) is waited for by its receive alone: the poll before it only said that
+        one had come, and its future cost the grader 0.3-0.5 ms of CPU a cell."""
+        if timeout is None:
+            return await self._recv()
+        return await super().get_msg(timeout)
+
     async def _recv(self, **kwargs: Any) -> dict[str, Any]:  # type: ignore[override]
         assert self.socket is not None
         msg = await self.socket.recv_multipart(copy=False)
