@@ -69,3 +69,11 @@ def test_a_worker_has_the_bounds_of_its_statistical_tests_made(tmp_path, monkeyp
     )
     made, now = _worker_prints(code, tmp_path, monkeypatch).split()
     assert int(made) >= 3 and now == "0"
+
+
+def test_a_worker_finds_what_its_grading_runs_already_imported(tmp_path, monkeypatch):
+    """The kernel's client (nbclient, jupyter_client, zmq: 0.14 s) and the rest of a grading come
+    with the fork: a worker that imported them itself would pay for them once per submission."""
+    modules = ("grader.cli.grade", "grader.execution.run", "nbclient", "zmq", "torch")
+    code = f"import sys\nprint(sorted(m for m in {modules!r} if m not in sys.modules))"
+    assert _worker_prints(code, tmp_path, monkeypatch) == "[]"

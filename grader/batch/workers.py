@@ -45,6 +45,7 @@ FORKSERVER_LOST = 255
 PRELOAD = [
     "grader.batch.workers",  # the worker's function: each fork would import it to find it
     "grader.cli.grade",
+    "grader.execution.run",  # a grading's kernel and its client (the pipeline imports it late)
     "grader.reports.html",
     "grader.execution.warm",  # the caches every grading fills alike (nbformat's validators)
     "numpy.ma",  # (what the judges import on their first use)
