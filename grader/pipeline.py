@@ -330,12 +330,15 @@ def prepared_inputs(
 def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE_TIMEOUT) -> None:
     """Make once, in a process that forks gradings (a batch's forkserver), what each of them would
     otherwise make alike: the lab's questions, its reference, every question's inputs for `seed`
-    (a batch's seed is the default), the solution's written questions, the student notebook's
-    stubs, the environment's versions and the isolation's check. Nothing here runs a submission's
+    (a batch's seed is the default), the solution's written questions (their prompts rendered as
+    the feedback page shows them), the student notebook's stubs, the environment's versions and the isolation's check. Nothing here runs a submission's
     code, nor starts a thread (torch computes only the inputs' small tensors, on one thread): what
     a fork inherits is plain data."""
+    from grader.reports.safe_markdown import markdown_as_safe_html
+
     _WARMED[(lab.spec, seed, probe_timeout)] = prepared_inputs(lab, seed, probe_timeout)
-    written_answers(lab, None)
+    for answer in written_answers(lab, None):
+        markdown_as_safe_html(answer.question)  # (every feedback page shows the prompts)
     _optional_stubs(lab.student_path)
     fingerprint(lab.packages, grader=__version__)
     bwrap_problem()

@@ -9,6 +9,7 @@ are kept verbatim (escaped), never read as emphasis.
 
 from __future__ import annotations
 
+import functools
 import re
 from html import escape
 
@@ -21,8 +22,10 @@ _MATH = re.compile(r"\$\$.+?\$\$|\$[^$\n]+?\$", re.S)
 _TOKEN = "\x00math{}\x00"
 
 
+@functools.lru_cache(maxsize=64)
 def markdown_as_safe_html(text: str) -> str:
-    """Safe HTML for `text` (a student's Markdown)."""
+    """Safe HTML for `text` (a student's Markdown). Kept for the texts met again (each written
+    question's prompt, on every feedback page: a batch's forkserver renders them once, `warm`)."""
     spans: list[str] = []
 
     def hold(match: re.Match[str]) -> str:
