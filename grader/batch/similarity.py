@@ -172,11 +172,14 @@ def graded_sources(cells: Sequence[str], functions: Sequence[str]) -> dict[str, 
 
 
 def code_cells(notebook: Path) -> list[str]:
-    """A notebook's code cells' sources, read (never run); [] for one that cannot be read."""
+    """A notebook's code cells' sources, read (never run); [] for one that cannot be read. Not
+    validated against nbformat's schema, as the grading did (its report says whether it was
+    valid): only the sources are taken, and validating took half the time of a batch's record."""
     import nbformat
+    import nbformat.reader
 
     try:
-        nb = nbformat.read(notebook, as_version=4)
+        nb = nbformat.convert(nbformat.reader.reads(notebook.read_text(encoding="utf-8")), 4)
         return [str(c.source) for c in nb.cells if c.get("cell_type") == "code"]
     except Exception:  # noqa: BLE001 - a broken notebook has no code to compare, nothing more
         return []
