@@ -61,3 +61,20 @@ def test_every_question_sends_exactly_its_inputs_record(question):
         assert JUDGING not in inputs
     else:
         assert as_data(as_record(judged_only, inputs[JUDGING])).keys() == inputs[JUDGING].keys()
+
+
+def test_an_artefact_the_kernel_broke_is_refused_not_read(tmp_path, monkeypatch):
+    # What the kernel wrote is read as data only: garbage, a pickled object, or a file past the
+    # size limit is a broken artefact (ValueError), never executed, never read whole.
+    stem = tmp_path / "x"
+    artefact_io.save(stem, {"a": np.arange(3), "b": 1})
+    stem.with_suffix(".npz").write_bytes(b"PK\x03\x04 not a zip at all")
+    with pytest.raises(ValueError, match="unreadable artefact"):
+        artefact_io.load(stem)
+    np.savez(stem.with_suffix(".npz"), a=np.array([object()], dtype=object))
+    with pytest.raises(ValueError, match="unreadable artefact"):
+        artefact_io.load(stem)
+    artefact_io.save(stem, {"a": np.zeros(1000), "b": 1})
+    monkeypatch.setattr(artefact_io, "MAX_ARTEFACT_BYTES", 1000)
+    with pytest.raises(ValueError, match="larger than"):
+        artefact_io.load(stem)

@@ -12,6 +12,7 @@ that maps names to arrays (a model's weights) is sent as one array per name, `<f
 from __future__ import annotations
 
 import dataclasses
+import io
 import json
 from pathlib import Path
 from typing import Any, TypeVar
@@ -46,7 +47,8 @@ def load(stem: Path) -> dict[str, Any]:
             raise ValueError(f"{path.name} is larger than {MAX_ARTEFACT_BYTES >> 20} MiB")
     try:
         rest = json.loads(js.read_text(encoding="utf-8"))
-        with np.load(npz, allow_pickle=False) as arrays:
+        # (read whole first, its size checked above: a seek and a read per array less)
+        with np.load(io.BytesIO(npz.read_bytes()), allow_pickle=False) as arrays:
             data = {k: arrays[k] for k in arrays.files}
     except Exception as error:  # a corrupt file, whatever its kind, is a broken artefact
         raise ValueError(f"unreadable artefact {stem.name}: {error}") from None
