@@ -51,6 +51,8 @@ DEFAULT_SEED = 20261212
 # What `warm` made once for the gradings this process forks (a batch's forkserver): each
 # question's inputs, by (the lab, the seed, the probe time)
 _WARMED: dict[tuple[str, int, float], dict[str, dict[str, Any]]] = {}
+# ... and the probes' input files they make (checks.grading.encoded), for every grading it forks
+_FILES: dict[tuple[str, int, float], dict[str, tuple[bytes, bytes]]] = {}
 
 
 @dataclass(frozen=True)
@@ -228,6 +230,7 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
     # What imports the lab's heavy libraries waits until the kernel has started (`prepared_inputs`).
     early: dict[str, Early] = {}
     kernel_started = threading.Event()
+    warmed_as = (lab.spec, config.seed, config.probe_timeout)  # what `warm` may have made
     with ThreadPoolExecutor(max_workers=1) as pool:
         prepared = pool.submit(
             prepared_inputs, lab, config.seed, config.probe_timeout, kernel_started
@@ -251,7 +254,7 @@ def _grade(path: Path, config: GradingConfig, lab: Lab, started: float) -> Gradi
             execution, runs = run_submission(
                 nb,
                 path.parent,
-                lambda: _grading().requests(lab, prepared.result()),
+                lambda: _grading().requests(lab, prepared.result(), _FILES.get(warmed_as)),
                 execution_config,
                 notebook_name=path.name,
                 on_run=judge_early,
@@ -330,13 +333,16 @@ def prepared_inputs(
 def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE_TIMEOUT) -> None:
     """Make once, in a process that forks gradings (a batch's forkserver), what each of them would
     otherwise make alike: the lab's questions, its reference, every question's inputs for `seed`
-    (a batch's seed is the default), the solution's written questions (their prompts rendered as
-    the feedback page shows them), the student notebook's stubs, the environment's versions and the isolation's check. Nothing here runs a submission's
+    (a batch's seed is the default) and the probes' files of them, the solution's written
+    questions (their prompts rendered as the feedback page shows them), the student notebook's
+    stubs, the environment's versions and the isolation's check. Nothing here runs a submission's
     code, nor starts a thread (torch computes only the inputs' small tensors, on one thread): what
     a fork inherits is plain data."""
     from grader.reports.safe_markdown import markdown_as_safe_html
 
-    _WARMED[(lab.spec, seed, probe_timeout)] = prepared_inputs(lab, seed, probe_timeout)
+    inputs = prepared_inputs(lab, seed, probe_timeout)
+    _WARMED[(lab.spec, seed, probe_timeout)] = inputs
+    _FILES[(lab.spec, seed, probe_timeout)] = _grading().encoded(lab, inputs)
     for answer in written_answers(lab, None):
         markdown_as_safe_html(answer.question)  # (every feedback page shows the prompts)
     _optional_stubs(lab.student_path)

@@ -12,13 +12,14 @@ the self-check (the student's own kernel) and the tests' in-process grading:
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from grader.checks import SUBMITTED, check, illustrate, kernel_inputs, make_inputs
 from grader.checks.common import Verdict, to_results
+from grader.kernel_side import artefact_io
 from grader.model.lab import Lab, Question
 from grader.model.results import QuestionResult
 from grader.model.runs import ProbeRequest, ProbeRun
@@ -65,13 +66,23 @@ def fit_call_timeouts(inputs: dict[str, Any], probe_timeout: float) -> dict[str,
     return {**inputs, "call_timeout": fitted}
 
 
-def requests(lab: Lab, inputs: dict[str, dict[str, Any]]) -> list[ProbeRequest]:
-    """One probe request a question, in the lab's order, each with what the kernel may see."""
+def requests(
+    lab: Lab,
+    inputs: dict[str, dict[str, Any]],
+    files: Mapping[str, tuple[bytes, bytes]] | None = None,
+) -> list[ProbeRequest]:
+    """One probe request a question, in the lab's order, each with what the kernel may see (and
+    its files, where `files` has them already: `encoded`)."""
     return [
-        ProbeRequest(q.id, q.probe, kernel_inputs(inputs[q.id]))
+        ProbeRequest(q.id, q.probe, kernel_inputs(inputs[q.id]), (files or {}).get(q.id))
         for q in lab.questions
         if q.id in inputs
     ]
+
+
+def encoded(lab: Lab, inputs: dict[str, dict[str, Any]]) -> dict[str, tuple[bytes, bytes]]:
+    """Each question's request as its probe's files hold it (artefact_io.encode), by question."""
+    return {r.question: artefact_io.encode(r.inputs) for r in requests(lab, inputs)}
 
 
 def all_failed(question: Question, feedback: str) -> QuestionResult:

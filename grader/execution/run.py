@@ -445,7 +445,7 @@ def _run_probe(
     inputs_path, out = artefact_io.probe_files(kernel.host(stem))
     question = request.question
     try:
-        artefact_io.save(inputs_path, request.inputs)
+        artefact_io.write(inputs_path, request.files or artefact_io.encode(request.inputs))
         if kernel.become is not None:
             for written in inputs_path.parent.glob(inputs_path.name + ".*"):
                 os.lchown(written, *kernel.become)

@@ -27,12 +27,25 @@ MAX_ARTEFACT_BYTES = 64 * 2**20  # a probe that writes more than this is treated
 
 def save(stem: Path, data: dict[str, Any]) -> None:
     """Write `data` as `stem.npz` (its numpy arrays) and `stem.json` (the rest)."""
+    write(stem, encode(data))
+
+
+def encode(data: dict[str, Any]) -> tuple[bytes, bytes]:
+    """What `save` writes of `data`: the .npz's bytes and the .json's."""
     import numpy as np
 
     arrays = {k: v for k, v in data.items() if isinstance(v, np.ndarray)}
     rest = {k: v for k, v in data.items() if not isinstance(v, np.ndarray)}
-    np.savez(stem.with_suffix(".npz"), **arrays)
-    stem.with_suffix(".json").write_text(json.dumps(rest, allow_nan=True), encoding="utf-8")
+    npz = io.BytesIO()
+    np.savez(npz, **arrays)
+    return npz.getvalue(), json.dumps(rest, allow_nan=True).encode("utf-8")
+
+
+def write(stem: Path, files: tuple[bytes, bytes]) -> None:
+    """Write what `encode` made as `stem.npz` and `stem.json`."""
+    npz, js = files
+    stem.with_suffix(".npz").write_bytes(npz)
+    stem.with_suffix(".json").write_bytes(js)
 
 
 def load(stem: Path) -> dict[str, Any]:

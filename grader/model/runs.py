@@ -16,6 +16,9 @@ class ProbeRequest:
     question: str
     probe: str
     inputs: dict[str, Any]
+    # `inputs` as the probe's files hold them (artefact_io.encode), when made already: a batch's
+    # forkserver encodes its seed's once for all its gradings
+    files: tuple[bytes, bytes] | None = None
 
 
 @dataclass(frozen=True)
