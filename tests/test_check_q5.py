@@ -541,3 +541,24 @@ RIGHT = {
 def test_differently_written_answers_get_full_marks(tmp_path, filename):
     results = grade_in_process(make_submission(tmp_path, filename, RIGHT[filename]), only="Q5")
     assert results.question("Q5").score == results.question("Q5").max_score, q5_lost(results)
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_the_feedback_rollout_is_the_model_s_own_predictions_bit_for_bit(seed):
+    # models.rollout repeats ProbeModel.forward's operations without a module call a step: were
+    # the model to change and the rollout not, this fails.
+    rng = np.random.default_rng(seed)
+    weights = {
+        k: v + rng.normal(0, 0.5, v.shape).astype(np.float32)
+        for k, v in models.initial_weights(seed).items()
+    }
+    model = models.model_of(weights)
+    start = rng.normal(0, 0.1, 4).astype(np.float32)
+    actions = rng.integers(0, 2, 200)
+    expected = [start]
+    with torch.no_grad():
+        for action in actions:
+            x = torch.as_tensor(np.append(expected[-1], np.float32(action)))[None]
+            expected.append(model(x)[0].numpy())
+    got = models.rollout(model, start, actions)
+    assert got.dtype == np.float32 and np.array_equal(got, np.array(expected))

@@ -434,27 +434,20 @@ def judges(inputs: dict[str, Any]) -> Judges:
 def illustrate(inputs: dict[str, Any], run: ProbeRun) -> Rollout | None:
     """For the feedback page: the model the student's train_model trained, predicting the grader's
     episode open-loop (each prediction fed back as the next input); None when it did not train."""
-    import torch
-
     from grader.labs.lab3.probes import models  # torch, when first used: see lab3/sgd.py
 
     outputs, episode = as_record(Q5Outputs, run.outputs), as_record(Q5Judging, judging(inputs))
     if run.status != "ok" or "train_model" in (outputs.errors or {}) or outputs.trained is None:
         return None
-    model = models.model_of(outputs.trained)
     states, actions = episode.rollout_states, episode.rollout_actions
-    predicted = [np.asarray(states[0], np.float32)]
-    with torch.no_grad():
-        for action in actions:
-            x = torch.as_tensor(np.append(predicted[-1], np.float32(action)))[None]
-            predicted.append(model(x)[0].numpy())
+    predicted = models.rollout(models.model_of(outputs.trained), states[0], actions)
     caption = (
         f"The grader's model after your train_model trained it ({NUM_EPOCHS} epochs on "
         f"{NUM_TRAIN} transitions), predicting a {len(actions)}-step episode from its first state, "
         "each prediction fed back as the next input. After so short a training some drift is "
         "expected; a model that has not learnt leaves the true curves within a few steps."
     )
-    return Rollout(np.asarray(states), np.array(predicted), caption, labelled_variables())
+    return Rollout(np.asarray(states), predicted, caption, labelled_variables())
 
 
 # ---- For the lab's author: `python -m grader mutants` (docs/lab-authors.md) ----
