@@ -891,7 +891,7 @@ TARGET_VARIED = 1.2  # a class of as many real, varied submissions, over the cop
 QUICK_BATCH = 4
 # This machine's figures (2 cores), from the closing note of issue 31: the guard fails at twice
 # these. (A batch of QUICK_BATCH pays the zygote's start over fewer submissions: its own figure.)
-RECORDED = {"ratio": 1.11, "cpu": 1.22, "quick_cpu": 2.66}  # 2026-12-22, idle, after issue 31
+RECORDED = {"ratio": 1.13, "cpu": 1.18, "quick_cpu": 2.78}  # 2026-12-22, idle, issue 31 closed
 
 
 def main() -> None:
