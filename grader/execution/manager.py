@@ -190,18 +190,12 @@ class SandboxedKernelManager(AsyncKernelManager):
         """bubblewrap running `command` in the sandbox; the connection info, and the PID of the
         sandbox's first process."""
         assert self.provisioner is not None
-        read, write = os.pipe()
-        try:
+        with _Pipe() as told:  # bubblewrap's --info-fd
             bwrap, *rest = self.sandbox_argv
-            argv = [*self.launch_prefix, bwrap, "--info-fd", str(write), *rest, *command]
-            info = await self.provisioner.launch_kernel(argv, pass_fds=(write,), **kw)
-            os.close(write)
-            write = -1
-            init = json.loads(await asyncio.to_thread(_read_all, read))["child-pid"]
-        finally:
-            os.close(read)
-            if write >= 0:
-                os.close(write)
+            argv = [*self.launch_prefix, bwrap, "--info-fd", str(told.write), *rest, *command]
+            info = await self.provisioner.launch_kernel(argv, pass_fds=(told.write,), **kw)
+            told.handed_over(told.write)
+            init = json.loads(await asyncio.to_thread(_read_all, told.read))["child-pid"]
         return info, int(init)
 
     def _connect_through(self, info: dict, init: int) -> None:
@@ -214,13 +208,11 @@ class SandboxedKernelManager(AsyncKernelManager):
     async def _launch_from_zygote(self, kernel_cmd: list[str], **kw: Any) -> None:
         if kernel_cmd[1:3] != ["-m", "ipykernel_launcher"]:
             raise zygote.ZygoteError(f"not an ipykernel command: {kernel_cmd}")
-        told, tell = os.pipe()  # the placeholder's input: the kernel's PID, once it has one
-        try:
+        with _Pipe() as told:  # the placeholder's input: the kernel's PID, once it has one
             info, init = await self._launch_sandboxed(
-                zygote.placeholder_command(), **{**kw, "stdin": told}
+                zygote.placeholder_command(), **{**kw, "stdin": told.read}
             )
-            os.close(told)
-            told = -1
+            told.handed_over(told.read)
             target = await asyncio.to_thread(zygote.placeholder_of, init)
             pid = await asyncio.to_thread(
                 zygote.request_kernel,
@@ -234,12 +226,29 @@ class SandboxedKernelManager(AsyncKernelManager):
             )
             inside = zygote.kernel_in_sandbox(pid)
             if inside is not None:  # (else it has ended: the placeholder ends at end of input)
-                os.write(tell, f"{inside}\n".encode())
-        finally:
-            for fd in (told, tell):
-                if fd >= 0:
-                    os.close(fd)
+                os.write(told.write, f"{inside}\n".encode())
         self._connect_through(info, init)
+
+
+class _Pipe:
+    """An OS pipe for a child: `handed_over` closes the end the child was given once it has it;
+    leaving the `with` closes whatever is still open, whatever happened."""
+
+    def __init__(self) -> None:
+        self.read, self.write = os.pipe()
+        self._open = {self.read, self.write}
+
+    def handed_over(self, fd: int) -> None:
+        os.close(fd)
+        self._open.discard(fd)
+
+    def __enter__(self) -> _Pipe:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for fd in self._open:
+            os.close(fd)
+        self._open.clear()
 
 
 def _read_all(fd: int) -> bytes:
