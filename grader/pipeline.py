@@ -340,9 +340,9 @@ def warm(lab: Lab, seed: int = DEFAULT_SEED, probe_timeout: float = limits.PROBE
     a fork inherits is plain data."""
     from grader.reports.safe_markdown import markdown_as_safe_html
 
-    inputs = prepared_inputs(lab, seed, probe_timeout)
-    _WARMED[(lab.spec, seed, probe_timeout)] = inputs
-    _FILES[(lab.spec, seed, probe_timeout)] = _grading().encoded(lab, inputs)
+    key = (lab.spec, seed, probe_timeout)
+    _WARMED[key] = inputs = prepared_inputs(lab, seed, probe_timeout)
+    _FILES[key] = _grading().encoded(lab, inputs)
     for answer in written_answers(lab, None):
         markdown_as_safe_html(answer.question)  # (every feedback page shows the prompts)
     _optional_stubs(lab.student_path)

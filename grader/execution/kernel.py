@@ -150,8 +150,8 @@ class Kernel:
         settings_of = manager.SandboxedKernelManager
         sandboxed = config.isolation == "bwrap"
         # (a sandbox's folders are sized tmpfs mounts; elsewhere each file is bounded)
-        joining = boundary.joining_prefix(self.become, file_size=not sandboxed)
-        if sandboxed and joining is not None:  # bubblewrap joins by a shell it becomes: vfork
+        joining = boundary.joining_prefix(self.become, file_size=False) if sandboxed else None
+        if joining is not None:  # bubblewrap joins by a shell it becomes: vfork
             settings_of.launch_prefix = joining
         else:
             self.launch["preexec_fn"] = boundary.preexec(self.become, file_size=not sandboxed)

@@ -153,9 +153,13 @@ def _write(path: Path, value: str) -> None:
 
 def _read_int(path: Path) -> int | None:
     try:
-        text = path.read_text().strip()
+        return _integer(path.read_text())
     except OSError:
         return None
+
+
+def _integer(text: str) -> int | None:
+    text = text.strip()
     return int(text) if text.isdigit() else None
 
 
@@ -277,8 +281,7 @@ class Boundary:
             oom, full = _keyed(text, "oom_kill"), _keyed(text, "max")
         elif memory is not None:
             oom = _keyed(self._counter(memory.folder / "memory.oom_control"), "oom_kill")
-            failures = self._counter(memory.folder / "memory.failcnt").strip()
-            full = int(failures) if failures.isdigit() else 0
+            full = _integer(self._counter(memory.folder / "memory.failcnt")) or 0
         if pids is not None:
             refused = _keyed(self._counter(pids.folder / "pids.events"), "max")
         return Events(oom, full, refused)
