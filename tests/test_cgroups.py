@@ -45,6 +45,14 @@ def v2(tmp_path, monkeypatch):
     return mount, use
 
 
+@pytest.fixture
+def at_root(v2) -> resources.Boundary:
+    """A grading's boundary in a container: the grader's own cgroup is the hierarchy's root."""
+    _, use = v2
+    use("")
+    return resources.open_boundary(LIMITS, "lab3-grading-")
+
+
 def graded_folder(boundary: resources.Boundary) -> Path:
     (group,) = boundary.groups
     return group.folder
@@ -132,10 +140,8 @@ def test_root_in_a_shared_cgroup_makes_a_parent_of_its_own_at_the_top(v2):
     assert cgroup.parent == mount / resources.TOP_LEVEL
 
 
-def test_what_a_grading_used_is_read_from_the_cgroup_s_own_counters(v2):
-    mount, use = v2
-    use("")
-    boundary = resources.open_boundary(LIMITS, "g-")
+def test_what_a_grading_used_is_read_from_the_cgroup_s_own_counters(at_root):
+    boundary = at_root
     cgroup = graded_folder(boundary)
     (cgroup / "memory.peak").write_text("812000000\n")
     (cgroup / "pids.peak").write_text("9\n")
@@ -182,10 +188,8 @@ def test_the_cgroups_of_a_grader_that_was_killed_are_removed_by_the_next_grading
     assert graded_folder(boundary).name.startswith(f"lab3-grading-{os.getpid()}-")
 
 
-def test_a_child_that_only_joins_is_started_by_a_shell_that_joins_and_becomes_it(v2):
-    _, use = v2
-    use("")
-    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+def test_a_child_that_only_joins_is_started_by_a_shell_that_joins_and_becomes_it(at_root):
+    boundary = at_root
     prefix = boundary.joining_prefix(None, file_size=False)
     assert prefix is not None
     # the command runs in the process that joined: the PID in the cgroup's list is its own
@@ -194,10 +198,8 @@ def test_a_child_that_only_joins_is_started_by_a_shell_that_joins_and_becomes_it
     assert ran.stdout.split() == (graded_folder(boundary) / "cgroup.procs").read_text().split()
 
 
-def test_a_child_that_cannot_join_never_runs(v2, tmp_path):
-    _, use = v2
-    use("")
-    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+def test_a_child_that_cannot_join_never_runs(at_root, tmp_path):
+    boundary = at_root
     procs = graded_folder(boundary) / "cgroup.procs"
     procs.unlink(missing_ok=True)
     procs.mkdir()  # unwritable as a file
@@ -207,19 +209,15 @@ def test_a_child_that_cannot_join_never_runs(v2, tmp_path):
     assert ran.returncode == 126 and not marker.exists()
 
 
-def test_a_child_that_needs_rlimits_or_another_user_is_left_to_preexec(v2):
-    _, use = v2
-    use("")
-    boundary = resources.open_boundary(LIMITS, "lab3-grading-")
+def test_a_child_that_needs_rlimits_or_another_user_is_left_to_preexec(at_root):
+    boundary = at_root
     assert boundary.joining_prefix((65534, 65534), file_size=False) is None  # another user
     assert boundary.joining_prefix(None, file_size=True) is None  # RLIMIT_FSIZE
 
 
-def test_the_counters_are_read_afresh_after_every_cell(v2):
+def test_the_counters_are_read_afresh_after_every_cell(at_root):
     # (kept open between reads: each read is the kernel's counts at that moment)
-    mount, use = v2
-    use("")
-    boundary = resources.open_boundary(LIMITS, "g-")
+    boundary = at_root
     cgroup = graded_folder(boundary)
     (cgroup / "memory.events").write_text("max 0\noom_kill 0\n")
     (cgroup / "pids.events").write_text("max 0\n")
