@@ -4,8 +4,13 @@ caps are counted and dropped. No kernel: messages made with jupyter_client's own
 
 from __future__ import annotations
 
+import json
+
+import nbformat
+import pytest
 import zmq
 from jupyter_client.session import Session
+from nbformat.v4 import output_from_msg
 
 from grader.execution import bounded
 from grader.execution.bounded import DROPPED, BoundedSession, OutputBound
@@ -89,3 +94,44 @@ def test_an_error_is_always_kept_but_cut_short():
     assert len(error["evalue"]) == bounded.ERROR_TEXT_CHARS
     assert len(error["traceback"]) == bounded.ERROR_ENTRIES
     assert error["traceback"][-1].startswith("Cell In[3], line 2, in simple_policy")
+
+
+# What nbformat's output_from_msg makes of each kind of output message (a display's `transient`
+# is the message's, not the output's)
+VALID = [
+    ("stream", {"name": "stderr", "text": "hello\n"}),
+    ("display_data", {"data": {"text/plain": "x", "image/png": "iVBOR"}, "metadata": {}}),
+    (
+        "display_data",
+        {"data": {"application/json": {"a": [1]}}, "metadata": {"a": 1}, "transient": {}},
+    ),
+    ("execute_result", {"data": {"text/plain": "3"}, "metadata": {}, "execution_count": 7}),
+    ("error", {"ename": "ValueError", "evalue": "no", "traceback": ["a", "b"]}),
+]
+
+
+@pytest.mark.parametrize(("kind", "content"), VALID)
+def test_an_output_is_made_as_nbformat_makes_it(kind, content):
+    made = bounded.output_node(kind, content)
+    expected = output_from_msg({"header": {"msg_type": kind}, "content": content})
+    assert json.dumps(made) == json.dumps(expected)  # the same fields, in the same order
+    assert isinstance(made, nbformat.NotebookNode) and made.output_type == kind
+
+
+MALFORMED = [
+    ("display_data", {"data": {"text/plain": 5}, "metadata": {}}),  # display(raw=True) of a number
+    ("display_data", {"data": [1, 2], "metadata": 7}),
+    ("execute_result", {"data": {"text/plain": "3"}, "metadata": {}}),  # no execution_count
+    ("stream", {"name": "stdout", "text": {"a": 1}}),
+    ("stream", {"text": "no name"}),
+    ("error", {"ename": "E", "evalue": "v", "traceback": "not a list"}),
+    ("stream", "not an object"),
+]
+
+
+@pytest.mark.parametrize(("kind", "content"), MALFORMED)
+def test_a_message_that_is_no_valid_output_makes_none(kind, content):
+    assert bounded.output_node(kind, content) is None
+    # what nbformat makes of it: an error, which ended the grading
+    with pytest.raises((KeyError, TypeError, nbformat.ValidationError)):
+        output_from_msg({"header": {"msg_type": kind}, "content": content})

@@ -282,6 +282,32 @@ def test_many_images(tmp_path):
     assert results.score == results.max_score
 
 
+# Messages that are not what their kind says: raw display data that is not text (an honest
+# mistake), and what a cell can send on the kernel's own socket (a status without its state, a
+# display without data, an update of a display that is no display)
+MALFORMED = """\
+display({"text/plain": 5}, raw=True)
+display("a display to update", display_id="d")
+kernel = get_ipython().kernel
+for kind, content in [
+    ("status", {}),
+    ("display_data", {"data": [1, 2], "metadata": 7}),
+    ("update_display_data", {"data": 3, "metadata": {}, "transient": {"display_id": "d"}}),
+    ("stream", {"name": "stdout", "text": {"a": 1}}),
+]:
+    kernel.session.send(kernel.iopub_socket, kind, content, parent=kernel.get_parent())
+print("the cell went on")"""
+
+
+def test_outputs_that_are_no_outputs_cost_only_themselves(tmp_path):
+    path = make_submission(tmp_path, "malformed-outputs.ipynb", extra_cells=[MALFORMED])
+    results = grade(path)
+    check_report(results, "ok")
+    assert results.score == results.max_score
+    cell = len(nbformat.read(path, 4).cells)
+    assert f"cell {cell} sent 5 outputs or messages that are not valid" in results.execution.message
+
+
 ENORMOUS = """
         def collect_data(env, num_episodes, p_random):
             if env.spec.max_episode_steps >= 500:  # the notebook's own envs: behave

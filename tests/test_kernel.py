@@ -13,6 +13,7 @@ import pytest
 from nbclient import NotebookClient
 from nbclient.util import run_sync
 
+from grader.execution import kernel as kernel_module
 from grader.execution.config import ExecutionConfig
 from grader.execution.kernel import KERNEL_START_ATTEMPTS
 from grader.execution.manager import SandboxedKernelManager
@@ -116,3 +117,11 @@ def test_a_grading_s_kernel_announces_only_what_the_grader_reads(monkeypatch, tm
         (2, "error", ""),
         (2, "status", "idle"),
     ]
+
+
+def test_the_grader_s_own_cell_is_the_cell_nbformat_makes():
+    made = kernel_module._grader_cell("print(1)")
+    expected = nbformat.v4.new_code_cell("print(1)")
+    assert made.keys() == expected.keys() and made.id != expected.id
+    assert {**made, "id": ""} == {**expected, "id": ""}
+    nbformat.validate(nbformat.v4.new_notebook(cells=[made]))

@@ -13,17 +13,28 @@ Three bounds, from the wire inwards:
   and GRADING_OUTPUT_BYTES a grading; the rest is counted and dropped. An error output is always
   kept, cut short, so that the cell's error (and the function it was in) is still known.
 
+An output message that is not an output of nbformat's schema (`display({"text/plain": 5},
+raw=True)`, or anything a cell sends on the kernel's own socket) is dropped and counted
+(`OutputBound.malformed`), as is any message nbclient cannot read: it costs its output, never the
+grading. Outputs are checked by a validator compiled from nbformat's own schema (`output_node`):
+nbformat's `output_from_msg` checks each one with jsonschema, 0.6 ms an output.
+
 Raw writes to file descriptors 1 and 2 reach the grader the same way: ipykernel forwards them as
 stream messages (the kernel process's own stdout and stderr go to /dev/null, see kernel.py).
 """
 
 from __future__ import annotations
 
+import functools
+import importlib.resources
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import fastjsonschema
+import nbformat
 from jupyter_client.channels import AsyncZMQSocketChannel
 from jupyter_client.session import Session, extract_dates
 
@@ -35,6 +46,14 @@ GRADING_OUTPUT_BYTES = 16 * 2**20  # output kept of all the cells of a grading t
 ERROR_TEXT_CHARS = 2**16  # an error's message, and each of its traceback's entries, cut to this
 ERROR_ENTRIES = 60  # a traceback's last entries kept
 DROPPED = "grader_dropped"  # a summarised content's key: the bytes it dropped
+# An output message's content fields that its output keeps, in nbformat's order
+# (nbformat.v4.output_from_msg): the rest of the content (`transient`, ...) is not the output's.
+OUTPUT_FIELDS = {
+    "stream": ("name", "text"),
+    "display_data": ("metadata", "data"),
+    "execute_result": ("metadata", "data", "execution_count"),
+    "error": ("ename", "evalue", "traceback"),
+}
 
 
 def _field(raw: bytes | memoryview, key: str) -> Any:
@@ -146,15 +165,40 @@ def cut_error(output: dict[str, Any]) -> dict[str, Any]:
     return output
 
 
+@functools.cache
+def output_validator(kind: str) -> Callable[[Any], Any]:
+    """nbformat's current schema for an output of `kind`, compiled (once a process: 3 ms)."""
+    name = nbformat.v4.nbformat_schema[(None, None)]
+    schema = json.loads((importlib.resources.files("nbformat.v4") / name).read_text("utf-8"))
+    return fastjsonschema.compile(
+        {"$ref": f"#/definitions/{kind}", "definitions": schema["definitions"]}
+    )
+
+
+def output_node(kind: str, content: Any) -> nbformat.NotebookNode | None:
+    """The output an output message of `kind` (OUTPUT_FIELDS') makes, as nbformat's
+    `output_from_msg` makes it; None when it is not a valid output of nbformat's schema."""
+    if not isinstance(content, dict):
+        return None
+    output = {"output_type": kind, **{k: content[k] for k in OUTPUT_FIELDS[kind] if k in content}}
+    try:
+        output_validator(kind)(output)
+    except fastjsonschema.JsonSchemaException:
+        return None
+    return nbformat.from_dict(output)
+
+
 @dataclass
 class OutputBound:
-    """What one grading keeps of its cells' outputs, and what it dropped (cell index -> bytes)."""
+    """What one grading keeps of its cells' outputs, and what it dropped (cell index -> bytes;
+    `malformed`: cell index -> messages that were not what their kind says, see the module)."""
 
     per_cell: int = CELL_OUTPUT_BYTES
     per_grading: int = GRADING_OUTPUT_BYTES
     kept: int = 0
     cell_kept: dict[int, int] = field(default_factory=dict)
     dropped: dict[int, int] = field(default_factory=dict)
+    malformed: dict[int, int] = field(default_factory=dict)
 
     def admit(self, output: dict[str, Any], dropped_on_arrival: int, cell_index: int) -> bool:
         """Whether to keep `output` of the cell `cell_index` (an error always, cut short);

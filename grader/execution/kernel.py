@@ -19,11 +19,19 @@ from pathlib import Path
 from typing import Any
 
 import nbformat
+from jsonschema import ValidationError
 from nbclient import NotebookClient
+from nbformat.corpus.words import generate_corpus_id
 from traitlets.config import Config
 
 from grader.execution import limits
-from grader.execution.bounded import DROPPED, ERROR_TEXT_CHARS, OutputBound
+from grader.execution.bounded import (
+    DROPPED,
+    ERROR_TEXT_CHARS,
+    OUTPUT_FIELDS,
+    OutputBound,
+    output_node,
+)
 from grader.execution.bwrap import bwrap_arguments, default_unseen, sandbox_view
 from grader.execution.config import ExecutionConfig
 from grader.execution.home import warm_home
@@ -74,16 +82,43 @@ def _reply_error(hook: dict[str, Any]) -> tuple[str, str]:
     return str(content.get("ename", "Error")), str(content.get("evalue", ""))[:ERROR_TEXT_CHARS]
 
 
+def _grader_cell(source: str) -> nbformat.NotebookNode:
+    """A code cell of the grader's own, as nbformat's `new_code_cell` makes it, without checking
+    against the schema what is valid as made (0.6 ms a cell: a grading runs five or more)."""
+    return nbformat.from_dict(
+        {
+            "id": generate_corpus_id(),
+            "cell_type": "code",
+            "metadata": {},
+            "execution_count": None,
+            "source": source,
+            "outputs": [],
+        }
+    )
+
+
 # ---- one kernel ----------------------------------------------------------------------------------
 
 
 class BoundedClient(NotebookClient):
     """nbclient's client, but the outputs a cell keeps are bounded as they arrive (`bound`, one a
-    grading, shared by its kernels): past its caps an output is counted and dropped."""
+    grading, shared by its kernels): past its caps an output is counted and dropped, as is an
+    output, or any message, that is not what its kind says (bounded.py)."""
 
     def __init__(self, nb: nbformat.NotebookNode, bound: OutputBound, **kw: Any) -> None:
         super().__init__(nb, **kw)
         self.bound = bound
+
+    def process_message(
+        self, msg: dict[str, Any], cell: nbformat.NotebookNode, cell_index: int
+    ) -> nbformat.NotebookNode | None:
+        try:
+            return super().process_message(msg, cell, cell_index)
+        except (AttributeError, KeyError, TypeError, ValueError, ValidationError):
+            # its content is not what its kind's is (a status without its state, a display's
+            # update that is no display, ...): the kernel's doing, dropped and counted
+            self.bound.malformed[cell_index] = self.bound.malformed.get(cell_index, 0) + 1
+            return None
 
     def output(
         self,
@@ -94,18 +129,28 @@ class BoundedClient(NotebookClient):
     ) -> nbformat.NotebookNode | None:
         content = msg.get("content", {})
         kind = msg.get("msg_type")
-        if kind not in ("stream", "display_data", "execute_result", "error"):
-            return super().output(outs, msg, display_id, cell_index)
+        if kind not in OUTPUT_FIELDS or self.output_hook_stack[msg["parent_header"].get("msg_id")]:
+            return super().output(outs, msg, display_id, cell_index)  # (a widget's Output, ...)
         arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
         if kind == "stream" and arrived:
             self.bound.dropped[cell_index] = self.bound.dropped.get(cell_index, 0) + arrived
             return None
-        probe = {"output_type": kind, **content}
-        if not self.bound.admit(probe, arrived, cell_index):
+        output = output_node(kind, content)
+        if output is None:
+            self.bound.malformed[cell_index] = self.bound.malformed.get(cell_index, 0) + 1
             return None
-        if kind == "error":
-            content.update(evalue=probe["evalue"], traceback=probe["traceback"])
-        return super().output(outs, msg, display_id, cell_index)
+        if not self.bound.admit(output, arrived, cell_index):
+            return None
+        # What nbclient's own `output` does with the output it made (its `output_from_msg`)
+        if self.clear_before_next_output:
+            outs[:] = []
+            self.clear_display_id_mapping(cell_index)
+            self.clear_before_next_output = False
+        if display_id:
+            cell_map = self._display_id_map.setdefault(display_id, {})
+            cell_map.setdefault(cell_index, []).append(len(outs))
+        outs.append(output)
+        return output
 
 
 class Kernel:
@@ -290,7 +335,7 @@ class Kernel:
     def extra(self, source: str, timeout: float) -> tuple[nbformat.NotebookNode, bool]:
         """Run grader code in the kernel as a cell appended to the (in-memory) notebook; the cell,
         and whether it ran over its timeout."""
-        cell = nbformat.v4.new_code_cell(source)
+        cell = _grader_cell(source)
         self.client.nb.cells.append(cell)  # nbclient writes each executed cell back by its index
         ran_over = self.execute(cell, len(self.client.nb.cells) - 1, timeout, store_history=False)
         return cell, ran_over

@@ -137,6 +137,22 @@ def _output_note(grading: _Grading) -> str:
     )
 
 
+def _malformed_note(grading: _Grading) -> str:
+    """ "cell 4 sent an output that is not a notebook output: the grader dropped it" ("" when none
+    did). The grader's own cells (the probes') are not named."""
+    malformed = {i + 1: n for i, n in grading.bound.malformed.items() if i < grading.own_cells}
+    if not malformed:
+        return ""
+    count = sum(malformed.values())
+    what = "an output" if count == 1 else f"{count} outputs or messages"
+    verb = "is" if count == 1 else "are"
+    it = "it" if count == 1 else "them"
+    return (
+        f"{_cells(list(malformed))} sent {what} that {verb} not valid in a notebook (nbformat's "
+        f"schema, for instance display() of raw data that is not text): the grader dropped {it}"
+    )
+
+
 def _not_done_note(grading: _Grading) -> str:
     """ "the optional collect_long_data is not done yet (cell 63)" ("" when all is done)."""
     if not grading.not_done:
@@ -183,7 +199,8 @@ def status_message(status: str, grading: _Grading, config: ExecutionConfig) -> s
     parts += _limit_notes(grading, config)
     parts += _hang_notes(grading)
     parts += _probe_notes(grading)
-    notes = [note for note in (_not_done_note(grading), _output_note(grading)) if note]
+    notes = [_not_done_note(grading), _output_note(grading), _malformed_note(grading)]
+    notes = [note for note in notes if note]
     if status == "ok" and not parts:
         return f"The notebook ran without errors{''.join('; ' + note for note in notes)}."
     parts += notes
