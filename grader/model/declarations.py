@@ -27,6 +27,7 @@ class LabError(ValueError):
 # function whose first parameter is `name` (checks.common.failed_call, a lab's own helpers).
 VERDICT_MAKERS = frozenset({"Verdict", "passed", "failed"})
 NAME_PARAMETER = "name"
+_FUNCTION_NODES = (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)
 
 
 def check_questions(lab: str, probes: Path, questions: tuple[Question, ...]) -> None:
@@ -141,8 +142,9 @@ def judging_problems(q: Question) -> list[str]:
             tree = ast.parse(inspect.getsource(module))
         except (OSError, TypeError, SyntaxError):
             return []  # no source to read (a frozen module): judged at run time only
-        given |= verdict_names(tree, module)
-        named |= strings_of(tree, module)
+        functions = _functions(tree)
+        given |= verdict_names(functions, module)
+        named |= strings_of(functions, module)
     declared = {t.name for t in q.tests}
     problems = [
         f"a verdict for {name!r}, which no test declares" for name in sorted(given - declared)
@@ -193,11 +195,18 @@ def _bindings(target: ast.AST, value: ast.AST, each: bool) -> list[tuple[str, as
     return pairs
 
 
-def _locals(function: ast.AST, module: ModuleType) -> dict[str, set[str]]:
+def _functions(tree: ast.Module) -> list[list[ast.AST]]:
+    """Each function of the source (a nested one, a lambda too) as the nodes `ast.walk` finds in
+    it, in its order: walked once, for both readings below (walking them again for each took
+    most of a tenth of a second, in every process that loads the lab)."""
+    return [list(ast.walk(node)) for node in ast.walk(tree) if isinstance(node, _FUNCTION_NODES)]
+
+
+def _locals(function: list[ast.AST], module: ModuleType) -> dict[str, set[str]]:
     """A function's local names set from strings: `name = SENSIBLE`, `for name in (A, B)`,
     `for name, problem in ((A, a), (B, b))`."""
     local: dict[str, set[str]] = {}
-    for node in ast.walk(function):
+    for node in function:
         pairs: list[tuple[str, ast.AST]] = []
         if isinstance(node, ast.Assign):
             for target in node.targets:
@@ -225,14 +234,12 @@ def _makes_verdict(callee: ast.AST, module: ModuleType) -> bool:
     return parameters[:1] == [NAME_PARAMETER]
 
 
-def verdict_names(tree: ast.Module, module: ModuleType) -> set[str]:
+def verdict_names(functions: list[list[ast.AST]], module: ModuleType) -> set[str]:
     """The test names written as the first argument of a call that makes a verdict."""
     found: set[str] = set()
-    for function in ast.walk(tree):
-        if not isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
-            continue
+    for function in functions:
         local = _locals(function, module)
-        for node in ast.walk(function):
+        for node in function:
             if not (isinstance(node, ast.Call) and node.args):
                 continue
             if _makes_verdict(node.func, module):
@@ -240,15 +247,14 @@ def verdict_names(tree: ast.Module, module: ModuleType) -> set[str]:
     return found
 
 
-def strings_of(tree: ast.Module, module: ModuleType) -> set[str]:
+def strings_of(functions: list[list[ast.AST]], module: ModuleType) -> set[str]:
     """Every string the source's functions name: their literals, and the names bound to a string
     they use (not the module's own declarations: its constants, its QUESTION's tests)."""
     found: set[str] = set()
-    for function in ast.walk(tree):
-        if isinstance(function, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
-            for node in ast.walk(function):
-                if isinstance(node, (ast.Constant, ast.Name)):
-                    found |= _value(node, module, {})
+    for function in functions:
+        for node in function:
+            if isinstance(node, (ast.Constant, ast.Name)):
+                found |= _value(node, module, {})
     return found
 
 
