@@ -83,12 +83,14 @@ def _polyline(values: np.ndarray, x0: float, low: float, high: float, style: str
     values outside [low, high] are pinned to the panel's edge (its clip path hides the rest)."""
     steps = max(len(values) - 1, 1)
     width, height = PANEL_WIDTH - 2 * PAD, PANEL_HEIGHT - 2 * PAD
+    finite = np.isfinite(values).tolist()
+    # (the same operations as one value at a time, in the same order: the same numbers)
+    ys = (PAD + height * (high - np.clip(values, low, high)) / (high - low)).tolist()
     runs, run = [], []
-    for i, value in enumerate(values):
-        if not np.isfinite(value):
+    for i, (ok, y) in enumerate(zip(finite, ys, strict=True)):
+        if not ok:
             runs, run = runs + [run], []
             continue
-        y = PAD + height * (high - float(np.clip(value, low, high))) / (high - low)
         run.append(f"{x0 + PAD + width * i / steps:.1f},{y:.1f}")
     lines = [r for r in runs + [run] if len(r) > 1]
     return "".join(f'<polyline points="{" ".join(r)}" {style}/>' for r in lines)
