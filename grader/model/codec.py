@@ -66,22 +66,33 @@ def _keys(cls: type) -> tuple[str, ...]:
     return getattr(cls, "JSON_KEYS", None) or tuple(f.name for f in dataclasses.fields(cls))
 
 
+@functools.cache
+def _written(cls: type) -> tuple[tuple[str, str, str | None, int | None], ...]:
+    """What `encode` writes of a `cls`, worked out once a class (a report has a few hundred
+    values): (attribute, key, omit, digits) for each attribute written, in the report's order."""
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    names = getattr(cls, "JSON_NAMES", {})
+    plan = []
+    for attr in _keys(cls):
+        spec = _spec(fields[attr]) if attr in fields else {}
+        key = spec.get("name") or names.get(attr, attr)
+        plan.append((attr, key, spec.get("omit"), spec.get("digits")))
+    return tuple(plan)
+
+
 def encode(value: Any) -> Any:
     """A value of the model as JSON's plain values (see the module)."""
     if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        fields = {f.name: f for f in dataclasses.fields(value)}
-        names = getattr(value, "JSON_NAMES", {})
         out: dict[str, Any] = {}
-        for attr in _keys(type(value)):
+        for attr, key, omit, digits in _written(type(value)):
             item = getattr(value, attr)
-            spec = _spec(fields[attr]) if attr in fields else {}
-            if spec.get("omit") == "empty" and not item:
+            if omit == "empty" and not item:
                 continue
-            if spec.get("omit") == "none" and item is None:
+            if omit == "none" and item is None:
                 continue
-            if spec.get("digits") is not None and item is not None:
-                item = round(item, spec["digits"])
-            out[spec.get("name") or names.get(attr, attr)] = encode(item)
+            if digits is not None and item is not None:
+                item = round(item, digits)
+            out[key] = encode(item)
         return out
     if isinstance(value, (tuple, list)):
         return [encode(v) for v in value]
@@ -126,22 +137,34 @@ def decode(cls: type[T], data: dict[str, Any], **given: Any) -> T:
     upgrade = getattr(cls, "json_upgrade", None)
     if upgrade is not None:
         data = upgrade(data)
-    hints = _hints(cls)
     values: dict[str, Any] = {}
-    for f in dataclasses.fields(cls):
-        if f.name in given:
-            values[f.name] = given[f.name]
-            continue
-        if f.name not in _keys(cls):
+    for name, key, hint, missing, required in _read(cls):
+        if name in given:
+            values[name] = given[name]
+        elif key is None:
             continue  # not in the JSON: the field's default
-        spec = _spec(f)
-        key = spec["name"] or f.name
-        if key in data:
-            values[f.name] = _decode_value(hints[f.name], data[key])
-        elif spec["missing"] is not dataclasses.MISSING:
-            values[f.name] = spec["missing"]
-        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
-            if not _optional(hints[f.name])[0]:
+        elif key in data:
+            values[name] = _decode_value(hint, data[key])
+        elif missing is not dataclasses.MISSING:
+            values[name] = missing
+        elif required is not None:
+            if required:
                 raise KeyError(key)
-            values[f.name] = None
+            values[name] = None
     return cls(**values)
+
+
+@functools.cache
+def _read(cls: type) -> tuple[tuple[str, str | None, Any, Any, bool | None], ...]:
+    """What `decode` reads into a `cls`, worked out once a class: for each field, (its name, its
+    key (None: not in the JSON), its type hint, its value when the key is missing (MISSING: none
+    given), and, when it has no default either, whether it is required (else None is read))."""
+    hints, keys = _hints(cls), _keys(cls)
+    plan = []
+    for f in dataclasses.fields(cls):
+        spec = _spec(f)
+        key = (spec["name"] or f.name) if f.name in keys else None
+        no_default = f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        required = (not _optional(hints[f.name])[0]) if no_default else None
+        plan.append((f.name, key, hints[f.name], spec["missing"], required))
+    return tuple(plan)
