@@ -328,8 +328,15 @@ UNIT_CASES = {
 }
 
 
+# A fake student's np.mean([]) (the "trains on nothing" mistake) warns here as it would in a kernel
+STUDENT_WARNINGS = pytest.mark.filterwarnings(
+    "ignore:Mean of empty slice:RuntimeWarning", "ignore:invalid value encountered:RuntimeWarning"
+)
+
+
 @pytest.mark.parametrize("case", sorted(UNIT_CASES))
 @pytest.mark.kernel
+@STUDENT_WARNINGS
 def test_each_mistake_fails_its_own_test(case):
     sources, expected = UNIT_CASES[case]
     problems = failing(results_of(outputs_of(sources)))
@@ -516,6 +523,7 @@ def q5_lost(results) -> dict[str, str]:
 
 @pytest.mark.parametrize("filename", sorted(WRONG))
 @pytest.mark.kernel
+@STUDENT_WARNINGS
 def test_each_mistake_loses_its_own_points(tmp_path, filename):
     sources, expected = WRONG[filename]
     results = grade_in_process(make_submission(tmp_path, filename, sources), only="Q5")
