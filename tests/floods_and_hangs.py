@@ -43,6 +43,20 @@ def display_flood(total: int) -> str:
     )
 
 
+def update_flood(total: int) -> str:
+    """A cell that shows 100 small displays, then sends `total` bytes of updates to them (each
+    update a whole display's data again)."""
+    return (
+        "from IPython.display import display, update_display\n"
+        "for _i in range(100):\n"
+        "    display('x', display_id=f'd{_i}')\n"
+        f"_text = 'y' * {max(1, total // 100)}\n"
+        "for _i in range(100):\n"
+        "    update_display({'text/plain': _text}, raw=True, display_id=f'd{_i}')\n"
+        "del _text\n"
+    )
+
+
 def traceback_flood(total: int) -> str:
     """A cell whose error carries `total` bytes of message (and so of traceback)."""
     return f"raise ValueError('z' * {total})"

@@ -11,7 +11,8 @@ Three bounds, from the wire inwards:
   bytes dropped counted (`DROPPED`);
 - of what is parsed, the outputs a cell keeps are bounded by `OutputBound`: CELL_OUTPUT_BYTES a cell
   and GRADING_OUTPUT_BYTES a grading; the rest is counted and dropped. An error output is always
-  kept, cut short, so that the cell's error (and the function it was in) is still known.
+  kept, cut short, so that the cell's error (and the function it was in) is still known. A
+  display's update (`update_display`) counts as a new output of the cell that sends it.
 
 An output message that is not an output of nbformat's schema (`display({"text/plain": 5},
 raw=True)`, or anything a cell sends on the kernel's own socket) is dropped and counted

@@ -108,10 +108,12 @@ class BoundedClient(NotebookClient):
     def __init__(self, nb: nbformat.NotebookNode, bound: OutputBound, **kw: Any) -> None:
         super().__init__(nb, **kw)
         self.bound = bound
+        self.reading = 0  # the cell whose message is being read (an update's is charged to it)
 
     def process_message(
         self, msg: dict[str, Any], cell: nbformat.NotebookNode, cell_index: int
     ) -> nbformat.NotebookNode | None:
+        self.reading = cell_index
         try:
             return super().process_message(msg, cell, cell_index)
         except (AttributeError, KeyError, TypeError, ValueError, ValidationError):
@@ -119,6 +121,28 @@ class BoundedClient(NotebookClient):
             # update that is no display, ...): the kernel's doing, dropped and counted
             self.bound.malformed[cell_index] = self.bound.malformed.get(cell_index, 0) + 1
             return None
+
+    def _update_display_id(self, display_id: str, msg: dict[str, Any]) -> None:
+        """nbclient's, but an update's data (a whole display's again, which nbclient kept
+        unbounded: 150 updates of 3 MiB took the grader's memory 460 MB up) is checked and
+        bounded as a new output is, charged to the cell that sent it, before it replaces the
+        data of every output shown with its display id."""
+        shown = self._display_id_map.get(display_id)
+        if not shown:
+            return
+        content = msg.get("content")
+        arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
+        update = output_node("display_data", content)
+        if update is None:
+            self.bound.malformed[self.reading] = self.bound.malformed.get(self.reading, 0) + 1
+            return
+        if not self.bound.admit(update, arrived, self.reading):
+            return
+        for cell_index, indices in shown.items():
+            outputs = self.nb["cells"][cell_index]["outputs"]
+            for index in indices:
+                outputs[index]["data"] = update["data"]
+                outputs[index]["metadata"] = update["metadata"]
 
     def output(
         self,
