@@ -57,6 +57,19 @@ def update_flood(total: int) -> str:
     )
 
 
+def widget_flood(total: int) -> str:
+    """A cell that opens 100 widgets (comms, as ipywidgets opens them) whose state holds `total`
+    bytes together."""
+    return (
+        "from ipykernel.comm import Comm\n"
+        "_state = {'_model_module': '@jupyter-widgets/controls', '_model_name': 'TextModel',\n"
+        f"          'value': 'y' * {max(1, total // 100)}}}\n"
+        "for _i in range(100):\n"
+        "    Comm(target_name='jupyter.widget', data={'state': _state, 'buffer_paths': []})\n"
+        "del _state\n"
+    )
+
+
 def traceback_flood(total: int) -> str:
     """A cell whose error carries `total` bytes of message (and so of traceback)."""
     return f"raise ValueError('z' * {total})"

@@ -698,21 +698,32 @@ def graded_from_outside(path, out) -> tuple[float, dict]:
 
 
 def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
-    from floods_and_hangs import MB, display_flood, fd_flood, traceback_flood, update_flood
+    from floods_and_hangs import (
+        MB,
+        display_flood,
+        fd_flood,
+        traceback_flood,
+        update_flood,
+        widget_flood,
+    )
 
     correct, _ = graded_from_outside(
         make_submission(tmp_path, "correct.ipynb"), tmp_path / "c.json"
     )
     floods = [fd_flood(300 * MB), display_flood(300 * MB), update_flood(300 * MB)]
     path = make_submission(
-        tmp_path, "floods.ipynb", extra_cells=[*floods, traceback_flood(100 * MB)]
+        tmp_path,
+        "floods.ipynb",
+        extra_cells=[*floods, widget_flood(300 * MB), traceback_flood(100 * MB)],
     )
     peak, report = graded_from_outside(path, tmp_path / "f.json")
-    # unbounded, the fd flood alone took 350 MB more, the updates of displays 300 MB more
+    # unbounded, the fd flood alone took 350 MB more; the updates of displays and the widgets'
+    # state 300 MB more each
     assert peak - correct < 300, (peak, correct)
     results = GradingResults.from_dict(report)
     check_report(results, "cell_errors")
-    last = len(solution().cells) + 4
+    assert "not valid in a notebook" not in results.execution.message  # (ipywidgets' own kind)
+    last = len(solution().cells) + 5
     assert [(e.cell, e.kind) for e in results.execution.errors] == [(last, "ValueError")]
     assert "counted and dropped" in results.execution.message
     assert results.score == results.max_score, lost(results)

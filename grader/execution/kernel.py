@@ -264,6 +264,9 @@ class Kernel:
             timeout=int(config.cell_timeout),
             startup_timeout=60,
             shutdown_kernel="immediate",
+            # no widget's state is kept: nbclient would keep all a kernel sends (100 widgets of
+            # 3 MiB took the grader's memory 300 MB up), and the grader writes no notebook
+            store_widget_state=False,
             # the launch's working directory (bubblewrap's own, on the grader's disk, when the
             # kernel's is in its sandbox)
             resources={"metadata": {"path": str(scratch.root if sandboxed else scratch.work)}},
