@@ -70,6 +70,23 @@ def widget_flood(total: int) -> str:
     )
 
 
+def captured_flood(total: int) -> str:
+    """A cell that opens an Output widget (as ipywidgets does: a comm, then the state naming the
+    cell's request as the one it captures) and prints `total` bytes into it."""
+    return (
+        "from ipykernel.comm import Comm\n"
+        "_state = {'_model_module': '@jupyter-widgets/output', '_model_name': 'OutputModel',\n"
+        "          'outputs': []}\n"
+        "_out = Comm(target_name='jupyter.widget', data={'state': _state, 'buffer_paths': []})\n"
+        "_request = get_ipython().kernel.get_parent()['header']['msg_id']\n"
+        "_out.send({'method': 'update', 'state': {'msg_id': _request}, 'buffer_paths': []})\n"
+        "_text = 'y' * (1 << 20)\n"
+        f"for _ in range({max(1, total // MB)}):\n"
+        "    print(_text)\n"
+        "del _text\n"
+    )
+
+
 def traceback_flood(total: int) -> str:
     """A cell whose error carries `total` bytes of message (and so of traceback)."""
     return f"raise ValueError('z' * {total})"

@@ -729,6 +729,17 @@ def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
     assert results.score == results.max_score, lost(results)
 
 
+def test_what_an_output_widget_captures_is_its_cell_s_output_bounded(tmp_path):
+    from floods_and_hangs import MB, captured_flood
+
+    path = make_submission(tmp_path, "captured.ipynb", extra_cells=[captured_flood(20 * MB)])
+    results = grade(path)
+    check_report(results, "ok")
+    # (nbclient's mimic of the widget kept what it captured out of the bound, and lost it)
+    assert "counted and dropped" in results.execution.message
+    assert results.score == results.max_score
+
+
 # --- a hang costs one deadline ------------------------------------------------------------------
 
 

@@ -109,6 +109,10 @@ class BoundedClient(NotebookClient):
         super().__init__(nb, **kw)
         self.bound = bound
         self.reading = 0  # the cell whose message is being read (an update's is charged to it)
+        # No widget's frontend is mimicked: nbclient's Output widget keeps what it captures
+        # unbounded, and sends all of it back to the kernel at each output. What a notebook
+        # prints inside one is the cell's output, bounded as any.
+        self.comm_open_handlers = {}
 
     def process_message(
         self, msg: dict[str, Any], cell: nbformat.NotebookNode, cell_index: int
@@ -153,8 +157,8 @@ class BoundedClient(NotebookClient):
     ) -> nbformat.NotebookNode | None:
         content = msg.get("content", {})
         kind = msg.get("msg_type")
-        if kind not in OUTPUT_FIELDS or self.output_hook_stack[msg["parent_header"].get("msg_id")]:
-            return super().output(outs, msg, display_id, cell_index)  # (a widget's Output, ...)
+        if kind not in OUTPUT_FIELDS:
+            return super().output(outs, msg, display_id, cell_index)
         arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
         if kind == "stream" and arrived:
             self.bound.dropped[cell_index] = self.bound.dropped.get(cell_index, 0) + arrived
