@@ -219,6 +219,10 @@ class OutputBound:
         self.kept += size
         return True
 
+    def count_malformed(self, cell_index: int) -> None:
+        """A message of the cell `cell_index` was not what its kind says: dropped, counted."""
+        self.malformed[cell_index] = self.malformed.get(cell_index, 0) + 1
+
     def forget(self, cell_index: int) -> None:
         """A cell's outputs were let go: its room is free again (the grading's stays spent)."""
         self.cell_kept.pop(cell_index, None)

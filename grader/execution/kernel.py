@@ -123,7 +123,7 @@ class BoundedClient(NotebookClient):
         except (AttributeError, KeyError, TypeError, ValueError, ValidationError):
             # its content is not what its kind's is (a status without its state, a display's
             # update that is no display, ...): the kernel's doing, dropped and counted
-            self.bound.malformed[cell_index] = self.bound.malformed.get(cell_index, 0) + 1
+            self.bound.count_malformed(cell_index)
             return None
 
     def _update_display_id(self, display_id: str, msg: dict[str, Any]) -> None:
@@ -138,7 +138,7 @@ class BoundedClient(NotebookClient):
         arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
         update = output_node("display_data", content)
         if update is None:
-            self.bound.malformed[self.reading] = self.bound.malformed.get(self.reading, 0) + 1
+            self.bound.count_malformed(self.reading)
             return
         if not self.bound.admit(update, arrived, self.reading):
             return
@@ -165,7 +165,7 @@ class BoundedClient(NotebookClient):
             return None
         output = output_node(kind, content)
         if output is None:
-            self.bound.malformed[cell_index] = self.bound.malformed.get(cell_index, 0) + 1
+            self.bound.count_malformed(cell_index)
             return None
         if not self.bound.admit(output, arrived, cell_index):
             return None

@@ -2,11 +2,10 @@
 that each grader forked from the server starts with them.
 
 Only pure-Python, read-only state: nbformat's compiled schema validators, and the outputs' own
-(`bounded.output_validator`; the lab's question
-modules, and what they import, are the forkserver's preload list too:
-`batch.workers.judging_modules`). Nothing here runs torch (whose thread pools must not be started
-before a fork) or any submission's code. (The kernel's spec is no longer looked up: a grading's
-kernel manager has its own, `execution.manager.KERNEL_ARGV`.)
+(`bounded.output_validator`). The lab's question modules, and what they import, are the
+forkserver's preload list too (`batch.workers.judging_modules`). Nothing here runs torch (whose
+thread pools must not be started before a fork) or any submission's code. (The kernel's spec is
+no longer looked up: a grading's kernel manager has its own, `execution.manager.KERNEL_ARGV`.)
 """
 
 from __future__ import annotations
