@@ -146,10 +146,10 @@ class _Forked:
 def _start_server(lab: Lab, env: dict[str, str]) -> None:
     """Start the forkserver, its environment naming the batch's `lab` (for PREPARE) and holding
     the workers' thread counts (`env`'s limits.THREAD_VARIABLES): the server inherits this
-    process's environment as it starts, and only then. The thread counts must be there before torch is imported: its
-    thread pool's size is read then, and a worker forked from the server keeps it whatever its
-    own environment says (two threads for the judges' tiny tensors cost a worker 0.15 CPU-s of
-    0.45, spinning, for the same results)."""
+    process's environment as it starts, and only then. The thread counts must be there before
+    torch is imported: its thread pool's size is read then, and a worker forked from the server
+    keeps it whatever its own environment says (two threads for the judges' tiny tensors cost a
+    worker 0.15 CPU-s of 0.45, spinning, for the same results)."""
     settings = {
         LAB_VARIABLE: lab.spec,
         **{name: env[name] for name in limits.THREAD_VARIABLES if name in env},

@@ -126,6 +126,17 @@ class BoundedClient(NotebookClient):
             self.bound.count_malformed(cell_index)
             return None
 
+    def _admitted(
+        self, kind: str, content: Any, arrived: int, cell_index: int
+    ) -> nbformat.NotebookNode | None:
+        """The output `content` makes, if it is one (else counted malformed) and the bound keeps
+        it (`arrived`: the bytes its message's summary dropped); charged to cell `cell_index`."""
+        output = output_node(kind, content)
+        if output is None:
+            self.bound.count_malformed(cell_index)
+            return None
+        return output if self.bound.admit(output, arrived, cell_index) else None
+
     def _update_display_id(self, display_id: str, msg: dict[str, Any]) -> None:
         """nbclient's, but an update's data (a whole display's again, which nbclient kept
         unbounded: 150 updates of 3 MiB took the grader's memory 460 MB up) is checked and
@@ -136,11 +147,8 @@ class BoundedClient(NotebookClient):
             return
         content = msg.get("content")
         arrived = content.pop(DROPPED, 0) if isinstance(content, dict) else 0
-        update = output_node("display_data", content)
+        update = self._admitted("display_data", content, arrived, self.reading)
         if update is None:
-            self.bound.count_malformed(self.reading)
-            return
-        if not self.bound.admit(update, arrived, self.reading):
             return
         for cell_index, indices in shown.items():
             outputs = self.nb["cells"][cell_index]["outputs"]
@@ -163,11 +171,8 @@ class BoundedClient(NotebookClient):
         if kind == "stream" and arrived:
             self.bound.dropped[cell_index] = self.bound.dropped.get(cell_index, 0) + arrived
             return None
-        output = output_node(kind, content)
+        output = self._admitted(kind, content, arrived, cell_index)
         if output is None:
-            self.bound.count_malformed(cell_index)
-            return None
-        if not self.bound.admit(output, arrived, cell_index):
             return None
         # What nbclient's own `output` does with the output it made (its `output_from_msg`)
         if self.clear_before_next_output:
