@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import functools
+import io
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,26 +24,42 @@ def code_of(nb: nbformat.NotebookNode) -> str:
     return "\n".join(lines)
 
 
+def segments(source: str, nodes: list[ast.stmt]) -> list[str]:
+    """`ast.get_source_segment(source, node)` of each node, the source split into lines once: the
+    standard one splits the whole source again for each node, character by character (a
+    solution notebook's 40 functions and imports took 0.15 s of every grading and batch)."""
+    lines = io.StringIO(source, newline="").readlines()  # (split as ast splits: \r\n, \r, \n)
+    found = []
+    for node in nodes:
+        if node.end_lineno is None or node.end_col_offset is None:
+            found.append("")  # (what the standard one's None was read as)
+            continue
+        first, last = node.lineno - 1, node.end_lineno - 1
+        if first == last:
+            found.append(lines[first].encode()[node.col_offset : node.end_col_offset].decode())
+        else:
+            head = lines[first].encode()[node.col_offset :].decode()
+            tail = lines[last].encode()[: node.end_col_offset].decode()
+            found.append("".join([head, *lines[first + 1 : last], tail]))
+    return found
+
+
 def top_level_functions(source: str) -> dict[str, str]:
     """Source of each top-level `def` of a module (the last definition wins, as in a notebook)."""
-    tree = ast.parse(source)
-    return {
-        node.name: ast.get_source_segment(source, node) or ""
-        for node in tree.body
-        if isinstance(node, ast.FunctionDef)
-    }
+    defs = [node for node in ast.parse(source).body if isinstance(node, ast.FunctionDef)]
+    return {node.name: text for node, text in zip(defs, segments(source, defs), strict=True)}
 
 
 def imports_used_by(source: str, functions: list[str]) -> str:
     """The module's top-level imports that bind a name the given function sources use."""
     used = {n.id for f in functions for n in ast.walk(ast.parse(f)) if isinstance(n, ast.Name)}
-    kept = []
-    for node in ast.parse(source).body:
-        if isinstance(node, ast.Import | ast.ImportFrom):
-            bound = {(a.asname or a.name).split(".")[0] for a in node.names}
-            if bound & used:
-                kept.append(ast.get_source_segment(source, node) or "")
-    return "\n".join(kept)
+    kept = [
+        node
+        for node in ast.parse(source).body
+        if isinstance(node, ast.Import | ast.ImportFrom)
+        and {(a.asname or a.name).split(".")[0] for a in node.names} & used
+    ]
+    return "\n".join(segments(source, kept))
 
 
 @dataclass(frozen=True)
