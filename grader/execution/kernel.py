@@ -276,6 +276,9 @@ class Kernel:
             # no widget's state is kept: nbclient would keep all a kernel sends (100 widgets of
             # 3 MiB took the grader's memory 300 MB up), and the grader writes no notebook
             store_widget_state=False,
+            # nor each cell's timings: nbclient formats every message's date into the cell's
+            # metadata (3 ms of a grading's CPU), for that notebook too
+            record_timing=False,
             # the launch's working directory (bubblewrap's own, on the grader's disk, when the
             # kernel's is in its sandbox)
             resources={"metadata": {"path": str(scratch.root if sandboxed else scratch.work)}},
