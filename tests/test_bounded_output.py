@@ -135,3 +135,32 @@ def test_a_message_that_is_no_valid_output_makes_none(kind, content):
     # what nbformat makes of it: an error, which ended the grading
     with pytest.raises((KeyError, TypeError, nbformat.ValidationError)):
         output_from_msg({"header": {"msg_type": kind}, "content": content})
+
+
+READABLE = {
+    "an output": ("stream", {"name": "stdout", "text": "hello"}),
+    "a reply": ("execute_reply", {"status": "ok", "execution_count": 3}),
+    "an error's reply": ("execute_reply", {"status": "error", "ename": "E", "evalue": ""}),
+    "an aborted request's reply": ("execute_reply", {"status": "aborted"}),
+}
+
+
+@pytest.mark.parametrize(("kind", "content"), READABLE.values(), ids=READABLE.keys())
+def test_a_message_as_the_protocol_makes_it_is_readable(kind, content):
+    message = BoundedSession(key=b"secret").deserialize(_wire(kind, content))
+    assert not bounded.unreadable(message)
+
+
+UNREADABLE = {
+    "a reply without its status": ("execute_reply", {"execution_count": 3}, {}),
+    "a reply of an unknown status": ("execute_reply", {"status": "fine"}, {}),
+    "a content that is a list": ("execute_reply", [1, 2], {}),
+    "a parent's header that is a list": ("stream", {"name": "stdout"}, {"parent_header": [1]}),
+    "a metadata that is a string": ("stream", {"name": "stdout"}, {"metadata": "m"}),
+}
+
+
+@pytest.mark.parametrize(("kind", "content", "changed"), UNREADABLE.values(), ids=UNREADABLE.keys())
+def test_a_message_nbclient_cannot_read_is_unreadable(kind, content, changed):
+    message = {**Session().msg(kind, {}), "content": content, **changed}
+    assert bounded.unreadable(message)

@@ -308,6 +308,35 @@ def test_outputs_that_are_no_outputs_cost_only_themselves(tmp_path):
     assert f"cell {cell} sent 5 outputs or messages that are not valid" in results.execution.message
 
 
+# Messages that are no messages nbclient can read, signed with the kernel's own key: execute
+# replies of the cell's own (no status; a content that is a list) on the shell socket, and raw
+# frames on IOPub (a parent header that is a list; a header without its kind)
+OWN_MESSAGES = """\
+import json
+kernel = get_ipython().kernel
+shell = (
+    kernel.shell_channel_thread.manager.get_subshell_to_shell_channel_socket(None)
+    if kernel._supports_kernel_subshells else kernel.shell_stream
+)
+request, ident = kernel.get_parent("shell"), kernel._parent_ident["shell"]
+kernel.session.send(shell, "execute_reply", {"no": "status"}, request, ident=ident)
+kernel.session.send(shell, "execute_reply", b"[1, 2]", request, ident=ident)
+header = {"msg_id": "m", "msg_type": "stream", "session": "s", "username": "u",
+          "date": "2026-01-01T00:00:00Z", "version": "5.3"}
+kernel.session.send_raw(kernel.iopub_socket, [json.dumps(header).encode(), b"[1]", b"{}", b"{}"])
+kernel.session.send_raw(kernel.iopub_socket, [b'{"msg_id": "n"}', b"{}", b"{}", b"{}"])
+print("the cell went on")"""
+
+
+def test_messages_nbclient_cannot_read_cost_only_themselves(tmp_path):
+    path = make_submission(tmp_path, "unreadable-messages.ipynb", extra_cells=[OWN_MESSAGES])
+    results = grade(path)  # (was: kernel_died, 0 points, "the notebook could not be run")
+    check_report(results, "ok")
+    assert results.score == results.max_score
+    cell = len(nbformat.read(path, 4).cells)
+    assert f"cell {cell} sent 4 outputs or messages that are not valid" in results.execution.message
+
+
 ENORMOUS = """
         def collect_data(env, num_episodes, p_random):
             if env.spec.max_episode_steps >= 500:  # the notebook's own envs: behave
@@ -722,7 +751,7 @@ def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
     assert peak - correct < 300, (peak, correct)
     results = GradingResults.from_dict(report)
     check_report(results, "cell_errors")
-    assert "not valid in a notebook" not in results.execution.message  # (ipywidgets' own kind)
+    assert "not valid (" not in results.execution.message  # (ipywidgets' own kind of message)
     last = len(solution().cells) + 5
     assert [(e.cell, e.kind) for e in results.execution.errors] == [(last, "ValueError")]
     assert "counted and dropped" in results.execution.message

@@ -16,9 +16,11 @@ Three bounds, from the wire inwards:
 
 An output message that is not an output of nbformat's schema (`display({"text/plain": 5},
 raw=True)`, or anything a cell sends on the kernel's own socket) is dropped and counted
-(`OutputBound.malformed`), as is any message nbclient cannot read: it costs its output, never the
-grading. Outputs are checked by a validator compiled from nbformat's own schema (`output_node`):
-nbformat's `output_from_msg` checks each one with jsonschema, 0.6 ms an output.
+(`OutputBound.malformed`), as is any message nbclient cannot read (`unreadable`: dropped by the
+channel that receives it, an execute reply of the cell's own without a status, a header that is no
+object): it costs its output, never the grading. Outputs are checked by a validator compiled from
+nbformat's own schema (`output_node`): nbformat's `output_from_msg` checks each one with
+jsonschema, 0.6 ms an output.
 
 Raw writes to file descriptors 1 and 2 reach the grader the same way: ipykernel forwards them as
 stream messages (the kernel process's own stdout and stderr go to /dev/null, see kernel.py).
@@ -30,8 +32,10 @@ import functools
 import importlib.resources
 import json
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from queue import Empty
 from typing import Any
 
 import fastjsonschema
@@ -47,6 +51,7 @@ GRADING_OUTPUT_BYTES = 16 * 2**20  # output kept of all the cells of a grading t
 ERROR_TEXT_CHARS = 2**16  # an error's message, and each of its traceback's entries, cut to this
 ERROR_ENTRIES = 60  # a traceback's last entries kept
 DROPPED = "grader_dropped"  # a summarised content's key: the bytes it dropped
+REPLY_STATUSES = ("ok", "error", "aborted")  # an execute reply's, as the protocol has them
 # An output message's content fields that its output keeps, in nbformat's order
 # (nbformat.v4.output_from_msg): the rest of the content (`transient`, ...) is not the output's.
 OUTPUT_FIELDS = {
@@ -96,7 +101,7 @@ def summary(msg_type: str, raw: bytes | memoryview) -> dict[str, Any]:
             count = _field(raw, "execution_count")
             status = _field(raw, "status")
             content.update(
-                status=status if status in ("ok", "error", "aborted") else "error",
+                status=status if status in REPLY_STATUSES else "error",
                 execution_count=count if isinstance(count, int) else None,
                 user_expressions={},
                 payload=[],
@@ -128,16 +133,50 @@ class BoundedSession(Session):
         return message
 
 
+# What reading a message raises when its frames are not one (a header without its kind, JSON that
+# is not, a version that is no number: jupyter_client's deserialize and adapt)
+UNREADABLE = (ValueError, TypeError, KeyError, AttributeError, IndexError)
+
+
+def unreadable(message: dict[str, Any]) -> bool:
+    """Is `message` not what nbclient reads a message as: its header, its parent's header, its
+    metadata and its content objects, an execute reply's content with a reply's status? A cell
+    can send anything on the kernel's own sockets, signed with the kernel's key."""
+    parts = ("header", "parent_header", "metadata", "content")
+    if not all(isinstance(message.get(part), dict) for part in parts):
+        return True
+    kind, content = message.get("msg_type"), message["content"]
+    return kind == "execute_reply" and content.get("status") not in REPLY_STATUSES
+
+
 class BoundedChannel(AsyncZMQSocketChannel):
-    """jupyter_client's channel, receiving without a copy (a large message is held once)."""
+    """jupyter_client's channel, receiving without a copy (a large message is held once), and
+    dropping a message nbclient could not read (`unreadable`): counted (`malformed`), its cell's
+    loss (kernel.py charges it to the cell), never the grading's. nbclient reads a message's
+    parent, its content and a reply's status wherever it finds them: a cell that sent a reply of
+    its own without a status ended the grading, 0 points, "the notebook could not be run"."""
+
+    malformed = 0  # messages dropped so far (each channel counts its own from here)
 
     async def get_msg(self, timeout: float | None = None) -> dict[str, Any]:  # type: ignore[override]
-        """jupyter_client's, but a message waited for without a timeout (nbclient's reading of a
-        cell's outputs) is waited for by its receive alone: the poll before it only said that
-        one had come, and its future cost the grader 0.3-0.5 ms of CPU a cell."""
-        if timeout is None:
-            return await self._recv()
-        return await super().get_msg(timeout)
+        """jupyter_client's, but the next message nbclient can read, within `timeout` if one is
+        given; without one (nbclient's reading of a cell's outputs) a message is waited for by its
+        receive alone: the poll before it only said that one had come, and its future cost the
+        grader 0.3-0.5 ms of CPU a cell."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            if deadline is not None:
+                assert self.socket is not None
+                left = max(0.0, deadline - time.monotonic())
+                if not await self.socket.poll(left * 1000):
+                    raise Empty
+            try:
+                message = await self._recv()
+            except UNREADABLE:
+                message = None
+            if message is not None and not unreadable(message):
+                return message
+            self.malformed += 1
 
     async def _recv(self, **kwargs: Any) -> dict[str, Any]:  # type: ignore[override]
         assert self.socket is not None
@@ -219,9 +258,10 @@ class OutputBound:
         self.kept += size
         return True
 
-    def count_malformed(self, cell_index: int) -> None:
-        """A message of the cell `cell_index` was not what its kind says: dropped, counted."""
-        self.malformed[cell_index] = self.malformed.get(cell_index, 0) + 1
+    def count_malformed(self, cell_index: int, count: int = 1) -> None:
+        """`count` messages of the cell `cell_index` were not what their kind says: dropped,
+        counted."""
+        self.malformed[cell_index] = self.malformed.get(cell_index, 0) + count
 
     def forget(self, cell_index: int) -> None:
         """A cell's outputs were let go: its room is free again (the grading's stays spent)."""

@@ -359,7 +359,12 @@ class Kernel:
         errors: list[tuple[str, str]] = []  # the replies' errors (not their tracebacks)
         self.client.on_cell_executed = lambda **hook: errors.append(_reply_error(hook))
         started = time.monotonic()
-        self.client.execute_cell(cell, index, **kw)
+        dropped = self._dropped()
+        try:
+            self.client.execute_cell(cell, index, **kw)
+        finally:  # what the channels dropped meanwhile was the cell's doing (bounded.unreadable)
+            if self._dropped() > dropped:
+                self.client.bound.count_malformed(index, self._dropped() - dropped)
         self.client.bound.forget(index)
         ran_over = any(name == TIMEOUT_ERROR for name, _ in errors)
         name, value = errors[-1] if errors else ("", "")
@@ -370,6 +375,12 @@ class Kernel:
         if ran_over:  # nbclient interrupted the kernel then (and waited for its output since)
             self.interrupted_at = started + self.client.timeout
         return ran_over
+
+    def _dropped(self) -> int:
+        """The messages the client's channels have dropped so far as unreadable."""
+        kc = self.client.kc
+        channels = (kc.shell_channel, kc.iopub_channel) if kc is not None else ()
+        return sum(getattr(channel, "malformed", 0) for channel in channels)
 
     def extra(self, source: str, timeout: float) -> tuple[nbformat.NotebookNode, bool]:
         """Run grader code in the kernel as a cell appended to the (in-memory) notebook; the cell,

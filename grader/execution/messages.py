@@ -138,18 +138,19 @@ def _output_note(grading: _Grading) -> str:
 
 
 def _malformed_note(grading: _Grading) -> str:
-    """ "cell 4 sent an output that is not a notebook output: the grader dropped it" ("" when none
-    did). The grader's own cells (the probes') are not named."""
+    """ "cell 4 sent an output or message that is not valid ...: the grader dropped it" ("" when
+    none did). The grader's own cells (the probes') are not named."""
     malformed = {i + 1: n for i, n in grading.bound.malformed.items() if i < grading.own_cells}
     if not malformed:
         return ""
     count = sum(malformed.values())
-    what = "an output" if count == 1 else f"{count} outputs or messages"
+    what = "an output or message" if count == 1 else f"{count} outputs or messages"
     verb = "is" if count == 1 else "are"
     it = "it" if count == 1 else "them"
     return (
-        f"{_cells(list(malformed))} sent {what} that {verb} not valid in a notebook (nbformat's "
-        f"schema, for instance display() of raw data that is not text): the grader dropped {it}"
+        f"{_cells(list(malformed))} sent {what} that {verb} not valid (an output outside "
+        "nbformat's schema, for instance display() of raw data that is not text, or a message "
+        f"of its own the kernel's client cannot read): the grader dropped {it}"
     )
 
 
