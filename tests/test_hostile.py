@@ -309,8 +309,10 @@ def test_outputs_that_are_no_outputs_cost_only_themselves(tmp_path):
 
 
 # Messages that are no messages nbclient can read, signed with the kernel's own key: execute
-# replies of the cell's own (no status; a content that is a list) on the shell socket, and raw
-# frames on IOPub (a parent header that is a list; a header without its kind)
+# replies of the cell's own (no status; a content that is a list) on the shell socket, and on IOPub
+# raw frames (a parent header that is a list; a header without its kind; a date that is none), a
+# content nested deeper than Python's JSON reader goes, and a display nested deeper than nbformat's
+# reading of an output goes
 OWN_MESSAGES = """\
 import json
 kernel = get_ipython().kernel
@@ -325,6 +327,12 @@ header = {"msg_id": "m", "msg_type": "stream", "session": "s", "username": "u",
           "date": "2026-01-01T00:00:00Z", "version": "5.3"}
 kernel.session.send_raw(kernel.iopub_socket, [json.dumps(header).encode(), b"[1]", b"{}", b"{}"])
 kernel.session.send_raw(kernel.iopub_socket, [b'{"msg_id": "n"}', b"{}", b"{}", b"{}"])
+header["date"] = "2026-13-45T99:99:99Z"
+kernel.session.send_raw(kernel.iopub_socket, [json.dumps(header).encode(), b"{}", b"{}", b"{}"])
+kernel.session.send(kernel.iopub_socket, "stream", b"[" * 100_000 + b"]" * 100_000, request)
+deep = b"[" * 900 + b"1" + b"]" * 900
+content = b'{"data": {"text/plain": "deep", "application/json": ' + deep + b'}, "metadata": {}}'
+kernel.session.send(kernel.iopub_socket, "display_data", content, request)
 print("the cell went on")"""
 
 
@@ -334,7 +342,7 @@ def test_messages_nbclient_cannot_read_cost_only_themselves(tmp_path):
     check_report(results, "ok")
     assert results.score == results.max_score
     cell = len(nbformat.read(path, 4).cells)
-    assert f"cell {cell} sent 4 outputs or messages that are not valid" in results.execution.message
+    assert f"cell {cell} sent 7 outputs or messages that are not valid" in results.execution.message
 
 
 ENORMOUS = """

@@ -134,8 +134,9 @@ class BoundedSession(Session):
 
 
 # What reading a message raises when its frames are not one (a header without its kind, JSON that
-# is not, a version that is no number: jupyter_client's deserialize and adapt)
-UNREADABLE = (ValueError, TypeError, KeyError, AttributeError, IndexError)
+# is not, or nested past Python's recursion limit, a date or a version that is none: jupyter_client's
+# deserialize and adapt)
+UNREADABLE = (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError)
 
 
 def unreadable(message: dict[str, Any]) -> bool:

@@ -120,9 +120,10 @@ class BoundedClient(NotebookClient):
         self.reading = cell_index
         try:
             return super().process_message(msg, cell, cell_index)
-        except (AttributeError, KeyError, TypeError, ValueError, ValidationError):
+        except (AttributeError, KeyError, TypeError, ValueError, ValidationError, RecursionError):
             # its content is not what its kind's is (a status without its state, a display's
-            # update that is no display, ...): the kernel's doing, dropped and counted
+            # update that is no display, data nested past what nbformat's reading of an output
+            # recurses, ...): the kernel's doing, dropped and counted
             self.bound.count_malformed(cell_index)
             return None
 
