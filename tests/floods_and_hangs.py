@@ -57,6 +57,20 @@ def update_flood(total: int) -> str:
     )
 
 
+def unread_flood(total: int) -> str:
+    """A cell that sends `total` bytes, in 50 MiB messages, half to the grader's stdin socket and
+    half to its control socket: channels the grader never reads a message of."""
+    return (
+        "kernel = get_ipython().kernel\n"
+        "_request, _ident = kernel.get_parent('shell'), kernel._parent_ident['shell']\n"
+        f"_blob = b'{{\"prompt\": \"' + b'x' * {50 * MB} + b'\", \"password\": false}}'\n"
+        f"for _ in range({max(1, total // (100 * MB))}):\n"
+        "    for _socket in (kernel.stdin_socket, kernel.control_stream.socket):\n"
+        "        kernel.session.send(_socket, 'input_request', _blob, _request, ident=_ident)\n"
+        "del _blob\n"
+    )
+
+
 def widget_flood(total: int) -> str:
     """A cell that opens 100 widgets (comms, as ipywidgets opens them) whose state holds `total`
     bytes together."""

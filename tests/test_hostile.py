@@ -740,6 +740,7 @@ def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
         display_flood,
         fd_flood,
         traceback_flood,
+        unread_flood,
         update_flood,
         widget_flood,
     )
@@ -751,16 +752,21 @@ def test_floods_on_every_channel_keep_the_graders_memory_bounded(tmp_path):
     path = make_submission(
         tmp_path,
         "floods.ipynb",
-        extra_cells=[*floods, widget_flood(300 * MB), traceback_flood(100 * MB)],
+        extra_cells=[
+            *floods,
+            widget_flood(300 * MB),
+            unread_flood(400 * MB),
+            traceback_flood(100 * MB),
+        ],
     )
     peak, report = graded_from_outside(path, tmp_path / "f.json")
     # unbounded, the fd flood alone took 350 MB more; the updates of displays and the widgets'
-    # state 300 MB more each
+    # state 300 MB more each; what was sent to the stdin and control sockets, all of it
     assert peak - correct < 300, (peak, correct)
     results = GradingResults.from_dict(report)
     check_report(results, "cell_errors")
     assert "not valid (" not in results.execution.message  # (ipywidgets' own kind of message)
-    last = len(solution().cells) + 5
+    last = len(solution().cells) + 6  # (the traceback flood's cell, the last of six)
     assert [(e.cell, e.kind) for e in results.execution.errors] == [(last, "ValueError")]
     assert "counted and dropped" in results.execution.message
     assert results.score == results.max_score, lost(results)

@@ -5,7 +5,9 @@ Three bounds, from the wire inwards:
 - a message larger than MAX_FRAME_BYTES (IOPub's: MAX_IOPUB_FRAME_BYTES) is refused by ZeroMQ before
   it is read (`maxmsgsize` on the grader's sockets: the connection is made again, the message
   lost; an error's reply, on the shell channel, still says which error it was); messages are
-  received without a copy (`BoundedChannel`);
+  received without a copy (`BoundedChannel`); on the channels the grader never reads (stdin,
+  control), UNREAD_FRAME_BYTES a message and UNREAD_QUEUE messages are all
+  ZeroMQ keeps (a cell that sent 600 MB to the grader's stdin socket took its memory 600 MB up);
 - a message's content larger than MAX_CONTENT_BYTES is never parsed: `BoundedSession` checks its
   signature, then hands nbclient a summary of it (its kind, its error's name, no text), with the
   bytes dropped counted (`DROPPED`);
@@ -46,6 +48,11 @@ from jupyter_client.session import Session, extract_dates
 MAX_FRAME_BYTES = 256 * 2**20  # a larger message is refused by ZeroMQ
 MAX_IOPUB_FRAME_BYTES = 64 * 2**20  # ... on IOPub (outputs: an error's also comes as its reply)
 MAX_CONTENT_BYTES = 4 * 2**20  # a larger message's content is summarised, never parsed
+# The channels the grader never reads a message of (stdin: it answers no input request; control:
+# its interrupts are sent, their replies left): a message past this is refused, and past
+# UNREAD_QUEUE messages ZeroMQ keeps no more
+UNREAD_FRAME_BYTES = 2**16
+UNREAD_QUEUE = 8
 CELL_OUTPUT_BYTES = 2**20  # output kept of one cell
 GRADING_OUTPUT_BYTES = 16 * 2**20  # output kept of all the cells of a grading together
 ERROR_TEXT_CHARS = 2**16  # an error's message, and each of its traceback's entries, cut to this

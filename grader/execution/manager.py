@@ -28,6 +28,8 @@ from grader.execution import zygote
 from grader.execution.bounded import (
     MAX_FRAME_BYTES,
     MAX_IOPUB_FRAME_BYTES,
+    UNREAD_FRAME_BYTES,
+    UNREAD_QUEUE,
     BoundedChannel,
     BoundedSession,
 )
@@ -37,6 +39,28 @@ from grader.execution.isolation import PYTHON
 # The kernel every grading runs: ipykernel on the grader's own interpreter, the one whose folders
 # the sandbox shows (python_dirs), whatever kernel specs the machine has installed.
 KERNEL_ARGV = (PYTHON, "-m", "ipykernel_launcher", "-f", "{connection_file}")
+
+
+def bounded_socket(
+    context: zmq.Context, url: str, channel: str, identity: bytes | None
+) -> zmq.Socket:
+    """jupyter_client's socket of `channel`, connected to `url`, with ZeroMQ's bounds on what it
+    holds set before it connects (a connection takes its options then): a message of the shell
+    channel or IOPub larger than bounded.MAX_FRAME_BYTES (MAX_IOPUB_FRAME_BYTES) is refused; on
+    the channels the grader never reads (stdin, control), UNREAD_FRAME_BYTES a message and
+    UNREAD_QUEUE messages (the kernel's side drops the rest)."""
+    sock = context.socket(channel_socket_types[channel])
+    sock.linger = 1000
+    if channel in ("shell", "iopub"):
+        most = MAX_IOPUB_FRAME_BYTES if channel == "iopub" else MAX_FRAME_BYTES
+        sock.setsockopt(zmq.MAXMSGSIZE, most)
+    else:
+        sock.setsockopt(zmq.MAXMSGSIZE, UNREAD_FRAME_BYTES)
+        sock.setsockopt(zmq.RCVHWM, UNREAD_QUEUE)
+    if identity:
+        sock.identity = identity
+    sock.connect(url)
+    return sock
 
 
 class PromptKernelClient(AsyncKernelClient):
@@ -49,18 +73,10 @@ class PromptKernelClient(AsyncKernelClient):
     """
 
     def _create_connected_socket(self, channel: str, identity: bytes | None = None) -> zmq.Socket:
-        """jupyter_client's, with ZeroMQ's bound on a message's size set before it connects (a
-        connection takes its options then)."""
+        """jupyter_client's, bounded (`bounded_socket`)."""
         if self.curve_publickey is not None:  # never in a grading: jupyter_client's own then
             return super()._create_connected_socket(channel, identity)
-        sock = self.context.socket(channel_socket_types[channel])
-        sock.linger = 1000
-        most = MAX_IOPUB_FRAME_BYTES if channel == "iopub" else MAX_FRAME_BYTES
-        sock.setsockopt(zmq.MAXMSGSIZE, most)
-        if identity:
-            sock.identity = identity
-        sock.connect(self._make_url(channel))
-        return sock
+        return bounded_socket(self.context, self._make_url(channel), channel, identity)
 
     shell_channel_class = Type(BoundedChannel)
     iopub_channel_class = Type(BoundedChannel)
@@ -139,6 +155,13 @@ class SandboxedKernelManager(AsyncKernelManager):
                 interrupt_mode="signal",  # "message" in a sandbox: see _async_pre_start_kernel
             )
         return self._kernel_spec
+
+    def _create_connected_socket(self, channel: str, identity: bytes | None = None) -> zmq.Socket:
+        """jupyter_client's, bounded (`bounded_socket`): the manager's own is the control socket
+        its interrupts go by, whose replies it never reads."""
+        if self.curve_publickey is not None:  # never in a grading: jupyter_client's own then
+            return super()._create_connected_socket(channel, identity)
+        return bounded_socket(self.context, self._make_url(channel), channel, identity)
 
     @default("session")
     def _bounded_session(self) -> Session:
