@@ -6,8 +6,8 @@ Three bounds, from the wire inwards:
   it is read (`maxmsgsize` on the grader's sockets: the connection is made again, the message
   lost; an error's reply, on the shell channel, still says which error it was); messages are
   received without a copy (`BoundedChannel`); on the channels the grader never reads (stdin,
-  control), UNREAD_FRAME_BYTES a message and UNREAD_QUEUE messages are all
-  ZeroMQ keeps (a cell that sent 600 MB to the grader's stdin socket took its memory 600 MB up);
+  control), UNREAD_FRAME_BYTES a message and UNREAD_QUEUE messages are all ZeroMQ keeps (a cell
+  that sent 600 MB to the grader's stdin and control sockets took its memory 600 MB up);
 - a message's content larger than MAX_CONTENT_BYTES is never parsed: `BoundedSession` checks its
   signature, then hands nbclient a summary of it (its kind, its error's name, no text), with the
   bytes dropped counted (`DROPPED`);
@@ -141,8 +141,8 @@ class BoundedSession(Session):
 
 
 # What reading a message raises when its frames are not one (a header without its kind, JSON that
-# is not, or nested past Python's recursion limit, a date or a version that is none: jupyter_client's
-# deserialize and adapt)
+# is not or that nests past Python's recursion limit, a date or a version that is none:
+# jupyter_client's deserialize and adapt)
 UNREADABLE = (ValueError, TypeError, KeyError, AttributeError, IndexError, RecursionError)
 
 
