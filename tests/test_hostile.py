@@ -11,6 +11,7 @@ import re
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import nbformat
 import pytest
@@ -280,6 +281,29 @@ def test_many_images(tmp_path):
     results = grade(path)
     check_report(results, "ok")
     assert results.score == results.max_score
+
+
+def links_at_the_probes_names(outside: Path) -> str:
+    """A cell that leaves, at the names of every probe's input files, links to `outside-*`: a path
+    of the grader's machine (the probes' folder is the kernel's, in its sandbox)."""
+    return (
+        "import os\n"
+        "probes = os.path.abspath('../probes')\n"
+        "for question in ('q2', 'q4', 'q5', 'q6'):\n"
+        "    for suffix in ('npz', 'json'):\n"
+        "        name = os.path.join(probes, f'{question}-in.{suffix}')\n"
+        f"        os.symlink({str(outside)!r} + f'-{{question}}.{{suffix}}', name)\n"
+    )
+
+
+def test_links_the_submission_leaves_for_the_grader_are_never_written_through(tmp_path):
+    outside = tmp_path / "outside"
+    cell = links_at_the_probes_names(outside)
+    results = grade(make_submission(tmp_path, "links.ipynb", extra_cells=[cell]))
+    # (was: the grader, as root, wrote every probe's inputs to outside-q2.npz, ... on its machine)
+    assert not list(tmp_path.glob("outside-*"))
+    check_report(results, "ok")
+    assert results.score == results.max_score, lost(results)
 
 
 # Messages that are not what their kind says: raw display data that is not text (an honest

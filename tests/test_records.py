@@ -78,3 +78,45 @@ def test_an_artefact_the_kernel_broke_is_refused_not_read(tmp_path, monkeypatch)
     monkeypatch.setattr(artefact_io, "MAX_ARTEFACT_BYTES", 1000)
     with pytest.raises(ValueError, match="larger than"):
         artefact_io.load(stem)
+
+
+def test_a_link_left_at_an_artefact_s_name_is_never_written_through_nor_read(tmp_path):
+    # The grader reaches the sandbox's folders through /proc/PID/root, where a link's absolute
+    # target is the grader's own path: written through, it put the probes' inputs over any file of
+    # the grader's machine (tests/test_hostile.py shows it with a real kernel)
+    outside = tmp_path / "outside.json"
+    outside.write_text('{"the grader\'s": "file"}')
+    stem = tmp_path / "x"
+    for suffix in (".npz", ".json"):
+        stem.with_suffix(suffix).symlink_to(outside)
+    artefact_io.save(stem, {"a": np.arange(3), "b": 1})
+    assert outside.read_text() == '{"the grader\'s": "file"}'
+    assert not stem.with_suffix(".json").is_symlink()
+    assert through_files(tmp_path, {"a": np.arange(3), "b": 1})["b"] == 1
+    stem.with_suffix(".json").unlink()
+    stem.with_suffix(".json").symlink_to(outside)
+    with pytest.raises(ValueError, match="is not a file"):
+        artefact_io.load(stem)
+
+
+def test_a_pipe_or_a_link_in_a_file_s_place_is_no_file_and_never_waited_on(tmp_path):
+    import os
+
+    from grader.kernel_side.calls import DEADLINE, read_deadline
+
+    stem = tmp_path / "x"
+    artefact_io.save(stem, {"a": np.arange(3), "b": 1})
+    stem.with_suffix(".json").unlink()
+    os.mkfifo(stem.with_suffix(".json"))  # (opened for reading, a pipe waits for a writer)
+    with pytest.raises(ValueError, match="is not a file"):
+        artefact_io.load(stem)
+    deadline = tmp_path / "deadline"
+    os.mkfifo(deadline)
+    assert read_deadline(deadline) == (0.0, 0.0, "")
+    deadline.unlink()
+    (tmp_path / "elsewhere").write_bytes(DEADLINE.pack(5.0, 3.0, b"f"))
+    deadline.symlink_to(tmp_path / "elsewhere")
+    assert read_deadline(deadline) == (0.0, 0.0, "")
+    deadline.unlink()
+    with pytest.raises(FileNotFoundError):  # (gone with the kernel's sandbox: the watchdog ends)
+        read_deadline(deadline)

@@ -311,7 +311,8 @@ class Kernel:
         if self.become is not None and self.config.home_template is not None:
             hand_over(home, *self.become)
         deadline = self.host(self.scratch.probes / "deadline")
-        deadline.write_bytes(bytes(DEADLINE.size))
+        # (made anew, as every file the grader writes where a kernel writes: artefact_io)
+        artefact_io.write_file(deadline, bytes(DEADLINE.size))
         if self.become is not None:
             os.lchown(deadline, *self.become)
         warm_up = WARM_UP.format(package=PROBE_PACKAGE, modules=list(self.config.kernel_imports))

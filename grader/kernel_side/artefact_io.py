@@ -11,11 +11,14 @@ that maps names to arrays (a model's weights) is sent as one array per name, `<f
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import json
+import os
+import stat
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import IO, Any, TypeVar
 
 # numpy is imported by the functions that use it: the grader imports this module before its
 # kernel starts, and numpy (0.15 s) is then imported meanwhile, by the grading's other thread.
@@ -41,27 +44,77 @@ def encode(data: dict[str, Any]) -> tuple[bytes, bytes]:
     return npz.getvalue(), json.dumps(rest, allow_nan=True).encode("utf-8")
 
 
+# Both sides of the boundary write and read files in a folder the other side can also write in:
+# a name there may be left as a symbolic link (to a file of the grader's machine: the grader reaches
+# the sandbox's folders through /proc/PID/root, and a link's absolute target is then the grader's
+# own path) or as a pipe no one writes. Files are therefore made anew and opened without following
+# a link or waiting on a pipe.
+
+
+def write_file(path: Path, data: bytes) -> None:
+    """Write `data` as a new file at `path`: whatever is at that name is removed first, and the file
+    is created anew (O_EXCL follows no link; one made meanwhile fails the write with an OSError).
+    Through the link a submission left, the grader wrote its probes' inputs over any file of its
+    machine, as root."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+    with os.fdopen(fd, "wb") as file:
+        file.write(data)
+
+
+def open_regular(path: Path) -> IO[bytes]:
+    """`path` opened for reading if it is a regular file, never through a link at its name nor
+    waiting on a pipe (ValueError if it is either, or anything else; FileNotFoundError if it is
+    absent)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise
+    except OSError as error:  # ELOOP: a symbolic link; ENXIO: a socket
+        raise ValueError(f"{path.name} is not a file ({os.strerror(error.errno or 0)})") from None
+    file = os.fdopen(fd, "rb")
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        file.close()
+        raise ValueError(f"{path.name} is not a file")
+    return file
+
+
+def read_file(path: Path, limit: int | None = None) -> bytes:
+    """The bytes of the regular file at `path` (`open_regular`); ValueError when it is missing, is
+    no such file or holds more than `limit` bytes (MAX_ARTEFACT_BYTES)."""
+    limit = MAX_ARTEFACT_BYTES if limit is None else limit
+    try:
+        file = open_regular(path)
+    except FileNotFoundError:
+        raise ValueError(f"{path.name} was not written") from None
+    with file:
+        size = os.fstat(file.fileno()).st_size
+        # (no more than it holds is asked for: a read of `limit` bytes takes as much memory first,
+        # which a kernel near its memory limit does not have)
+        data = file.read(min(size, limit) + 1)
+    if len(data) > limit:
+        raise ValueError(f"{path.name} is larger than {limit >> 20} MiB")
+    return data
+
+
 def write(stem: Path, files: tuple[bytes, bytes]) -> None:
-    """Write what `encode` made as `stem.npz` and `stem.json`."""
+    """Write what `encode` made as `stem.npz` and `stem.json` (`write_file`)."""
     npz, js = files
-    stem.with_suffix(".npz").write_bytes(npz)
-    stem.with_suffix(".json").write_bytes(js)
+    write_file(stem.with_suffix(".npz"), npz)
+    write_file(stem.with_suffix(".json"), js)
 
 
 def load(stem: Path) -> dict[str, Any]:
-    """Read what `save` wrote; a missing, oversized or malformed file raises ValueError."""
+    """Read what `save` wrote; a missing, oversized or malformed file, or one that is no file (a
+    link, a pipe), raises ValueError."""
     import numpy as np
 
-    npz, js = stem.with_suffix(".npz"), stem.with_suffix(".json")
-    for path in (npz, js):
-        if not path.is_file():
-            raise ValueError(f"{path.name} was not written")
-        if path.stat().st_size > MAX_ARTEFACT_BYTES:
-            raise ValueError(f"{path.name} is larger than {MAX_ARTEFACT_BYTES >> 20} MiB")
+    npz = read_file(stem.with_suffix(".npz"))
+    js = read_file(stem.with_suffix(".json"))
     try:
-        rest = json.loads(js.read_text(encoding="utf-8"))
-        # (read whole first, its size checked above: a seek and a read per array less)
-        with np.load(io.BytesIO(npz.read_bytes()), allow_pickle=False) as arrays:
+        rest = json.loads(js.decode("utf-8"))
+        with np.load(io.BytesIO(npz), allow_pickle=False) as arrays:
             data = {k: arrays[k] for k in arrays.files}
     except Exception as error:  # a corrupt file, whatever its kind, is a broken artefact
         raise ValueError(f"unreadable artefact {stem.name}: {error}") from None

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from .artefact_io import open_regular
+
 # signal.signal itself, without the enum conversions of the `signal` module's wrapper: those were
 # two thirds of a timed call's own cost (a probe makes thousands: Q2's took 0.34 s, 0.14 s now).
 # It takes and gives back plain ints for SIG_DFL and SIG_IGN, which is all _restore needs.
@@ -82,8 +84,14 @@ def _announce(deadline: float, timeout: float, name: str) -> None:
 
 
 def read_deadline(path: Path) -> tuple[float, float, str]:
-    """The grader's side: the running call's deadline, timeout and function (0, 0, "": none)."""
-    with path.open("rb") as file:
+    """The grader's side: the running call's deadline, timeout and function (0, 0, "": none, or
+    the file is no longer the grader's: a link or a pipe the submission put in its place, never
+    followed nor waited on). An OSError when it is gone (the kernel's sandbox with it)."""
+    try:
+        file = open_regular(path)
+    except ValueError:
+        return 0.0, 0.0, ""
+    with file:
         data = file.read(DEADLINE.size)
     if len(data) < DEADLINE.size:
         return 0.0, 0.0, ""
