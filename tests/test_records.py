@@ -120,3 +120,14 @@ def test_a_pipe_or_a_link_in_a_file_s_place_is_no_file_and_never_waited_on(tmp_p
     deadline.unlink()
     with pytest.raises(FileNotFoundError):  # (gone with the kernel's sandbox: the watchdog ends)
         read_deadline(deadline)
+
+
+def test_the_files_travel_where_the_system_has_no_flag_to_refuse_links(tmp_path, monkeypatch):
+    # (a student's self-check runs artefact_io on their own machine: Windows has no O_NOFOLLOW,
+    # O_NONBLOCK nor O_CLOEXEC)
+    import os
+
+    for name in ("O_NOFOLLOW", "O_NONBLOCK", "O_CLOEXEC"):
+        monkeypatch.delattr(os, name, raising=False)
+    data = through_files(tmp_path, {"a": np.arange(3), "b": 1})
+    assert data["b"] == 1 and list(data["a"]) == [0, 1, 2]

@@ -51,14 +51,25 @@ def encode(data: dict[str, Any]) -> tuple[bytes, bytes]:
 # a link or waiting on a pipe.
 
 
+def _flags(*names: str) -> int:
+    """The `os.open` flags of these names this system has: a student's self-check runs this module
+    on Windows too, which has neither links to refuse nor O_NOFOLLOW, and needs O_BINARY."""
+    flags = 0
+    for name in names:
+        flags |= getattr(os, name, 0)
+    return flags
+
+
 def write_file(path: Path, data: bytes) -> None:
     """Write `data` as a new file at `path`: whatever is at that name is removed first, and the file
-    is created anew (O_EXCL follows no link; one made meanwhile fails the write with an OSError).
-    Through the link a submission left, the grader wrote its probes' inputs over any file of its
-    machine, as root."""
+    is created anew (O_EXCL follows no link; one made meanwhile fails the write with an OSError):
+    through a link a submission left there, the grader would write over any file of its machine,
+    as root."""
     with contextlib.suppress(FileNotFoundError):
         os.unlink(path)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_CLOEXEC, 0o644)
+    fd = os.open(
+        path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _flags("O_CLOEXEC", "O_BINARY"), 0o644
+    )
     with os.fdopen(fd, "wb") as file:
         file.write(data)
 
@@ -68,7 +79,9 @@ def open_regular(path: Path) -> IO[bytes]:
     waiting on a pipe (ValueError if it is either, or anything else; FileNotFoundError if it is
     absent)."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+        fd = os.open(
+            path, os.O_RDONLY | _flags("O_NOFOLLOW", "O_NONBLOCK", "O_CLOEXEC", "O_BINARY")
+        )
     except FileNotFoundError:
         raise
     except OSError as error:  # ELOOP: a symbolic link; ENXIO: a socket
