@@ -4,6 +4,7 @@ field, with a model's weights sent as one array per name, and a broken artefact 
 from __future__ import annotations
 
 import dataclasses
+import os
 
 import numpy as np
 import pytest
@@ -100,8 +101,6 @@ def test_a_link_left_at_an_artefact_s_name_is_never_written_through_nor_read(tmp
 
 
 def test_a_pipe_or_a_link_in_a_file_s_place_is_no_file_and_never_waited_on(tmp_path):
-    import os
-
     from grader.kernel_side.calls import DEADLINE, read_deadline
 
     stem = tmp_path / "x"
@@ -125,8 +124,6 @@ def test_a_pipe_or_a_link_in_a_file_s_place_is_no_file_and_never_waited_on(tmp_p
 def test_the_files_travel_where_the_system_has_no_flag_to_refuse_links(tmp_path, monkeypatch):
     # (a student's self-check runs artefact_io on their own machine: Windows has no O_NOFOLLOW,
     # O_NONBLOCK nor O_CLOEXEC)
-    import os
-
     for name in ("O_NOFOLLOW", "O_NONBLOCK", "O_CLOEXEC"):
         monkeypatch.delattr(os, name, raising=False)
     data = through_files(tmp_path, {"a": np.arange(3), "b": 1})

@@ -365,8 +365,8 @@ class Kernel:
         try:
             self.client.execute_cell(cell, index, **kw)
         finally:  # what the channels dropped meanwhile was the cell's doing (bounded.unreadable)
-            if self._dropped() > dropped:
-                self.client.bound.count_malformed(index, self._dropped() - dropped)
+            if (meanwhile := self._dropped() - dropped) > 0:
+                self.client.bound.count_malformed(index, meanwhile)
         self.client.bound.forget(index)
         ran_over = any(name == TIMEOUT_ERROR for name, _ in errors)
         name, value = errors[-1] if errors else ("", "")
